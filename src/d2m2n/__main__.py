@@ -1,0 +1,5 @@
+import sys
+
+from d2m2n.cli import main
+
+sys.exit(main())

@@ -1,0 +1,1 @@
+"""Benchmarks run through ``d2m2n bench``: each measures ours and its reference in the same run."""

@@ -1,0 +1,55 @@
+"""``d2m2n bench expert``: batched bit-packed BFS labels vs ``scipy.sparse.csgraph`` per map.
+
+Both label the same COMPLEX 16×16 (map, goal) pairs in the same process; the unit is labelled
+cells (free cells that reach the goal, each getting its distance and optimal-action set) per
+second. The outputs are compared cell for cell, so a fast wrong answer cannot pass.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from tqdm import tqdm
+
+from d2m2n.expert import expert_labels, expert_labels_scipy
+from d2m2n.maps.generators import make_grids
+
+
+def bench_expert(quick: bool = False, seed: int = 0, size: int = 16, progress: bool = True) -> dict:
+    """Run the benchmark; returns the JSON-ready result."""
+    n = 500 if quick else 4000
+    rng = np.random.default_rng(seed)
+    grids = make_grids("complex", n, size, rng)
+    free = (grids == 0).reshape(n, -1)
+    flat = np.where(free, rng.random(free.shape), -1).argmax(1)
+    goals = np.stack([flat // size, flat % size], 1)
+    best = np.inf
+    for _ in range(3):  # best of three: the batched call is short
+        t = time.perf_counter()
+        ours = expert_labels(grids, goals)
+        best = min(best, time.perf_counter() - t)
+    t = time.perf_counter()
+    refs = [
+        expert_labels_scipy(grids[i], goals[i])
+        for i in tqdm(range(n), desc="scipy reference", disable=not progress, leave=False)
+    ]
+    ref_time = time.perf_counter() - t
+    agree = all(
+        (r.dist == ours.dist[i]).all() and (r.optimal == ours.optimal[i]).all()
+        for i, r in enumerate(refs)
+    )
+    cells = int((ours.dist >= 0).sum())  # goal included: it gets its label too
+    return {
+        "what": f"expert labels, COMPLEX {size}x{size}, {n} (map, goal) pairs",
+        "ours": cells / best,
+        "reference": cells / ref_time,
+        "ratio": ref_time / best,
+        "unit": "cell labels/s",
+        "ours_seconds": best,
+        "reference_seconds": ref_time,
+        "cells": cells,
+        "pairs": n,
+        "agree": agree,
+        "seed": seed,
+    }

@@ -1,0 +1,328 @@
+"""The ``d2m2n`` command: parses options, calls library functions, prints.
+
+Every user mistake ends as one line ``d2m2n: error: …`` on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+import sys
+from enum import StrEnum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from d2m2n.errors import D2M2NError
+
+app = typer.Typer(
+    name="d2m2n",
+    help="D2M2N: memory-enabled decentralized multi-robot mapping and navigation.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+bench_app = typer.Typer(help="Benchmarks: ours against a reference, measured in the same run.")
+app.add_typer(bench_app, name="bench")
+
+
+class Generator(StrEnum):
+    simple = "simple"
+    complex = "complex"
+    movingai = "movingai"
+
+
+class Dataset(StrEnum):
+    simple = "simple"
+    complex = "complex"
+
+
+class Rule(StrEnum):
+    simple = "simple"
+    complex = "complex"
+    any = "any"
+
+
+def _write_json(path: Path | None, obj: dict) -> None:
+    from d2m2n.io import atomic_write_json
+
+    if path is not None:
+        atomic_write_json(path, obj)
+
+
+def _fmt_dist(d: dict) -> str:
+    return (
+        f"mean {d['mean']:.3f}  min {d['min']:.3f}  p50 {d['p50']:.3f}  p90 {d['p90']:.3f}  "
+        f"p99 {d['p99']:.3f}  max {d['max']:.3f}"
+    )
+
+
+def _print_stats(st: dict) -> None:
+    typer.echo(f"episodes {st['episodes']}, legs {st['legs']}")
+    typer.echo(
+        f"  occupancy{' (interior)' if not st['occupancy_counts_border'] else ''}: "
+        f"{_fmt_dist(st['occupancy'])}"
+    )
+    typer.echo(f"  leg BFS length:        {_fmt_dist(st['leg_length'])}")
+    typer.echo(f"  detour ratio L/manh:   {_fmt_dist(st['detour_ratio'])}")
+    typer.echo(
+        f"  largest distance to a goal (VIN K must cover it): "
+        f"{_fmt_dist(st['largest_distance_to_goal'])}"
+    )
+    typer.echo(f"  rules satisfied by every leg: {st['rules_checked']}")
+
+
+def load_any_scenarios(path: Path, crop: int | None, episodes: int, seed: int, scen: Path | None):
+    """A scenario .npz, or a MovingAI .map (cropped into windows, or whole with a .scen)."""
+    from d2m2n.maps.movingai import crop_scenarios, read_map, read_scen, scen_scenarios
+    from d2m2n.maps.scenarios import load_scenarios, validate
+
+    if path.suffix.lower() == ".map":
+        grid = read_map(path)
+        if crop is not None:
+            return crop_scenarios(grid, crop, episodes, seed=seed, source=path.name)
+        scen = scen if scen is not None else path.with_suffix(path.suffix + ".scen")
+        if not scen.is_file():
+            raise D2M2NError(f"{path}: give --crop N, or a .scen file (looked for {scen})")
+        sc = scen_scenarios(grid, read_scen(scen), source=path.name)
+        validate(sc, str(scen))
+        return sc
+    return load_scenarios(path)
+
+
+@app.command()
+def generate(
+    dataset: Annotated[
+        Generator,
+        typer.Argument(
+            help="Map generator: simple (tetrominoes), complex (floorplans), movingai (crops of --map)."
+        ),
+    ],
+    out: Annotated[Path, typer.Option(help="Scenario file to write (.npz).")],
+    size: Annotated[int, typer.Option(help="Map side length (12, 16, 20, 24 in the paper).")] = 16,
+    episodes: Annotated[int, typer.Option(help="Number of episodes (maps).")] = 1000,
+    robots: Annotated[int, typer.Option(help="Robots per episode (distinct starts).")] = 1,
+    goals: Annotated[int, typer.Option(help="Goals per robot, visited in order.")] = 1,
+    seed: Annotated[
+        int, typer.Option(help="Seed of the numpy Generator: same seed, same file.")
+    ] = 0,
+    stats: Annotated[
+        bool,
+        typer.Option(
+            "--stats",
+            help="Print occupancy, path-length, detour-ratio and largest-distance distributions.",
+        ),
+    ] = False,
+    map_file: Annotated[
+        Path | None, typer.Option("--map", help="MovingAI .map file (for movingai).")
+    ] = None,
+    rule: Annotated[
+        Rule,
+        typer.Option(
+            help="Pair rule for movingai crops: simple (<1.5x Manhattan), complex (>=2x), any."
+        ),
+    ] = Rule.any,
+    no_corner_cutting: Annotated[
+        bool,
+        typer.Option(
+            "--no-corner-cutting", help="Forbid diagonal moves past an occupied orthogonal cell."
+        ),
+    ] = False,
+) -> None:
+    """Generate a scenario file: maps, starts and goal chains obeying the dataset's rule."""
+    from d2m2n.maps.movingai import crop_scenarios, read_map
+    from d2m2n.maps.scenarios import generate_scenarios, save_scenarios, scenario_stats
+
+    cc = not no_corner_cutting
+    if dataset is Generator.movingai:
+        if map_file is None:
+            raise D2M2NError("movingai needs --map FILE.map")
+        sc = crop_scenarios(
+            read_map(map_file),
+            size,
+            episodes,
+            seed,
+            robots,
+            goals,
+            rule.value,
+            source=map_file.name,
+        )
+    else:
+        sc = generate_scenarios(dataset.value, size, episodes, robots, goals, seed, cc)
+    save_scenarios(out, sc)
+    typer.echo(
+        f"wrote {out}: {sc.episodes} episodes, {sc.robots} robot(s), "
+        f"{sc.goals_per_robot} goal(s), {size}x{size}"
+    )
+    if stats:
+        _print_stats(scenario_stats(sc, cc))
+
+
+@app.command()
+def labels(
+    dataset: Annotated[Dataset, typer.Argument(help="simple or complex.")],
+    out: Annotated[Path, typer.Option(help="Folder: writes train.npz and test.npz there.")],
+    size: Annotated[int, typer.Option(help="Map side length.")] = 16,
+    states: Annotated[
+        int, typer.Option(help="Labelled states to generate (train + test).")
+    ] = 1_500_000,
+    seed: Annotated[int, typer.Option(help="Seed of the numpy Generator.")] = 0,
+    goals_per_map: Annotated[int, typer.Option(help="Goals labelled per map.")] = 2,
+    test_fraction: Annotated[
+        float, typer.Option(help="Share of maps held out for test (5:1 = 1/6).")
+    ] = 1 / 6,
+) -> None:
+    """Dense expert-label dataset: every free cell of each (map, goal), train/test split by map."""
+    from d2m2n.maps.labels import make_labels, save_labels
+
+    train, test = make_labels(
+        dataset.value, size, states, seed, test_fraction, goals_per_map, progress=True
+    )
+    save_labels(out / "train.npz", train)
+    save_labels(out / "test.npz", test)
+    typer.echo(
+        f"wrote {out}/train.npz ({train.states} states, {len(train.grids)} maps) and "
+        f"{out}/test.npz ({test.states} states, {len(test.grids)} maps)"
+    )
+
+
+@app.command()
+def evaluate(
+    scenarios: Annotated[
+        Path, typer.Option(help="Scenario .npz, or a MovingAI .map (with --crop N, or a .scen).")
+    ],
+    agent: Annotated[
+        str,
+        typer.Option(
+            help="Agent to roll out: expert (BFS on the true map); the learned agents join as they land."
+        ),
+    ] = "expert",
+    full_observability: Annotated[
+        bool,
+        typer.Option(
+            "--full-observability",
+            help="Every robot sees the whole map (the single-robot table E2).",
+        ),
+    ] = False,
+    fov: Annotated[int, typer.Option(help="Receptive field F = 2Z+1 (odd).")] = 7,
+    comm_range: Annotated[int, typer.Option(help="Manhattan communication range c.")] = 8,
+    noise: Annotated[
+        float, typer.Option(help="Per-step flip probability of each observed cell, in [0, 1].")
+    ] = 0.0,
+    checkpoint: Annotated[
+        str, typer.Option(help="Model checkpoint path, or 'default' for the shipped one.")
+    ] = "default",
+    seed: Annotated[int, typer.Option(help="Seed for noise and sampling.")] = 0,
+    json_out: Annotated[
+        Path | None, typer.Option("--json", help="Write the metrics here (JSON).")
+    ] = None,
+    crop: Annotated[
+        int | None, typer.Option(help="For a .map: cut random windows of this side.")
+    ] = None,
+    episodes: Annotated[int, typer.Option(help="For a .map with --crop: how many windows.")] = 200,
+    scen: Annotated[
+        Path | None, typer.Option(help="For a .map without --crop: its .scen file.")
+    ] = None,
+    no_corner_cutting: Annotated[
+        bool,
+        typer.Option(
+            "--no-corner-cutting", help="Forbid diagonal moves past an occupied orthogonal cell."
+        ),
+    ] = False,
+) -> None:
+    """Roll an agent out on scenarios and report ASA, SPL and success rate."""
+    from d2m2n.agents import AGENTS
+    from d2m2n.evaluate import check_world_options
+    from d2m2n.evaluate import evaluate as run
+
+    if agent not in AGENTS:
+        raise D2M2NError(f"unknown agent {agent!r}; choose one of {', '.join(AGENTS)}")
+    check_world_options(fov, comm_range, noise)
+    sc = load_any_scenarios(scenarios, crop, episodes, seed, scen)
+    res = run(sc, agent, full_observability, fov, comm_range, noise, seed, not no_corner_cutting)
+    res["scenarios"] = str(scenarios)
+    _write_json(json_out, res)
+    typer.echo(
+        f"{agent}: asa {res['asa']:.4f}  spl {res['spl']:.4f}  success {res['success_rate']:.4f}  "
+        f"({res['episodes']} episodes x {res['robots']} robots, {res['decisions']} decisions, "
+        f"{res['wall_seconds']:.2f}s)"
+    )
+
+
+@bench_app.command("expert")
+def bench_expert(
+    quick: Annotated[bool, typer.Option("--quick", help="500 maps instead of 4000.")] = False,
+    json_out: Annotated[
+        Path | None, typer.Option("--json", help="Write the result here (JSON).")
+    ] = None,
+    seed: Annotated[int, typer.Option(help="Seed of the maps.")] = 0,
+) -> None:
+    """Batched BFS expert labels vs scipy.sparse.csgraph BFS per map, same maps, same run."""
+    from d2m2n.bench.expert import bench_expert as run
+
+    res = run(quick=quick, seed=seed)
+    _write_json(json_out, res)
+    typer.echo(
+        f"bench expert: ours {res['ours'] / 1e6:.2f} M {res['unit']}, reference "
+        f"{res['reference'] / 1e6:.3f} M {res['unit']}, ratio {res['ratio']:.1f}x "
+        f"({res['pairs']} pairs, outputs agree: {res['agree']})"
+    )
+
+
+@app.command()
+def demo(
+    out: Annotated[Path, typer.Option(help="Folder for the pictures and results.")] = Path(
+        "d2m2n-demo"
+    ),
+    seed: Annotated[int, typer.Option(help="Seed of the scenario.")] = 0,
+    robots: Annotated[int, typer.Option(help="Number of robots.")] = 4,
+    size: Annotated[int, typer.Option(help="Map side length.")] = 16,
+    map_file: Annotated[
+        Path | None,
+        typer.Option(
+            "--map",
+            help="Scenario .npz or MovingAI .map (cropped to --size) instead of a generated map.",
+        ),
+    ] = None,
+) -> None:
+    """The main job: a COMPLEX scenario, the agents that exist so far, a table and a picture."""
+    from d2m2n.demo import run_demo
+
+    run_demo(out, seed=seed, robots=robots, size=size, map_file=map_file)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the console script; returns the exit code."""
+    try:
+        app(args=argv, prog_name="d2m2n", standalone_mode=False)
+    except D2M2NError as e:
+        print(f"d2m2n: error: {e}", file=sys.stderr)
+        return 2
+    except typer.Exit as e:
+        return int(getattr(e, "exit_code", 0))
+    except (typer.Abort, KeyboardInterrupt):
+        print("d2m2n: interrupted", file=sys.stderr)
+        return 130
+    except _PARSER_ERRORS as e:  # bad option, missing value, invalid choice: exit code 2
+        msg = " ".join(e.format_message().split())
+        print(f"d2m2n: error: {msg}", file=sys.stderr)
+        return int(getattr(e, "exit_code", 2))
+    return 0
+
+
+def _parser_errors() -> tuple[type[Exception], ...]:
+    """Typer's parser errors: its own exception base, or click's where Typer still uses click."""
+    errors: list[type[Exception]] = [typer.exceptions.TyperException]
+    try:
+        import click
+
+        errors.append(click.ClickException)
+    except ImportError:
+        pass
+    return tuple(errors)
+
+
+_PARSER_ERRORS = _parser_errors()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,9 @@
+"""The project's one user-facing error type."""
+
+
+class D2M2NError(ValueError):
+    """A user mistake (bad file, bad option, impossible request), with a one-line message.
+
+    The command line prints ``d2m2n: error: <message>`` on stderr and exits with code 2; the
+    Python API raises it. It subclasses ``ValueError`` so callers can catch either.
+    """

@@ -1,0 +1,172 @@
+"""MovingAI benchmark maps (``.map``) and scenarios (``.scen``), and crops of them.
+
+``.map``: a header (``type``, ``height``, ``width``, ``map``) then ``height`` rows of ``width``
+characters. Passable: ``.`` ``G`` ``S``; everything else (``@`` ``O`` ``T`` ``W``) is occupied.
+``.scen``: ``version 1`` then tab-separated rows ``bucket map width height start_x start_y goal_x
+goal_y optimal_length`` with x = column, y = row. Both LF and CRLF line endings are read.
+
+Real benchmark maps are hundreds of cells wide; :func:`crop_scenarios` cuts ``size × size``
+windows out of them (cells outside the window count as occupied) so they can be used at 12–24.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from d2m2n.errors import D2M2NError
+from d2m2n.maps.generators import sample_tasks
+from d2m2n.maps.scenarios import MAX_SIDE, Scenarios
+
+PASSABLE = frozenset(".GS")
+MAX_FILE_BYTES = 64 << 20
+
+
+class ScenEntry(NamedTuple):
+    """One row of a ``.scen`` file, positions as ``(row, col)``."""
+
+    bucket: int
+    map_name: str
+    width: int
+    height: int
+    start: tuple[int, int]
+    goal: tuple[int, int]
+    optimal_length: float
+
+
+def _read_text(path: str | os.PathLike) -> tuple[str, list[str]]:
+    p = Path(path)
+    name = str(p)
+    if not p.is_file():
+        raise D2M2NError(f"{name}: no such file")
+    if p.stat().st_size > MAX_FILE_BYTES:
+        raise D2M2NError(f"{name}: larger than {MAX_FILE_BYTES} bytes")
+    try:
+        text = p.read_bytes().decode("ascii")
+    except UnicodeDecodeError:
+        raise D2M2NError(f"{name}: not an ASCII MovingAI file") from None
+    return name, text.splitlines()
+
+
+def read_map(path: str | os.PathLike) -> np.ndarray:
+    """Read a MovingAI ``.map`` into ``(H, W)`` uint8 (1 = occupied)."""
+    name, lines = _read_text(path)
+    header: dict[str, str] = {}
+    i = 0
+    while i < len(lines):
+        line = lines[i].strip()
+        i += 1
+        if line.lower() == "map":
+            break
+        if not line:
+            continue
+        key, _, value = line.partition(" ")
+        header[key.lower()] = value.strip()
+    else:
+        raise D2M2NError(f"{name}: no 'map' line; not a MovingAI .map file")
+    try:
+        h, w = int(header["height"]), int(header["width"])
+    except (KeyError, ValueError):
+        raise D2M2NError(f"{name}: header needs integer 'height' and 'width'") from None
+    if not (1 <= h <= MAX_SIDE and 1 <= w <= MAX_SIDE):
+        raise D2M2NError(f"{name}: map size {h}x{w} outside 1..{MAX_SIDE}")
+    rows = [r.rstrip("\r") for r in lines[i : i + h]]
+    if len(rows) != h or any(len(r) != w for r in rows):
+        raise D2M2NError(f"{name}: expected {h} rows of {w} characters after 'map'")
+    chars = np.array([list(r) for r in rows])  # (H, W) str
+    return (~np.isin(chars, list(PASSABLE))).astype(np.uint8)
+
+
+def read_scen(path: str | os.PathLike) -> list[ScenEntry]:
+    """Read a MovingAI ``.scen`` (version 1) into entries with ``(row, col)`` positions."""
+    name, lines = _read_text(path)
+    out = []
+    for k, line in enumerate(lines):
+        line = line.strip()
+        if not line or (k == 0 and line.lower().startswith("version")):
+            continue
+        f = line.split("\t") if "\t" in line else line.split()
+        if len(f) != 9:
+            raise D2M2NError(f"{name}: line {k + 1}: expected 9 fields, got {len(f)}")
+        try:
+            b, w, h, sx, sy, gx, gy = (int(f[i]) for i in (0, 2, 3, 4, 5, 6, 7))
+            opt = float(f[8])
+        except ValueError:
+            raise D2M2NError(f"{name}: line {k + 1}: malformed number") from None
+        if not np.isfinite(opt):
+            raise D2M2NError(f"{name}: line {k + 1}: optimal length is not finite")
+        out.append(ScenEntry(b, f[1], w, h, (sy, sx), (gy, gx), opt))
+    return out
+
+
+def crop_scenarios(
+    grid: np.ndarray,
+    size: int,
+    episodes: int,
+    seed: int = 0,
+    robots: int = 1,
+    goals: int = 1,
+    rule: str = "any",
+    min_free: float = 0.3,
+    source: str = "",
+) -> Scenarios:
+    """``episodes`` random ``size × size`` windows of ``grid`` with tasks obeying ``rule``.
+
+    Windows with less than ``min_free`` free cells are skipped. Raises :class:`D2M2NError` when the
+    map is smaller than the window or no window admits the tasks.
+    """
+    from d2m2n import __version__
+
+    h, w = grid.shape
+    if size < 2 or size > min(h, w):
+        raise D2M2NError(f"crop size {size} does not fit the {h}x{w} map")
+    rng = np.random.default_rng(seed)
+    parts = []
+    need = episodes
+    for _ in range(200):
+        if need == 0:
+            break
+        k = max(4 * need, 64)
+        r0 = rng.integers(0, h - size + 1, k)
+        c0 = rng.integers(0, w - size + 1, k)
+        idx = np.arange(size)
+        wins = grid[(r0[:, None] + idx)[:, :, None], (c0[:, None] + idx)[:, None, :]]  # (k, s, s)
+        wins = wins[(wins == 0).mean((1, 2)) >= min_free]
+        if len(wins) == 0:
+            continue
+        s, gl, ok = sample_tasks(wins, robots, goals, rule, rng, attempts=5)
+        parts.append((wins[ok], s[ok], gl[ok]))
+        need = max(0, need - int(ok.sum()))
+    if need:
+        raise D2M2NError(
+            f"{source or 'map'}: too few {size}x{size} windows admit the requested tasks"
+        )
+    g, s, gl = (np.concatenate(x)[:episodes] for x in zip(*parts, strict=True))
+    meta = {
+        "generator": "movingai-crop",
+        "source": source,
+        "size": size,
+        "seed": seed,
+        "version": __version__,
+        "robots": robots,
+        "goals": goals,
+        "rule": rule,
+        "corner_cutting": True,
+    }
+    return Scenarios(g.astype(np.uint8), s, gl, meta)
+
+
+def scen_scenarios(grid: np.ndarray, entries: list[ScenEntry], source: str = "") -> Scenarios:
+    """The ``.scen`` pairs on the whole map, one single-robot episode per entry."""
+    from d2m2n import __version__
+
+    if not entries:
+        raise D2M2NError(f"{source or 'scen'}: no scenario entries")
+    starts = np.array([e.start for e in entries], dtype=np.int64)[:, None]  # (N, 1, 2)
+    goals = np.array([e.goal for e in entries], dtype=np.int64)[:, None, None]  # (N, 1, 1, 2)
+    grids = np.broadcast_to(grid, (len(entries),) + grid.shape)
+    meta = {"generator": "movingai-scen", "source": source, "version": __version__}
+    return Scenarios(grids, starts, goals, meta)

@@ -1,0 +1,64 @@
+"""The grid world of SPEC §1: conventions, the eight actions, move legality.
+
+``grid[r, c]``: 1 = occupied, 0 = free; cells outside the array are occupied. Positions are
+``(row, col)``. The eight moves always come in this index order (the authors' order)::
+
+    0 N (-1, 0)   1 S (+1, 0)   2 E (0, +1)   3 W (0, -1)
+    4 NE (-1, +1) 5 NW (-1, -1) 6 SE (+1, +1) 7 SW (+1, -1)
+
+Corner cutting: by default a diagonal move into a free cell is allowed even between two occupied
+orthogonal neighbours (as in the authors' code). With ``corner_cutting=False`` a diagonal move is
+allowed only when *both* orthogonal cells it passes are free (the MovingAI convention); such a move
+counts as moving into an obstacle. The expert, every agent and the rollout checker use this one rule.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+ACTIONS = np.array(
+    [(-1, 0), (1, 0), (0, 1), (0, -1), (-1, 1), (-1, -1), (1, 1), (1, -1)], dtype=np.int64
+)  # (8, 2) (drow, dcol)
+ACTION_NAMES = ("N", "S", "E", "W", "NE", "NW", "SE", "SW")
+NUM_ACTIONS = 8
+
+
+def is_free(grid: np.ndarray, r: int, c: int) -> bool:
+    """True when ``(r, c)`` is inside ``grid`` and free."""
+    h, w = grid.shape
+    return 0 <= r < h and 0 <= c < w and not grid[r, c]
+
+
+def move_allowed(grid: np.ndarray, r: int, c: int, a: int, corner_cutting: bool = True) -> bool:
+    """True when the robot at ``(r, c)`` may take action ``a`` (plain one-cell reference)."""
+    dr, dc = (int(x) for x in ACTIONS[a])
+    if not is_free(grid, r + dr, c + dc):
+        return False
+    if not corner_cutting and dr != 0 and dc != 0:
+        return is_free(grid, r + dr, c) and is_free(grid, r, c + dc)
+    return True
+
+
+def allowed_moves(grids: np.ndarray, corner_cutting: bool = True) -> np.ndarray:
+    """Legal-move masks for whole maps at once.
+
+    Args:
+        grids: ``(..., H, W)`` occupancy, nonzero = occupied.
+    Returns:
+        ``(..., H, W, 8)`` bool: action ``a`` from cell ``(r, c)`` lands on a free cell (and, with
+        ``corner_cutting=False``, passes no occupied orthogonal cell). The source cell itself is
+        not checked.
+    """
+    free = np.pad(grids == 0, [(0, 0)] * (grids.ndim - 2) + [(1, 1), (1, 1)])  # (..., H+2, W+2)
+    h, w = grids.shape[-2:]
+
+    def shifted(dr: int, dc: int) -> np.ndarray:
+        return free[..., 1 + dr : 1 + dr + h, 1 + dc : 1 + dc + w]  # (..., H, W)
+
+    out = np.empty(grids.shape + (NUM_ACTIONS,), dtype=bool)
+    for a, (dr, dc) in enumerate(ACTIONS):
+        ok = shifted(dr, dc)
+        if not corner_cutting and dr != 0 and dc != 0:
+            ok = ok & shifted(dr, 0) & shifted(0, dc)
+        out[..., a] = ok
+    return out
