@@ -29,6 +29,7 @@ def bench_expert(quick: bool = False, seed: int = 0, size: int = 16, progress: b
         t = time.perf_counter()
         ours = expert_labels(grids, goals)
         best = min(best, time.perf_counter() - t)
+    expert_labels_scipy(grids[0], goals[0])  # warm scipy's code paths before timing it
     t = time.perf_counter()
     refs = [
         expert_labels_scipy(grids[i], goals[i])

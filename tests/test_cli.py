@@ -1,0 +1,206 @@
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from d2m2n.cli import main
+
+
+def run(capsys, *args):
+    code = main(list(args))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_generate_evaluate_and_stats(tmp_path, capsys):
+    f = tmp_path / "f.npz"
+    code, out, _ = run(
+        capsys,
+        "generate",
+        "complex",
+        "--size",
+        "16",
+        "--episodes",
+        "30",
+        "--seed",
+        "7",
+        "--out",
+        str(f),
+        "--stats",
+    )
+    assert code == 0 and "largest distance" in out and "occupancy" in out
+    code, out, _ = run(
+        capsys,
+        "evaluate",
+        "--agent",
+        "expert",
+        "--full-observability",
+        "--scenarios",
+        str(f),
+        "--json",
+        str(tmp_path / "o.json"),
+    )
+    assert code == 0
+    res = json.loads((tmp_path / "o.json").read_text())
+    assert res["asa"] == 1.0 and res["spl"] == 1.0 and res["episodes"] == 30
+    g = tmp_path / "g.npz"
+    run(
+        capsys,
+        "generate",
+        "complex",
+        "--size",
+        "16",
+        "--episodes",
+        "30",
+        "--seed",
+        "7",
+        "--out",
+        str(g),
+    )
+    with np.load(f) as a, np.load(g) as b:
+        for k in a.files:
+            np.testing.assert_array_equal(a[k], b[k])
+
+
+def test_movingai_crops_from_the_cli(tmp_path, capsys):
+    rng = np.random.default_rng(0)
+    rows = ["".join("@" if x else "." for x in r) for r in rng.random((40, 50)) < 0.2]
+    m = tmp_path / "big.map"
+    m.write_text("type octile\nheight 40\nwidth 50\nmap\n" + "\n".join(rows) + "\n")
+    code, _, err = run(
+        capsys,
+        "evaluate",
+        "--scenarios",
+        str(m),
+        "--crop",
+        "16",
+        "--episodes",
+        "20",
+        "--full-observability",
+        "--json",
+        str(tmp_path / "o.json"),
+    )
+    assert code == 0, err
+    assert json.loads((tmp_path / "o.json").read_text())["spl"] == 1.0
+    f = tmp_path / "crops.npz"
+    code, _, err = run(
+        capsys,
+        "generate",
+        "movingai",
+        "--map",
+        str(m),
+        "--size",
+        "16",
+        "--episodes",
+        "10",
+        "--out",
+        str(f),
+    )
+    assert code == 0, err and f.exists()
+
+
+def test_labels_command(tmp_path, capsys):
+    code, out, _ = run(
+        capsys,
+        "labels",
+        "complex",
+        "--size",
+        "12",
+        "--states",
+        "3000",
+        "--out",
+        str(tmp_path / "lab"),
+    )
+    assert code == 0 and (tmp_path / "lab" / "train.npz").exists()
+    assert (tmp_path / "lab" / "test.npz").exists()
+
+
+@pytest.fixture()
+def scen(tmp_path, capsys):
+    f = tmp_path / "f.npz"
+    assert (
+        run(capsys, "generate", "simple", "--size", "12", "--episodes", "3", "--out", str(f))[0]
+        == 0
+    )
+    return f
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["evaluate", "--scenarios", "MISSING.npz"], "no such file"),
+        (["evaluate", "--scenarios", "{scen}", "--agent", "nobody"], "unknown agent"),
+        (["evaluate", "--scenarios", "{scen}", "--fov", "6"], "odd"),
+        (["evaluate", "--scenarios", "{scen}", "--fov", "-1"], "odd"),
+        (["evaluate", "--scenarios", "{scen}", "--noise", "2"], "noise"),
+        (["evaluate", "--scenarios", "{text}"], "not a readable"),
+        (["evaluate", "--scenarios", "{scen}", "--fov", "seven"], "--fov"),
+        (["generate", "mazes", "--out", "x.npz"], "mazes"),
+        (["generate", "movingai", "--out", "x.npz"], "--map"),
+        (["frobnicate"], "frobnicate"),
+    ],
+)
+def test_user_mistakes_are_one_line_exit_2(tmp_path, capsys, scen, args, message):
+    text = tmp_path / "t.npz"
+    text.write_text("not a zip")
+    args = [a.format(scen=scen, text=text) for a in args]
+    code, _, err = run(capsys, *args)
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("d2m2n: error:"), err
+    assert message in lines[0]
+    assert "Traceback" not in err
+
+
+def test_bad_scenario_contents_from_the_cli(tmp_path, capsys):
+    g = np.ones((1, 4, 4), np.uint8)
+    g[0, 1:3, 1:3] = 0
+    np.savez(
+        tmp_path / "obst.npz", grids=g, starts=np.array([[[0, 0]]]), goals=np.array([[[[1, 1]]]])
+    )
+    code, _, err = run(capsys, "evaluate", "--scenarios", str(tmp_path / "obst.npz"))
+    assert code == 2 and "obstacle" in err and len(err.strip().splitlines()) == 1
+    g2 = np.zeros((1, 4, 4), np.uint8)
+    g2[0, :, 1] = 1
+    np.savez(
+        tmp_path / "unr.npz", grids=g2, starts=np.array([[[0, 0]]]), goals=np.array([[[[0, 3]]]])
+    )
+    code, _, err = run(capsys, "evaluate", "--scenarios", str(tmp_path / "unr.npz"))
+    assert code == 2 and "unreachable" in err
+
+
+def test_help_explains_every_option(capsys):
+    for cmd in (["generate"], ["evaluate"], ["labels"], ["bench", "expert"], ["demo"]):
+        code, out, _ = run(capsys, *cmd, "--help")
+        assert code == 0 and "--" in out
+
+
+def test_console_script_runs_as_a_process(tmp_path):
+    exe = [sys.executable, "-m", "d2m2n"]
+    p = subprocess.run(
+        exe + ["evaluate", "--scenarios", str(tmp_path / "none.npz")],
+        capture_output=True,
+        text=True,
+    )
+    assert (
+        p.returncode == 2 and p.stderr.startswith("d2m2n: error:") and "Traceback" not in p.stderr
+    )
+
+
+def test_demo_writes_table_and_picture(tmp_path, capsys):
+    code, out, err = run(capsys, "demo", "--out", str(tmp_path / "demo"), "--seed", "3")
+    assert code == 0, err
+    assert "expert" in out and "SPL" in out
+    assert (tmp_path / "demo" / "episode.png").stat().st_size > 10_000
+    res = json.loads((tmp_path / "demo" / "results.json").read_text())
+    assert res["agents"]["expert"]["spl"] == 1.0
+
+
+def test_bench_expert_quick(tmp_path, capsys):
+    code, out, _ = run(capsys, "bench", "expert", "--quick", "--json", str(tmp_path / "b.json"))
+    assert code == 0 and "ratio" in out
+    res = json.loads((tmp_path / "b.json").read_text())
+    assert {"ours", "reference", "ratio", "unit"} <= set(res)
+    assert res["agree"] and res["ratio"] > 1

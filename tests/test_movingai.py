@@ -1,0 +1,68 @@
+import numpy as np
+import pytest
+
+from d2m2n.errors import D2M2NError
+from d2m2n.evaluate import evaluate
+from d2m2n.maps.movingai import crop_scenarios, read_map, read_scen, scen_scenarios
+from d2m2n.maps.scenarios import validate
+
+MAP = """type octile
+height 4
+width 6
+map
+..@...
+.T..G.
+.S.@@.
+......
+"""
+SCEN = "version 1\n0\tm.map\t6\t4\t0\t0\t5\t3\t6.0\n1\tm.map\t6\t4\t4\t1\t0\t3\t4.0\n"
+
+
+@pytest.mark.parametrize("eol", ["\n", "\r\n"])
+def test_read_map_and_scen_with_any_line_ending(tmp_path, eol):
+    (tmp_path / "m.map").write_bytes(MAP.replace("\n", eol).encode())
+    (tmp_path / "m.map.scen").write_bytes(SCEN.replace("\n", eol).encode())
+    g = read_map(tmp_path / "m.map")
+    assert g.shape == (4, 6)
+    assert g[0, 2] == 1 and g[1, 1] == 1 and g[2, 3] == 1  # @ and T occupied
+    assert g[1, 4] == 0 and g[2, 1] == 0  # G and S passable
+    entries = read_scen(tmp_path / "m.map.scen")
+    assert entries[0].start == (0, 0) and entries[0].goal == (3, 5)  # x = column, y = row
+    assert entries[1].start == (1, 4) and entries[1].goal == (3, 0)
+    sc = scen_scenarios(g, entries)
+    validate(sc)
+    res = evaluate(sc, "expert", full_observability=True)
+    assert res["asa"] == 1.0 and res["spl"] == 1.0
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("type octile\nheight 2\nwidth 2\n..\n..\n", "no 'map'"),
+        ("type octile\nheight x\nwidth 2\nmap\n..\n..\n", "integer"),
+        ("type octile\nheight 3\nwidth 2\nmap\n..\n..\n", "rows"),
+        ("type octile\nheight 99999\nwidth 2\nmap\n", "outside"),
+    ],
+)
+def test_bad_maps(tmp_path, text, message):
+    p = tmp_path / "bad.map"
+    p.write_text(text)
+    with pytest.raises(D2M2NError, match=message):
+        read_map(p)
+    p.write_bytes("héllo".encode())
+    with pytest.raises(D2M2NError, match="ASCII"):
+        read_map(p)
+
+
+def test_crops_of_a_large_map():
+    rng = np.random.default_rng(0)
+    big = (rng.random((80, 90)) < 0.25).astype(np.uint8)
+    sc = crop_scenarios(big, 16, 40, seed=1, robots=2)
+    assert sc.grids.shape == (40, 16, 16)
+    validate(sc)
+    res = evaluate(sc, "expert", full_observability=True)
+    assert res["asa"] == 1.0 and res["spl"] == 1.0 and res["episodes"] == 40
+    again = crop_scenarios(big, 16, 40, seed=1, robots=2)
+    np.testing.assert_array_equal(sc.grids, again.grids)
+    with pytest.raises(D2M2NError, match="does not fit"):
+        crop_scenarios(big, 100, 5)

@@ -1,0 +1,47 @@
+import numpy as np
+
+from d2m2n.world import ACTION_NAMES, ACTIONS, allowed_moves, is_free, move_allowed
+
+
+def test_action_order_matches_the_authors():
+    assert ACTION_NAMES == ("N", "S", "E", "W", "NE", "NW", "SE", "SW")
+    assert ACTIONS.tolist() == [
+        [-1, 0],
+        [1, 0],
+        [0, 1],
+        [0, -1],
+        [-1, 1],
+        [-1, -1],
+        [1, 1],
+        [1, -1],
+    ]
+
+
+def test_outside_the_map_is_occupied():
+    g = np.zeros((3, 4), np.uint8)
+    assert is_free(g, 0, 0) and not is_free(g, -1, 0) and not is_free(g, 0, 4)
+    assert not move_allowed(g, 0, 0, 0)  # N off the map
+    assert move_allowed(g, 0, 0, 1)
+
+
+def test_corner_cutting_rule():
+    # free diagonal target between two occupied orthogonal neighbours
+    g = np.array([[0, 1], [1, 0]], np.uint8)
+    assert move_allowed(g, 0, 0, 6, corner_cutting=True)  # SE
+    assert not move_allowed(g, 0, 0, 6, corner_cutting=False)
+    # one occupied orthogonal neighbour is enough to forbid it without corner cutting
+    g = np.array([[0, 1], [0, 0]], np.uint8)
+    assert not move_allowed(g, 0, 0, 6, corner_cutting=False)
+    assert move_allowed(g, 0, 0, 1, corner_cutting=False)
+
+
+def test_allowed_moves_matches_plain_rule():
+    rng = np.random.default_rng(0)
+    grids = (rng.random((5, 6, 7)) < 0.35).astype(np.uint8)
+    for cc in (True, False):
+        m = allowed_moves(grids, cc)
+        for b in range(5):
+            for r in range(6):
+                for c in range(7):
+                    for a in range(8):
+                        assert m[b, r, c, a] == move_allowed(grids[b], r, c, a, cc)
