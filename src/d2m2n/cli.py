@@ -23,6 +23,12 @@ app = typer.Typer(
 )
 bench_app = typer.Typer(help="Benchmarks: ours against a reference, measured in the same run.")
 app.add_typer(bench_app, name="bench")
+train_app = typer.Typer(help="Train a model; checkpoints are safetensors plus a JSON card.")
+app.add_typer(train_app, name="train")
+experiment_app = typer.Typer(
+    help="The paper's experiments, one command each: results file + table."
+)
+app.add_typer(experiment_app, name="experiment")
 
 
 class Generator(StrEnum):
@@ -193,7 +199,8 @@ def evaluate(
     agent: Annotated[
         str,
         typer.Option(
-            help="Agent to roll out: expert (BFS on the true map); the learned agents join as they land."
+            help="Agent to roll out: expert (BFS on the true map), vin (the VIN planner; "
+            "with --full-observability)."
         ),
     ] = "expert",
     full_observability: Annotated[
@@ -228,6 +235,14 @@ def evaluate(
             "--no-corner-cutting", help="Forbid diagonal moves past an occupied orthogonal cell."
         ),
     ] = False,
+    dataset: Annotated[
+        Dataset | None,
+        typer.Option(
+            help="Which shipped checkpoint --checkpoint default means where the file does not say "
+            "(MovingAI maps, your own files)."
+        ),
+    ] = None,
+    device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
 ) -> None:
     """Roll an agent out on scenarios and report ASA, SPL and success rate."""
     from d2m2n.agents import AGENTS
@@ -238,13 +253,97 @@ def evaluate(
         raise D2M2NError(f"unknown agent {agent!r}; choose one of {', '.join(AGENTS)}")
     check_world_options(fov, comm_range, noise)
     sc = load_any_scenarios(scenarios, crop, episodes, seed, scen)
-    res = run(sc, agent, full_observability, fov, comm_range, noise, seed, not no_corner_cutting)
+    res = run(
+        sc,
+        agent,
+        full_observability,
+        fov,
+        comm_range,
+        noise,
+        seed,
+        not no_corner_cutting,
+        checkpoint,
+        dataset.value if dataset else None,
+        device,
+    )
     res["scenarios"] = str(scenarios)
     _write_json(json_out, res)
     typer.echo(
         f"{agent}: asa {res['asa']:.4f}  spl {res['spl']:.4f}  success {res['success_rate']:.4f}  "
         f"({res['episodes']} episodes x {res['robots']} robots, {res['decisions']} decisions, "
         f"{res['wall_seconds']:.2f}s)"
+    )
+
+
+@train_app.command("vin")
+def train_vin_cmd(
+    dataset: Annotated[
+        Dataset, typer.Option(help="Training maps: simple or complex.")
+    ] = Dataset.complex,
+    size: Annotated[int, typer.Option(help="Map side length.")] = 16,
+    out: Annotated[
+        Path, typer.Option(help="Folder for vin.safetensors, its card and history.json.")
+    ] = Path("runs/vin"),
+    preset: Annotated[
+        str,
+        typer.Option(
+            help="project (dense set-valued loss, D4, VI init) or paper (one state per sample, RMSprop, 30 epochs)."
+        ),
+    ] = "project",
+    states: Annotated[
+        int, typer.Option(help="Labelled states to generate (train + test, 5:1 by map).")
+    ] = 1_500_000,
+    epochs: Annotated[
+        int | None, typer.Option(help="Epochs (default: 12 project, 30 paper).")
+    ] = None,
+    lr: Annotated[
+        float | None, typer.Option(help="Learning rate (default: 0.01 project, 0.002 paper).")
+    ] = None,
+    k: Annotated[
+        int | None,
+        typer.Option(help="Value-iteration steps (default: longest BFS distance in the data + 4)."),
+    ] = None,
+    no_vi_init: Annotated[
+        bool,
+        typer.Option(
+            "--no-vi-init", help="Random initialisation instead of exact value iteration."
+        ),
+    ] = False,
+    no_augment: Annotated[
+        bool, typer.Option("--no-augment", help="No D4 rotation/reflection augmentation.")
+    ] = False,
+    seed: Annotated[int, typer.Option(help="Seed of data and initialisation.")] = 0,
+    time_budget: Annotated[
+        float | None, typer.Option(help="Stop after this many training seconds.")
+    ] = None,
+    device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
+    quick: Annotated[
+        bool, typer.Option("--quick", help="Tiny run (60K states, 2 epochs) to check the pipeline.")
+    ] = False,
+) -> None:
+    """Train the VIN planner on expert labels of generated maps."""
+    from d2m2n.train.vin import TrainVINConfig, train_vin
+
+    cfg = TrainVINConfig(
+        dataset=dataset.value,
+        size=size,
+        preset=preset,
+        states=60_000 if quick else states,
+        seed=seed,
+        epochs=2 if quick and epochs is None else epochs,
+        lr=lr,
+        k=k,
+        vi_init=False if no_vi_init else None,
+        augment=False if no_augment else None,
+        time_budget=time_budget,
+        device=device,
+    )
+    res = train_vin(cfg, out=out)
+    m = res.card["metrics"]
+    typer.echo(
+        f"wrote {out / 'vin.safetensors'}: val ASA {m['val_asa']:.4f}, test ASA "
+        f"{m['test_asa']:.4f} on {m['test_states']} held-out states "
+        f"({m['train_seconds']:.0f}s training, K={res.card['config']['k']})"
     )
 
 
@@ -265,6 +364,64 @@ def bench_expert(
         f"bench expert: ours {res['ours'] / 1e6:.2f} M {res['unit']}, reference "
         f"{res['reference'] / 1e6:.3f} M {res['unit']}, ratio {res['ratio']:.1f}x "
         f"({res['pairs']} pairs, outputs agree: {res['agree']})"
+    )
+
+
+@bench_app.command("train")
+def bench_train_cmd(
+    quick: Annotated[
+        bool, typer.Option("--quick", help="3-minute budget per recipe instead of 30.")
+    ] = False,
+    budget: Annotated[
+        float | None, typer.Option(help="Budget per recipe in minutes (overrides --quick).")
+    ] = None,
+    json_out: Annotated[
+        Path | None,
+        typer.Option("--json", help="Write the result and both learning curves here (JSON)."),
+    ] = None,
+    seed: Annotated[int, typer.Option(help="Seed of data and initialisation.")] = 0,
+) -> None:
+    """VIN training: project recipe vs the paper's, same data, same wall-clock budget."""
+    from d2m2n.bench.train import bench_train
+
+    res = bench_train(quick=quick, budget_minutes=budget, seed=seed)
+    _write_json(json_out, res)
+    t93 = {
+        k: (f"{v:.0f}s" if v is not None else "not within budget")
+        for k, v in res["time_to_paper_93"].items()
+    }
+    ratio = f"{res['ratio']:.1f}x" if res["ratio"] is not None else "n/a"
+    typer.echo(
+        f"bench train: paper recipe best held-out ASA {res['paper_recipe_best_asa']:.4f} at "
+        f"{res['reference']:.0f}s; project recipe reached it at {res['ours']:.0f}s; ratio {ratio}; "
+        f"time to 93%: project {t93['project']}, paper {t93['paper']}"
+    )
+
+
+@experiment_app.command("e2")
+def experiment_e2(
+    out: Annotated[Path, typer.Option(help="Folder for e2.json and e2.md.")] = Path("runs/e2"),
+    quick: Annotated[
+        bool,
+        typer.Option(
+            "--quick",
+            help="200 episodes per cell, shipped checkpoints only (no extra training seeds).",
+        ),
+    ] = False,
+    maps: Annotated[
+        Path | None,
+        typer.Option(help="Folder of MovingAI .map files to evaluate crops of (16 and 24)."),
+    ] = Path("data/movingai"),
+) -> None:
+    """E2: the VIN alone under full observability (paper Table "vin_res"), ours beside the paper's."""
+    from d2m2n.experiments.e2 import run_e2
+
+    maps_dir = maps if maps is not None and maps.is_dir() else None
+    res = run_e2(out, quick=quick, maps_dir=maps_dir)
+    typer.echo((out / "e2.md").read_text())
+    missed = [f"{r['dataset']} {r['size']}" for r in res["rows"] if not r["meets_target"]]
+    typer.echo(
+        f"wrote {out / 'e2.json'} and {out / 'e2.md'}; below target: {', '.join(missed) or 'none'}"
     )
 
 

@@ -55,13 +55,31 @@ def evaluate(
     noise: float = 0.0,
     seed: int = 0,
     corner_cutting: bool = True,
+    checkpoint: str = "default",
+    dataset: str | None = None,
+    device: str = "cpu",
 ) -> dict:
     """Evaluate ``agent`` on ``sc``; returns the JSON-ready metrics dict."""
     from d2m2n import __version__
 
     check_world_options(fov, comm_range, noise)
-    policy = make_agent(agent, corner_cutting=corner_cutting)
+    h, w = sc.grids.shape[1:]
+    if dataset is None and sc.meta.get("generator") in ("simple", "complex"):
+        dataset = sc.meta["generator"]
+    policy = make_agent(
+        agent,
+        corner_cutting=corner_cutting,
+        checkpoint=checkpoint,
+        dataset=dataset,
+        size=h if h == w else None,
+        device=device,
+    )
     t0 = time.perf_counter()
+    if not full_observability and agent != "expert":
+        raise D2M2NError(
+            f"agent {agent!r} runs with --full-observability here; the partially observed "
+            "multi-robot simulator is not built yet"
+        )
     # The expert plans on the true map, so what it observes does not matter: its rollout is the
     # full-observability one in every setting (the deadlock rule never fires for it).
     res = rollout_full_observability(sc, policy, corner_cutting, deadlock=full_observability)
@@ -77,6 +95,7 @@ def evaluate(
             "seed": seed,
             "corner_cutting": corner_cutting,
             "scenario_meta": sc.meta,
+            "checkpoint": str(getattr(policy, "path", "")) or None,
             "version": __version__,
         }
     )

@@ -21,7 +21,11 @@ from d2m2n.world import ACTIONS, allowed_moves
 
 
 class FullObservabilityPolicy(Protocol):
-    """What a rollout needs from an agent that sees the whole map."""
+    """What a rollout needs from an agent that sees the whole map.
+
+    An agent may also define ``plan(grids, goals) -> (B, H, W)`` actions for every cell; the
+    input does not change during a leg, so the rollout then plans once per leg and reads it off.
+    """
 
     def act(self, grids: np.ndarray, pos: np.ndarray, goals: np.ndarray) -> np.ndarray:
         """Actions ``(B,)`` int in 0..7 for maps ``(B, H, W)``, positions and goals ``(B, 2)``."""
@@ -66,10 +70,21 @@ def rollout_full_observability(
     visited[np.arange(e), pos[:, 0], pos[:, 1]] = True
     correct: list[np.ndarray] = []
     trace = [pos.copy()] if record_paths else None
+    planner = getattr(policy, "plan", None)
+    plans = np.zeros((e,) + sc.grids.shape[1:], np.int64) if planner else None  # (E, H, W)
+    stale = np.ones(e, bool)  # entries whose leg changed since their plan was made
     while active.any():
         i = np.flatnonzero(active)
         li = leg[i]
-        a = np.asarray(policy.act(sc.grids[ep[i]], pos[i], goals[i, li]), dtype=np.int64)  # (B,)
+        if plans is not None:
+            j = i[stale[i]]
+            if j.size:
+                plans[j] = planner(sc.grids[ep[j]], goals[j, leg[j]])
+                stale[j] = False
+            a = plans[i, pos[i, 0], pos[i, 1]]
+        else:
+            a = np.asarray(policy.act(sc.grids[ep[i]], pos[i], goals[i, li]), dtype=np.int64)
+        a = np.clip(a, 0, 7)  # an expert "no action" (-1) can only occur at the goal itself
         pr, pc = pos[i, 0], pos[i, 1]
         correct.append(((optimal[i, li, pr, pc] >> a.astype(np.uint8)) & 1).astype(bool))
         legal = moves[ep[i], pr, pc, a]
@@ -88,6 +103,7 @@ def rollout_full_observability(
         finished = nxt[leg[nxt] >= g]
         active[finished] = False
         cont = nxt[leg[nxt] < g]
+        stale[cont] = True
         visited[cont] = False
         visited[cont, pos[cont, 0], pos[cont, 1]] = True
         active[i[failed]] = False  # later legs stay unsuccessful

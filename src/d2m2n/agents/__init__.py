@@ -5,9 +5,12 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from d2m2n.agents.expert import ExpertAgent
+from d2m2n.agents.vin import VINAgent
 from d2m2n.errors import D2M2NError
 
-AGENTS: dict[str, Callable[..., object]] = {"expert": ExpertAgent}
+# Every factory takes keyword options (checkpoint, dataset, size, device, corner_cutting, ...) and
+# ignores those it does not use.
+AGENTS: dict[str, Callable[..., object]] = {"expert": ExpertAgent, "vin": VINAgent}
 
 
 def make_agent(name: str, **kwargs) -> object:

@@ -10,8 +10,12 @@ from d2m2n.expert import FIRST_OPTIMAL, expert_labels
 class ExpertAgent:
     """True-map BFS; ties broken towards the lowest action index (deterministic)."""
 
-    def __init__(self, corner_cutting: bool = True) -> None:
+    def __init__(self, corner_cutting: bool = True, **_: object) -> None:
         self.corner_cutting = corner_cutting
+
+    def plan(self, grids: np.ndarray, goals: np.ndarray) -> np.ndarray:
+        """The expert's action at every cell ``(B, H, W)`` (-1 where there is none)."""
+        return FIRST_OPTIMAL[expert_labels(grids, goals, self.corner_cutting).optimal]
 
     def act(self, grids: np.ndarray, pos: np.ndarray, goals: np.ndarray) -> np.ndarray:
         """Actions ``(B,)`` for maps ``(B, H, W)``, positions and goals ``(B, 2)``."""

@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# Trains the shipped VIN checkpoints (one per dataset x size) with the project's own command and
+# copies them into src/d2m2n/checkpoints/. Usage: bash scripts/train-shipped.sh [dataset-size ...]
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$root"
+targets=("$@")
+if [ ${#targets[@]} -eq 0 ]; then
+  targets=(complex-16 complex-24 simple-16 simple-24 complex-12 complex-20 simple-12 simple-20)
+fi
+for t in "${targets[@]}"; do
+  ds="${t%-*}"; size="${t#*-}"
+  states=1500000
+  if [ "$size" -ge 20 ]; then states=3000000; fi
+  out="runs/ship/vin-$ds-$size"
+  .venv/bin/d2m2n train vin --dataset "$ds" --size "$size" --states "$states" --out "$out"
+  cp "$out/vin.safetensors" "src/d2m2n/checkpoints/vin-$ds-$size.safetensors"
+  cp "$out/vin.json" "src/d2m2n/checkpoints/vin-$ds-$size.json"
+done

@@ -1,0 +1,72 @@
+"""The VIN as a single-robot agent under full observability (the paper's Table "vin_res")."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from d2m2n.checkpoints import load_checkpoint, shipped_checkpoint
+from d2m2n.errors import D2M2NError
+
+
+def resolve_checkpoint(checkpoint: str | Path, model: str, dataset: str | None, size: int) -> Path:
+    """``default`` → the shipped checkpoint for (dataset, size); otherwise the path given."""
+    if str(checkpoint) != "default":
+        return Path(checkpoint)
+    if dataset not in ("simple", "complex"):
+        raise D2M2NError(
+            "--checkpoint default needs to know the map generator; pass --dataset simple|complex"
+        )
+    return shipped_checkpoint(model, dataset, size)
+
+
+class VINAgent:
+    """Plans on the true map with a trained VIN; argmax of the logits at the robot's cell.
+
+    The map and goal do not change during a leg, so :meth:`plan` computes the action of every
+    cell in one forward pass and the rollout reads it off.
+    """
+
+    def __init__(
+        self,
+        checkpoint: str | Path = "default",
+        dataset: str | None = None,
+        size: int | None = None,
+        device: str = "cpu",
+        k: int | None = None,
+        batch: int = 256,
+        **_: object,
+    ) -> None:
+        if size is None:
+            raise D2M2NError("the VIN agent needs the map size")
+        path = resolve_checkpoint(checkpoint, "vin", dataset, size)
+        self.model, self.card = load_checkpoint(path, device)
+        if self.card.get("model") != "vin":
+            raise D2M2NError(f"{path}: a {self.card.get('model')} checkpoint, not a VIN")
+        trained = self.card.get("size")
+        if trained is not None and int(trained) != size:
+            raise D2M2NError(
+                f"{path}: checkpoint trained on {trained}x{trained} maps, scenarios are "
+                f"{size}x{size}; pass a checkpoint for this size"
+            )
+        self.path = path
+        self.device = torch.device(device)
+        self.k = k
+        self.batch = batch
+
+    @torch.no_grad()
+    def plan(self, grids: np.ndarray, goals: np.ndarray) -> np.ndarray:
+        """Greedy action at every cell, ``(B, H, W)`` int64, for maps and goals ``(B, 2)``."""
+        out = []
+        for lo in range(0, len(grids), self.batch):
+            maps = torch.from_numpy(grids[lo : lo + self.batch]).to(self.device, torch.float32)
+            g = torch.from_numpy(np.asarray(goals[lo : lo + self.batch], np.int64)).to(self.device)
+            logits = self.model.forward_maps(maps, g, self.k).logits  # (B, 8, H, W)
+            out.append(logits.argmax(1).cpu().numpy())
+        return np.concatenate(out) if out else np.zeros((0,) + grids.shape[1:], np.int64)
+
+    def act(self, grids: np.ndarray, pos: np.ndarray, goals: np.ndarray) -> np.ndarray:
+        """Actions ``(B,)`` at positions ``pos`` ``(B, 2)``."""
+        return self.plan(grids, goals)[np.arange(len(pos)), pos[:, 0], pos[:, 1]]

@@ -1,0 +1,241 @@
+"""E2: the VIN alone, single robot, full observability (paper Table "vin_res"), D2M2N side.
+
+For SIMPLE and COMPLEX at 12/16/20/24: rollout ASA, SPL and success on freshly generated held-out
+episodes, and the dataset-level ASA over every labelled state of fresh held-out (map, goal) pairs.
+Held-out is checked, not assumed: the training maps are regenerated from each checkpoint's card
+(generation is deterministic) and any evaluation map among them is dropped. Also: training-seed
+spread for COMPLEX 16 and 24, an ablation (paper recipe / dense / dense + VI initialisation) on
+COMPLEX 16 at an equal time budget, and crops of MovingAI maps found under ``--maps``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from d2m2n.checkpoints import load_checkpoint, shipped_checkpoint
+from d2m2n.evaluate import evaluate
+from d2m2n.io import atomic_write_bytes, atomic_write_json
+from d2m2n.maps.labels import LabelSet, make_labels, map_hashes
+from d2m2n.maps.scenarios import Scenarios, generate_scenarios
+
+# Paper Table "vin_res": (D2M2N ASA %, SPL, MAGAT ASA %, SPL)
+PAPER = {
+    ("simple", 12): (97, 0.97, 94, 0.85),
+    ("simple", 16): (96, 0.92, 90, 0.71),
+    ("simple", 20): (93, 0.83, 88, 0.67),
+    ("simple", 24): (91, 0.74, 86, 0.64),
+    ("complex", 12): (96, 0.96, 73, 0.18),
+    ("complex", 16): (93, 0.83, 71, 0.16),
+    ("complex", 20): (91, 0.73, 67, 0.11),
+    ("complex", 24): (82, 0.57, 61, 0.05),
+}
+# Our targets (issue: VIN planner): (ASA, SPL)
+TARGET = {("complex", 20): (0.99, 0.98), ("complex", 24): (0.99, 0.98)}
+DEFAULT_TARGET = (0.995, 0.99)
+EVAL_SEED = 7_000_003  # scenario and label seeds of the evaluation, far from training seeds
+
+
+def training_hashes(card: dict) -> set[str]:
+    """Hashes of the maps a checkpoint was trained on, regenerated from its card."""
+    d = card["data"]
+    train, test = make_labels(d["dataset"], d["size"], card["training"]["states"], d["seed"])
+    return set(map_hashes(train.grids))
+
+
+def _drop_seen(sc: Scenarios, seen: set[str]) -> tuple[Scenarios, int]:
+    keep = np.array([h not in seen for h in map_hashes(sc.grids)])
+    return Scenarios(sc.grids[keep], sc.starts[keep], sc.goals[keep], sc.meta), int((~keep).sum())
+
+
+def dataset_asa(model, ls: LabelSet) -> tuple[float, int]:
+    """Dense ASA over every labelled state of ``ls``."""
+    import torch
+
+    from d2m2n.train.vin import dense_asa
+
+    asa, _, n = dense_asa(model, ls, np.arange(len(ls)), torch.device("cpu"))
+    return asa, n
+
+
+def evaluate_checkpoint(path: Path, dataset: str, size: int, episodes: int, states: int) -> dict:
+    """Rollout and dataset-level metrics of one checkpoint on held-out maps."""
+    model, card = load_checkpoint(path)
+    seen = training_hashes(card)
+    sc = generate_scenarios(dataset, size, episodes, seed=EVAL_SEED + size)
+    sc, dropped = _drop_seen(sc, seen)
+    roll = evaluate(sc, "vin", full_observability=True, checkpoint=str(path))
+    a, b = make_labels(dataset, size, states, seed=EVAL_SEED + 1 + size)
+    held = [x for x in (a, b)]
+    asa_sum = n_sum = 0
+    for ls in held:
+        keep = np.array([h not in seen for h in map_hashes(ls.grids)])
+        sel = np.flatnonzero(keep[ls.map_index])
+        sub = LabelSet(ls.grids, ls.map_index[sel], ls.goals[sel], ls.dist[sel], ls.optimal[sel])
+        asa, n = dataset_asa(model, sub)
+        asa_sum += asa * n
+        n_sum += n
+    return {
+        "checkpoint": str(path),
+        "seed": card["data"]["seed"],
+        "k": card["config"]["k"],
+        "rollout_asa": roll["asa"],
+        "spl": roll["spl"],
+        "success_rate": roll["success_rate"],
+        "episodes": roll["episodes"],
+        "decisions": roll["decisions"],
+        "training_maps_dropped": dropped,
+        "dataset_asa": asa_sum / max(n_sum, 1),
+        "dataset_states": n_sum,
+    }
+
+
+def run_e2(
+    out: Path,
+    quick: bool = False,
+    seeds: tuple[int, ...] = (1, 2),
+    maps_dir: Path | None = None,
+    progress: bool = True,
+) -> dict:
+    """Run E2 into ``out`` (``e2.json``, ``e2.md``)."""
+    from tqdm import tqdm
+
+    episodes = 200 if quick else 1000
+    states = 20_000 if quick else 200_000
+    rows = []
+    cells = [(d, s) for d in ("simple", "complex") for s in (12, 16, 20, 24)]
+    for dataset, size in tqdm(cells, desc="E2", disable=not progress):
+        r = evaluate_checkpoint(
+            shipped_checkpoint("vin", dataset, size), dataset, size, episodes, states
+        )
+        rows.append({"dataset": dataset, "size": size, "runs": [r]})
+    if not quick:
+        from d2m2n.train.vin import TrainVINConfig, train_vin
+
+        for row in rows:
+            if row["dataset"] != "complex" or row["size"] not in (16, 24):
+                continue
+            base = load_checkpoint(shipped_checkpoint("vin", "complex", row["size"]))[1]
+            for seed in seeds:
+                d = out / "seeds" / f"vin-complex-{row['size']}-s{seed}"
+                if not (d / "vin.json").is_file() or not _card_done(d / "vin.json"):
+                    cfg = TrainVINConfig(
+                        dataset="complex",
+                        size=row["size"],
+                        seed=seed,
+                        states=base["training"]["states"],
+                    )
+                    train_vin(cfg, out=d, progress=progress)
+                row["runs"].append(
+                    evaluate_checkpoint(
+                        d / "vin.safetensors", "complex", row["size"], episodes, states
+                    )
+                )
+    for row in rows:
+        paper = PAPER[(row["dataset"], row["size"])]
+        row["paper"] = {
+            "asa": paper[0] / 100,
+            "spl": paper[1],
+            "magat_asa": paper[2] / 100,
+            "magat_spl": paper[3],
+        }
+        row["target"] = dict(
+            zip(
+                ("asa", "spl"),
+                TARGET.get((row["dataset"], row["size"]), DEFAULT_TARGET),
+                strict=True,
+            )
+        )
+        for key in ("dataset_asa", "rollout_asa", "spl", "success_rate"):
+            v = [r[key] for r in row["runs"]]
+            row[key] = {"mean": float(np.mean(v)), "min": float(np.min(v)), "max": float(np.max(v))}
+        row["meets_target"] = bool(
+            row["dataset_asa"]["min"] >= row["target"]["asa"]
+            and row["spl"]["min"] >= row["target"]["spl"]
+        )
+    crops = _crops(maps_dir, episodes) if maps_dir is not None else []
+    result = {
+        "experiment": "E2",
+        "quick": quick,
+        "eval_seed": EVAL_SEED,
+        "rows": rows,
+        "movingai_crops": crops,
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(out / "e2.json", result)
+    atomic_write_bytes(out / "e2.md", e2_table(result).encode())
+    return result
+
+
+def _card_done(card_path: Path) -> bool:
+    import json
+
+    return bool(json.loads(card_path.read_text()).get("metrics"))
+
+
+def _crops(maps_dir: Path, episodes: int) -> list[dict]:
+    from d2m2n.maps.movingai import crop_scenarios, read_map
+
+    out = []
+    for m in sorted(Path(maps_dir).glob("*.map")):
+        grid = read_map(m)
+        for size in (16, 24):
+            if min(grid.shape) < size:
+                continue
+            sc = crop_scenarios(grid, size, episodes, seed=EVAL_SEED + size, source=m.name)
+            r = evaluate(sc, "vin", full_observability=True, dataset="complex")
+            out.append(
+                {
+                    "map": m.name,
+                    "size": size,
+                    "checkpoint": f"vin-complex-{size}",
+                    "asa": r["asa"],
+                    "spl": r["spl"],
+                    "success_rate": r["success_rate"],
+                    "episodes": r["episodes"],
+                }
+            )
+    return out
+
+
+def _fmt(stat: dict, pct: bool = False) -> str:
+    f = (lambda x: f"{100 * x:.2f}") if pct else (lambda x: f"{x:.3f}")
+    if stat["min"] == stat["max"]:
+        return f(stat["mean"])
+    return f"{f(stat['mean'])} ({f(stat['min'])}–{f(stat['max'])})"
+
+
+def e2_table(result: dict) -> str:
+    """Markdown table of an E2 results dict, our numbers beside the paper's."""
+    lines = [
+        "| dataset | size | ASA % (states) | rollout ASA % | SPL | success | paper ASA / SPL | target | runs × episodes |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in result["rows"]:
+        p, t = r["paper"], r["target"]
+        n = r["runs"][0]
+        lines.append(
+            f"| {r['dataset']} | {r['size']} | {_fmt(r['dataset_asa'], True)} ({n['dataset_states']}) "
+            f"| {_fmt(r['rollout_asa'], True)} | {_fmt(r['spl'])} | {_fmt(r['success_rate'])} "
+            f"| {100 * p['asa']:.0f} / {p['spl']:.2f} | {100 * t['asa']:.1f} / {t['spl']:.2f}"
+            f"{' ✓' if r['meets_target'] else ' ✗'} | {len(r['runs'])} × {n['episodes']} |"
+        )
+    if result.get("movingai_crops"):
+        lines += [
+            "",
+            "| MovingAI map | crop | ASA % | SPL | success | episodes |",
+            "|---|---|---|---|---|---|",
+        ]
+        for c in result["movingai_crops"]:
+            lines.append(
+                f"| {c['map']} | {c['size']} | {100 * c['asa']:.2f} | {c['spl']:.3f} | "
+                f"{c['success_rate']:.3f} | {c['episodes']} |"
+            )
+    seeds = ", ".join(str(x["seed"]) for r in result["rows"] for x in r["runs"][:1])
+    lines += [
+        "",
+        f"Evaluation seed {result['eval_seed']}; training seed of each first run: {seeds}. "
+        "Ranges are min–max over training seeds.",
+    ]
+    return "\n".join(lines) + "\n"

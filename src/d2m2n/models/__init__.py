@@ -1,0 +1,1 @@
+"""Learned models: the VIN planner (and, as they land, the memory module and MAGAT)."""

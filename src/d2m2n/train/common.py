@@ -1,0 +1,42 @@
+"""Pieces every trainer shares: seeding, devices, the NaN guard."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import numpy as np
+import torch
+
+from d2m2n.errors import D2M2NError
+
+
+def seed_everything(seed: int) -> torch.Generator:
+    """Seed torch, numpy and random (for libraries that use them) and return a torch Generator."""
+    torch.manual_seed(seed)
+    np.random.seed(seed % 2**32)  # noqa: NPY002 - only for third-party code; ours passes Generators
+    random.seed(seed)
+    return torch.Generator().manual_seed(seed)
+
+
+def resolve_device(device: str) -> torch.device:
+    """``cpu``, ``cuda`` or ``cuda:N``; a clear error where CUDA is missing."""
+    if device not in ("cpu",) and not device.startswith("cuda"):
+        raise D2M2NError(f"unknown device {device!r}; use cpu or cuda")
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise D2M2NError("--device cuda asked for, but no CUDA device is available")
+    return torch.device(device)
+
+
+class NonFiniteLoss(D2M2NError):
+    """Training produced a NaN/inf loss; the last good checkpoint is kept."""
+
+
+def check_finite(loss: torch.Tensor, step: int) -> float:
+    """The loss as a float; raises :class:`NonFiniteLoss` if it is NaN or infinite."""
+    value = float(loss.detach())
+    if not math.isfinite(value):
+        raise NonFiniteLoss(
+            f"loss became {value} at step {step}; stopped, the last good checkpoint is kept"
+        )
+    return value

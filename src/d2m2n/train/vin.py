@@ -1,0 +1,337 @@
+"""``d2m2n train vin``: supervise the VIN with the BFS expert.
+
+Two recipes:
+
+- ``project`` (default): dense supervision — one forward pass gives logits at every cell, so every
+  free cell of each (map, goal) is supervised at once with the set-valued loss
+  ``-log Σ_{a ∈ optimal(s)} π(a|s)``; D4 augmentation (labels permuted); value-iteration
+  initialisation; Adam with a cosine schedule, gradient clipping.
+- ``paper``: the paper's way — one labelled state per sample with one tie-broken label
+  (lowest-index optimal action), cross-entropy, RMSprop lr 0.002 eps 1e-6, batch 128, 30 epochs,
+  random initialisation.
+
+Both keep the checkpoint with the best validation ASA (dense, on maps held out from training);
+the card gets the ASA on the separate test maps.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from tqdm import tqdm
+
+from d2m2n.checkpoints import save_checkpoint
+from d2m2n.errors import D2M2NError
+from d2m2n.expert import FIRST_OPTIMAL
+from d2m2n.io import atomic_write_json
+from d2m2n.maps.labels import LabelSet, make_labels
+from d2m2n.models.vin import VIN, VINConfig
+from d2m2n.symmetry import d4, d4_bitmask
+from d2m2n.train.common import check_finite, resolve_device, seed_everything
+
+PRESETS = ("project", "paper")
+PRESET_DEFAULTS = {
+    "project": {"epochs": 12, "batch": 64, "lr": 0.01, "vi_init": True, "augment": True},
+    "paper": {"epochs": 30, "batch": 128, "lr": 0.002, "vi_init": False, "augment": False},
+}
+
+
+@dataclass(frozen=True)
+class TrainVINConfig:
+    """Everything a VIN training run depends on (stored in the checkpoint card)."""
+
+    dataset: str = "complex"
+    """Map generator of the training data: simple or complex."""
+    size: int = 16
+    """Map side length."""
+    preset: str = "project"
+    """project (dense, set-valued, D4, VI init) or paper (one state per sample, RMSprop)."""
+    states: int = 1_500_000
+    """Labelled states to generate (train + validation + test)."""
+    seed: int = 0
+    """Seed of the data and of the initialisation."""
+    epochs: int | None = None
+    """Passes over the training data (default: 12 project, 30 paper)."""
+    batch: int | None = None
+    """(map, goal) pairs per step for project (64); labelled states per step for paper (128)."""
+    lr: float | None = None
+    """Learning rate (default: 0.01 project with Adam, 0.002 paper with RMSprop)."""
+    k: int | None = None
+    """Value-iteration steps; default: the longest BFS distance in the training labels + 4."""
+    l_h: int = 150
+    """Hidden channels of the reward network."""
+    l_q: int = 10
+    """Q channels."""
+    vi_init: bool | None = None
+    """Start q, w and the head as exact value iteration (default: project yes, paper no)."""
+    augment: bool | None = None
+    """D4 rotation/reflection augmentation (default: project yes, paper no)."""
+    clip: float = 1.0
+    """Gradient-norm clipping."""
+    val_fraction: float = 0.05
+    """Share of the training maps held out for checkpoint selection."""
+    time_budget: float | None = None
+    """Stop after this many seconds of training (evaluation time not counted)."""
+    eval_every: float | None = None
+    """Also validate every this many training seconds (for learning curves)."""
+    device: str = "cpu"
+    """cpu or cuda."""
+
+    def resolved(self) -> TrainVINConfig:
+        """Fill the unset fields with the preset's recipe."""
+        if self.preset not in PRESETS:
+            raise D2M2NError(f"unknown preset {self.preset!r}; choose one of {', '.join(PRESETS)}")
+        base = PRESET_DEFAULTS[self.preset]
+        return replace(self, **{k: base[k] for k in base if getattr(self, k) is None})
+
+
+@dataclass
+class TrainResult:
+    model: VIN
+    card: dict
+    history: list[dict]
+
+
+def choose_k(train: LabelSet, margin: int = 4) -> tuple[int, dict]:
+    """``K`` covering the longest BFS distance of the training labels, and that distribution."""
+    far = train.dist.reshape(len(train), -1).max(1).astype(float)
+    q = np.percentile(far, [50, 90, 99, 100])
+    stats = {"p50": q[0], "p90": q[1], "p99": q[2], "max": q[3]}
+    return int(q[3]) + margin, {k: float(v) for k, v in stats.items()}
+
+
+def split_val(train: LabelSet, fraction: float, rng: np.random.Generator):
+    """Hold out whole maps of ``train`` for validation: (train pairs, val pairs) index arrays."""
+    maps = rng.permutation(len(train.grids))
+    n_val = max(1, int(round(fraction * len(maps))))
+    is_val = np.zeros(len(train.grids), bool)
+    is_val[maps[:n_val]] = True
+    val = is_val[train.map_index]
+    return np.flatnonzero(~val), np.flatnonzero(val)
+
+
+def _batch(ls: LabelSet, idx: np.ndarray, device: torch.device):
+    maps = torch.from_numpy(ls.grids[ls.map_index[idx]]).to(device, torch.float32)  # (B, H, W)
+    goals = torch.from_numpy(ls.goals[idx].astype(np.int64)).to(device)  # (B, 2)
+    optimal = torch.from_numpy(ls.optimal[idx]).to(device)  # (B, H, W) uint8
+    dist = torch.from_numpy(ls.dist[idx]).to(device)  # (B, H, W) int16
+    return maps, goals, optimal, dist
+
+
+def _transform(maps, goals, optimal, dist, t: int):
+    b, h, w = maps.shape
+    goal_map = torch.zeros_like(maps)
+    goal_map[torch.arange(b), goals[:, 0], goals[:, 1]] = 1.0
+    flat = d4(goal_map, t).reshape(b, -1).argmax(1)
+    goals = torch.stack([flat // w, flat % w], 1)
+    return d4(maps, t), goals, d4_bitmask(optimal, t), d4(dist, t)
+
+
+def optimal_mask(optimal: torch.Tensor) -> torch.Tensor:
+    """uint8 bitmasks ``(B, H, W)`` → bool ``(B, 8, H, W)``."""
+    bits = torch.arange(8, device=optimal.device, dtype=torch.uint8).view(1, 8, 1, 1)
+    return ((optimal.unsqueeze(1) >> bits) & 1).bool()
+
+
+def set_valued_loss(
+    logits: torch.Tensor, optimal: torch.Tensor, dist: torch.Tensor
+) -> torch.Tensor:
+    """``-log Σ_{a∈optimal(s)} π(a|s)`` averaged over labelled cells (``dist > 0``)."""
+    logp = F.log_softmax(logits, 1)  # (B, 8, H, W)
+    opt = optimal_mask(optimal)
+    set_logp = torch.logsumexp(logp.masked_fill(~opt, float("-inf")), 1)  # (B, H, W)
+    return -set_logp[dist > 0].mean()
+
+
+@torch.no_grad()
+def dense_asa(model: VIN, ls: LabelSet, idx: np.ndarray, device: torch.device, batch: int = 128):
+    """ASA and set-valued loss over every labelled state of the pairs ``idx``."""
+    model.eval()
+    hits = total = 0
+    loss_sum = 0.0
+    for lo in range(0, len(idx), batch):
+        maps, goals, optimal, dist = _batch(ls, idx[lo : lo + batch], device)
+        logits = model.forward_maps(maps, goals).logits  # (B, 8, H, W)
+        best = logits.argmax(1, keepdim=True)  # (B, 1, H, W)
+        hit = optimal_mask(optimal).gather(1, best)[:, 0]  # (B, H, W)
+        lab = dist > 0
+        n = int(lab.sum())
+        hits += int(hit[lab].sum())
+        total += n
+        loss_sum += float(set_valued_loss(logits, optimal, dist)) * n
+    model.train()
+    return hits / max(total, 1), loss_sum / max(total, 1), total
+
+
+def train_vin(
+    cfg: TrainVINConfig,
+    out: Path | None = None,
+    progress: bool = True,
+    data: tuple[LabelSet, LabelSet] | None = None,
+    on_eval: Callable[[dict], None] | None = None,
+) -> TrainResult:
+    """Train a VIN; writes ``out/vin.safetensors`` (+ card) and ``out/history.json`` if given."""
+    from d2m2n import __version__
+
+    cfg = cfg.resolved()
+    device = resolve_device(cfg.device)
+    gen = seed_everything(cfg.seed)
+    rng = np.random.default_rng(cfg.seed + 1)
+    t_data = time.perf_counter()
+    train, test = data or make_labels(
+        cfg.dataset, cfg.size, cfg.states, cfg.seed, progress=progress
+    )
+    data_seconds = time.perf_counter() - t_data
+    tr_idx, val_idx = split_val(train, cfg.val_fraction, rng)
+    k_auto, k_stats = choose_k(train)
+    k = cfg.k or k_auto
+    if progress:
+        print(
+            f"data: {len(train)} train (map, goal) pairs, {train.states} labelled states; "
+            f"longest BFS distance p50 {k_stats['p50']:.0f} p99 {k_stats['p99']:.0f} "
+            f"max {k_stats['max']:.0f} -> K = {k}"
+        )
+    model = VIN(VINConfig(cfg.l_h, cfg.l_q, k, cfg.vi_init)).to(device)
+    if cfg.preset == "paper":
+        opt = torch.optim.RMSprop(model.parameters(), lr=cfg.lr, eps=1e-6)
+        # one labelled state per sample: (pair, row, col, tie-broken label)
+        pr, rr, cc = np.nonzero(train.dist[tr_idx] > 0)
+        samples = np.stack([tr_idx[pr], rr, cc], 1)
+        labels = FIRST_OPTIMAL[train.optimal[tr_idx[pr], rr, cc]]
+        n_items = len(samples)
+    else:
+        opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+        n_items = len(tr_idx)
+    steps_per_epoch = (n_items + cfg.batch - 1) // cfg.batch
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.epochs * steps_per_epoch)
+    history: list[dict] = []
+    best = (-1.0, float("inf"))
+    best_state = {k_: v.clone() for k_, v in model.state_dict().items()}
+    train_seconds = 0.0
+    next_eval = cfg.eval_every
+    step = 0
+    stop = False
+
+    def evaluate(epoch: float) -> None:
+        nonlocal best, best_state
+        asa, loss, n = dense_asa(model, train, val_idx, device)
+        rec = {
+            "epoch": epoch,
+            "step": step,
+            "train_seconds": train_seconds,
+            "val_asa": asa,
+            "val_loss": loss,
+            "val_states": n,
+        }
+        history.append(rec)
+        if on_eval is not None:
+            on_eval(rec)
+        if (asa, -loss) > (best[0], -best[1]):
+            best = (asa, loss)
+            best_state = {k_: v.detach().clone() for k_, v in model.state_dict().items()}
+
+    evaluate(0.0)
+    bar = tqdm(
+        total=cfg.epochs * steps_per_epoch,
+        desc=f"train vin ({cfg.preset})",
+        disable=not progress,
+        unit="step",
+    )
+    for epoch in range(cfg.epochs):
+        perm = torch.randperm(n_items, generator=gen).numpy()
+        for lo in range(0, n_items, cfg.batch):
+            t0 = time.perf_counter()
+            sel = perm[lo : lo + cfg.batch]
+            if cfg.preset == "paper":
+                s = samples[sel]
+                maps, goals, _, _ = _batch(train, s[:, 0], device)
+                pos = torch.from_numpy(s[:, 1:]).to(device)
+                logits = model(maps, goals, pos)  # (B, 8)
+                loss = F.cross_entropy(logits, torch.from_numpy(labels[sel]).to(device))
+            else:
+                maps, goals, optimal, dist = _batch(train, tr_idx[sel], device)
+                if cfg.augment:
+                    t = int(torch.randint(8, (1,), generator=gen))
+                    maps, goals, optimal, dist = _transform(maps, goals, optimal, dist, t)
+                loss = set_valued_loss(model.forward_maps(maps, goals).logits, optimal, dist)
+            value = check_finite(loss, step)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.clip)
+            opt.step()
+            sched.step()
+            step += 1
+            train_seconds += time.perf_counter() - t0
+            bar.update(1)
+            if step % 20 == 0:
+                bar.set_postfix(loss=f"{value:.4f}", val_asa=f"{best[0]:.4f}")
+            if next_eval is not None and train_seconds >= next_eval:
+                evaluate(epoch + lo / n_items)
+                next_eval += cfg.eval_every
+            if cfg.time_budget is not None and train_seconds >= cfg.time_budget:
+                stop = True
+                break
+        evaluate(epoch + 1.0 if not stop else epoch + lo / n_items)
+        bar.set_postfix(loss=f"{value:.4f}", val_asa=f"{best[0]:.4f}")
+        if out is not None:  # the best model so far is always on disk
+            _save(out, model, best_state, cfg, k, k_stats, train, test, history, None, __version__)
+        if stop:
+            break
+    bar.close()
+    model.load_state_dict(best_state)
+    test_idx = np.arange(len(test))
+    test_asa, test_loss, n_test = dense_asa(model, test, test_idx, device)
+    metrics = {
+        "val_asa": best[0],
+        "val_loss": best[1],
+        "test_asa": test_asa,
+        "test_loss": test_loss,
+        "test_states": n_test,
+        "test_maps": int(len(test.grids)),
+        "train_seconds": train_seconds,
+        "data_seconds": data_seconds,
+        "steps": step,
+    }
+    card = _card(cfg, k, k_stats, train, test, metrics, __version__)
+    if out is not None:
+        _save(out, model, best_state, cfg, k, k_stats, train, test, history, metrics, __version__)
+    return TrainResult(model, card, history)
+
+
+def _card(cfg, k, k_stats, train, test, metrics, version) -> dict:
+    return {
+        "model": "vin",
+        "config": VINConfig(cfg.l_h, cfg.l_q, k, cfg.vi_init).to_dict(),
+        "training": asdict(cfg),
+        "data": {
+            "dataset": cfg.dataset,
+            "size": cfg.size,
+            "seed": cfg.seed,
+            "train_pairs": len(train),
+            "train_states": train.states,
+            "train_maps": int(len(train.grids)),
+            "test_states": test.states,
+        },
+        "k_choice": {"longest_bfs_distance": k_stats, "k": k},
+        "dataset": cfg.dataset,
+        "size": cfg.size,
+        "version": version,
+        "metrics": metrics,
+    }
+
+
+def _save(out, model, best_state, cfg, k, k_stats, train, test, history, metrics, version):
+    out.mkdir(parents=True, exist_ok=True)
+    current = {k_: v.clone() for k_, v in model.state_dict().items()}
+    model.load_state_dict(best_state)
+    save_checkpoint(
+        out / "vin.safetensors", model, _card(cfg, k, k_stats, train, test, metrics or {}, version)
+    )
+    model.load_state_dict(current)
+    atomic_write_json(out / "history.json", history)

@@ -1,0 +1,139 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from d2m2n.checkpoints import SHIPPED, load_checkpoint, save_checkpoint
+from d2m2n.errors import D2M2NError
+from d2m2n.evaluate import evaluate
+from d2m2n.expert import expert_labels
+from d2m2n.maps.generators import make_grids
+from d2m2n.maps.scenarios import generate_scenarios
+from d2m2n.models.vin import VIN, VINConfig
+from d2m2n.train import vin as train_mod
+from d2m2n.train.common import NonFiniteLoss
+from d2m2n.train.vin import TrainVINConfig, train_vin
+
+
+def _exact_reward(model: VIN) -> None:
+    """Hand-set the reward network to r = -1 on free cells, -100 on obstacles, 0 at the goal."""
+    with torch.no_grad():
+        model.h.weight.zero_()
+        model.h.bias.zero_()
+        model.h.weight[0, 0, 1, 1] = 1.0  # channel 0: occupancy
+        model.h.weight[1, 1, 1, 1] = 1.0  # channel 1: goal
+        model.h.bias[2] = 1.0  # channel 2: constant
+        model.r.weight.zero_()
+        model.r.weight[0, :3, 0, 0] = torch.tensor([-99.0, 1.0, -1.0])
+
+
+def test_vi_initialised_vin_is_exact_value_iteration():
+    g = make_grids("complex", 16, 16, np.random.default_rng(0))
+    goals = np.array([np.argwhere(x == 0)[9] for x in g])
+    lab = expert_labels(g, goals)
+    model = VIN(VINConfig(k=int(lab.dist.max()) + 1))
+    _exact_reward(model)
+    with torch.no_grad():
+        out = model.forward_maps(torch.tensor(g, dtype=torch.float32), torch.tensor(goals))
+    mask = lab.dist > 0
+    best = out.logits.argmax(1).numpy()
+    assert (((lab.optimal >> best.astype(np.uint8)) & 1)[mask] == 1).all()
+    np.testing.assert_allclose(out.v[:, 0].numpy()[mask], 1 - lab.dist[mask])  # V = -(d - 1)
+
+
+def test_dense_and_per_position_outputs_agree():
+    model = VIN(VINConfig(l_h=8, k=5, vi_init=False))
+    maps = torch.rand(3, 9, 9).round()
+    goals = torch.tensor([[1, 1], [4, 5], [8, 0]])
+    pos = torch.tensor([[2, 3], [0, 0], [7, 7]])
+    dense = model.forward_maps(maps, goals).logits
+    assert dense.shape == (3, 8, 9, 9)
+    torch.testing.assert_close(model(maps, goals, pos), dense[torch.arange(3), :, pos[:, 0], pos[:, 1]])
+
+
+def test_checkpoint_round_trip_and_bad_files(tmp_path):
+    model = VIN(VINConfig(l_h=4, k=3))
+    card = {"model": "vin", "config": model.cfg.to_dict(), "size": 12}
+    save_checkpoint(tmp_path / "m.safetensors", model, card)
+    back, c = load_checkpoint(tmp_path / "m.safetensors")
+    for k, v in model.state_dict().items():
+        torch.testing.assert_close(back.state_dict()[k], v)
+    assert c["size"] == 12 and "command" in c
+    data = (tmp_path / "m.safetensors").read_bytes()
+    (tmp_path / "t.safetensors").write_bytes(data[: len(data) // 2])
+    (tmp_path / "t.json").write_text(json.dumps(card))
+    with pytest.raises(D2M2NError, match="not a readable"):
+        load_checkpoint(tmp_path / "t.safetensors")
+    wrong = dict(card, config={**card["config"], "l_h": 7})
+    (tmp_path / "m.json").write_text(json.dumps(wrong))
+    with pytest.raises(D2M2NError, match="shape"):
+        load_checkpoint(tmp_path / "m.safetensors")
+    # a pickle with a payload, named like a checkpoint: refused, never unpickled
+    import pickle
+
+    class Boom:
+        def __reduce__(self):
+            return (open, (str(tmp_path / "PWNED"), "w"))
+
+    (tmp_path / "p.safetensors").write_bytes(pickle.dumps(Boom()))
+    (tmp_path / "p.json").write_text(json.dumps(card))
+    with pytest.raises(D2M2NError):
+        load_checkpoint(tmp_path / "p.safetensors")
+    assert not (tmp_path / "PWNED").exists()
+
+
+def test_quick_training_learns_and_writes_a_checkpoint(tmp_path):
+    cfg = TrainVINConfig(dataset="complex", size=12, states=60_000, epochs=3, batch=16, seed=1)
+    res = train_vin(cfg, out=tmp_path, progress=False)
+    m = res.card["metrics"]
+    assert m["test_asa"] > 0.9, m  # VI initialisation learns the reward map within seconds
+    assert m["test_states"] > 5_000
+    model, card = load_checkpoint(tmp_path / "vin.safetensors")
+    assert card["config"]["k"] == res.card["config"]["k"] and card["data"]["seed"] == 1
+    hist = json.loads((tmp_path / "history.json").read_text())
+    assert hist[-1]["val_asa"] >= hist[0]["val_asa"]
+
+
+def test_paper_preset_runs(tmp_path):
+    cfg = TrainVINConfig(dataset="simple", size=12, preset="paper", states=20_000, epochs=1,
+                         time_budget=3.0)
+    res = train_vin(cfg, progress=False)
+    assert res.card["training"]["lr"] == 0.002 and res.card["training"]["batch"] == 128
+    assert res.card["config"]["vi_init"] is False
+
+
+def test_nan_loss_stops_and_keeps_last_good_checkpoint(tmp_path, monkeypatch):
+    real = train_mod.set_valued_loss
+    calls = {"n": 0}
+
+    def flaky(*args):
+        calls["n"] += 1
+        loss = real(*args)
+        return loss * float("nan") if calls["n"] > 12 else loss
+
+    monkeypatch.setattr(train_mod, "set_valued_loss", flaky)
+    cfg = TrainVINConfig(dataset="complex", size=12, states=20_000, epochs=5, seed=2)
+    with pytest.raises(NonFiniteLoss, match="last good checkpoint"):
+        train_vin(cfg, out=tmp_path, progress=False)
+    model, _ = load_checkpoint(tmp_path / "vin.safetensors")
+    assert all(torch.isfinite(p).all() for p in model.parameters())
+
+
+@pytest.mark.parametrize("dataset", ["simple", "complex"])
+@pytest.mark.parametrize("size", [12, 16, 20, 24])
+def test_shipped_checkpoints_plan_on_fresh_maps(dataset, size):
+    path = SHIPPED / f"vin-{dataset}-{size}.safetensors"
+    assert path.is_file(), f"missing shipped checkpoint {path.name}"
+    _, card = load_checkpoint(path)
+    assert card["dataset"] == dataset and card["size"] == size and "train vin" in card["command"]
+    sc = generate_scenarios(dataset, size, 60, seed=987_654 + size)  # never a training seed
+    res = evaluate(sc, "vin", full_observability=True)
+    assert res["spl"] >= 0.97 and res["asa"] >= 0.98, res
+
+
+def test_vin_refuses_a_checkpoint_for_another_size():
+    sc = generate_scenarios("complex", 16, 2, seed=3)
+    other = SHIPPED / "vin-complex-12.safetensors"
+    with pytest.raises(D2M2NError, match="12x12"):
+        evaluate(sc, "vin", full_observability=True, checkpoint=str(other))
