@@ -204,3 +204,61 @@ def test_bench_expert_quick(tmp_path, capsys):
     res = json.loads((tmp_path / "b.json").read_text())
     assert {"ours", "reference", "ratio", "unit"} <= set(res)
     assert res["agree"] and res["ratio"] > 1
+
+
+def test_train_vin_quick_then_evaluate(tmp_path, capsys):
+    out = tmp_path / "vin"
+    code, text, err = run(
+        capsys, "train", "vin", "--dataset", "simple", "--size", "12", "--quick", "--out", str(out)
+    )
+    assert code == 0, err
+    assert "test ASA" in text and (out / "vin.safetensors").exists() and (out / "vin.json").exists()
+    f = tmp_path / "s.npz"
+    run(capsys, "generate", "simple", "--size", "12", "--episodes", "20", "--out", str(f))
+    code, text, err = run(
+        capsys,
+        "evaluate",
+        "--agent",
+        "vin",
+        "--full-observability",
+        "--scenarios",
+        str(f),
+        "--checkpoint",
+        str(out / "vin.safetensors"),
+        "--json",
+        str(tmp_path / "o.json"),
+    )
+    assert code == 0, err
+    res = json.loads((tmp_path / "o.json").read_text())
+    assert res["agent"] == "vin" and res["episodes"] == 20 and 0 <= res["spl"] <= 1
+
+
+def test_vin_checkpoint_errors(tmp_path, capsys):
+    f = tmp_path / "s.npz"
+    run(capsys, "generate", "simple", "--size", "12", "--episodes", "3", "--out", str(f))
+    bad = tmp_path / "bad.safetensors"
+    bad.write_bytes(b"\x00" * 64)
+    (tmp_path / "bad.json").write_text('{"model": "vin", "config": {}}')
+    code, _, err = run(
+        capsys,
+        "evaluate",
+        "--agent",
+        "vin",
+        "--full-observability",
+        "--scenarios",
+        str(f),
+        "--checkpoint",
+        str(bad),
+    )
+    assert code == 2 and "not a readable" in err and len(err.strip().splitlines()) == 1
+    code, _, err = run(capsys, "evaluate", "--agent", "vin", "--scenarios", str(f))
+    assert code == 2 and "full-observability" in err
+
+
+def test_bench_train_tiny_budget():
+    from d2m2n.bench.train import bench_train
+
+    res = bench_train(budget_minutes=0.05, progress=False)
+    assert {"ours", "reference", "ratio", "unit", "curves"} <= set(res)
+    assert res["curves"]["project"] and res["curves"]["paper"]
+    assert res["ratio"] is not None and res["ratio"] > 0

@@ -22,5 +22,7 @@ def test_transformed_labels_equal_labels_of_transformed_maps():
         tg = d4(torch.from_numpy(g), t).numpy()
         tgoal = np.array([np.argwhere(x)[0] for x in d4(torch.from_numpy(goal_map), t).numpy()])
         ref = expert_labels(tg, tgoal)
-        np.testing.assert_array_equal(d4_bitmask(torch.from_numpy(lab.optimal), t).numpy(), ref.optimal)
+        np.testing.assert_array_equal(
+            d4_bitmask(torch.from_numpy(lab.optimal), t).numpy(), ref.optimal
+        )
         np.testing.assert_array_equal(d4(torch.from_numpy(lab.dist), t).numpy(), ref.dist)

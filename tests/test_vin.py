@@ -49,7 +49,9 @@ def test_dense_and_per_position_outputs_agree():
     pos = torch.tensor([[2, 3], [0, 0], [7, 7]])
     dense = model.forward_maps(maps, goals).logits
     assert dense.shape == (3, 8, 9, 9)
-    torch.testing.assert_close(model(maps, goals, pos), dense[torch.arange(3), :, pos[:, 0], pos[:, 1]])
+    torch.testing.assert_close(
+        model(maps, goals, pos), dense[torch.arange(3), :, pos[:, 0], pos[:, 1]]
+    )
 
 
 def test_checkpoint_round_trip_and_bad_files(tmp_path):
@@ -96,8 +98,9 @@ def test_quick_training_learns_and_writes_a_checkpoint(tmp_path):
 
 
 def test_paper_preset_runs(tmp_path):
-    cfg = TrainVINConfig(dataset="simple", size=12, preset="paper", states=20_000, epochs=1,
-                         time_budget=3.0)
+    cfg = TrainVINConfig(
+        dataset="simple", size=12, preset="paper", states=20_000, epochs=1, time_budget=3.0
+    )
     res = train_vin(cfg, progress=False)
     assert res.card["training"]["lr"] == 0.002 and res.card["training"]["batch"] == 128
     assert res.card["config"]["vi_init"] is False
@@ -108,12 +111,15 @@ def test_nan_loss_stops_and_keeps_last_good_checkpoint(tmp_path, monkeypatch):
     calls = {"n": 0}
 
     def flaky(*args):
-        calls["n"] += 1
         loss = real(*args)
-        return loss * float("nan") if calls["n"] > 12 else loss
+        if torch.is_grad_enabled():  # training steps only, not validation
+            calls["n"] += 1
+            if calls["n"] > 12:
+                return loss * float("nan")
+        return loss
 
     monkeypatch.setattr(train_mod, "set_valued_loss", flaky)
-    cfg = TrainVINConfig(dataset="complex", size=12, states=20_000, epochs=5, seed=2)
+    cfg = TrainVINConfig(dataset="complex", size=12, states=20_000, epochs=5, batch=32, seed=2)
     with pytest.raises(NonFiniteLoss, match="last good checkpoint"):
         train_vin(cfg, out=tmp_path, progress=False)
     model, _ = load_checkpoint(tmp_path / "vin.safetensors")

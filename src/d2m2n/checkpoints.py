@@ -30,6 +30,14 @@ def _builders() -> dict[str, Callable[[dict], nn.Module]]:
     return {"vin": lambda cfg: VIN(VINConfig(**cfg))}
 
 
+def command_line() -> str:
+    """The command that is running, with the console script's path shortened to ``d2m2n``."""
+    argv = list(sys.argv)
+    if argv and Path(argv[0]).name in ("d2m2n", "__main__.py"):
+        argv[0] = "d2m2n"
+    return " ".join(argv)
+
+
 def card_path(path: str | os.PathLike) -> Path:
     """The JSON card beside a ``.safetensors`` file."""
     return Path(path).with_suffix(".json")
@@ -39,7 +47,7 @@ def save_checkpoint(path: str | os.PathLike, model: nn.Module, card: dict) -> No
     """Write ``model``'s weights to ``path`` (.safetensors) and ``card`` beside it, atomically."""
     path = Path(path)
     tensors = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
-    card = {"command": " ".join(sys.argv), **card}
+    card = {"command": command_line(), **card}
     atomic_write_bytes(path, st_save(tensors, metadata={"model": str(card.get("model", ""))}))
     atomic_write_json(card_path(path), card)
 

@@ -1,7 +1,8 @@
 """``d2m2n demo``: the main job. One COMPLEX scenario, every agent that exists, a table, a picture.
 
 The agents grow with the project (D2M2N, Oracle and MAGAT join as their issues land); today it
-runs the BFS expert, the upper bound every learned planner is measured against.
+runs the BFS expert (the upper bound every learned planner is measured against) and the shipped
+VIN planner, both with the whole map in view.
 """
 
 from __future__ import annotations
@@ -39,12 +40,17 @@ def run_demo(
     save_scenarios(out / "scenario.npz", sc)
     rows = {}
     paths = None
+    h, w = sc.grids.shape[1:]
+    dataset = (
+        sc.meta.get("generator") if sc.meta.get("generator") in ("simple", "complex") else "complex"
+    )
     for name in AGENTS:
-        res = rollout_full_observability(sc, make_agent(name), record_paths=True)
+        agent = make_agent(name, dataset=dataset, size=h if h == w else None)
+        res = rollout_full_observability(sc, agent, record_paths=True)
         rows[name] = summarize(sc, res)
         paths = res.paths if name == "expert" else paths
-    h, w = sc.grids.shape[1:]
     print(f"d2m2n demo: {sc.meta.get('generator', 'map')} {h}x{w}, {sc.robots} robots, seed {seed}")
+    print("full observability: every robot plans on the true map")
     print(f"{'agent':<10} {'ASA':>7} {'SPL':>7} {'success':>8}")
     for name, r in rows.items():
         print(f"{name:<10} {r['asa']:>7.3f} {r['spl']:>7.3f} {r['success_rate']:>8.3f}")

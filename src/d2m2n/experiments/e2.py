@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from d2m2n.checkpoints import load_checkpoint, shipped_checkpoint
+from d2m2n.errors import D2M2NError
 from d2m2n.evaluate import evaluate
 from d2m2n.io import atomic_write_bytes, atomic_write_json
 from d2m2n.maps.labels import LabelSet, make_labels, map_hashes
@@ -168,6 +169,28 @@ def run_e2(
     return result
 
 
+ABLATION = (
+    ("paper recipe (one state per sample, CE, RMSprop, random init)", {"preset": "paper"}),
+    ("dense set-valued loss + D4, random init", {"preset": "project", "vi_init": False}),
+    ("dense set-valued loss + D4 + VI initialisation (project)", {"preset": "project"}),
+)
+
+
+def _ablation(out: Path, budget: float, episodes: int, states: int, progress: bool) -> list[dict]:
+    """The three recipes on COMPLEX 16x16, each for the same training-time budget."""
+    from d2m2n.train.vin import TrainVINConfig, train_vin
+
+    rows = []
+    for i, (name, kw) in enumerate(ABLATION):
+        d = out / f"recipe-{i}"
+        if not (d / "vin.json").is_file() or not _card_done(d / "vin.json"):
+            cfg = TrainVINConfig(dataset="complex", size=16, time_budget=budget, **kw)
+            train_vin(cfg, out=d, progress=progress)
+        r = evaluate_checkpoint(d / "vin.safetensors", "complex", 16, episodes, states)
+        rows.append({"recipe": name, "budget_seconds": budget, **r})
+    return rows
+
+
 def _card_done(card_path: Path) -> bool:
     import json
 
@@ -183,19 +206,26 @@ def _crops(maps_dir: Path, episodes: int) -> list[dict]:
         for size in (16, 24):
             if min(grid.shape) < size:
                 continue
-            sc = crop_scenarios(grid, size, episodes, seed=EVAL_SEED + size, source=m.name)
-            r = evaluate(sc, "vin", full_observability=True, dataset="complex")
-            out.append(
-                {
-                    "map": m.name,
-                    "size": size,
-                    "checkpoint": f"vin-complex-{size}",
-                    "asa": r["asa"],
-                    "spl": r["spl"],
-                    "success_rate": r["success_rate"],
-                    "episodes": r["episodes"],
-                }
-            )
+            for rule in ("any", "complex"):
+                try:
+                    sc = crop_scenarios(
+                        grid, size, episodes, seed=EVAL_SEED + size, rule=rule, source=m.name
+                    )
+                except D2M2NError:  # e.g. an open map has no pairs with a 2x detour
+                    continue
+                r = evaluate(sc, "vin", full_observability=True, dataset="complex")
+                out.append(
+                    {
+                        "map": m.name,
+                        "size": size,
+                        "rule": rule,
+                        "checkpoint": f"vin-complex-{size}",
+                        "asa": r["asa"],
+                        "spl": r["spl"],
+                        "success_rate": r["success_rate"],
+                        "episodes": r["episodes"],
+                    }
+                )
     return out
 
 
@@ -224,13 +254,24 @@ def e2_table(result: dict) -> str:
     if result.get("movingai_crops"):
         lines += [
             "",
-            "| MovingAI map | crop | ASA % | SPL | success | episodes |",
-            "|---|---|---|---|---|---|",
+            "| MovingAI map (COMPLEX-trained VIN) | crop | pair rule | ASA % | SPL | success | episodes |",
+            "|---|---|---|---|---|---|---|",
         ]
         for c in result["movingai_crops"]:
             lines.append(
-                f"| {c['map']} | {c['size']} | {100 * c['asa']:.2f} | {c['spl']:.3f} | "
-                f"{c['success_rate']:.3f} | {c['episodes']} |"
+                f"| {c['map']} | {c['size']} | {c['rule']} | {100 * c['asa']:.2f} | "
+                f"{c['spl']:.3f} | {c['success_rate']:.3f} | {c['episodes']} |"
+            )
+    if result.get("ablation"):
+        lines += [
+            "",
+            "| recipe (COMPLEX 16×16, equal training time) | budget | ASA % (states) | SPL | success |",
+            "|---|---|---|---|---|",
+        ]
+        for a in result["ablation"]:
+            lines.append(
+                f"| {a['recipe']} | {a['budget_seconds']:.0f}s | {100 * a['dataset_asa']:.2f} "
+                f"({a['dataset_states']}) | {a['spl']:.3f} | {a['success_rate']:.3f} |"
             )
     seeds = ", ".join(str(x["seed"]) for r in result["rows"] for x in r["runs"][:1])
     lines += [

@@ -33,7 +33,7 @@ from d2m2n.io import atomic_write_json
 from d2m2n.maps.labels import LabelSet, make_labels
 from d2m2n.models.vin import VIN, VINConfig
 from d2m2n.symmetry import d4, d4_bitmask
-from d2m2n.train.common import check_finite, resolve_device, seed_everything
+from d2m2n.train.common import NonFiniteLoss, check_finite, resolve_device, seed_everything
 
 PRESETS = ("project", "paper")
 PRESET_DEFAULTS = {
@@ -260,7 +260,25 @@ def train_vin(
                     t = int(torch.randint(8, (1,), generator=gen))
                     maps, goals, optimal, dist = _transform(maps, goals, optimal, dist, t)
                 loss = set_valued_loss(model.forward_maps(maps, goals).logits, optimal, dist)
-            value = check_finite(loss, step)
+            try:
+                value = check_finite(loss, step)
+            except NonFiniteLoss:
+                bar.close()
+                if out is not None:  # keep the best weights seen before the blow-up
+                    _save(
+                        out,
+                        model,
+                        best_state,
+                        cfg,
+                        k,
+                        k_stats,
+                        train,
+                        test,
+                        history,
+                        None,
+                        __version__,
+                    )
+                raise
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.clip)
