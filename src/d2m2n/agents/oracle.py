@@ -1,0 +1,98 @@
+"""Agents of the multi-robot simulator that need no learning: the Oracle and the expert.
+
+**Oracle** (paper §V-A, SPEC §4): each robot keeps the exact belief map — the OR of everything it
+has observed and every belief a neighbour has sent it (a message sent at step ``t`` is the
+sender's belief after ``t - 1``) — shares it whole, and replans every step with BFS on its belief,
+unknown cells taken as free, ties to the lowest action index. Its own cell and its goal are taken
+as free while planning (noise can mark them occupied). Without a path in its belief it takes the
+free-in-belief move that most reduces the Chebyshev distance to the goal.
+
+**Expert** (an upper bound): BFS on the true map; it is given the true maps.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from d2m2n.expert import FIRST_OPTIMAL, expert_labels
+from d2m2n.sim import StepInput
+from d2m2n.world import ACTIONS, allowed_moves
+
+
+def plan_on_beliefs(
+    beliefs: np.ndarray, pos: np.ndarray, goals: np.ndarray, corner_cutting: bool = True
+) -> np.ndarray:
+    """BFS actions ``(K,)`` for ``K`` robots on their belief maps ``(K, H, W)`` (unknown = free)."""
+    k = len(beliefs)
+    if k == 0:
+        return np.zeros(0, np.int64)
+    maps = beliefs.astype(np.uint8).copy()
+    maps[np.arange(k), goals[:, 0], goals[:, 1]] = 0
+    maps[np.arange(k), pos[:, 0], pos[:, 1]] = 0
+    lab = expert_labels(maps, goals, corner_cutting)
+    a = FIRST_OPTIMAL[lab.optimal[np.arange(k), pos[:, 0], pos[:, 1]]]
+    stuck = np.flatnonzero(a < 0)
+    if stuck.size:
+        # no path in the belief: the believed-free move closest to the goal (Chebyshev)
+        moves = allowed_moves(maps[stuck], corner_cutting)[  # (S, 8)
+            np.arange(stuck.size), pos[stuck, 0], pos[stuck, 1]
+        ]
+        tgt = pos[stuck, None, :] + ACTIONS[None]  # (S, 8, 2)
+        cheb = np.abs(tgt - goals[stuck, None, :]).max(-1).astype(float)  # (S, 8)
+        cheb[~moves] += 1e6  # only if no move is believed free
+        a[stuck] = cheb.argmin(1)
+    return a
+
+
+class OracleAgent:
+    """Exact shared beliefs + BFS with unknown = free, replanned every step."""
+
+    def __init__(self, corner_cutting: bool = True, **_: object) -> None:
+        self.corner_cutting = corner_cutting
+        self.belief: np.ndarray | None = None
+
+    def reset(self, n: int, robots: int, shape: tuple[int, int]) -> None:
+        self.belief = np.zeros((n, robots) + tuple(shape), bool)  # (N, R, H, W)
+        self.shape = shape
+
+    def message_bytes(self) -> int:
+        h, w = self.shape
+        return (h * w + 7) // 8  # the whole belief map, one bit a cell
+
+    def act(self, step: StepInput) -> np.ndarray:
+        e = step.episodes
+        prev = self.belief[e]  # (B, R, H, W): beliefs after t - 1, what neighbours send now
+        received = (step.neighbours[..., None, None] & prev[:, None]).any(2)  # (B, R, H, W)
+        belief = prev | step.obs.astype(bool) | received
+        self.belief[e] = belief
+        out = np.zeros(step.acting.shape, np.int64)
+        bi, ri = np.nonzero(step.acting)
+        out[bi, ri] = plan_on_beliefs(
+            belief[bi, ri], step.pos[bi, ri], step.goal[bi, ri], self.corner_cutting
+        )
+        return out
+
+
+class SimExpertAgent:
+    """True-map BFS for every robot (needs the true maps: an upper bound, not a fair agent)."""
+
+    def __init__(self, grids: np.ndarray, corner_cutting: bool = True, **_: object) -> None:
+        self.grids = grids
+        self.corner_cutting = corner_cutting
+
+    def reset(self, n: int, robots: int, shape: tuple[int, int]) -> None:
+        pass
+
+    def message_bytes(self) -> int:
+        return 0
+
+    def act(self, step: StepInput) -> np.ndarray:
+        out = np.zeros(step.acting.shape, np.int64)
+        bi, ri = np.nonzero(step.acting)
+        if bi.size:
+            maps = self.grids[step.episodes[bi]]
+            lab = expert_labels(maps, step.goal[bi, ri], self.corner_cutting)
+            out[bi, ri] = FIRST_OPTIMAL[
+                lab.optimal[np.arange(bi.size), step.pos[bi, ri, 0], step.pos[bi, ri, 1]]
+            ]
+        return out
