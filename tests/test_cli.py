@@ -195,7 +195,8 @@ def test_demo_writes_table_and_picture(tmp_path, capsys):
     assert "expert" in out and "SPL" in out
     assert (tmp_path / "demo" / "episode.png").stat().st_size > 10_000
     res = json.loads((tmp_path / "demo" / "results.json").read_text())
-    assert res["agents"]["expert"]["spl"] == 1.0
+    assert res["multi_robot"]["expert"]["spl"] == 1.0
+    assert res["full_observability"]["vin"]["spl"] >= 0.9 and "oracle" in res["multi_robot"]
 
 
 def test_bench_expert_quick(tmp_path, capsys):
@@ -258,7 +259,7 @@ def test_vin_checkpoint_errors(tmp_path, capsys):
 def test_bench_train_tiny_budget():
     from d2m2n.bench.train import bench_train
 
-    res = bench_train(budget_minutes=0.05, progress=False)
+    res = bench_train(budget_minutes=0.1, progress=False)
     assert {"ours", "reference", "ratio", "unit", "curves"} <= set(res)
     assert res["curves"]["project"] and res["curves"]["paper"]
     assert res["ratio"] is not None and res["ratio"] > 0

@@ -199,8 +199,8 @@ def evaluate(
     agent: Annotated[
         str,
         typer.Option(
-            help="Agent to roll out: expert (BFS on the true map), vin (the VIN planner; "
-            "with --full-observability)."
+            help="Agent to roll out: expert (BFS on the true map), vin (the VIN planner; with "
+            "--full-observability), oracle (exact shared beliefs + BFS; multi-robot simulator)."
         ),
     ] = "expert",
     full_observability: Annotated[
@@ -243,15 +243,19 @@ def evaluate(
         ),
     ] = None,
     device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
+    collisions: Annotated[
+        str,
+        typer.Option(help="ignore (robots may share cells, as in the paper) or block (wait)."),
+    ] = "ignore",
 ) -> None:
     """Roll an agent out on scenarios and report ASA, SPL and success rate."""
     from d2m2n.agents import AGENTS
-    from d2m2n.evaluate import check_world_options
     from d2m2n.evaluate import evaluate as run
+    from d2m2n.sim import WorldConfig
 
     if agent not in AGENTS:
         raise D2M2NError(f"unknown agent {agent!r}; choose one of {', '.join(AGENTS)}")
-    check_world_options(fov, comm_range, noise)
+    WorldConfig(fov, comm_range, noise, collisions).check()  # before reading a large file
     sc = load_any_scenarios(scenarios, crop, episodes, seed, scen)
     res = run(
         sc,
@@ -265,6 +269,7 @@ def evaluate(
         checkpoint,
         dataset.value if dataset else None,
         device,
+        collisions,
     )
     res["scenarios"] = str(scenarios)
     _write_json(json_out, res)
@@ -390,10 +395,11 @@ def bench_train_cmd(
         k: (f"{v:.0f}s" if v is not None else "not within budget")
         for k, v in res["time_to_paper_93"].items()
     }
-    ratio = f"{res['ratio']:.1f}x" if res["ratio"] is not None else "n/a"
+    reached = "reached it at" if res["project_reached_it"] else "did not reach it; credited"
     typer.echo(
         f"bench train: paper recipe best held-out ASA {res['paper_recipe_best_asa']:.4f} at "
-        f"{res['reference']:.0f}s; project recipe reached it at {res['ours']:.0f}s; ratio {ratio}; "
+        f"{res['reference']:.0f}s; project recipe {reached} {res['ours']:.0f}s; "
+        f"ratio {res['ratio']:.1f}x; "
         f"time to 93%: project {t93['project']}, paper {t93['paper']}"
     )
 

@@ -1,20 +1,21 @@
-"""``d2m2n demo``: the main job. One COMPLEX scenario, every agent that exists, a table, a picture.
+"""``d2m2n demo``: the main job. One COMPLEX scenario, every agent that exists, tables, a picture.
 
-The agents grow with the project (D2M2N, Oracle and MAGAT join as their issues land); today it
-runs the BFS expert (the upper bound every learned planner is measured against) and the shipped
-VIN planner, both with the whole map in view.
+The agents grow with the project (D2M2N and MAGAT join as their issues land). Today: in the
+multi-robot simulator (7×7 fields of view, communication range 8) the Oracle and the true-map
+expert; with the whole map in view, the expert and the shipped VIN planner.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from d2m2n.agents import AGENTS, make_agent
+from d2m2n.agents import FULL_AGENTS, SIM_AGENTS, make_agent
 from d2m2n.evaluate import summarize
 from d2m2n.io import atomic_write_json
 from d2m2n.maps.scenarios import Scenarios, generate_scenarios, save_scenarios
 from d2m2n.plots import plot_episode
 from d2m2n.rollout import rollout_full_observability
+from d2m2n.sim import WorldConfig, simulate
 
 
 def _demo_scenario(seed: int, robots: int, size: int, map_file: Path | None) -> Scenarios:
@@ -34,26 +35,48 @@ def _demo_scenario(seed: int, robots: int, size: int, map_file: Path | None) -> 
 def run_demo(
     out: Path, seed: int = 0, robots: int = 4, size: int = 16, map_file: Path | None = None
 ) -> dict:
-    """Run the demo into ``out``; prints the table and returns the results."""
+    """Run the demo into ``out``; prints the tables and returns the results."""
     sc = _demo_scenario(seed, robots, size, map_file)
     out.mkdir(parents=True, exist_ok=True)
     save_scenarios(out / "scenario.npz", sc)
-    rows = {}
-    paths = None
     h, w = sc.grids.shape[1:]
-    dataset = (
-        sc.meta.get("generator") if sc.meta.get("generator") in ("simple", "complex") else "complex"
+    gen = sc.meta.get("generator")
+    opts = {
+        "dataset": gen if gen in ("simple", "complex") else "complex",
+        "size": h if h == w else None,
+        "grids": sc.grids,
+    }
+    world = WorldConfig()
+    multi, full, paths = {}, {}, None
+    for name in SIM_AGENTS:
+        agent = make_agent(name, False, **opts)
+        res = simulate(sc, agent, world, seed=seed, record_paths=True)
+        multi[name] = summarize(sc, res) | {
+            "bytes_per_message": agent.message_bytes(),
+            "neighbours_per_step": res.neighbours,
+        }
+        if name == "oracle":
+            paths = [p for p in res.paths[0]]
+    for name in FULL_AGENTS:
+        res = rollout_full_observability(sc, make_agent(name, True, **opts))
+        full[name] = summarize(sc, res)
+    print(f"d2m2n demo: {gen or 'map'} {h}x{w}, {sc.robots} robots, seed {seed}")
+    print(
+        f"multi-robot, {world.fov}x{world.fov} field of view, communication range "
+        f"{world.comm_range}:"
     )
-    for name in AGENTS:
-        agent = make_agent(name, dataset=dataset, size=h if h == w else None)
-        res = rollout_full_observability(sc, agent, record_paths=True)
-        rows[name] = summarize(sc, res)
-        paths = res.paths if name == "expert" else paths
-    print(f"d2m2n demo: {sc.meta.get('generator', 'map')} {h}x{w}, {sc.robots} robots, seed {seed}")
-    print("full observability: every robot plans on the true map")
-    print(f"{'agent':<10} {'ASA':>7} {'SPL':>7} {'success':>8}")
-    for name, r in rows.items():
-        print(f"{name:<10} {r['asa']:>7.3f} {r['spl']:>7.3f} {r['success_rate']:>8.3f}")
+    print(
+        f"  {'agent':<10} {'ASA':>7} {'SPL':>7} {'success':>8} {'msg bytes':>10} {'neighbours':>11}"
+    )
+    for name, r in multi.items():
+        print(
+            f"  {name:<10} {r['asa']:>7.3f} {r['spl']:>7.3f} {r['success_rate']:>8.3f} "
+            f"{r['bytes_per_message']:>10d} {r['neighbours_per_step']:>11.2f}"
+        )
+    print("full observability, every robot plans on the true map alone:")
+    print(f"  {'agent':<10} {'ASA':>7} {'SPL':>7} {'success':>8}")
+    for name, r in full.items():
+        print(f"  {name:<10} {r['asa']:>7.3f} {r['spl']:>7.3f} {r['success_rate']:>8.3f}")
     png = out / "episode.png"
     plot_episode(
         png,
@@ -61,8 +84,9 @@ def run_demo(
         sc.starts[0],
         sc.goals[0],
         paths,
-        title=f"expert paths, {h}x{w}, {sc.robots} robots (seed {seed})",
+        title=f"Oracle paths, {h}x{w}, {sc.robots} robots, 7x7 view (seed {seed})",
     )
-    atomic_write_json(out / "results.json", {"seed": seed, "agents": rows, "meta": sc.meta})
+    results = {"seed": seed, "multi_robot": multi, "full_observability": full, "meta": sc.meta}
+    atomic_write_json(out / "results.json", results)
     print(f"wrote {png}, {out / 'results.json'}, {out / 'scenario.npz'}")
-    return rows
+    return results

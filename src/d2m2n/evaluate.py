@@ -4,26 +4,14 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
-
 from d2m2n import metrics
 from d2m2n.agents import make_agent
-from d2m2n.errors import D2M2NError
 from d2m2n.maps.scenarios import Scenarios
 from d2m2n.rollout import RolloutResult, rollout_full_observability
+from d2m2n.sim import SimResult, WorldConfig, simulate
 
 
-def check_world_options(fov: int, comm_range: int, noise: float) -> None:
-    """Reject impossible observation / communication settings with a clear message."""
-    if fov < 1 or fov % 2 == 0:
-        raise D2M2NError(f"field of view must be a positive odd number (2Z+1), got {fov}")
-    if comm_range < 0:
-        raise D2M2NError(f"communication range must be >= 0, got {comm_range}")
-    if not (0.0 <= noise <= 1.0) or not np.isfinite(noise):
-        raise D2M2NError(f"noise must lie in [0, 1], got {noise}")
-
-
-def summarize(sc: Scenarios, res: RolloutResult) -> dict:
+def summarize(sc: Scenarios, res: RolloutResult | SimResult) -> dict:
     """Metrics of a rollout: ASA, SPL, success rate, counts; per-goal SPL for multi-goal files."""
     out = {
         "asa": metrics.asa(res.correct),
@@ -58,32 +46,47 @@ def evaluate(
     checkpoint: str = "default",
     dataset: str | None = None,
     device: str = "cpu",
+    collisions: str = "ignore",
 ) -> dict:
-    """Evaluate ``agent`` on ``sc``; returns the JSON-ready metrics dict."""
+    """Evaluate ``agent`` on ``sc``; returns the JSON-ready metrics dict.
+
+    With ``full_observability`` every robot plans on the true map on its own (the single-robot
+    setting of E2, with the deadlock rule); otherwise the episodes run in the multi-robot
+    simulator with fields of view, communication and noise.
+    """
     from d2m2n import __version__
 
-    check_world_options(fov, comm_range, noise)
+    world = WorldConfig(fov, comm_range, noise, collisions, corner_cutting)
+    world.check()
     h, w = sc.grids.shape[1:]
     if dataset is None and sc.meta.get("generator") in ("simple", "complex"):
         dataset = sc.meta["generator"]
     policy = make_agent(
         agent,
+        full_observability,
         corner_cutting=corner_cutting,
         checkpoint=checkpoint,
         dataset=dataset,
         size=h if h == w else None,
         device=device,
+        grids=sc.grids,
     )
     t0 = time.perf_counter()
-    if not full_observability and agent != "expert":
-        raise D2M2NError(
-            f"agent {agent!r} runs with --full-observability here; the partially observed "
-            "multi-robot simulator is not built yet"
-        )
-    # The expert plans on the true map, so what it observes does not matter: its rollout is the
-    # full-observability one in every setting (the deadlock rule never fires for it).
-    res = rollout_full_observability(sc, policy, corner_cutting, deadlock=full_observability)
+    extra: dict = {}
+    if full_observability:
+        res = rollout_full_observability(sc, policy, corner_cutting, deadlock=True)
+    else:
+        res = simulate(sc, policy, world, seed)
+        msg = int(policy.message_bytes())
+        extra = {
+            "neighbours_per_step": res.neighbours,
+            "message_bytes": msg,
+            "bytes_received_per_robot_step": res.neighbours * msg,
+            "robot_steps": res.robot_steps,
+            "collisions": collisions,
+        }
     out = summarize(sc, res)
+    out.update(extra)
     out.update(
         {
             "wall_seconds": time.perf_counter() - t0,

@@ -1,20 +1,32 @@
-"""Agents behind one small protocol. ``AGENTS`` maps the names the CLI accepts to factories."""
+"""Agents behind two small protocols, and the names the CLI accepts.
+
+- Full observability (:class:`d2m2n.rollout.FullObservabilityPolicy`): ``expert``, ``vin``.
+- The multi-robot simulator (:class:`d2m2n.sim.Agent`): ``expert``, ``oracle`` (``d2m2n`` and
+  ``magat`` join as their modules land).
+"""
 
 from __future__ import annotations
 
 from collections.abc import Callable
 
 from d2m2n.agents.expert import ExpertAgent
+from d2m2n.agents.oracle import OracleAgent, SimExpertAgent
 from d2m2n.agents.vin import VINAgent
 from d2m2n.errors import D2M2NError
 
-# Every factory takes keyword options (checkpoint, dataset, size, device, corner_cutting, ...) and
-# ignores those it does not use.
-AGENTS: dict[str, Callable[..., object]] = {"expert": ExpertAgent, "vin": VINAgent}
+# Every factory takes keyword options (checkpoint, dataset, size, device, corner_cutting, grids,
+# ...) and ignores those it does not use.
+FULL_AGENTS: dict[str, Callable[..., object]] = {"expert": ExpertAgent, "vin": VINAgent}
+SIM_AGENTS: dict[str, Callable[..., object]] = {"expert": SimExpertAgent, "oracle": OracleAgent}
+AGENTS = tuple(dict.fromkeys([*FULL_AGENTS, *SIM_AGENTS]))
 
 
-def make_agent(name: str, **kwargs) -> object:
-    """Build the agent called ``name``; raises :class:`D2M2NError` for an unknown name."""
+def make_agent(name: str, full_observability: bool = True, **kwargs) -> object:
+    """Build the agent called ``name`` for the chosen setting; clear errors for bad names."""
     if name not in AGENTS:
         raise D2M2NError(f"unknown agent {name!r}; choose one of {', '.join(AGENTS)}")
-    return AGENTS[name](**kwargs)
+    table = FULL_AGENTS if full_observability else SIM_AGENTS
+    if name not in table:
+        other = "without" if full_observability else "with"
+        raise D2M2NError(f"agent {name!r} runs only {other} --full-observability")
+    return table[name](**kwargs)

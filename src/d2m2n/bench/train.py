@@ -47,15 +47,18 @@ def bench_train(
     best_paper = max(r["val_asa"] for r in curves["paper"])
     t_paper = _time_to(curves["paper"], best_paper)
     t_project = _time_to(curves["project"], best_paper)
-    # the first evaluation is at time 0; a recipe that is there at once gets the first
-    # evaluation interval as its time, so the ratio stays finite and never flatters
-    t_project = max(t_project if t_project is not None else float("inf"), every)
-    t_paper = max(t_paper, every) if t_paper is not None else None
+    # The first evaluation is at time 0; a recipe that is there at once is credited with the
+    # first evaluation interval, so the ratio stays finite and never flatters. A project recipe
+    # that never gets there is credited with the whole budget.
+    reached = t_project is not None
+    t_project = max(t_project if reached else budget, every)
+    t_paper = max(t_paper, every)
     return {
         "what": "VIN training on COMPLEX 16x16: project recipe vs --preset paper, same budget",
         "ours": t_project,
         "reference": t_paper,
-        "ratio": (t_paper / t_project) if t_paper is not None else None,
+        "ratio": t_paper / t_project,
+        "project_reached_it": reached,
         "unit": "training seconds to the paper recipe's best held-out ASA",
         "paper_recipe_best_asa": best_paper,
         "budget_seconds": budget,

@@ -1,0 +1,130 @@
+import numpy as np
+import pytest
+
+from d2m2n import metrics
+from d2m2n.agents.oracle import OracleAgent, SimExpertAgent, plan_on_beliefs
+from d2m2n.errors import D2M2NError
+from d2m2n.evaluate import evaluate
+from d2m2n.maps.scenarios import Scenarios, generate_scenarios
+from d2m2n.sim import StepInput, WorldConfig, simulate, simulate_reference
+
+
+@pytest.fixture(scope="module")
+def sc():
+    return generate_scenarios("complex", 12, 24, robots=3, goals=2, seed=21)
+
+
+def _same(a, b):
+    np.testing.assert_array_equal(a.success, b.success)
+    np.testing.assert_array_equal(a.steps, b.steps)
+    np.testing.assert_array_equal(a.paths, b.paths)
+    assert len(a.correct) == len(b.correct) and a.correct.sum() == b.correct.sum()
+    assert a.neighbours == pytest.approx(b.neighbours) and a.robot_steps == b.robot_steps
+
+
+@pytest.mark.parametrize(
+    "cfg",
+    [
+        WorldConfig(),
+        WorldConfig(noise=0.05),
+        WorldConfig(collisions="block"),
+        WorldConfig(fov=5, comm_range=4, noise=0.02, collisions="block"),
+        WorldConfig(fov=15),
+    ],
+)
+@pytest.mark.parametrize("agent", ["oracle", "expert"])
+def test_batched_simulator_equals_the_plain_reference(sc, cfg, agent):
+    make = (lambda: OracleAgent()) if agent == "oracle" else (lambda: SimExpertAgent(sc.grids))
+    a = simulate(sc, make(), cfg, seed=5, record_paths=True)
+    b = simulate_reference(sc, make(), cfg, seed=5, record_paths=True)
+    _same(a, b)
+
+
+def test_results_do_not_depend_on_the_batch(sc):
+    cfg = WorldConfig(noise=0.03)
+    whole = simulate(sc, OracleAgent(), cfg, seed=9)
+    half = Scenarios(sc.grids[:12], sc.starts[:12], sc.goals[:12])
+    part = simulate(half, OracleAgent(), cfg, seed=9)
+    np.testing.assert_array_equal(whole.success[:12], part.success)
+    np.testing.assert_array_equal(whole.steps[:12], part.steps)
+
+
+def test_expert_is_perfect_and_oracle_never_crashes_without_noise():
+    sc = generate_scenarios("complex", 16, 40, robots=4, seed=3)
+    res = evaluate(sc, "expert")
+    assert res["spl"] == 1.0 and res["asa"] == 1.0
+    res = evaluate(sc, "oracle")
+    assert res["success_rate"] == 1.0  # it always sees its neighbours' cells before moving
+    assert 0.8 < res["spl"] < 1.0
+    assert res["message_bytes"] == 32 and res["neighbours_per_step"] > 0
+    assert {"asa", "spl", "success_rate", "episodes", "robots", "decisions", "wall_seconds"} <= set(
+        res
+    )
+
+
+def test_more_view_and_range_help_the_oracle():
+    sc = generate_scenarios("complex", 16, 60, robots=4, seed=4)
+
+    def spl(**kw):
+        r = simulate(sc, OracleAgent(), WorldConfig(**kw), seed=0)
+        return metrics.spl(r.success, r.shortest, r.steps)
+
+    assert spl(fov=5) < spl(fov=9) < spl(fov=31) == 1.0
+    assert spl(comm_range=0) <= spl(comm_range=14)
+
+
+class Recorder:
+    """Records what the simulator shows an agent; always moves east."""
+
+    def reset(self, n, robots, shape):
+        self.steps = []
+
+    def message_bytes(self):
+        return 0
+
+    def act(self, step: StepInput):
+        self.steps.append(step)
+        return np.full(step.acting.shape, 2)
+
+
+def test_observation_window_noise_free_and_neighbours():
+    g = np.zeros((1, 9, 9), np.uint8)
+    g[0, 0, :] = 1
+    g[0, 4, 8] = 1
+    sc = Scenarios(
+        g, np.array([[[4, 1], [4, 6], [8, 3]]]), np.array([[[[4, 3]], [[4, 7]], [[8, 8]]]])
+    )
+    rec = Recorder()
+    simulate(sc, rec, WorldConfig(fov=3, comm_range=5), seed=0)
+    s0 = rec.steps[0]
+    assert s0.window[0, 0].sum() == 9 and s0.window[0, 0, 3:6, 0:3].all()
+    assert s0.obs[0, 0].sum() == 0  # nothing occupied in robot 0's 3x3 window
+    assert s0.obs[0, 1, 4, 8] == 0  # (4, 8) is outside robot 1's 3x3 window
+    assert s0.neighbours[0].tolist() == [
+        [False, True, False],
+        [True, False, False],
+        [False, False, False],
+    ]  # |4-4|+|1-6| = 5 <= 5
+    s1 = rec.steps[1]  # robot 1 moved to (4, 7): now the obstacle at (4, 8) is in view
+    assert s1.obs[0, 1, 4, 8] == 1
+    assert not s1.acting[0, 1]  # robot 1 reached its goal and stays, still alive
+    assert s1.alive[0, 1]
+
+
+def test_oracle_fallback_without_a_path():
+    beliefs = np.zeros((1, 5, 5), bool)
+    beliefs[0, :, 2] = True  # believed wall between robot and goal
+    a = plan_on_beliefs(beliefs, np.array([[2, 0]]), np.array([[2, 4]]))
+    assert a[0] == 2  # east: the believed-free move that most reduces Chebyshev distance
+
+
+def test_bad_world_options():
+    with pytest.raises(D2M2NError, match="collisions"):
+        WorldConfig(collisions="bounce").check()
+    with pytest.raises(D2M2NError, match="odd"):
+        WorldConfig(fov=4).check()
+    sc = generate_scenarios("simple", 12, 2, seed=0)
+    with pytest.raises(D2M2NError, match="only with"):
+        evaluate(sc, "vin")
+    with pytest.raises(D2M2NError, match="only without"):
+        evaluate(sc, "oracle", full_observability=True)
