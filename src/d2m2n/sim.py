@@ -134,6 +134,128 @@ def _noise_flips(rngs, episodes, pos, h, w, fov, p) -> np.ndarray:
     return flips
 
 
+class World:
+    """The batched state of ``N`` episodes: call :meth:`observe`, then :meth:`step`, while
+    :attr:`running`. :func:`simulate` drives it with an agent; :mod:`d2m2n.envs` wraps it."""
+
+    def __init__(
+        self,
+        sc: Scenarios,
+        cfg: WorldConfig = WorldConfig(),
+        seed: int = 0,
+        record_paths: bool = False,
+    ) -> None:
+        cfg.check()
+        self.sc, self.cfg = sc, cfg
+        n, r, g, _ = sc.goals.shape
+        h, w = sc.grids.shape[1:]
+        self.n, self.r, self.g, self.h, self.w = n, r, g, h, w
+        self.rngs = episode_generators(seed, n)
+        self.length = leg_lengths(sc, cfg.corner_cutting)  # (N, R, G)
+        self.optimal = expert_labels(
+            np.repeat(sc.grids, r * g, axis=0), sc.goals.reshape(-1, 2), cfg.corner_cutting
+        ).optimal.reshape(n, r, g, h, w)
+        self.moves = allowed_moves(sc.grids, cfg.corner_cutting)  # (N, H, W, 8)
+        self.pos = sc.starts.copy()  # (N, R, 2)
+        self.leg = np.zeros((n, r), np.int64)
+        self.steps = np.zeros((n, r, g), np.int64)
+        self.success = np.zeros((n, r, g), bool)
+        self.status = np.full((n, r), ACTIVE)
+        self.eye = np.eye(r, dtype=bool)
+        self.correct: list[np.ndarray] = []
+        self.trace = [self.pos.copy()] if record_paths else None
+        self.neighbour_sum = 0
+        self.robot_steps = 0
+        self.t = 0
+        self._last: StepInput | None = None
+
+    @property
+    def running(self) -> bool:
+        """True while some robot is still travelling."""
+        return bool((self.status == ACTIVE).any())
+
+    def observe(self) -> StepInput:
+        """Observations, neighbours and current goals of the running episodes (draws the noise)."""
+        cfg, g = self.cfg, self.g
+        e = np.flatnonzero((self.status == ACTIVE).any(1))  # running episodes
+        p = self.pos[e]
+        acting = self.status[e] == ACTIVE
+        alive = self.status[e] != FAILED
+        window = _windows(p, self.h, self.w, cfg.fov // 2) & alive[..., None, None]
+        obs = self.sc.grids[e][:, None].astype(bool) & window
+        if cfg.noise > 0:
+            obs ^= _noise_flips(self.rngs, e, p, self.h, self.w, cfg.fov, cfg.noise) & window
+        manh = np.abs(p[:, :, None, :] - p[:, None, :, :]).sum(-1)  # (B, R, R)
+        adj = (manh <= cfg.comm_range) & ~self.eye & alive[:, :, None] & alive[:, None, :]
+        self.neighbour_sum += int(adj.sum())
+        self.robot_steps += int(alive.sum())
+        li = np.minimum(self.leg[e], g - 1)
+        goal = np.take_along_axis(self.sc.goals[e], li[:, :, None, None], 2)[:, :, 0]  # (B, R, 2)
+        self._last = StepInput(
+            self.t, e, obs.astype(np.uint8), window, p.copy(), goal, adj, acting, alive
+        )
+        return self._last
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Apply actions ``(B, R)`` for the episodes of the last :meth:`observe`.
+
+        Returns ``(arrived, failed)``, both ``(B, R)`` bool: a robot reached its current goal /
+        failed (obstacle or out of steps) on this step.
+        """
+        inp = self._last
+        if inp is None:
+            raise RuntimeError("World.step() before World.observe()")
+        self._last = None
+        e, p, goal, acting, alive = inp.episodes, inp.pos, inp.goal, inp.acting, inp.alive
+        li = np.minimum(self.leg[e], self.g - 1)
+        a = np.asarray(actions, dtype=np.int64)  # (B, R)
+        bi, ri = np.nonzero(acting)
+        ai = np.clip(a[bi, ri], 0, 7)
+        ei = e[bi]
+        lk = li[bi, ri]
+        pr, pc = p[bi, ri, 0], p[bi, ri, 1]
+        self.correct.append(
+            ((self.optimal[ei, ri, lk, pr, pc] >> ai.astype(np.uint8)) & 1).astype(bool)
+        )
+        legal = self.moves[ei, pr, pc, ai]
+        target = p[bi, ri] + ACTIONS[ai]
+        if self.cfg.collisions == "block":
+            legal_move = _block(p, bi, ri, target, legal, alive)
+        else:
+            legal_move = legal
+        newp = np.where(legal_move[:, None], target, p[bi, ri])
+        self.pos[ei, ri] = newp
+        self.steps[ei, ri, lk] += 1
+        arrived = legal & (newp == goal[bi, ri]).all(1)
+        timeout = ~arrived & (self.steps[ei, ri, lk] >= 3 * self.length[ei, ri, lk])
+        failed = ~legal | timeout
+        self.success[ei[arrived], ri[arrived], lk[arrived]] = True
+        self.leg[ei[arrived], ri[arrived]] += 1
+        done = arrived & (self.leg[ei, ri] >= self.g)
+        self.status[ei[done], ri[done]] = FINISHED
+        self.status[ei[failed], ri[failed]] = FAILED
+        if self.trace is not None:
+            self.trace.append(self.pos.copy())
+        self.t += 1
+        out_arrived = np.zeros(acting.shape, bool)
+        out_failed = np.zeros(acting.shape, bool)
+        out_arrived[bi, ri] = arrived
+        out_failed[bi, ri] = failed
+        return out_arrived, out_failed
+
+    def result(self) -> SimResult:
+        """Outcomes so far."""
+        return SimResult(
+            self.success,
+            self.steps,
+            self.length,
+            np.concatenate(self.correct) if self.correct else np.zeros(0, bool),
+            self.neighbour_sum / max(self.robot_steps, 1),
+            self.robot_steps,
+            np.stack(self.trace, 2) if self.trace is not None else None,
+        )
+
+
 def simulate(
     sc: Scenarios,
     agent: Agent,
@@ -142,85 +264,11 @@ def simulate(
     record_paths: bool = False,
 ) -> SimResult:
     """Run every episode of ``sc`` with ``agent``, all episodes in one batch."""
-    cfg.check()
-    n, r, g, _ = sc.goals.shape
-    h, w = sc.grids.shape[1:]
-    z = cfg.fov // 2
-    rngs = episode_generators(seed, n)
-    length = leg_lengths(sc, cfg.corner_cutting)  # (N, R, G)
-    optimal = expert_labels(
-        np.repeat(sc.grids, r * g, axis=0), sc.goals.reshape(-1, 2), cfg.corner_cutting
-    ).optimal.reshape(n, r, g, h, w)
-    moves = allowed_moves(sc.grids, cfg.corner_cutting)  # (N, H, W, 8)
-    pos = sc.starts.copy()  # (N, R, 2)
-    leg = np.zeros((n, r), np.int64)
-    steps = np.zeros((n, r, g), np.int64)
-    success = np.zeros((n, r, g), bool)
-    status = np.full((n, r), ACTIVE)
-    eye = np.eye(r, dtype=bool)
-    agent.reset(n, r, (h, w))
-    correct: list[np.ndarray] = []
-    trace = [pos.copy()] if record_paths else None
-    neighbour_sum = 0
-    robot_steps = 0
-    t = 0
-    while (status == ACTIVE).any():
-        e = np.flatnonzero((status == ACTIVE).any(1))  # running episodes
-        p = pos[e]
-        acting = status[e] == ACTIVE
-        alive = status[e] != FAILED
-        window = _windows(p, h, w, z) & alive[..., None, None]
-        obs = sc.grids[e][:, None].astype(bool) & window
-        if cfg.noise > 0:
-            obs ^= _noise_flips(rngs, e, p, h, w, cfg.fov, cfg.noise) & window
-        manh = np.abs(p[:, :, None, :] - p[:, None, :, :]).sum(-1)  # (B, R, R)
-        adj = (manh <= cfg.comm_range) & ~eye & alive[:, :, None] & alive[:, None, :]
-        neighbour_sum += int(adj.sum())
-        robot_steps += int(alive.sum())
-        li = np.minimum(leg[e], g - 1)
-        goal = np.take_along_axis(sc.goals[e], li[:, :, None, None], 2)[:, :, 0]  # (B, R, 2)
-        a = np.asarray(
-            agent.act(
-                StepInput(t, e, obs.astype(np.uint8), window, p.copy(), goal, adj, acting, alive)
-            ),
-            dtype=np.int64,
-        )  # (B, R)
-        bi, ri = np.nonzero(acting)
-        ai = a[bi, ri]
-        ei = e[bi]
-        pr, pc = p[bi, ri, 0], p[bi, ri, 1]
-        correct.append(
-            ((optimal[ei, ri, li[bi, ri], pr, pc] >> ai.astype(np.uint8)) & 1).astype(bool)
-        )
-        legal = moves[ei, pr, pc, ai]
-        target = p[bi, ri] + ACTIONS[ai]
-        if cfg.collisions == "block":
-            legal_move = _block(p, bi, ri, target, legal, alive)
-        else:
-            legal_move = legal
-        newp = np.where(legal_move[:, None], target, p[bi, ri])
-        pos[ei, ri] = newp
-        steps[ei, ri, li[bi, ri]] += 1
-        arrived = legal & (newp == goal[bi, ri]).all(1)
-        timeout = ~arrived & (steps[ei, ri, li[bi, ri]] >= 3 * length[ei, ri, li[bi, ri]])
-        failed = ~legal | timeout
-        success[ei[arrived], ri[arrived], li[bi, ri][arrived]] = True
-        leg[ei[arrived], ri[arrived]] += 1
-        done = arrived & (leg[ei, ri] >= g)
-        status[ei[done], ri[done]] = FINISHED
-        status[ei[failed], ri[failed]] = FAILED
-        if trace is not None:
-            trace.append(pos.copy())
-        t += 1
-    return SimResult(
-        success,
-        steps,
-        length,
-        np.concatenate(correct) if correct else np.zeros(0, bool),
-        neighbour_sum / max(robot_steps, 1),
-        robot_steps,
-        np.stack(trace, 2) if trace is not None else None,
-    )
+    world = World(sc, cfg, seed, record_paths)
+    agent.reset(world.n, world.r, (world.h, world.w))
+    while world.running:
+        world.step(agent.act(world.observe()))
+    return world.result()
 
 
 def _block(p, bi, ri, target, legal, alive) -> np.ndarray:
