@@ -196,11 +196,11 @@ class World:
         )
         return self._last
 
-    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Apply actions ``(B, R)`` for the episodes of the last :meth:`observe`.
 
-        Returns ``(arrived, failed)``, both ``(B, R)`` bool: a robot reached its current goal /
-        failed (obstacle or out of steps) on this step.
+        Returns ``(arrived, crashed, timed_out)``, each ``(B, R)`` bool: on this step a robot
+        reached its current goal / moved into an obstacle / ran out of steps on its leg.
         """
         inp = self._last
         if inp is None:
@@ -237,11 +237,11 @@ class World:
         if self.trace is not None:
             self.trace.append(self.pos.copy())
         self.t += 1
-        out_arrived = np.zeros(acting.shape, bool)
-        out_failed = np.zeros(acting.shape, bool)
-        out_arrived[bi, ri] = arrived
-        out_failed[bi, ri] = failed
-        return out_arrived, out_failed
+        out = np.zeros((3,) + acting.shape, bool)
+        out[0, bi, ri] = arrived
+        out[1, bi, ri] = ~legal
+        out[2, bi, ri] = timeout & legal
+        return out[0], out[1], out[2]
 
     def result(self) -> SimResult:
         """Outcomes so far."""
