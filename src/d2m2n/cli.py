@@ -431,6 +431,47 @@ def experiment_e2(
     )
 
 
+def _multi_cmd(name: str, out: Path, episodes: int) -> None:
+    from d2m2n.experiments import multi
+
+    res = getattr(multi, f"run_{name}")(out, episodes=episodes)
+    typer.echo(
+        f"wrote {out / (name + '.json')} and {out / (name + '.png')} "
+        f"(agents: {', '.join(res['agents'])})"
+    )
+
+
+@experiment_app.command("e3")
+def experiment_e3(
+    out: Annotated[Path, typer.Option(help="Folder for e3.json and e3.png.")] = Path("runs/e3"),
+    episodes: Annotated[
+        int, typer.Option(help="Episodes per point (held-out, freshly generated).")
+    ] = 500,
+) -> None:
+    """E3: SPL vs robots (1-6), communication range (4-14), field of view (5-15)."""
+    _multi_cmd("e3", out, episodes)
+
+
+@experiment_app.command("e4")
+def experiment_e4(
+    out: Annotated[Path, typer.Option(help="Folder for e4.json and e4.png.")] = Path("runs/e4"),
+    episodes: Annotated[
+        int, typer.Option(help="Episodes per point (held-out, freshly generated).")
+    ] = 500,
+) -> None:
+    """E4: SPL vs sensor noise p in {0, .005, .01, .02, .05}."""
+    _multi_cmd("e4", out, episodes)
+
+
+@experiment_app.command("e5")
+def experiment_e5(
+    out: Annotated[Path, typer.Option(help="Folder for e5.json and e5.png.")] = Path("runs/e5"),
+    episodes: Annotated[int, typer.Option(help="Episodes (held-out, freshly generated).")] = 500,
+) -> None:
+    """E5: five goals per robot, SPL of each goal index."""
+    _multi_cmd("e5", out, episodes)
+
+
 @app.command()
 def demo(
     out: Annotated[Path, typer.Option(help="Folder for the pictures and results.")] = Path(

@@ -52,3 +52,78 @@ def plot_episode(
     fig.tight_layout()
     atomic_save(path, lambda f: fig.savefig(f, format="png"))
     plt.close(fig)
+
+
+AGENT_STYLE = {
+    "d2m2n": ("#1f77b4", "o", "D2M2N"),
+    "oracle": ("#2ca02c", "s", "Oracle"),
+    "magat": ("#d62728", "^", "MAGAT"),
+    "expert": ("#7f7f7f", "x", "expert (true map)"),
+}
+AXIS_LABEL = {
+    "robots": "number of robots",
+    "comm_range": "communication range (Manhattan)",
+    "fov": "field of view F (F x F)",
+}
+
+
+def _line(ax, xs, ys, agent, paper: bool = False) -> None:
+    col, marker, label = AGENT_STYLE.get(agent, ("#333333", ".", agent))
+    if paper:
+        ax.plot(xs, ys, "--", color=col, marker=marker, alpha=0.5, label=f"{label} (paper)")
+    else:
+        ax.plot(xs, ys, "-", color=col, marker=marker, label=label)
+
+
+def plot_multi(path: str | os.PathLike, result: dict) -> None:
+    """E3 (three panels), E4 or E5 from their results dicts; lines per agent, paper dashed."""
+    exp = result["experiment"]
+    if exp == "E3":
+        fig, axes = plt.subplots(1, 3, figsize=(13, 3.8), dpi=110, sharey=True)
+        for ax, (name, points) in zip(axes, result["sweeps"].items(), strict=True):
+            xs = [p["value"] for p in points]
+            for agent in result["agents"]:
+                _line(ax, xs, [p["agents"][agent]["spl"] for p in points], agent)
+            for agent, v in result.get("paper", {}).items():
+                d = result["defaults"][name]
+                col, marker, label = AGENT_STYLE.get(agent, ("#333", ".", agent))
+                ax.plot(
+                    [d],
+                    [v],
+                    marker,
+                    color=col,
+                    alpha=0.5,
+                    markersize=9,
+                    label=f"{label} (paper, defaults)",
+                )
+            ax.set_xlabel(AXIS_LABEL[name])
+            ax.set_ylim(0, 1.02)
+            ax.grid(alpha=0.3)
+        axes[0].set_ylabel("SPL")
+        axes[-1].legend(fontsize=7, loc="lower right")
+        fig.suptitle(f"E3: COMPLEX 16x16, {result['episodes_per_point']} episodes per point")
+    else:
+        fig, ax = plt.subplots(figsize=(5.5, 4), dpi=110)
+        if exp == "E4":
+            xs = [p["value"] for p in result["points"]]
+            for agent in result["agents"]:
+                _line(ax, xs, [p["agents"][agent]["spl"] for p in result["points"]], agent)
+            ax.set_xlabel("sensor noise p (flip probability per cell and step)")
+            title = f"E4: noise, {result['episodes_per_point']} episodes per point"
+        else:
+            xs = list(range(1, result["goals"] + 1))
+            for agent in result["agents"]:
+                _line(ax, xs, result["results"][agent]["spl_per_goal"], agent)
+            ax.set_xlabel("goal index")
+            ax.set_xticks(xs)
+            title = f"E5: multiple goals, {result['episodes']} episodes"
+        for agent, ys in result.get("paper", {}).items():
+            _line(ax, xs, ys, agent, paper=True)
+        ax.set_ylabel("SPL")
+        ax.set_ylim(0, 1.02)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+        ax.set_title(title)
+    fig.tight_layout()
+    atomic_save(path, lambda f: fig.savefig(f, format="png"))
+    plt.close(fig)

@@ -1,0 +1,160 @@
+"""E3–E5: the multi-robot task under partial observability (COMPLEX 16×16, SPEC §6).
+
+- E3: SPL against the number of robots (1–6), the communication range (4–14) and the field of
+  view (5–15), the other two at the defaults (4 robots, range 8, 7×7 field);
+- E4: SPL against the sensor noise p ∈ {0, .005, .01, .02, .05};
+- E5: SPL of each goal index 1–5 when every robot visits five goals in order.
+
+Every point runs on its own freshly generated held-out scenario file (``--episodes``, at least
+500 by default) with every multi-robot agent that exists (D2M2N and MAGAT join as they land).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from tqdm import tqdm
+
+from d2m2n.agents import SIM_AGENTS
+from d2m2n.evaluate import evaluate
+from d2m2n.io import atomic_write_json
+from d2m2n.maps.scenarios import generate_scenarios
+
+DEFAULTS = {"robots": 4, "comm_range": 8, "fov": 7, "noise": 0.0}
+SWEEPS = {
+    "robots": [1, 2, 3, 4, 5, 6],
+    "comm_range": [4, 6, 8, 10, 12, 14],
+    "fov": [5, 7, 9, 11, 13, 15],
+}
+NOISE = [0.0, 0.005, 0.01, 0.02, 0.05]
+SEED = 9_000_017  # scenario seeds, far from any training seed
+# Paper numbers (D2M2N, MAGAT); E3's figure gives no table, only D2M2N ≈ 0.66, MAGAT ≈ 0.13 and
+# Oracle ≈ D2M2N + 0.2 at the defaults.
+PAPER = {
+    "E3_defaults": {"d2m2n": 0.66, "magat": 0.13, "oracle": 0.86},
+    "E4": {"d2m2n": [0.66, 0.63, 0.59, 0.53, 0.42], "magat": [0.13, 0.13, 0.12, 0.11, 0.10]},
+    "E5": {"d2m2n": [0.60, 0.66, 0.70, 0.74, 0.78], "magat": [0.13] * 5},
+}
+
+
+def agents_to_run() -> list[str]:
+    """Every multi-robot agent but the true-map expert (it scores 1.0 by construction)."""
+    return [a for a in SIM_AGENTS if a != "expert"]
+
+
+def _point(robots: int, goals: int, episodes: int, seed: int, agents: list[str], **world) -> dict:
+    sc = generate_scenarios("complex", 16, episodes, robots=robots, goals=goals, seed=seed)
+    out = {}
+    for a in agents:
+        r = evaluate(sc, a, full_observability=False, seed=seed, **world)
+        keep = (
+            "spl",
+            "success_rate",
+            "asa",
+            "episodes",
+            "robots",
+            "neighbours_per_step",
+            "bytes_received_per_robot_step",
+            "message_bytes",
+            "spl_per_goal",
+        )
+        out[a] = {k: r[k] for k in keep if k in r}
+    return out
+
+
+def run_e3(out: Path, episodes: int = 500, progress: bool = True) -> dict:
+    """E3: the three sweeps; writes ``e3.json`` and ``e3.png``."""
+    agents = agents_to_run()
+    sweeps = {}
+    total = sum(len(v) for v in SWEEPS.values())
+    bar = tqdm(total=total, desc="E3", disable=not progress)
+    for name, values in SWEEPS.items():
+        points = []
+        for i, v in enumerate(values):
+            cfg = {**DEFAULTS, name: v}
+            res = _point(
+                cfg["robots"],
+                1,
+                episodes,
+                SEED + 100 * i + hash(name) % 97,
+                agents,
+                fov=cfg["fov"],
+                comm_range=cfg["comm_range"],
+                noise=0.0,
+            )
+            points.append({"value": v, "agents": res})
+            bar.update(1)
+        sweeps[name] = points
+    bar.close()
+    result = {
+        "experiment": "E3",
+        "episodes_per_point": episodes,
+        "defaults": DEFAULTS,
+        "agents": agents,
+        "sweeps": sweeps,
+        "paper": PAPER["E3_defaults"],
+    }
+    _save(out, "e3", result)
+    return result
+
+
+def run_e4(out: Path, episodes: int = 500, progress: bool = True) -> dict:
+    """E4: sensor noise; writes ``e4.json`` and ``e4.png``."""
+    agents = agents_to_run()
+    points = []
+    for i, p in enumerate(tqdm(NOISE, desc="E4", disable=not progress)):
+        res = _point(
+            DEFAULTS["robots"],
+            1,
+            episodes,
+            SEED + 7_000 + i,
+            agents,
+            fov=DEFAULTS["fov"],
+            comm_range=DEFAULTS["comm_range"],
+            noise=p,
+        )
+        points.append({"value": p, "agents": res})
+    result = {
+        "experiment": "E4",
+        "episodes_per_point": episodes,
+        "defaults": DEFAULTS,
+        "agents": agents,
+        "points": points,
+        "paper": PAPER["E4"],
+    }
+    _save(out, "e4", result)
+    return result
+
+
+def run_e5(out: Path, episodes: int = 500, goals: int = 5, progress: bool = True) -> dict:
+    """E5: five goals per robot, SPL per goal index; writes ``e5.json`` and ``e5.png``."""
+    agents = agents_to_run()
+    res = _point(
+        DEFAULTS["robots"],
+        goals,
+        episodes,
+        SEED + 8_000,
+        agents,
+        fov=DEFAULTS["fov"],
+        comm_range=DEFAULTS["comm_range"],
+        noise=0.0,
+    )
+    result = {
+        "experiment": "E5",
+        "episodes": episodes,
+        "goals": goals,
+        "defaults": DEFAULTS,
+        "agents": agents,
+        "results": res,
+        "paper": PAPER["E5"],
+    }
+    _save(out, "e5", result)
+    return result
+
+
+def _save(out: Path, name: str, result: dict) -> None:
+    from d2m2n.plots import plot_multi
+
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(out / f"{name}.json", result)
+    plot_multi(out / f"{name}.png", result)

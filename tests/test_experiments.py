@@ -1,0 +1,67 @@
+import json
+
+import numpy as np
+
+from d2m2n.experiments import multi
+from d2m2n.experiments.e2 import e2_table
+from d2m2n.plots import plot_multi
+
+
+def test_e3_e4_e5_tiny(tmp_path):
+    r3 = multi.run_e3(tmp_path, episodes=4, progress=False)
+    assert [p["value"] for p in r3["sweeps"]["fov"]] == [5, 7, 9, 11, 13, 15]
+    assert "oracle" in r3["agents"] and "expert" not in r3["agents"]
+    r4 = multi.run_e4(tmp_path, episodes=4, progress=False)
+    assert len(r4["points"]) == 5
+    r5 = multi.run_e5(tmp_path, episodes=4, progress=False)
+    assert len(r5["results"]["oracle"]["spl_per_goal"]) == 5
+    for name in ("e3", "e4", "e5"):
+        assert (tmp_path / f"{name}.png").stat().st_size > 10_000
+        assert json.loads((tmp_path / f"{name}.json").read_text())["experiment"] == name.upper()
+
+
+def test_plot_multi_draws_one_line_per_agent(tmp_path, monkeypatch):
+    import matplotlib.pyplot as plt
+
+    captured = {}
+    real_close = plt.close
+
+    def keep(fig):
+        captured["fig"] = fig
+        real_close(fig)
+
+    monkeypatch.setattr(plt, "close", keep)
+    res = {
+        "experiment": "E4",
+        "episodes_per_point": 1,
+        "agents": ["oracle", "d2m2n"],
+        "points": [
+            {"value": v, "agents": {"oracle": {"spl": 0.5}, "d2m2n": {"spl": 0.4}}}
+            for v in multi.NOISE
+        ],
+        "paper": multi.PAPER["E4"],
+    }
+    plot_multi(tmp_path / "e4.png", res)
+    ax = captured["fig"].axes[0]
+    assert len(ax.get_lines()) == 4  # two agents + two paper lines
+    assert ax.get_xlabel().startswith("sensor noise") and ax.get_ylabel() == "SPL"
+
+
+def test_e2_table_renders_rows_and_targets():
+    stat = {"mean": 0.999, "min": 0.998, "max": 1.0}
+    run = {"dataset_states": 1000, "episodes": 10, "seed": 0}
+    row = {
+        "dataset": "complex",
+        "size": 16,
+        "runs": [run],
+        "dataset_asa": stat,
+        "rollout_asa": stat,
+        "spl": stat,
+        "success_rate": stat,
+        "paper": {"asa": 0.93, "spl": 0.83},
+        "target": {"asa": 0.995, "spl": 0.99},
+        "meets_target": True,
+    }
+    text = e2_table({"rows": [row], "eval_seed": 1, "movingai_crops": [], "ablation": []})
+    assert "| complex | 16 |" in text and "93 / 0.83" in text and "✓" in text
+    assert np.isfinite(stat["mean"])
