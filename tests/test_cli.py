@@ -263,3 +263,10 @@ def test_bench_train_tiny_budget():
     assert {"ours", "reference", "ratio", "unit", "curves"} <= set(res)
     assert res["curves"]["project"] and res["curves"]["paper"]
     assert res["ratio"] is not None and res["ratio"] > 0
+
+
+def test_bench_sim_quick(tmp_path, capsys):
+    code, out, _ = run(capsys, "bench", "sim", "--quick", "--json", str(tmp_path / "s.json"))
+    assert code == 0 and "ratio" in out
+    res = json.loads((tmp_path / "s.json").read_text())
+    assert res["identical_outcomes"] and res["ratio"] > 1

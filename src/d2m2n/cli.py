@@ -372,6 +372,29 @@ def bench_expert(
     )
 
 
+@bench_app.command("sim")
+def bench_sim_cmd(
+    quick: Annotated[bool, typer.Option("--quick", help="40 episodes instead of 200.")] = False,
+    agent: Annotated[
+        str, typer.Option(help="Multi-robot agent to simulate (oracle until d2m2n lands).")
+    ] = "oracle",
+    json_out: Annotated[
+        Path | None, typer.Option("--json", help="Write the result here (JSON).")
+    ] = None,
+    seed: Annotated[int, typer.Option(help="Seed of scenarios and noise.")] = 0,
+) -> None:
+    """Batched multi-robot simulator vs the plain per-robot reference loop, same run."""
+    from d2m2n.bench.sim import bench_sim
+
+    res = bench_sim(quick=quick, agent=agent, seed=seed)
+    _write_json(json_out, res)
+    typer.echo(
+        f"bench sim ({agent}): ours {res['ours']:.0f} {res['unit']}, reference "
+        f"{res['reference']:.0f} {res['unit']}, ratio {res['ratio']:.1f}x "
+        f"(identical outcomes: {res['identical_outcomes']})"
+    )
+
+
 @bench_app.command("train")
 def bench_train_cmd(
     quick: Annotated[

@@ -1,0 +1,45 @@
+"""``d2m2n bench sim``: the batched simulator against the plain per-robot reference loop.
+
+Same scenarios (COMPLEX 16×16, 4 robots, the E3 defaults), same agent, same run; the unit is
+robot-steps per second, and the two runs must give identical outcomes. The agent is the Oracle
+until the D2M2N agent lands (SPEC §8 measures D2M2N).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from d2m2n.agents import SIM_AGENTS, make_agent
+from d2m2n.maps.scenarios import generate_scenarios
+from d2m2n.sim import WorldConfig, simulate, simulate_reference
+
+
+def bench_sim(quick: bool = False, agent: str = "oracle", seed: int = 0) -> dict:
+    """Run the benchmark; returns the JSON-ready result."""
+    n = 40 if quick else 200
+    sc = generate_scenarios("complex", 16, n, robots=4, seed=seed + 31)
+    cfg = WorldConfig()
+    opts = {"grids": sc.grids, "dataset": "complex", "size": 16}
+    t = time.perf_counter()
+    fast = simulate(sc, make_agent(agent, False, **opts), cfg, seed=seed)
+    t_fast = time.perf_counter() - t
+    t = time.perf_counter()
+    ref = simulate_reference(sc, make_agent(agent, False, **opts), cfg, seed=seed)
+    t_ref = time.perf_counter() - t
+    same = bool(np.array_equal(fast.success, ref.success) and np.array_equal(fast.steps, ref.steps))
+    return {
+        "what": f"multi-robot simulation, {agent}, COMPLEX 16x16, {n} episodes x 4 robots",
+        "ours": fast.robot_steps / t_fast,
+        "reference": ref.robot_steps / t_ref,
+        "ratio": (fast.robot_steps / t_fast) / (ref.robot_steps / t_ref),
+        "unit": "robot-steps/s",
+        "robot_steps": fast.robot_steps,
+        "ours_seconds": t_fast,
+        "reference_seconds": t_ref,
+        "identical_outcomes": same,
+        "agent": agent,
+        "agents_available": [a for a in SIM_AGENTS],
+        "seed": seed,
+    }
