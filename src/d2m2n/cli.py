@@ -352,6 +352,99 @@ def train_vin_cmd(
     )
 
 
+@train_app.command("mm")
+def train_mm_cmd(
+    size: Annotated[int, typer.Option(help="Map side length (COMPLEX maps).")] = 16,
+    h: Annotated[
+        int, typer.Option("--H", help="Embedding size H (16, 32, 64, 128 in the paper).")
+    ] = 32,
+    kind: Annotated[str, typer.Option(help="Encoder/decoder kind: mlp or conv.")] = "mlp",
+    out: Annotated[
+        Path, typer.Option(help="Folder for mm.safetensors, its card and history.json.")
+    ] = Path("runs/mm"),
+    steps: Annotated[int, typer.Option(help="Optimizer steps.")] = 6000,
+    unroll: Annotated[
+        int, typer.Option(help="Longest unrolled training sequence (0: pairs only, as the paper).")
+    ] = 0,
+    seed: Annotated[int, typer.Option(help="Seed of maps, views and initialisation.")] = 0,
+    time_budget: Annotated[
+        float | None, typer.Option(help="Stop after this many training seconds.")
+    ] = None,
+    device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
+    quick: Annotated[
+        bool, typer.Option("--quick", help="Tiny run (500 maps, 40 steps) to check the pipeline.")
+    ] = False,
+) -> None:
+    """Train the Memory Maintenance module (encoder, decoder, aggregator) on OR-ed views."""
+    from d2m2n.models.memory import KINDS
+    from d2m2n.train.memory import TrainMMConfig, train_mm
+
+    if kind not in KINDS:
+        raise D2M2NError(f"unknown memory kind {kind!r}; choose one of {', '.join(KINDS)}")
+    cfg = TrainMMConfig(
+        size=size,
+        h=h,
+        kind=kind,
+        steps=40 if quick else steps,
+        maps=500 if quick else 20_000,
+        unroll=unroll,
+        seed=seed,
+        time_budget=time_budget,
+        device=device,
+    )
+    res = train_mm(cfg, out=out)
+    m = res["card"]["metrics"]
+    typer.echo(
+        f"wrote {out / 'mm.safetensors'}: held-out pair accuracy {m['val_accuracy']:.4f}, "
+        f"obstacle IoU {m['val_iou']:.3f} ({m['train_seconds']:.0f}s training)"
+    )
+
+
+@app.command("evaluate-memory")
+def evaluate_memory_cmd(
+    maps: Annotated[Path, typer.Option(help="Scenario .npz whose grids are the (held-out) maps.")],
+    checkpoint: Annotated[
+        str, typer.Option(help="Memory checkpoint path, or 'default' for the shipped one.")
+    ] = "default",
+    seed: Annotated[int, typer.Option(help="Seed of the walks and views.")] = 0,
+    fov: Annotated[int, typer.Option(help="Field of view of the walks (odd).")] = 7,
+    json_out: Annotated[
+        Path | None, typer.Option("--json", help="Write the metrics here (JSON).")
+    ] = None,
+) -> None:
+    """Reconstruction of OR-ed views (accuracy, obstacle IoU) and the drift curve over 100 steps."""
+    from d2m2n.checkpoints import load_checkpoint, shipped_checkpoint
+    from d2m2n.maps.scenarios import load_scenarios
+    from d2m2n.memory_eval import evaluate_memory
+    from d2m2n.sim import WorldConfig
+
+    WorldConfig(fov=fov).check()
+    sc = load_scenarios(maps)
+    size = sc.grids.shape[1]
+    path = (
+        shipped_checkpoint("mm", "complex", size) if checkpoint == "default" else Path(checkpoint)
+    )
+    model, card = load_checkpoint(path)
+    if card.get("model") != "mm":
+        raise D2M2NError(f"{path}: a {card.get('model')} checkpoint, not a memory module")
+    if card["config"]["size"] != size or sc.grids.shape[1] != sc.grids.shape[2]:
+        raise D2M2NError(
+            f"{path}: memory for {card['config']['size']}x{card['config']['size']} "
+            f"maps, the file holds {sc.grids.shape[1]}x{sc.grids.shape[2]}"
+        )
+    res = evaluate_memory(model, sc.grids, seed=seed, fov=fov)
+    res["checkpoint"] = str(path)
+    _write_json(json_out, res)
+    drift = ", ".join(
+        f"{d['aggregations']}: {d['accuracy']:.3f}/{d['iou']:.2f}" for d in res["drift"]
+    )
+    typer.echo(
+        f"memory: pair accuracy {res['accuracy']:.4f}, IoU {res['iou']:.3f} "
+        f"({res['pairs']} pairs; all-free guess {res['all_free_accuracy']:.3f}); "
+        f"drift acc/IoU after n aggregations: {drift}"
+    )
+
+
 @bench_app.command("expert")
 def bench_expert(
     quick: Annotated[bool, typer.Option("--quick", help="500 maps instead of 4000.")] = False,

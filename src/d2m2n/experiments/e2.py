@@ -98,8 +98,9 @@ def run_e2(
     seeds: tuple[int, ...] = (1, 2),
     maps_dir: Path | None = None,
     progress: bool = True,
+    ablation_budget: float = 300.0,
 ) -> dict:
-    """Run E2 into ``out`` (``e2.json``, ``e2.md``)."""
+    """Run E2 into ``out`` (``e2.json``, ``e2.md``); training runs already in ``out`` are reused."""
     from tqdm import tqdm
 
     episodes = 200 if quick else 1000
@@ -156,12 +157,16 @@ def run_e2(
             and row["spl"]["min"] >= row["target"]["spl"]
         )
     crops = _crops(maps_dir, episodes) if maps_dir is not None else []
+    ablation = (
+        [] if quick else _ablation(out / "ablation", ablation_budget, episodes, states, progress)
+    )
     result = {
         "experiment": "E2",
         "quick": quick,
         "eval_seed": EVAL_SEED,
         "rows": rows,
         "movingai_crops": crops,
+        "ablation": ablation,
     }
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out / "e2.json", result)

@@ -1,0 +1,68 @@
+"""``d2m2n evaluate-memory``: how well the memory ORs views, and how much it drifts.
+
+- **pairs**: cell accuracy and obstacle IoU of ``D(A(E(M1), E(M2)))`` against ``M1 OR M2`` for
+  views along goal-directed walks on the given (held-out) maps;
+- **drift**: starting from ``m_0 = E(empty)``, the observations of a 100-step walk are folded in
+  one by one, ``m_t = A(m_{t-1}, E(o_t))``; accuracy and IoU of the decoded belief against the
+  exact OR of ``o_1..o_t`` after 1, 2, 5, 10, 20, 50 and 100 aggregations.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from d2m2n.metrics import cell_accuracy, obstacle_iou
+from d2m2n.models.memory import MemoryModule
+
+DRIFT_STEPS = (1, 2, 5, 10, 20, 50, 100)
+
+
+@torch.no_grad()
+def evaluate_memory(
+    model: MemoryModule,
+    grids: np.ndarray,
+    seed: int = 0,
+    fov: int = 7,
+    pairs: int = 2000,
+    walks_n: int = 500,
+    max_walk: int = 60,
+) -> dict:
+    """Pair reconstruction and drift curve of ``model`` on ``grids`` ``(N, S, S)``."""
+    from d2m2n.train.memory import ViewPool
+
+    model.eval()
+    rng = np.random.default_rng(seed)
+    pool = ViewPool(grids, max(max_walk, max(DRIFT_STEPS)), rng)
+    m1, m2, m = pool.pairs(pairs, fov, max_walk, rng)
+    pred = (
+        model.decode(
+            model.agg_obs(model.encode(torch.from_numpy(m1)), model.encode(torch.from_numpy(m2)))
+        )
+        > 0
+    )
+    out = {
+        "accuracy": cell_accuracy(pred.numpy(), m > 0.5),
+        "iou": obstacle_iou(pred.numpy(), m > 0.5),
+        "pairs": pairs,
+        "all_free_accuracy": cell_accuracy(np.zeros_like(m, bool), m > 0.5),
+    }
+    obs, seen = pool.sequences(walks_n, max(DRIFT_STEPS), fov, rng)  # (W, T, S, S)
+    mem = model.initial(walks_n)
+    drift = []
+    for t in range(1, max(DRIFT_STEPS) + 1):
+        mem = model.agg_obs(mem, model.encode(torch.from_numpy(obs[:, t - 1]).float()))
+        if t in DRIFT_STEPS:
+            p = (model.decode(mem) > 0).numpy()
+            drift.append(
+                {
+                    "aggregations": t,
+                    "accuracy": cell_accuracy(p, seen[:, t - 1]),
+                    "iou": obstacle_iou(p, seen[:, t - 1]),
+                }
+            )
+    out["drift"] = drift
+    out["walks"] = walks_n
+    out["seed"] = seed
+    out["fov"] = fov
+    return out

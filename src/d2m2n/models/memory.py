@@ -1,0 +1,163 @@
+"""Memory Maintenance module (paper §IV-B, SPEC §4): encoder, decoder, aggregator, memory.
+
+A robot's belief of the whole ``S × S`` map is an ``H``-dimensional embedding. Each step::
+
+    ĥ = E(o_i^t)                      # encode the observation (full map, 0 outside the view)
+    h* = A_obs(m_i^{t-1}, ĥ)          # fold it into the memory
+    h* = A_msg(h*, m_j^{t-1})         # then each neighbour's message, ascending id
+    m_i^t = h*;  b_i^t = sigmoid(D(m_i^t))
+
+``m_i^0 = E(empty map)``. Two encoder/decoder kinds: ``mlp`` and ``conv`` (a convolutional
+autoencoder). The aggregator is an MLP on ``[a, b]`` with a residual path
+(``A(a, b) = (a + b) / 2 + MLP([a, b])``), so that folding in an uninformative view changes little
+— what keeps the memory from drifting over 50–100 aggregations. ``A_obs`` and ``A_msg`` share
+weights unless ``separate_aggregators``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+from torch import nn
+
+KINDS = ("mlp", "conv")
+
+
+@dataclass(frozen=True)
+class MemoryConfig:
+    """Architecture of a :class:`MemoryModule`; stored in every checkpoint card."""
+
+    size: int = 16  # map side S
+    h: int = 32  # embedding size H
+    kind: str = "mlp"  # encoder/decoder: mlp or conv
+    hidden: int = 512  # hidden width of the mlp encoder/decoder
+    agg_hidden: int = 256  # hidden width of the aggregator
+    channels: int = 32  # conv kind: base channels
+    separate_aggregators: bool = False  # observation and message aggregators apart
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _mlp(sizes: list[int]) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for a, b in zip(sizes[:-1], sizes[1:], strict=True):
+        layers += [nn.Linear(a, b), nn.ReLU()]
+    return nn.Sequential(*layers[:-1])  # no activation after the last layer
+
+
+class ConvEncoder(nn.Module):
+    def __init__(self, cfg: MemoryConfig) -> None:
+        super().__init__()
+        c = cfg.channels
+        self.net = nn.Sequential(
+            nn.Conv2d(1, c, 3, padding=1),
+            nn.ReLU(),
+            nn.Conv2d(c, 2 * c, 3, stride=2, padding=1),
+            nn.ReLU(),  # S/2
+            nn.Conv2d(2 * c, 2 * c, 3, stride=2, padding=1),
+            nn.ReLU(),  # S/4
+        )
+        s4 = (cfg.size + 3) // 4
+        self.fc = nn.Linear(2 * c * s4 * s4, cfg.h)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:  # (B, S, S) -> (B, H)
+        return self.fc(self.net(x[:, None]).flatten(1))
+
+
+class ConvDecoder(nn.Module):
+    def __init__(self, cfg: MemoryConfig) -> None:
+        super().__init__()
+        c = cfg.channels
+        self.s4 = (cfg.size + 3) // 4
+        self.size = cfg.size
+        self.c = c
+        self.fc = nn.Linear(cfg.h, 2 * c * self.s4 * self.s4)
+        self.net = nn.Sequential(
+            nn.ReLU(),
+            nn.ConvTranspose2d(2 * c, 2 * c, 4, stride=2, padding=1),
+            nn.ReLU(),  # S/2
+            nn.ConvTranspose2d(2 * c, c, 4, stride=2, padding=1),
+            nn.ReLU(),  # S
+            nn.Conv2d(c, 1, 3, padding=1),
+        )
+
+    def forward(self, m: torch.Tensor) -> torch.Tensor:  # (B, H) -> (B, S, S) logits
+        x = self.fc(m).view(-1, 2 * self.c, self.s4, self.s4)
+        return self.net(x)[:, 0, : self.size, : self.size]
+
+
+class Aggregator(nn.Module):
+    """``A(a, b) = (a + b) / 2 + MLP([a, b])``."""
+
+    def __init__(self, cfg: MemoryConfig) -> None:
+        super().__init__()
+        self.mlp = _mlp([2 * cfg.h, cfg.agg_hidden, cfg.agg_hidden, cfg.h])
+
+    def forward(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:  # (B, H) x2 -> (B, H)
+        return 0.5 * (a + b) + self.mlp(torch.cat([a, b], -1))
+
+
+class MemoryModule(nn.Module):
+    """Encoder ``E``, decoder ``D`` and aggregator(s) ``A`` of the memory."""
+
+    def __init__(self, cfg: MemoryConfig = MemoryConfig()) -> None:
+        super().__init__()
+        if cfg.kind not in KINDS:
+            raise ValueError(f"unknown memory kind {cfg.kind!r}; choose one of {', '.join(KINDS)}")
+        self.cfg = cfg
+        n = cfg.size * cfg.size
+        if cfg.kind == "mlp":
+            self.enc = nn.Sequential(nn.Flatten(), _mlp([n, cfg.hidden, cfg.hidden, cfg.h]))
+            self.dec = _mlp([cfg.h, cfg.hidden, cfg.hidden, n])
+        else:
+            self.enc = ConvEncoder(cfg)
+            self.dec = ConvDecoder(cfg)
+        self.agg_obs = Aggregator(cfg)
+        if cfg.separate_aggregators:
+            self.agg_msg_own = Aggregator(cfg)
+
+    @property
+    def agg_msg(self) -> Aggregator:
+        """The message aggregator: the observation aggregator unless kept separate."""
+        return self.agg_msg_own if self.cfg.separate_aggregators else self.agg_obs
+
+    def encode(self, x: torch.Tensor) -> torch.Tensor:
+        """Maps ``(B, S, S)`` in [0, 1] → embeddings ``(B, H)``."""
+        return self.enc(x)
+
+    def decode(self, m: torch.Tensor) -> torch.Tensor:
+        """Embeddings ``(B, H)`` → occupancy logits ``(B, S, S)``."""
+        return self.dec(m).reshape(-1, self.cfg.size, self.cfg.size)
+
+    def initial(self, batch: int, device: torch.device | str = "cpu") -> torch.Tensor:
+        """``m^0 = E(empty map)`` for ``batch`` robots, ``(B, H)``."""
+        return self.encode(torch.zeros(batch, self.cfg.size, self.cfg.size, device=device))
+
+    def step(
+        self,
+        memory: torch.Tensor,
+        obs: torch.Tensor,
+        messages: torch.Tensor,
+        neighbours: torch.Tensor,
+    ) -> torch.Tensor:
+        """One update of SPEC §4 for a team, batched over episodes.
+
+        Args:
+            memory: ``(B, R, H)`` each robot's ``m^{t-1}`` (also what it sends now).
+            obs: ``(B, R, S, S)`` observations.
+            messages: ``(B, R, H)`` what each robot sends (normally ``memory``).
+            neighbours: ``(B, R, R)`` bool, ``[b, i, j]``: ``i`` hears ``j``.
+        Returns:
+            ``(B, R, H)`` the new memories ``m^t``.
+        """
+        b, r, h = memory.shape
+        enc = self.encode(obs.reshape(b * r, *obs.shape[2:])).view(b, r, h)
+        out = self.agg_obs(memory, enc)  # (B, R, H)
+        for j in range(r):  # neighbours in ascending id
+            hear = neighbours[:, :, j, None]  # (B, R, 1)
+            if bool(hear.any()):
+                msg = messages[:, j : j + 1].expand(b, r, h)
+                out = torch.where(hear, self.agg_msg(out, msg), out)
+        return out

@@ -1,0 +1,69 @@
+import numpy as np
+import pytest
+import torch
+
+from d2m2n.checkpoints import load_checkpoint
+from d2m2n.maps.generators import make_grids
+from d2m2n.maps.views import observations, walks, window_masks
+from d2m2n.memory_eval import DRIFT_STEPS, evaluate_memory
+from d2m2n.models.memory import MemoryConfig, MemoryModule
+from d2m2n.train.memory import TrainMMConfig, ViewPool, train_mm
+
+
+@pytest.mark.parametrize("kind", ["mlp", "conv"])
+@pytest.mark.parametrize("size", [12, 16, 20, 24])
+def test_shapes(kind, size):
+    m = MemoryModule(MemoryConfig(size=size, h=16, kind=kind, hidden=64, channels=8))
+    x = torch.rand(5, size, size)
+    e = m.encode(x)
+    assert e.shape == (5, 16) and m.decode(e).shape == (5, size, size)
+    assert m.initial(3).shape == (3, 16)
+
+
+def test_step_folds_observation_then_neighbours_in_ascending_id():
+    torch.manual_seed(0)
+    m = MemoryModule(MemoryConfig(size=8, h=6, hidden=16, agg_hidden=16))
+    mem = torch.randn(1, 3, 6)
+    obs = torch.rand(1, 3, 8, 8).round()
+    nb = torch.tensor([[[False, True, True], [False, False, False], [True, False, False]]])
+    with torch.no_grad():
+        out = m.step(mem, obs, mem, nb)
+        enc = m.encode(obs[0])
+        r0 = m.agg_msg(m.agg_msg(m.agg_obs(mem[0, 0:1], enc[0:1]), mem[0, 1:2]), mem[0, 2:3])
+        r1 = m.agg_obs(mem[0, 1:2], enc[1:2])  # hears nobody
+        torch.testing.assert_close(out[0, 0:1], r0)
+        torch.testing.assert_close(out[0, 1:2], r1)
+
+
+def test_views_are_ors_of_windows():
+    g = make_grids("complex", 6, 12, np.random.default_rng(0))
+    path = walks(g, 20, np.random.default_rng(1))
+    assert (g[np.arange(6)[:, None], path[..., 0], path[..., 1]] == 0).all()  # walks stay free
+    step = np.abs(np.diff(path, axis=1)).max(-1)
+    assert (step <= 1).all()
+    obs, seen = observations(g, path, 5)
+    win = window_masks(path, (12, 12), 5)
+    assert (obs <= win).all() and (obs <= (g[:, None] == 1)).all()
+    np.testing.assert_array_equal(seen[:, -1], obs.any(1))
+
+
+def test_quick_training_and_evaluation(tmp_path):
+    cfg = TrainMMConfig(
+        size=12, h=16, maps=300, steps=251, batch=32, unroll=6, max_walk=20, lr=3e-3
+    )
+    res = train_mm(cfg, out=tmp_path, progress=False)
+    first, last = res["history"][0], res["history"][-1]
+    assert last["val_accuracy"] > first["val_accuracy"] + 0.05 and last["val_iou"] > 0.4, last
+    model, card = load_checkpoint(tmp_path / "mm.safetensors")
+    assert card["model"] == "mm" and card["config"]["size"] == 12
+    grids = make_grids("complex", 40, 12, np.random.default_rng(99))
+    ev = evaluate_memory(model, grids, pairs=64, walks_n=16)
+    assert [d["aggregations"] for d in ev["drift"]] == list(DRIFT_STEPS)
+    assert 0 <= ev["accuracy"] <= 1 and 0 <= ev["iou"] <= 1
+
+
+def test_view_pool_sequences():
+    g = make_grids("complex", 5, 12, np.random.default_rng(3))
+    pool = ViewPool(g, 30, np.random.default_rng(4))
+    obs, seen = pool.sequences(7, 10, 7, np.random.default_rng(5))
+    assert obs.shape == (7, 10, 12, 12) and (seen[:, 1:] >= seen[:, :-1]).all()
