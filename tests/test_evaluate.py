@@ -91,3 +91,11 @@ def test_bad_options(kwargs, message):
     sc = generate_scenarios("simple", 12, 2, seed=0)
     with pytest.raises(D2M2NError, match=message):
         evaluate(sc, **kwargs)
+
+
+def test_corner_rule_change_is_checked():
+    g = np.array([[[0, 1], [1, 0]]], np.uint8)
+    sc = Scenarios(g, np.array([[[0, 0]]]), np.array([[[[1, 1]]]]), {"corner_cutting": True})
+    assert evaluate(sc, "expert", full_observability=True)["spl"] == 1.0
+    with pytest.raises(D2M2NError, match="unreachable"):
+        evaluate(sc, "expert", full_observability=True, corner_cutting=False)

@@ -6,7 +6,7 @@ import time
 
 from d2m2n import metrics
 from d2m2n.agents import make_agent
-from d2m2n.maps.scenarios import Scenarios
+from d2m2n.maps.scenarios import Scenarios, validate
 from d2m2n.rollout import RolloutResult, rollout_full_observability
 from d2m2n.sim import SimResult, WorldConfig, simulate
 
@@ -58,6 +58,8 @@ def evaluate(
 
     world = WorldConfig(fov, comm_range, noise, collisions, corner_cutting)
     world.check()
+    if corner_cutting != bool(sc.meta.get("corner_cutting", True)):
+        validate(sc, "scenarios", corner_cutting)  # every leg must be reachable under this rule
     h, w = sc.grids.shape[1:]
     if dataset is None and sc.meta.get("generator") in ("simple", "complex"):
         dataset = sc.meta["generator"]
