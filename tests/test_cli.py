@@ -194,6 +194,10 @@ def test_demo_writes_table_and_picture(tmp_path, capsys):
     assert code == 0, err
     assert "expert" in out and "SPL" in out
     assert (tmp_path / "demo" / "episode.png").stat().st_size > 10_000
+    from PIL import Image
+
+    with Image.open(tmp_path / "demo" / "episode.gif") as gif:
+        assert gif.n_frames > 5
     res = json.loads((tmp_path / "demo" / "results.json").read_text())
     assert res["multi_robot"]["expert"]["spl"] == 1.0
     assert res["full_observability"]["vin"]["spl"] >= 0.9 and "oracle" in res["multi_robot"]

@@ -13,7 +13,7 @@ from d2m2n.agents import FULL_AGENTS, SIM_AGENTS, make_agent
 from d2m2n.evaluate import summarize
 from d2m2n.io import atomic_write_json
 from d2m2n.maps.scenarios import Scenarios, generate_scenarios, save_scenarios
-from d2m2n.plots import plot_episode
+from d2m2n.plots import animate_episode, plot_episode
 from d2m2n.rollout import rollout_full_observability
 from d2m2n.sim import WorldConfig, simulate
 
@@ -57,6 +57,8 @@ def run_demo(
         }
         if name == "oracle":
             paths = [p for p in res.paths[0]]
+            gif = out / "episode.gif"
+            frames = animate_episode(gif, sc.grids[0], res.paths[0], sc.goals[0], world.comm_range)
     for name in FULL_AGENTS:
         res = rollout_full_observability(sc, make_agent(name, True, **opts))
         full[name] = summarize(sc, res)
@@ -88,5 +90,8 @@ def run_demo(
     )
     results = {"seed": seed, "multi_robot": multi, "full_observability": full, "meta": sc.meta}
     atomic_write_json(out / "results.json", results)
-    print(f"wrote {png}, {out / 'results.json'}, {out / 'scenario.npz'}")
+    print(
+        f"wrote {png}, {gif} ({frames} frames, orange lines: robots in communication range), "
+        f"{out / 'results.json'}, {out / 'scenario.npz'}"
+    )
     return results

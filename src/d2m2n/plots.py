@@ -127,3 +127,76 @@ def plot_multi(path: str | os.PathLike, result: dict) -> None:
     fig.tight_layout()
     atomic_save(path, lambda f: fig.savefig(f, format="png"))
     plt.close(fig)
+
+
+def animate_episode(
+    path: str | os.PathLike,
+    grid: np.ndarray,
+    paths: np.ndarray,
+    goals: np.ndarray,
+    comm_range: int | None = None,
+    cell: int = 24,
+    ms_per_frame: int = 250,
+) -> int:
+    """Animated GIF of an episode: map, trails, robots, goals, communication links.
+
+    Args:
+        paths: ``(R, T+1, 2)`` positions per step; goals: ``(R, G, 2)``.
+    Returns:
+        The number of frames written.
+    """
+    from PIL import Image, ImageDraw
+
+    h, w = grid.shape
+    base = Image.new("RGB", (w * cell, h * cell), "white")
+    d = ImageDraw.Draw(base)
+    for r, c in np.argwhere(grid == 1):
+        d.rectangle([c * cell, r * cell, (c + 1) * cell - 1, (r + 1) * cell - 1], fill=(90, 90, 90))
+    for x in range(0, w * cell, cell):
+        d.line([x, 0, x, h * cell], fill=(225, 225, 225))
+    for y in range(0, h * cell, cell):
+        d.line([0, y, w * cell, y], fill=(225, 225, 225))
+
+    def centre(p):
+        return (int(p[1]) * cell + cell // 2, int(p[0]) * cell + cell // 2)
+
+    frames = []
+    for t in range(paths.shape[1]):
+        im = base.copy()
+        dr = ImageDraw.Draw(im)
+        for k in range(len(paths)):
+            col = ROBOT_COLOURS[k % len(ROBOT_COLOURS)]
+            for g in goals[k]:
+                x, y = centre(g)
+                dr.rectangle(
+                    [x - cell // 3, y - cell // 3, x + cell // 3, y + cell // 3],
+                    outline=col,
+                    width=3,
+                )
+            trail = [centre(p) for p in paths[k, : t + 1]]
+            if len(trail) > 1:
+                dr.line(trail, fill=col, width=3)
+        if comm_range is not None:
+            for i in range(len(paths)):
+                for j in range(i + 1, len(paths)):
+                    if np.abs(paths[i, t] - paths[j, t]).sum() <= comm_range:
+                        dr.line(
+                            [centre(paths[i, t]), centre(paths[j, t])], fill=(255, 170, 0), width=2
+                        )
+        for k in range(len(paths)):
+            x, y = centre(paths[k, t])
+            dr.ellipse(
+                [x - cell // 3, y - cell // 3, x + cell // 3, y + cell // 3],
+                fill=ROBOT_COLOURS[k % len(ROBOT_COLOURS)],
+                outline="black",
+            )
+        dr.rectangle([0, 0, 52, 12], fill="white")
+        dr.text((3, 1), f"t = {t}", fill=(0, 0, 0))
+        frames.append(im)
+    atomic_save(
+        path,
+        lambda f: frames[0].save(
+            f, format="GIF", save_all=True, append_images=frames[1:], duration=ms_per_frame, loop=0
+        ),
+    )
+    return len(frames)
