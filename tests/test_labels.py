@@ -33,3 +33,14 @@ def test_bad_label_requests(tmp_path):
         make_labels("complex", 12, 0)
     with pytest.raises(D2M2NError):
         load_labels(tmp_path / "missing.npz")
+
+
+def test_concat_labels_keeps_maps_and_pairs_aligned():
+    from d2m2n.maps.labels import concat_labels
+
+    a, _ = make_labels("complex", 12, 3_000, seed=1)
+    b, _ = make_labels("simple", 12, 3_000, seed=2)
+    c = concat_labels(a, b)
+    assert len(c) == len(a) + len(b) and len(c.grids) == len(a.grids) + len(b.grids)
+    lab = expert_labels(c.grids[c.map_index[-5:]], c.goals[-5:])
+    np.testing.assert_array_equal(lab.optimal, c.optimal[-5:])

@@ -322,6 +322,10 @@ def train_vin_cmd(
         float | None, typer.Option(help="Stop after this many training seconds.")
     ] = None,
     device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
+    mix_simple: Annotated[
+        float,
+        typer.Option(help="Add SIMPLE-map states, as a share of --states (scattered obstacles)."),
+    ] = 0.0,
     quick: Annotated[
         bool, typer.Option("--quick", help="Tiny run (60K states, 2 epochs) to check the pipeline.")
     ] = False,
@@ -342,6 +346,7 @@ def train_vin_cmd(
         augment=False if no_augment else None,
         time_budget=time_budget,
         device=device,
+        mix_simple=mix_simple,
     )
     res = train_vin(cfg, out=out)
     m = res.card["metrics"]

@@ -173,3 +173,17 @@ def load_labels(path: str | os.PathLike) -> LabelSet:
     if ls.map_index.shape != (n,) or (n and (ls.map_index.min() < 0 or ls.map_index.max() >= m)):
         raise D2M2NError(f"{p}: map_index out of range")
     return ls
+
+
+def concat_labels(a: LabelSet, b: LabelSet) -> LabelSet:
+    """Both label sets in one (maps of the same size); ``a``'s meta is kept."""
+    if a.grids.shape[1:] != b.grids.shape[1:]:
+        raise D2M2NError("label sets of different map sizes cannot be joined")
+    return LabelSet(
+        np.concatenate([a.grids, b.grids]),
+        np.concatenate([a.map_index, b.map_index + len(a.grids)]).astype(np.int32),
+        np.concatenate([a.goals, b.goals]),
+        np.concatenate([a.dist, b.dist]),
+        np.concatenate([a.optimal, b.optimal]),
+        a.meta,
+    )

@@ -30,7 +30,7 @@ from d2m2n.checkpoints import save_checkpoint
 from d2m2n.errors import D2M2NError
 from d2m2n.expert import FIRST_OPTIMAL
 from d2m2n.io import atomic_write_json
-from d2m2n.maps.labels import LabelSet, make_labels
+from d2m2n.maps.labels import LabelSet, concat_labels, make_labels
 from d2m2n.models.vin import VIN, VINConfig
 from d2m2n.symmetry import d4, d4_bitmask
 from d2m2n.train.common import NonFiniteLoss, check_finite, resolve_device, seed_everything
@@ -76,6 +76,9 @@ class TrainVINConfig:
     """Gradient-norm clipping."""
     val_fraction: float = 0.05
     """Share of the training maps held out for checkpoint selection."""
+    mix_simple: float = 0.0
+    """Extra SIMPLE-map training states, as a share of ``states`` (COMPLEX runs): scattered
+    obstacles with diagonal gaps, which floorplans rarely have. Test metrics stay on ``dataset``."""
     time_budget: float | None = None
     """Stop after this many seconds of training (evaluation time not counted)."""
     eval_every: float | None = None
@@ -187,6 +190,9 @@ def train_vin(
     train, test = data or make_labels(
         cfg.dataset, cfg.size, cfg.states, cfg.seed, progress=progress
     )
+    if cfg.mix_simple > 0 and data is None:
+        extra, _ = make_labels("simple", cfg.size, int(cfg.mix_simple * cfg.states), cfg.seed + 1)
+        train = concat_labels(train, extra)
     data_seconds = time.perf_counter() - t_data
     tr_idx, val_idx = split_val(train, cfg.val_fraction, rng)
     k_auto, k_stats = choose_k(train)
