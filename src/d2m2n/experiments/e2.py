@@ -192,7 +192,8 @@ def _ablation(out: Path, budget: float, episodes: int, states: int, progress: bo
             cfg = TrainVINConfig(dataset="complex", size=16, time_budget=budget, **kw)
             train_vin(cfg, out=d, progress=progress)
         r = evaluate_checkpoint(d / "vin.safetensors", "complex", 16, episodes, states)
-        rows.append({"recipe": name, "budget_seconds": budget, **r})
+        secs = load_checkpoint(d / "vin.safetensors")[1]["metrics"].get("train_seconds")
+        rows.append({"recipe": name, "budget_seconds": budget, "train_seconds": secs, **r})
     return rows
 
 
@@ -270,12 +271,12 @@ def e2_table(result: dict) -> str:
     if result.get("ablation"):
         lines += [
             "",
-            "| recipe (COMPLEX 16×16, equal training time) | budget | ASA % (states) | SPL | success |",
+            "| recipe (COMPLEX 16×16, same time budget) | trained | ASA % (states) | SPL | success |",
             "|---|---|---|---|---|",
         ]
         for a in result["ablation"]:
             lines.append(
-                f"| {a['recipe']} | {a['budget_seconds']:.0f}s | {100 * a['dataset_asa']:.2f} "
+                f"| {a['recipe']} | {a.get('train_seconds') or a['budget_seconds']:.0f}s of {a['budget_seconds']:.0f}s | {100 * a['dataset_asa']:.2f} "
                 f"({a['dataset_states']}) | {a['spl']:.3f} | {a['success_rate']:.3f} |"
             )
     seeds = ", ".join(str(x["seed"]) for r in result["rows"] for x in r["runs"][:1])
