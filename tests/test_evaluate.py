@@ -3,7 +3,7 @@ import pytest
 
 from d2m2n import metrics
 from d2m2n.errors import D2M2NError
-from d2m2n.evaluate import evaluate
+from d2m2n.evaluation import evaluate
 from d2m2n.maps.scenarios import Scenarios, generate_scenarios
 from d2m2n.rollout import rollout_full_observability
 
@@ -99,3 +99,13 @@ def test_corner_rule_change_is_checked():
     assert evaluate(sc, "expert", full_observability=True)["spl"] == 1.0
     with pytest.raises(D2M2NError, match="unreachable"):
         evaluate(sc, "expert", full_observability=True, corner_cutting=False)
+
+
+def test_python_api_mirrors_the_cli():
+    import d2m2n
+
+    sc = d2m2n.generate_scenarios("complex", 12, 3, robots=2, seed=1)
+    assert d2m2n.evaluate(sc, "expert")["spl"] == 1.0
+    assert issubclass(d2m2n.D2M2NError, ValueError)
+    with pytest.raises(AttributeError):
+        d2m2n.no_such_name  # noqa: B018

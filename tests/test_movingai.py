@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from d2m2n.errors import D2M2NError
-from d2m2n.evaluate import evaluate
+from d2m2n.evaluation import evaluate
 from d2m2n.maps.movingai import crop_scenarios, read_map, read_scen, scen_scenarios
 from d2m2n.maps.scenarios import validate
 

@@ -6,7 +6,7 @@ import torch
 
 from d2m2n.checkpoints import SHIPPED, load_checkpoint, save_checkpoint
 from d2m2n.errors import D2M2NError
-from d2m2n.evaluate import evaluate
+from d2m2n.evaluation import evaluate
 from d2m2n.expert import expert_labels
 from d2m2n.maps.generators import make_grids
 from d2m2n.maps.scenarios import generate_scenarios

@@ -24,7 +24,7 @@ _API = {
     "Scenarios": "d2m2n.maps.scenarios",
     "make_labels": "d2m2n.maps.labels",
     "expert_labels": "d2m2n.expert",
-    "evaluate": "d2m2n.evaluate",
+    "evaluate": "d2m2n.evaluation",
     "simulate": "d2m2n.sim",
     "WorldConfig": "d2m2n.sim",
     "load_checkpoint": "d2m2n.checkpoints",

@@ -250,7 +250,7 @@ def evaluate(
 ) -> None:
     """Roll an agent out on scenarios and report ASA, SPL and success rate."""
     from d2m2n.agents import AGENTS
-    from d2m2n.evaluate import evaluate as run
+    from d2m2n.evaluation import evaluate as run
     from d2m2n.sim import WorldConfig
 
     if agent not in AGENTS:

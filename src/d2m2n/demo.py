@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from d2m2n.agents import FULL_AGENTS, SIM_AGENTS, make_agent
-from d2m2n.evaluate import summarize
+from d2m2n.evaluation import summarize
 from d2m2n.io import atomic_write_json
 from d2m2n.maps.scenarios import Scenarios, generate_scenarios, save_scenarios
 from d2m2n.plots import animate_episode, plot_episode

@@ -16,7 +16,7 @@ import numpy as np
 
 from d2m2n.checkpoints import load_checkpoint, shipped_checkpoint
 from d2m2n.errors import D2M2NError
-from d2m2n.evaluate import evaluate
+from d2m2n.evaluation import evaluate
 from d2m2n.io import atomic_write_bytes, atomic_write_json
 from d2m2n.maps.labels import LabelSet, make_labels, map_hashes
 from d2m2n.maps.scenarios import Scenarios, generate_scenarios

@@ -16,7 +16,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from d2m2n.agents import SIM_AGENTS
-from d2m2n.evaluate import evaluate
+from d2m2n.evaluation import evaluate
 from d2m2n.io import atomic_write_json
 from d2m2n.maps.scenarios import generate_scenarios
 
