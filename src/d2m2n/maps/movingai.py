@@ -19,7 +19,7 @@ import numpy as np
 
 from d2m2n.errors import D2M2NError
 from d2m2n.maps.generators import sample_tasks
-from d2m2n.maps.scenarios import MAX_SIDE, Scenarios
+from d2m2n.maps.scenarios import MAX_SIDE, Scenarios, collect_scenarios
 
 PASSABLE = frozenset(".GS")
 MAX_FILE_BYTES = 64 << 20
@@ -118,45 +118,40 @@ def crop_scenarios(
     Windows with less than ``min_free`` free cells are skipped. Raises :class:`D2M2NError` when the
     map is smaller than the window or no window admits the tasks.
     """
-    from d2m2n import __version__
-
     h, w = grid.shape
     if size < 2 or size > min(h, w):
         raise D2M2NError(f"crop size {size} does not fit the {h}x{w} map")
     rng = np.random.default_rng(seed)
-    parts = []
-    need = episodes
-    for _ in range(200):
-        if need == 0:
-            break
+    idx = np.arange(size)
+
+    def draw(need: int):
         k = max(4 * need, 64)
         r0 = rng.integers(0, h - size + 1, k)
         c0 = rng.integers(0, w - size + 1, k)
-        idx = np.arange(size)
         wins = grid[(r0[:, None] + idx)[:, :, None], (c0[:, None] + idx)[:, None, :]]  # (k, s, s)
         wins = wins[(wins == 0).mean((1, 2)) >= min_free]
         if len(wins) == 0:
-            continue
-        s, gl, ok = sample_tasks(wins, robots, goals, rule, rng, attempts=5)
-        parts.append((wins[ok], s[ok], gl[ok]))
-        need = max(0, need - int(ok.sum()))
-    if need:
-        raise D2M2NError(
-            f"{source or 'map'}: too few {size}x{size} windows admit the requested tasks"
-        )
-    g, s, gl = (np.concatenate(x)[:episodes] for x in zip(*parts, strict=True))
+            empty = np.zeros((0, robots, 2), np.int64)
+            return wins, empty, np.zeros((0, robots, goals, 2), np.int64), np.zeros(0, bool)
+        return (wins, *sample_tasks(wins, robots, goals, rule, rng, attempts=5))
+
     meta = {
         "generator": "movingai-crop",
         "source": source,
         "size": size,
         "seed": seed,
-        "version": __version__,
         "robots": robots,
         "goals": goals,
         "rule": rule,
         "corner_cutting": True,
     }
-    return Scenarios(g.astype(np.uint8), s, gl, meta)
+    return collect_scenarios(
+        draw,
+        episodes,
+        meta,
+        f"{source or 'map'}: too few {size}x{size} windows admit the requested tasks",
+        tries=200,
+    )
 
 
 def scen_scenarios(grid: np.ndarray, entries: list[ScenEntry], source: str = "") -> Scenarios:

@@ -66,37 +66,52 @@ def generate_scenarios(
     corner_cutting: bool = True,
 ) -> Scenarios:
     """Generate ``episodes`` maps of ``dataset`` with starts and goal chains obeying its rule."""
-    from d2m2n import __version__
-
     if episodes < 1 or robots < 1 or goals < 1:
         raise D2M2NError("episodes, robots and goals must all be at least 1")
     rng = np.random.default_rng(seed)
     rule = DATASET_RULE[dataset] if dataset in DATASET_RULE else dataset
-    parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    need = episodes
-    for _ in range(1000):
-        if need == 0:
-            break
+
+    def draw(need: int):
         g = make_grids(dataset, need, size, rng)
-        s, gl, ok = sample_tasks(g, robots, goals, rule, rng, corner_cutting)
-        parts.append((g[ok], s[ok], gl[ok]))
-        need -= int(ok.sum())
-    if need:
-        raise D2M2NError(
-            f"could not place {robots} robots with {goals} goals each on {dataset} {size}x{size} maps"
-        )
-    grids, starts, chain = (np.concatenate(x)[:episodes] for x in zip(*parts, strict=True))
+        return (g, *sample_tasks(g, robots, goals, rule, rng, corner_cutting))
+
     meta = {
         "generator": dataset,
         "size": size,
         "seed": seed,
-        "version": __version__,
         "robots": robots,
         "goals": goals,
         "rule": rule,
         "corner_cutting": corner_cutting,
     }
-    return Scenarios(grids, starts, chain, meta)
+    return collect_scenarios(
+        draw,
+        episodes,
+        meta,
+        f"could not place {robots} robots with {goals} goals each on {dataset} {size}x{size} maps",
+    )
+
+
+def collect_scenarios(draw, episodes: int, meta: dict, error: str, tries: int = 1000) -> Scenarios:
+    """Call ``draw(need) -> (grids, starts, goals, ok)`` until ``episodes`` episodes are kept.
+
+    ``meta`` gets the package version; raises :class:`D2M2NError` with ``error`` if ``tries``
+    draws do not suffice.
+    """
+    from d2m2n import __version__
+
+    parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    need = episodes
+    for _ in range(tries):
+        if need == 0:
+            break
+        g, st, gl, ok = draw(need)
+        parts.append((g[ok], st[ok], gl[ok]))
+        need = max(0, need - int(ok.sum()))
+    if need:
+        raise D2M2NError(error)
+    grids, starts, chain = (np.concatenate(x)[:episodes] for x in zip(*parts, strict=True))
+    return Scenarios(grids.astype(np.uint8), starts, chain, {**meta, "version": __version__})
 
 
 def save_scenarios(path: str | os.PathLike, sc: Scenarios) -> None:
