@@ -12,8 +12,13 @@ for t in "${targets[@]}"; do
   ds="${t%-*}"; size="${t#*-}"
   states=1500000
   if [ "$size" -ge 20 ]; then states=3000000; fi
-  out="runs/ship/vin-$ds-$size"
-  .venv/bin/d2m2n train vin --dataset "$ds" --size "$size" --states "$states" --out "$out"
+  extra=()
+  # COMPLEX 24: half as many SIMPLE states again, so the planner also knows scattered obstacles
+  # (real-map crops: SPL 0.89 -> 1.00 on random-32-32-20, see NOTES.md)
+  if [ "$ds-$size" = "complex-24" ]; then extra=(--mix-simple 0.5); out="runs/vin-complex-24-mix"; fi
+  out="${out:-runs/ship/vin-$ds-$size}"
+  .venv/bin/d2m2n train vin --dataset "$ds" --size "$size" --states "$states" "${extra[@]}" --out "$out"
   cp "$out/vin.safetensors" "src/d2m2n/checkpoints/vin-$ds-$size.safetensors"
   cp "$out/vin.json" "src/d2m2n/checkpoints/vin-$ds-$size.json"
+  unset out
 done
