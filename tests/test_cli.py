@@ -198,8 +198,10 @@ def test_demo_writes_table_and_picture(tmp_path, capsys):
 
     with Image.open(tmp_path / "demo" / "episode.gif") as gif:
         assert gif.n_frames > 5
+        assert gif.width > 2 * gif.height  # the map and the robots' belief panels beside it
     res = json.loads((tmp_path / "demo" / "results.json").read_text())
     assert res["multi_robot"]["expert"]["spl"] == 1.0
+    assert res["multi_robot"]["d2m2n"]["bytes_per_message"] == 128  # H = 32 float32
     assert res["full_observability"]["vin"]["spl"] >= 0.9 and "oracle" in res["multi_robot"]
 
 
@@ -274,3 +276,39 @@ def test_bench_sim_quick(tmp_path, capsys):
     assert code == 0 and "ratio" in out
     res = json.loads((tmp_path / "s.json").read_text())
     assert res["identical_outcomes"] and res["ratio"] > 1
+
+
+def test_train_d2m2n_quick_writes_both_checkpoints(tmp_path, capsys):
+    out = tmp_path / "e2e"
+    code, text, err = run(capsys, "train", "d2m2n", "--quick", "--out", str(out))
+    assert code == 0, err
+    assert "validation SPL" in text
+    from d2m2n.checkpoints import load_checkpoint
+
+    vin, vcard = load_checkpoint(out / "vin.safetensors")
+    mm, mcard = load_checkpoint(out / "mm.safetensors")
+    assert vcard["model"] == "vin" and mcard["model"] == "mm"
+    assert vcard["finetuned"]["end_to_end"]["steps"] == 20 and "finetuned" in mcard
+    hist = json.loads((out / "history.json").read_text())
+    assert hist[0]["step"] == 0 and hist[-1]["step"] == 20
+    code, text, err = run(
+        capsys,
+        "evaluate",
+        "--agent",
+        "d2m2n",
+        "--scenarios",
+        str(_multi(tmp_path)),
+        "--checkpoint",
+        str(out / "vin.safetensors"),
+        "--memory",
+        str(out / "mm.safetensors"),
+    )
+    assert code == 0 and "d2m2n: asa" in text, err
+
+
+def _multi(tmp_path):
+    from d2m2n.maps.scenarios import generate_scenarios, save_scenarios
+
+    f = tmp_path / "multi.npz"
+    save_scenarios(f, generate_scenarios("complex", 16, 6, robots=3, seed=4))
+    return f

@@ -65,3 +65,21 @@ def test_e2_table_renders_rows_and_targets():
     text = e2_table({"rows": [row], "eval_seed": 1, "movingai_crops": [], "ablation": []})
     assert "| complex | 16 |" in text and "93 / 0.83" in text and "✓" in text
     assert np.isfinite(stat["mean"])
+
+
+def test_e1_tiny_trains_evaluates_and_resumes(tmp_path):
+    from d2m2n.experiments.e1 import e1_table, run_e1
+
+    kw = dict(budget=2.0, sizes=(12,), hs=(8,), maps=20, pairs=64, walks=8, train_maps=200)
+    res = run_e1(tmp_path, progress=False, **kw)
+    (row,) = res["rows"]
+    assert row["size"] == 12 and row["H"] == 8 and row["recipe"] == "teams"
+    assert [d["aggregations"] for d in row["drift"]] == [1, 2, 5, 10, 20, 50, 100]
+    assert 0 <= row["accuracy"] <= 1 and row["train_seconds"] <= 10
+    weights = tmp_path / "models" / "12-8" / "mm.safetensors"
+    stamp = weights.stat().st_mtime_ns
+    again = run_e1(tmp_path, progress=False, **kw)  # reuses the trained model
+    assert weights.stat().st_mtime_ns == stamp and again["rows"][0]["accuracy"] == row["accuracy"]
+    table = e1_table(res)
+    assert "| 12x12 |" in table and "12x12 H=8 teams" in table
+    assert (tmp_path / "e1-drift.png").stat().st_size > 10_000

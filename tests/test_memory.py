@@ -7,7 +7,7 @@ from d2m2n.maps.generators import make_grids
 from d2m2n.maps.views import observations, walks, window_masks
 from d2m2n.memory_eval import DRIFT_STEPS, evaluate_memory
 from d2m2n.models.memory import MemoryConfig, MemoryModule
-from d2m2n.train.memory import TrainMMConfig, ViewPool, train_mm
+from d2m2n.train.memory import TeamPool, TrainMMConfig, ViewPool, train_mm
 
 
 @pytest.mark.parametrize("kind", ["mlp", "conv"])
@@ -49,7 +49,17 @@ def test_views_are_ors_of_windows():
 
 def test_quick_training_and_evaluation(tmp_path):
     cfg = TrainMMConfig(
-        size=12, h=16, maps=300, steps=251, batch=32, unroll=6, max_walk=20, lr=3e-3
+        size=12,
+        h=16,
+        maps=300,
+        steps=251,
+        batch=32,
+        unroll=6,
+        max_walk=20,
+        lr=3e-3,
+        teams=8,
+        robots=3,
+        team_length=16,
     )
     res = train_mm(cfg, out=tmp_path, progress=False)
     first, last = res["history"][0], res["history"][-1]
@@ -64,6 +74,46 @@ def test_quick_training_and_evaluation(tmp_path):
 
 def test_view_pool_sequences():
     g = make_grids("complex", 5, 12, np.random.default_rng(3))
-    pool = ViewPool(g, 30, np.random.default_rng(4))
-    obs, seen = pool.sequences(7, 10, 7, np.random.default_rng(5))
+    pool = ViewPool(g, 30, np.random.default_rng(4), 7)
+    obs, seen = pool.sequences(7, 10, np.random.default_rng(5))
     assert obs.shape == (7, 10, 12, 12) and (seen[:, 1:] >= seen[:, :-1]).all()
+
+
+def test_view_pool_pairs_are_prefix_ors_of_the_walks():
+    g = make_grids("complex", 9, 12, np.random.default_rng(3))
+    pool = ViewPool(g, 25, np.random.default_rng(4), 5)
+    idx, walk, t = np.array([0, 3, 8, 8]), np.array([0, 1, 1, 0]), np.array([0, 7, 25, 13])
+    got = pool.views(idx, walk, t)
+    for i, (a, k, s) in enumerate(zip(idx, walk, t, strict=True)):
+        _, seen = observations(g[a : a + 1], pool.paths[a : a + 1, k], 5)
+        np.testing.assert_array_equal(got[i], seen[0, s])
+    m1, m2, m = pool.pairs(16, 25, np.random.default_rng(0))
+    np.testing.assert_array_equal(m, np.maximum(m1, m2))
+
+
+def test_team_pool_beliefs_are_the_exact_shared_ors():
+    rng = np.random.default_rng(5)
+    g = make_grids("complex", 4, 12, rng)
+    pool = TeamPool(g, teams=3, robots=3, length=30, rng=rng, noise=False)
+    pool.life[:] = 1000  # no restarts during the test
+    pool.fov[:] = [3, 5, 7]
+    pool.comm[:] = [0, 4, 30]
+    pool.count[:] = [3, 2, 3]
+    model = MemoryModule(MemoryConfig(size=12, h=4, hidden=8, agg_hidden=8))
+    want = np.zeros((3, 3, 12, 12), bool)
+    for t in range(12):
+        pool.step(model, torch.device("cpu"))
+        prev = want.copy()
+        for b in range(3):
+            pos = pool.paths[pool.slot[b], :, t]
+            for i in range(pool.count[b]):
+                z = pool.fov[b] // 2
+                win = np.zeros((12, 12), bool)
+                r, c = pos[i]
+                win[max(r - z, 0) : r + z + 1, max(c - z, 0) : c + z + 1] = True
+                want[b, i] |= win & (g[pool.slot[b]] == 1)
+                for j in range(pool.count[b]):
+                    if j != i and np.abs(pos[i] - pos[j]).sum() <= pool.comm[b]:
+                        want[b, i] |= prev[b, j]
+        np.testing.assert_array_equal(pool.belief, want)
+    assert pool.memory.shape == (3, 3, 4) and not pool.memory.requires_grad

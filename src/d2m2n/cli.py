@@ -200,7 +200,9 @@ def evaluate(
         str,
         typer.Option(
             help="Agent to roll out: expert (BFS on the true map), vin (the VIN planner; with "
-            "--full-observability), oracle (exact shared beliefs + BFS; multi-robot simulator)."
+            "--full-observability), d2m2n (memory + VIN, decentralized), d2m2n-own (the same, "
+            "each robot also planning on its own map of what it saw) and oracle (exact shared "
+            "beliefs + BFS), in the multi-robot simulator."
         ),
     ] = "expert",
     full_observability: Annotated[
@@ -216,8 +218,23 @@ def evaluate(
         float, typer.Option(help="Per-step flip probability of each observed cell, in [0, 1].")
     ] = 0.0,
     checkpoint: Annotated[
-        str, typer.Option(help="Model checkpoint path, or 'default' for the shipped one.")
+        str,
+        typer.Option(
+            help="Planner checkpoint (VIN for vin and d2m2n), or 'default' for the shipped one."
+        ),
     ] = "default",
+    memory: Annotated[
+        str,
+        typer.Option(help="d2m2n: memory-module checkpoint, or 'default' for the shipped one."),
+    ] = "default",
+    belief: Annotated[
+        str | None,
+        typer.Option(
+            help="d2m2n, d2m2n-own: the VIN reads the decoded probabilities (prob) or the "
+            "thresholded belief (threshold, the default); exact is a diagnostic: the VIN on the "
+            "Oracle's exact shared belief."
+        ),
+    ] = None,
     seed: Annotated[int, typer.Option(help="Seed for noise and sampling.")] = 0,
     json_out: Annotated[
         Path | None, typer.Option("--json", help="Write the metrics here (JSON).")
@@ -256,6 +273,8 @@ def evaluate(
     if agent not in AGENTS:
         raise D2M2NError(f"unknown agent {agent!r}; choose one of {', '.join(AGENTS)}")
     WorldConfig(fov, comm_range, noise, collisions).check()  # before reading a large file
+    if belief not in (None, "prob", "threshold", "exact"):
+        raise D2M2NError(f"unknown belief {belief!r}; choose prob, threshold or exact")
     sc = load_any_scenarios(scenarios, crop, episodes, seed, scen)
     res = run(
         sc,
@@ -270,6 +289,8 @@ def evaluate(
         dataset.value if dataset else None,
         device,
         collisions,
+        memory,
+        belief,
     )
     res["scenarios"] = str(scenarios)
     _write_json(json_out, res)
@@ -371,6 +392,16 @@ def train_mm_cmd(
     unroll: Annotated[
         int, typer.Option(help="Longest unrolled training sequence (0: pairs only, as the paper).")
     ] = 0,
+    teams: Annotated[
+        int,
+        typer.Option(
+            help="Simulated teams trained beside the pairs every step: memories carried across "
+            "steps, observations and neighbours' messages folded in as in an episode, decodes "
+            "supervised by the exact belief (0: pairs only)."
+        ),
+    ] = 64,
+    robots: Annotated[int, typer.Option(help="Largest team size of the simulated teams.")] = 6,
+    hidden: Annotated[int, typer.Option(help="Hidden width of the mlp encoder/decoder.")] = 512,
     seed: Annotated[int, typer.Option(help="Seed of maps, views and initialisation.")] = 0,
     time_budget: Annotated[
         float | None, typer.Option(help="Stop after this many training seconds.")
@@ -393,6 +424,9 @@ def train_mm_cmd(
         steps=40 if quick else steps,
         maps=500 if quick else 20_000,
         unroll=unroll,
+        teams=teams,
+        robots=robots,
+        hidden=hidden,
         seed=seed,
         time_budget=time_budget,
         device=device,
@@ -402,6 +436,65 @@ def train_mm_cmd(
     typer.echo(
         f"wrote {out / 'mm.safetensors'}: held-out pair accuracy {m['val_accuracy']:.4f}, "
         f"obstacle IoU {m['val_iou']:.3f} ({m['train_seconds']:.0f}s training)"
+    )
+
+
+@train_app.command("d2m2n")
+def train_d2m2n_cmd(
+    out: Annotated[
+        Path, typer.Option(help="Folder for vin.safetensors, mm.safetensors, cards, history.json.")
+    ] = Path("runs/d2m2n"),
+    size: Annotated[int, typer.Option(help="Map side length (COMPLEX maps).")] = 16,
+    checkpoint: Annotated[
+        str, typer.Option(help="VIN to start from, or 'default' for the shipped one.")
+    ] = "default",
+    memory: Annotated[
+        str, typer.Option(help="Memory module to start from, or 'default' for the shipped one.")
+    ] = "default",
+    steps: Annotated[int, typer.Option(help="Optimizer steps.")] = 1500,
+    lr: Annotated[float, typer.Option(help="Adam learning rate (cosine schedule).")] = 1e-4,
+    memory_weight: Annotated[
+        float, typer.Option(help="Weight of the belief loss beside the planning loss.")
+    ] = 1.0,
+    eval_every: Annotated[
+        int, typer.Option(help="Validate (D2M2N SPL on held-out teams) every this many steps.")
+    ] = 250,
+    seed: Annotated[int, typer.Option(help="Seed of maps, walks and noise.")] = 0,
+    time_budget: Annotated[
+        float | None, typer.Option(help="Stop after this many training seconds.")
+    ] = None,
+    device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
+    quick: Annotated[
+        bool,
+        typer.Option(
+            "--quick", help="Tiny run (300 maps, 20 steps, 8 teams) to check the pipeline."
+        ),
+    ] = False,
+) -> None:
+    """Fine-tune the memory and the VIN jointly, end to end, on simulated multi-robot teams."""
+    from d2m2n.train.d2m2n import TrainD2M2NConfig, train_d2m2n
+
+    if steps < 1 or lr <= 0 or eval_every < 1:
+        raise D2M2NError("--steps and --eval-every must be >= 1 and --lr positive")
+    cfg = TrainD2M2NConfig(
+        size=size,
+        checkpoint=checkpoint,
+        memory=memory,
+        steps=20 if quick else steps,
+        maps=300 if quick else 5_000,
+        teams=8 if quick else 32,
+        val_episodes=10 if quick else 100,
+        eval_every=10 if quick else eval_every,
+        lr=lr,
+        memory_weight=memory_weight,
+        seed=seed,
+        time_budget=time_budget,
+        device=device,
+    )
+    res = train_d2m2n(cfg, out=out)
+    typer.echo(
+        f"wrote {out / 'vin.safetensors'} and {out / 'mm.safetensors'}: validation SPL "
+        f"{res['start_spl']:.4f} (separate) -> {res['best_spl']:.4f} (end to end)"
     )
 
 
@@ -474,8 +567,9 @@ def bench_expert(
 def bench_sim_cmd(
     quick: Annotated[bool, typer.Option("--quick", help="40 episodes instead of 200.")] = False,
     agent: Annotated[
-        str, typer.Option(help="Multi-robot agent to simulate (oracle until d2m2n lands).")
-    ] = "oracle",
+        str,
+        typer.Option(help="Multi-robot agent to simulate: d2m2n (SPEC §8), oracle or expert."),
+    ] = "d2m2n",
     json_out: Annotated[
         Path | None, typer.Option("--json", help="Write the result here (JSON).")
     ] = None,
@@ -523,6 +617,46 @@ def bench_train_cmd(
         f"ratio {res['ratio']:.1f}x; "
         f"time to 93%: project {t93['project']}, paper {t93['paper']}"
     )
+
+
+@experiment_app.command("e1")
+def experiment_e1(
+    out: Annotated[
+        Path, typer.Option(help="Folder for e1.json, e1.md, e1-drift.png and the trained models.")
+    ] = Path("runs/e1"),
+    budget: Annotated[
+        float, typer.Option(help="Training seconds per size x H cell (a rerun reuses models).")
+    ] = 300.0,
+    sizes: Annotated[
+        str, typer.Option(help="Comma-separated map sizes of the table.")
+    ] = "12,16,20,24",
+    hs: Annotated[str, typer.Option("--hs", help="Comma-separated embedding sizes H.")] = (
+        "16,32,64,128"
+    ),
+    maps: Annotated[int, typer.Option(help="Held-out maps per size.")] = 500,
+    quick: Annotated[
+        bool,
+        typer.Option("--quick", help="Evaluate the shipped 16x16 H=32 memory only; no training."),
+    ] = False,
+) -> None:
+    """E1: memory reconstruction per size x H (paper Table "mm_res") and the drift curve."""
+    from d2m2n.experiments.e1 import run_e1
+
+    def ints(text: str, what: str) -> tuple[int, ...]:
+        try:
+            vals = tuple(int(x) for x in text.split(",") if x.strip())
+        except ValueError:
+            raise D2M2NError(f"{what} must be comma-separated integers, got {text!r}") from None
+        if not vals or min(vals) < 4:
+            raise D2M2NError(f"{what} must be integers >= 4, got {text!r}")
+        return vals
+
+    sz, hh = ints(sizes, "--sizes"), ints(hs, "--hs")
+    if budget <= 0:
+        raise D2M2NError(f"--budget must be positive, got {budget}")
+    run_e1(out, budget=budget, sizes=sz, hs=hh, quick=quick, maps=maps)
+    typer.echo((out / "e1.md").read_text())
+    typer.echo(f"wrote {out / 'e1.json'}, {out / 'e1.md'} and {out / 'e1-drift.png'}")
 
 
 @experiment_app.command("e2")

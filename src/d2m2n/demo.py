@@ -1,13 +1,16 @@
-"""``d2m2n demo``: the main job. One COMPLEX scenario, every agent that exists, tables, a picture.
+"""``d2m2n demo``: the main job. One COMPLEX scenario, every agent that exists, tables, pictures.
 
-The agents grow with the project (D2M2N and MAGAT join as their issues land). Today: in the
-multi-robot simulator (7×7 fields of view, communication range 8) the Oracle and the true-map
-expert; with the whole map in view, the expert and the shipped VIN planner.
+In the multi-robot simulator (7×7 fields of view, communication range 8): D2M2N on the shipped
+checkpoints, the Oracle and the true-map expert (MAGAT joins when its issue lands); with the whole
+map in view, the expert and the shipped VIN planner. The picture and the animation show D2M2N's
+episode, with every robot's decoded belief beside the map.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+
+import numpy as np
 
 from d2m2n.agents import FULL_AGENTS, SIM_AGENTS, make_agent
 from d2m2n.evaluation import summarize
@@ -15,7 +18,7 @@ from d2m2n.io import atomic_write_json
 from d2m2n.maps.scenarios import Scenarios, generate_scenarios, save_scenarios
 from d2m2n.plots import animate_episode, plot_episode
 from d2m2n.rollout import rollout_full_observability
-from d2m2n.sim import WorldConfig, simulate
+from d2m2n.sim import World, WorldConfig, simulate
 
 
 def _demo_scenario(seed: int, robots: int, size: int, map_file: Path | None) -> Scenarios:
@@ -50,15 +53,25 @@ def run_demo(
     multi, full, paths = {}, {}, None
     for name in SIM_AGENTS:
         agent = make_agent(name, False, **opts)
-        res = simulate(sc, agent, world, seed=seed, record_paths=True)
+        if name == "d2m2n":
+            res, beliefs, exact = _run_recording_beliefs(sc, agent, world, seed)
+            paths = [p for p in res.paths[0]]
+            gif = out / "episode.gif"
+            frames = animate_episode(
+                gif,
+                sc.grids[0],
+                res.paths[0],
+                sc.goals[0],
+                world.comm_range,
+                beliefs=beliefs,
+                exact=exact,
+            )
+        else:
+            res = simulate(sc, agent, world, seed=seed, record_paths=True)
         multi[name] = summarize(sc, res) | {
             "bytes_per_message": agent.message_bytes(),
             "neighbours_per_step": res.neighbours,
         }
-        if name == "oracle":
-            paths = [p for p in res.paths[0]]
-            gif = out / "episode.gif"
-            frames = animate_episode(gif, sc.grids[0], res.paths[0], sc.goals[0], world.comm_range)
     for name in FULL_AGENTS:
         res = rollout_full_observability(sc, make_agent(name, True, **opts))
         full[name] = summarize(sc, res)
@@ -86,12 +99,33 @@ def run_demo(
         sc.starts[0],
         sc.goals[0],
         paths,
-        title=f"Oracle paths, {h}x{w}, {sc.robots} robots, 7x7 view (seed {seed})",
+        title=f"D2M2N paths, {h}x{w}, {sc.robots} robots, 7x7 view (seed {seed})",
     )
     results = {"seed": seed, "multi_robot": multi, "full_observability": full, "meta": sc.meta}
     atomic_write_json(out / "results.json", results)
     print(
-        f"wrote {png}, {gif} ({frames} frames, orange lines: robots in communication range), "
+        f"wrote {png}, {gif} ({frames} frames, orange lines: robots in communication range; "
+        "right: each robot's decoded belief, red/blue dots: lost/phantom obstacles), "
         f"{out / 'results.json'}, {out / 'scenario.npz'}"
     )
     return results
+
+
+def _run_recording_beliefs(sc: Scenarios, agent, world: WorldConfig, seed: int):
+    """Simulate episode 0 with the D2M2N agent, keeping each step's decoded beliefs and the
+    exact shared beliefs (an Oracle's belief update run alongside) for the pictures."""
+    from d2m2n.agents.oracle import OracleAgent
+
+    w = World(sc, world, seed, record_paths=True)
+    agent.reset(w.n, w.r, (w.h, w.w))
+    shadow = OracleAgent()
+    shadow.reset(w.n, w.r, (w.h, w.w))
+    beliefs, exact = [], []
+    while w.running:
+        inp = w.observe()
+        actions = agent.act(inp)
+        shadow.act(inp)
+        beliefs.append(agent.last_belief[0].copy())
+        exact.append(shadow.belief[0].copy())
+        w.step(actions)
+    return w.result(), np.stack(beliefs), np.stack(exact)

@@ -47,6 +47,8 @@ def evaluate(
     dataset: str | None = None,
     device: str = "cpu",
     collisions: str = "ignore",
+    memory: str = "default",
+    belief: str | None = None,
 ) -> dict:
     """Evaluate ``agent`` on ``sc``; returns the JSON-ready metrics dict.
 
@@ -63,6 +65,7 @@ def evaluate(
     h, w = sc.grids.shape[1:]
     if dataset is None and sc.meta.get("generator") in ("simple", "complex"):
         dataset = sc.meta["generator"]
+    extra_opts = {} if belief is None else {"belief": belief}
     policy = make_agent(
         agent,
         full_observability,
@@ -72,6 +75,9 @@ def evaluate(
         size=h if h == w else None,
         device=device,
         grids=sc.grids,
+        memory=memory,
+        noise=noise,
+        **extra_opts,
     )
     t0 = time.perf_counter()
     extra: dict = {}
@@ -101,6 +107,8 @@ def evaluate(
             "corner_cutting": corner_cutting,
             "scenario_meta": sc.meta,
             "checkpoint": str(getattr(policy, "path", "")) or None,
+            "memory": str(getattr(policy, "memory_path", "")) or None,
+            "belief": getattr(policy, "belief_kind", None),
             "version": __version__,
         }
     )

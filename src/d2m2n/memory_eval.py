@@ -33,8 +33,8 @@ def evaluate_memory(
 
     model.eval()
     rng = np.random.default_rng(seed)
-    pool = ViewPool(grids, max(max_walk, max(DRIFT_STEPS)), rng)
-    m1, m2, m = pool.pairs(pairs, fov, max_walk, rng)
+    pool = ViewPool(grids, max(max_walk, max(DRIFT_STEPS)), rng, fov)
+    m1, m2, m = pool.pairs(pairs, max_walk, rng)
     pred = (
         model.decode(
             model.agg_obs(model.encode(torch.from_numpy(m1)), model.encode(torch.from_numpy(m2)))
@@ -47,7 +47,7 @@ def evaluate_memory(
         "pairs": pairs,
         "all_free_accuracy": cell_accuracy(np.zeros_like(m, bool), m > 0.5),
     }
-    obs, seen = pool.sequences(walks_n, max(DRIFT_STEPS), fov, rng)  # (W, T, S, S)
+    obs, seen = pool.sequences(walks_n, max(DRIFT_STEPS), rng)  # (W, T, S, S)
     mem = model.initial(walks_n)
     drift = []
     for t in range(1, max(DRIFT_STEPS) + 1):

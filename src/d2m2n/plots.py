@@ -137,11 +137,18 @@ def animate_episode(
     comm_range: int | None = None,
     cell: int = 24,
     ms_per_frame: int = 250,
+    beliefs: np.ndarray | None = None,
+    exact: np.ndarray | None = None,
 ) -> int:
-    """Animated GIF of an episode: map, trails, robots, goals, communication links.
+    """Animated GIF of an episode: map, trails, robots, goals, communication links, and with
+    ``beliefs`` each robot's decoded belief beside the map (dark = likely occupied, the robot's
+    cell in its colour); with ``exact`` (the exact shared beliefs) its errors are marked: red
+    dots = an obstacle it has seen or heard of but lost, blue dots = a phantom obstacle.
 
     Args:
-        paths: ``(R, T+1, 2)`` positions per step; goals: ``(R, G, 2)``.
+        paths: ``(R, T+1, 2)`` positions per step; goals: ``(R, G, 2)``;
+        beliefs: ``(T, R, H, W)`` in [0, 1], the belief each robot plans on at step ``t``;
+        exact: ``(T, R, H, W)`` bool, the exact OR of what it has observed and heard of.
     Returns:
         The number of frames written.
     """
@@ -192,6 +199,9 @@ def animate_episode(
             )
         dr.rectangle([0, 0, 52, 12], fill="white")
         dr.text((3, 1), f"t = {t}", fill=(0, 0, 0))
+        if beliefs is not None:
+            k = min(t, len(beliefs) - 1)
+            im = _with_beliefs(im, beliefs[k], paths[:, t], None if exact is None else exact[k])
         frames.append(im)
     atomic_save(
         path,
@@ -200,3 +210,42 @@ def animate_episode(
         ),
     )
     return len(frames)
+
+
+def _with_beliefs(im, belief: np.ndarray, pos: np.ndarray, exact, cell: int = 8):
+    """``im`` with one small belief panel per robot to its right (two columns)."""
+    from PIL import Image, ImageDraw
+
+    r, h, w = belief.shape
+    cols = 2
+    rows = (r + cols - 1) // cols
+    pw, ph = w * cell + 10, h * cell + 22
+    out = Image.new("RGB", (im.width + cols * pw + 6, max(im.height, rows * ph + 4)), "white")
+    out.paste(im, (0, 0))
+    d = ImageDraw.Draw(out)
+    for k in range(r):
+        x0 = im.width + 6 + (k % cols) * pw
+        y0 = 4 + (k // cols) * ph
+        col = ROBOT_COLOURS[k % len(ROBOT_COLOURS)]
+        d.text((x0, y0), f"robot {k} belief", fill=col)
+        y0 += 12
+        grey = (255 * (1 - belief[k])).astype(np.uint8)  # dark = occupied
+        tile = Image.fromarray(grey, "L").resize((w * cell, h * cell), Image.NEAREST)
+        out.paste(tile.convert("RGB"), (x0, y0))
+        marks = []
+        if exact is not None:
+            marks = [
+                ((belief[k] < 0.5) & exact[k], (220, 30, 30)),
+                ((belief[k] >= 0.5) & ~exact[k], (30, 90, 220)),
+            ]
+        for mask, fill in marks:
+            for rr, cc in np.argwhere(mask):
+                cx, cy = x0 + cc * cell + cell // 2, y0 + rr * cell + cell // 2
+                d.ellipse([cx - 1, cy - 1, cx + 1, cy + 1], fill=fill)
+        pr, pc = pos[k]
+        d.rectangle(
+            [x0 + pc * cell, y0 + pr * cell, x0 + (pc + 1) * cell - 1, y0 + (pr + 1) * cell - 1],
+            fill=col,
+        )
+        d.rectangle([x0 - 1, y0 - 1, x0 + w * cell, y0 + h * cell], outline=col, width=1)
+    return out

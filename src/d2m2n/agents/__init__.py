@@ -1,14 +1,16 @@
 """Agents behind two small protocols, and the names the CLI accepts.
 
 - Full observability (:class:`d2m2n.rollout.FullObservabilityPolicy`): ``expert``, ``vin``.
-- The multi-robot simulator (:class:`d2m2n.sim.Agent`): ``expert``, ``oracle`` (``d2m2n`` and
-  ``magat`` join as their modules land).
+- The multi-robot simulator (:class:`d2m2n.sim.Agent`): ``d2m2n``, ``d2m2n-own`` (with each
+  robot's own map of what it saw), ``oracle``, ``expert``
+  (``magat`` joins when its module lands).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 
+from d2m2n.agents.d2m2n import D2M2NAgent, d2m2n_own
 from d2m2n.agents.expert import ExpertAgent
 from d2m2n.agents.oracle import OracleAgent, SimExpertAgent
 from d2m2n.agents.vin import VINAgent
@@ -17,7 +19,12 @@ from d2m2n.errors import D2M2NError
 # Every factory takes keyword options (checkpoint, dataset, size, device, corner_cutting, grids,
 # ...) and ignores those it does not use.
 FULL_AGENTS: dict[str, Callable[..., object]] = {"expert": ExpertAgent, "vin": VINAgent}
-SIM_AGENTS: dict[str, Callable[..., object]] = {"expert": SimExpertAgent, "oracle": OracleAgent}
+SIM_AGENTS: dict[str, Callable[..., object]] = {
+    "d2m2n": D2M2NAgent,
+    "d2m2n-own": d2m2n_own,
+    "oracle": OracleAgent,
+    "expert": SimExpertAgent,
+}
 AGENTS = tuple(dict.fromkeys([*FULL_AGENTS, *SIM_AGENTS]))
 
 

@@ -1,8 +1,8 @@
 """``d2m2n bench sim``: the batched simulator against the plain per-robot reference loop.
 
 Same scenarios (COMPLEX 16×16, 4 robots, the E3 defaults), same agent, same run; the unit is
-robot-steps per second, and the two runs must give identical outcomes. The agent is the Oracle
-until the D2M2N agent lands (SPEC §8 measures D2M2N).
+robot-steps per second, and the two runs must give identical outcomes. The agent is D2M2N on the
+shipped checkpoints by default (SPEC §8); the Oracle and the expert can be timed too.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from d2m2n.maps.scenarios import generate_scenarios
 from d2m2n.sim import WorldConfig, simulate, simulate_reference
 
 
-def bench_sim(quick: bool = False, agent: str = "oracle", seed: int = 0) -> dict:
+def bench_sim(quick: bool = False, agent: str = "d2m2n", seed: int = 0) -> dict:
     """Run the benchmark; returns the JSON-ready result."""
     n = 40 if quick else 200
     sc = generate_scenarios("complex", 16, n, robots=4, seed=seed + 31)

@@ -68,7 +68,7 @@ def run_e3(out: Path, episodes: int = 500, progress: bool = True) -> dict:
     sweeps = {}
     total = sum(len(v) for v in SWEEPS.values())
     bar = tqdm(total=total, desc="E3", disable=not progress)
-    for name, values in SWEEPS.items():
+    for si, (name, values) in enumerate(SWEEPS.items()):
         points = []
         for i, v in enumerate(values):
             cfg = {**DEFAULTS, name: v}
@@ -76,7 +76,7 @@ def run_e3(out: Path, episodes: int = 500, progress: bool = True) -> dict:
                 cfg["robots"],
                 1,
                 episodes,
-                SEED + 100 * i + hash(name) % 97,
+                SEED + 1_000 * si + 100 * i,  # fixed per point (str hash is salted)
                 agents,
                 fov=cfg["fov"],
                 comm_range=cfg["comm_range"],

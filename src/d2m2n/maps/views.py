@@ -22,15 +22,21 @@ def _random_free(grids: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 
 def walks(
-    grids: np.ndarray, steps: int, rng: np.random.Generator, p_random: float = 0.25
-) -> np.ndarray:
-    """Positions ``(N, steps + 1, 2)`` of one goal-directed random walk per map."""
+    grids: np.ndarray,
+    steps: int,
+    rng: np.random.Generator,
+    p_random: float = 0.25,
+    return_goals: bool = False,
+) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """Positions ``(N, steps + 1, 2)`` of one goal-directed random walk per map; with
+    ``return_goals`` also the goal each position is heading for, ``(N, steps + 1, 2)``."""
     n = len(grids)
     moves = allowed_moves(grids) & (grids == 0)[..., None]  # (N, H, W, 8)
     pos = _random_free(grids, rng)
     goal = _random_free(grids, rng)
     opt = expert_labels(grids, goal).optimal  # (N, H, W)
     out = [pos.copy()]
+    heading = [goal.copy()]
     idx = np.arange(n)
     for _ in range(steps):
         legal = moves[idx, pos[:, 0], pos[:, 1]]  # (N, 8)
@@ -46,6 +52,9 @@ def walks(
             goal[arrived] = _random_free(grids[arrived], rng)
             opt[arrived] = expert_labels(grids[arrived], goal[arrived]).optimal
         out.append(pos.copy())
+        heading.append(goal.copy())
+    if return_goals:
+        return np.stack(out, 1), np.stack(heading, 1)
     return np.stack(out, 1)
 
 

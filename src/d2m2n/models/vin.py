@@ -80,6 +80,14 @@ class VIN(nn.Module):
             self.w.copy_(kernel)
             self.fc.weight.copy_(head)
 
+    def reward(self, x: torch.Tensor) -> torch.Tensor:
+        """``r(h(x))``: there is no nonlinearity between the two, so it runs as one 3×3 conv
+        whose kernel is ``r``'s weights applied to ``h``'s (the same function and gradients, a
+        fraction of the work of the ``l_h``-channel hidden map)."""
+        r = self.r.weight[0, :, 0, 0]  # (l_h,)
+        kernel = torch.einsum("c,cikl->ikl", r, self.h.weight)[None]  # (1, 2, 3, 3)
+        return F.conv2d(x, kernel, (r * self.h.bias).sum()[None], padding=1)
+
     def forward_maps(
         self, maps: torch.Tensor, goals: torch.Tensor, k: int | None = None
     ) -> VINOutput:
@@ -95,13 +103,13 @@ class VIN(nn.Module):
         goal[torch.arange(b), goals[:, 0], goals[:, 1]] = 1.0
         x = torch.stack([F.pad(maps, (1, 1, 1, 1), value=1.0), F.pad(goal, (1, 1, 1, 1))], 1)
         # x: (B, 2, H+2, W+2), the ring around the map is occupied
-        reward = self.r(self.h(x))  # (B, 1, H+2, W+2)
+        reward = self.reward(x)  # (B, 1, H+2, W+2)
         qr = self.q(reward)  # (B, l_q, H+2, W+2): the reward part of Q, the same every step
-        v = qr.max(1, keepdim=True).values  # (B, 1, H+2, W+2)
+        v = qr.amax(1, keepdim=True)  # (B, 1, H+2, W+2)
         q = qr
         for _ in range((k or self.cfg.k) - 1):
             q = qr + F.conv2d(v, self.w, padding=1)  # (B, l_q, H+2, W+2)
-            v = q.max(1, keepdim=True).values
+            v = q.amax(1, keepdim=True)
         q = q[:, :, 1:-1, 1:-1]  # (B, l_q, H, W)
         logits = self.fc(q.permute(0, 2, 3, 1)).permute(0, 3, 1, 2)  # (B, 8, H, W)
         return VINOutput(logits, q, v[:, :, 1:-1, 1:-1], reward[:, :, 1:-1, 1:-1])

@@ -17,6 +17,7 @@ from __future__ import annotations
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -59,6 +60,20 @@ class TrainMMConfig:
     """Longest unrolled sequence (0: pairs only)."""
     unroll_every: int = 2
     """Every this many steps, one unrolled batch (when unroll > 0)."""
+    teams: int = 64
+    """Persistent simulated teams trained beside the pairs every step (0: none; see TeamPool)."""
+    robots: int = 6
+    """Largest team of the team pool."""
+    team_length: int = 120
+    """Longest team lifetime in steps (aggregations of the observation alone)."""
+    team_noise: bool = True
+    """Teams draw sensor noise from E4's levels (40% of them), beliefs supervised noise-free."""
+    team_weight: float = 1.0
+    """Weight of the team loss against the pair loss."""
+    hidden: int = 512
+    """Hidden width of the mlp encoder/decoder."""
+    agg_hidden: int = 256
+    """Hidden width of the aggregator."""
     seed: int = 0
     """Seed of maps, views and initialisation."""
     time_budget: float | None = None
@@ -68,31 +83,164 @@ class TrainMMConfig:
 
 
 class ViewPool:
-    """Maps with two goal-directed walks each, generated once; views are cut from them."""
+    """Maps with two goal-directed walks each, generated once; views are cut from them.
 
-    def __init__(self, grids: np.ndarray, length: int, rng: np.random.Generator) -> None:
+    The running OR of the ``fov`` windows along each walk is precomputed (bit-packed), so a batch
+    of pairs is an index and an unpack.
+    """
+
+    def __init__(
+        self, grids: np.ndarray, length: int, rng: np.random.Generator, fov: int = 7
+    ) -> None:
         self.grids = grids
+        self.fov = fov
         self.paths = np.stack([walks(grids, length, rng) for _ in range(2)], 1)  # (N, 2, T+1, 2)
+        n, s = len(grids), grids.shape[1] * grids.shape[2]
+        chunks = []
+        for lo in range(0, n, 1024):  # bounded memory while packing
+            g, p = grids[lo : lo + 1024], self.paths[lo : lo + 1024]
+            seen = np.stack([observations(g, p[:, k], fov)[1] for k in (0, 1)], 1)
+            chunks.append(np.packbits(seen.reshape(len(g), 2, length + 1, s), axis=-1))
+        self._seen = np.concatenate(chunks)  # (N, 2, T+1, ceil(S*S/8)) uint8
 
-    def pairs(self, n: int, fov: int, max_walk: int, rng: np.random.Generator):
+    def views(self, idx: np.ndarray, walk: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """What walk ``walk`` of map ``idx`` has seen after ``t`` steps, bool ``(n, S, S)``."""
+        h, w = self.grids.shape[1:]
+        bits = self._seen[idx, walk, t]
+        return np.unpackbits(bits, axis=-1, count=h * w).reshape(len(idx), h, w).astype(bool)
+
+    def pairs(self, n: int, max_walk: int, rng: np.random.Generator):
         """``n`` (M1, M2, M1 OR M2) triples, float32 ``(n, S, S)`` each."""
         idx = rng.integers(len(self.grids), size=n)
-        g = self.grids[idx]
-        views = []
-        for k in range(2):
-            t = rng.integers(0, max_walk + 1, size=n)
-            _, seen = observations(g, self.paths[idx, k, : max_walk + 1], fov)  # (n, T, S, S)
-            views.append(seen[np.arange(n), t])
-        m1, m2 = views
+        m1, m2 = (
+            self.views(idx, np.full(n, k), rng.integers(0, max_walk + 1, size=n)) for k in (0, 1)
+        )
         return m1.astype(np.float32), m2.astype(np.float32), (m1 | m2).astype(np.float32)
 
-    def sequences(self, n: int, length: int, fov: int, rng: np.random.Generator):
+    def sequences(self, n: int, length: int, rng: np.random.Generator):
         """``n`` observation sequences and their running OR, ``(n, length, S, S)`` each."""
         idx = rng.integers(len(self.grids), size=n)
         start = rng.integers(0, self.paths.shape[2] - length + 1, size=n)
         steps = start[:, None] + np.arange(length)  # (n, length)
         path = self.paths[idx[:, None], 0, steps]  # (n, length, 2)
-        return observations(self.grids[idx], path, fov)
+        return observations(self.grids[idx], path, self.fov)
+
+
+class TeamStep(NamedTuple):
+    """One step of a :class:`TeamPool`; per-robot arrays list the present robots only."""
+
+    loss: torch.Tensor  # mean BCE of the decoded beliefs against the exact beliefs
+    logits: torch.Tensor  # (K, S, S) decoded belief logits
+    slot: np.ndarray  # (B,) map index of each team
+    present: np.ndarray  # (B, R) bool, robots that exist in their team
+    pos: np.ndarray  # (B, R, 2)
+    goal: np.ndarray  # (B, R, 2) the goal each robot is heading for
+    obs: np.ndarray  # (K, S, S) the (noisy) observations
+    window: np.ndarray  # (K, S, S) their windows
+
+
+class TeamPool:
+    """Persistent simulated teams: the memory is trained on the embeddings it really reaches.
+
+    Each slot is a team of up to ``robots`` robots walking goal-directed paths on one map, with
+    its own field of view, communication range, team size and sensor noise drawn from the ranges
+    of the experiments (mostly the defaults). A training step advances every team by one step of
+    SPEC §4 — observation first, then the neighbours' previous embeddings in ascending id — and
+    supervises each robot's decoded belief against its exact belief: the true map on every cell
+    it has seen itself or heard of (the Oracle's belief, without the noise). Memories are kept
+    (detached) between steps and a team restarts from ``m⁰ = E(empty)`` when its lifetime ends,
+    so after a warm-up the slots cover every depth from 1 to ``length`` aggregations (the
+    sample-pool trick of neural cellular automata).
+    """
+
+    FOVS = (5, 7, 9, 11, 13, 15)
+    NOISES = (0.005, 0.01, 0.02, 0.05)
+
+    def __init__(
+        self,
+        grids: np.ndarray,
+        teams: int,
+        robots: int,
+        length: int,
+        rng: np.random.Generator,
+        noise: bool = True,
+    ) -> None:
+        self.grids = grids.astype(bool)
+        self.teams, self.robots, self.length = teams, robots, length
+        self.noise_on = noise
+        self.rng = rng
+        per_robot = [walks(grids, length, rng, return_goals=True) for _ in range(robots)]
+        self.paths = np.stack([w[0] for w in per_robot], 1)  # (N, R, L+1, 2)
+        self.goals = np.stack([w[1] for w in per_robot], 1)  # (N, R, L+1, 2) heading for
+        size = grids.shape[1:]
+        self.slot = np.zeros(teams, np.int64)
+        self.t = np.zeros(teams, np.int64)
+        self.life = np.zeros(teams, np.int64)
+        self.fov = np.zeros(teams, np.int64)
+        self.comm = np.zeros(teams, np.int64)
+        self.count = np.zeros(teams, np.int64)
+        self.noise = np.zeros(teams)
+        self.belief = np.zeros((teams, robots, *size), bool)
+        self.memory: torch.Tensor | None = None
+        self.eye = np.eye(robots, dtype=bool)
+        self._restart(np.arange(teams))
+        # spread the first lifetimes so the depths are mixed from the start
+        self.life = self.rng.integers(1, length + 1, size=teams)
+
+    def _restart(self, which: np.ndarray) -> None:
+        k, rng = len(which), self.rng
+        self.slot[which] = rng.integers(len(self.grids), size=k)
+        self.t[which] = 0
+        self.life[which] = rng.integers(self.length // 4, self.length + 1, size=k)
+        self.fov[which] = np.where(rng.random(k) < 0.5, 7, rng.choice(self.FOVS, size=k))
+        self.comm[which] = np.where(rng.random(k) < 0.5, 8, rng.integers(0, 15, size=k))
+        self.count[which] = np.where(
+            rng.random(k) < 0.4, min(4, self.robots), rng.integers(1, self.robots + 1, size=k)
+        )
+        noisy = self.noise_on & (rng.random(k) < 0.4)
+        self.noise[which] = np.where(noisy, rng.choice(self.NOISES, size=k), 0.0)
+        self.belief[which] = False
+
+    def step(self, model: MemoryModule, device: torch.device) -> TeamStep:
+        """Advance every team one step; the decoded beliefs and their mean BCE (with gradient)."""
+        b, r = self.teams, self.robots
+        h, w = self.grids.shape[1:]
+        fresh = torch.from_numpy(self.t == 0).to(device)[:, None, None]
+        m0 = model.initial(b * r, device).view(b, r, -1)
+        memory = m0 if self.memory is None else torch.where(fresh, m0, self.memory)
+        at = (self.slot[:, None], np.arange(r), self.t[:, None])
+        pos, goal = self.paths[at], self.goals[at]  # (B, R, 2)
+        present = np.arange(r) < self.count[:, None]  # (B, R)
+        z = (self.fov // 2)[:, None, None]
+        inr = np.abs(np.arange(h) - pos[..., 0, None]) <= z  # (B, R, H)
+        inc = np.abs(np.arange(w) - pos[..., 1, None]) <= z  # (B, R, W)
+        window = inr[..., :, None] & inc[..., None, :] & present[..., None, None]
+        clean = self.grids[self.slot][:, None] & window
+        obs = clean ^ (window & (self.rng.random(window.shape) < self.noise[:, None, None, None]))
+        manh = np.abs(pos[:, :, None] - pos[:, None]).sum(-1)  # (B, R, R)
+        adj = (manh <= self.comm[:, None, None]) & ~self.eye
+        adj &= present[:, :, None] & present[:, None, :]
+        received = (adj[..., None, None] & self.belief[:, None]).any(2)  # (B, R, H, W)
+        self.belief = self.belief | clean | received
+        new = model.step(
+            memory,
+            torch.from_numpy(obs).to(device, torch.float32),
+            memory,
+            torch.from_numpy(adj).to(device),
+        )
+        keep = torch.from_numpy(present).to(device)
+        logits = model.decode(new[keep])  # (K, H, W), the present robots in (team, id) order
+        target = torch.from_numpy(self.belief[present]).to(device, torch.float32)
+        loss = F.binary_cross_entropy_with_logits(logits, target)
+        out = TeamStep(
+            loss, logits, self.slot.copy(), present, pos, goal, obs[present], window[present]
+        )
+        self.memory = new.detach()
+        self.t += 1
+        done = np.flatnonzero(self.t >= self.life)
+        if done.size:
+            self._restart(done)
+        return out
 
 
 def unrolled_loss(model: MemoryModule, obs: torch.Tensor, seen: torch.Tensor) -> torch.Tensor:
@@ -118,12 +266,20 @@ def train_mm(cfg: TrainMMConfig, out: Path | None = None, progress: bool = True)
     seen_hashes = set(map_hashes(test))
     keep = np.array([h not in seen_hashes for h in map_hashes(grids)])
     grids = grids[keep]
-    pool = ViewPool(grids, max(cfg.max_walk, cfg.unroll), rng)
-    model = MemoryModule(MemoryConfig(size=cfg.size, h=cfg.h, kind=cfg.kind)).to(device)
+    pool = ViewPool(grids, max(cfg.max_walk, cfg.unroll), rng, cfg.fov)
+    mcfg = MemoryConfig(
+        size=cfg.size, h=cfg.h, kind=cfg.kind, hidden=cfg.hidden, agg_hidden=cfg.agg_hidden
+    )
+    model = MemoryModule(mcfg).to(device)
+    teams = (
+        TeamPool(grids, cfg.teams, cfg.robots, cfg.team_length, rng, cfg.team_noise)
+        if cfg.teams
+        else None
+    )
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.steps)
     val_rng = np.random.default_rng(cfg.seed + 1)
-    val = ViewPool(test, cfg.max_walk, val_rng).pairs(512, cfg.fov, cfg.max_walk, val_rng)
+    val = ViewPool(test, cfg.max_walk, val_rng, cfg.fov).pairs(512, cfg.max_walk, val_rng)
     history: list[dict] = []
     train_seconds = 0.0
     best = (-1.0, None)
@@ -132,7 +288,7 @@ def train_mm(cfg: TrainMMConfig, out: Path | None = None, progress: bool = True)
         t0 = time.perf_counter()
         if cfg.unroll and step % cfg.unroll_every == 1:
             t_len = max(2, int(cfg.unroll * min(1.0, (step + 1) / (0.6 * cfg.steps))))
-            o, s = pool.sequences(max(16, cfg.batch // 4), t_len, cfg.fov, rng)
+            o, s = pool.sequences(max(16, cfg.batch // 4), t_len, rng)
             loss = unrolled_loss(
                 model,
                 torch.from_numpy(o).float().to(device),
@@ -140,8 +296,7 @@ def train_mm(cfg: TrainMMConfig, out: Path | None = None, progress: bool = True)
             )
         else:
             m1, m2, m = (
-                torch.from_numpy(x).to(device)
-                for x in pool.pairs(cfg.batch, cfg.fov, cfg.max_walk, rng)
+                torch.from_numpy(x).to(device) for x in pool.pairs(cfg.batch, cfg.max_walk, rng)
             )
             e1, e2 = model.encode(m1), model.encode(m2)
             loss = (
@@ -149,6 +304,8 @@ def train_mm(cfg: TrainMMConfig, out: Path | None = None, progress: bool = True)
                 + 0.5 * F.binary_cross_entropy_with_logits(model.decode(e1), m1)
                 + 0.5 * F.binary_cross_entropy_with_logits(model.decode(e2), m2)
             )
+        if teams is not None:
+            loss = loss + cfg.team_weight * teams.step(model, device).loss
         try:
             value = check_finite(loss, step)
         except NonFiniteLoss:

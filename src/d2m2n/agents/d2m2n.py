@@ -1,0 +1,178 @@
+"""The D2M2N agent (paper §IV, SPEC §4): Memory Maintenance + VIN, fully decentralized.
+
+Every robot keeps an ``H``-dimensional memory. Each step it encodes its own observation, folds it
+into its memory, then folds in the memories its neighbours held after the previous step (their
+messages, ascending id), decodes its belief ``b = sigmoid(D(m))`` and plans with the VIN on it.
+Nothing else is shared: a message is ``H`` float32 numbers.
+
+Two choices the paper leaves open, both options here (measured in NOTES.md):
+
+- ``belief``: the VIN reads the probabilities (``prob``) or the belief thresholded at
+  ``threshold`` (``threshold``, default: SPL 0.509 vs 0.476 with ``prob`` at the E3 defaults,
+  500 episodes, NOTES.md); ``exact`` is a diagnostic, not a decentralized agent: the VIN reads the
+  Oracle's exact shared belief, which separates planning errors from memory errors;
+- ``trust_observation`` (default on): the robot also knows what it sees *now* — its current
+  window overrides the decoded belief inside the window (the observation is the robot's own
+  sensor reading, not shared information), and moves into cells its window shows occupied are
+  never chosen while another move is left. With a noisy sensor (``noise > 0``, the sensor's
+  specification, known to the robot) a reading of "free" no longer erases what the memory
+  believes occupied: the window is max-ed into the belief instead, so a wall that one noisy
+  reading misses stays a wall. Its own cell and its goal are planned as free, as the Oracle
+  does.
+
+**``d2m2n-own``** (beyond the paper, a separate agent name): each robot also keeps its own map of
+what it has seen itself — per cell, the majority of its own readings, exact without noise —
+and plans on that wherever it has looked; the decoded memory fills in only the cells it knows of
+through messages, thresholded high (``P ≥ 0.95``) because a phantom wall there costs a detour. The
+messages are the same ``H`` floats; only the robot's private planning input changes.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from d2m2n.agents.vin import resolve_checkpoint
+from d2m2n.checkpoints import load_checkpoint
+from d2m2n.errors import D2M2NError
+from d2m2n.sim import StepInput
+from d2m2n.world import allowed_moves
+
+BELIEFS = ("prob", "threshold", "exact")
+
+
+def load_memory(memory: str | Path, size: int, device: str = "cpu"):
+    """The memory module at ``memory`` (``default``: the shipped COMPLEX one for ``size``)."""
+    path = resolve_checkpoint(memory, "mm", "complex", size)
+    model, card = load_checkpoint(path, device)
+    if card.get("model") != "mm":
+        raise D2M2NError(f"{path}: a {card.get('model')} checkpoint, not a memory module")
+    if int(card["config"]["size"]) != size:
+        raise D2M2NError(
+            f"{path}: memory for {card['config']['size']}x{card['config']['size']} maps, "
+            f"scenarios are {size}x{size}"
+        )
+    return model, card, path
+
+
+class D2M2NAgent:
+    """MM + VIN for every robot, batched over episodes and robots."""
+
+    def __init__(
+        self,
+        checkpoint: str | Path = "default",
+        memory: str | Path = "default",
+        dataset: str | None = None,
+        size: int | None = None,
+        device: str = "cpu",
+        belief: str = "threshold",
+        trust_observation: bool = True,
+        corner_cutting: bool = True,
+        k: int | None = None,
+        noise: float = 0.0,
+        own_map: bool = False,
+        threshold: float = 0.5,
+        **_: object,
+    ) -> None:
+        from d2m2n.agents.vin import VINAgent
+
+        if size is None:
+            raise D2M2NError("the D2M2N agent needs square maps")
+        if belief not in BELIEFS:
+            raise D2M2NError(f"unknown belief {belief!r}; choose one of {', '.join(BELIEFS)}")
+        self.vin = VINAgent(checkpoint, dataset or "complex", size, device, k)
+        self.mm, self.mm_card, self.memory_path = load_memory(memory, size, device)
+        self.path = self.vin.path
+        self.device = torch.device(device)
+        self.belief_kind = belief
+        self.trust_observation = trust_observation
+        self.corner_cutting = corner_cutting
+        self.noisy = noise > 0
+        self.own_map = own_map
+        self.threshold = threshold
+        self.memory: torch.Tensor | None = None
+        self.last_belief: np.ndarray | None = None  # (N, R, H, W) float32, for pictures
+
+    def reset(self, n: int, robots: int, shape: tuple[int, int]) -> None:
+        size = self.mm.cfg.size
+        if tuple(shape) != (size, size):
+            raise D2M2NError(f"memory module is for {size}x{size} maps, got {shape}")
+        with torch.no_grad():
+            m0 = self.mm.initial(1, self.device)  # (1, H)
+        self.memory = m0.expand(n * robots, -1).reshape(n, robots, -1).clone()
+        self.last_belief = np.zeros((n, robots, *shape), np.float32)
+        self.exact = np.zeros((n, robots, *shape), bool)
+        self.seen = np.zeros((n, robots, *shape), np.int16)  # own readings of each cell
+        self.occupied = np.zeros((n, robots, *shape), np.int16)  # ... that said "occupied"
+
+    def message_bytes(self) -> int:
+        return 4 * self.mm.cfg.h  # H float32 numbers
+
+    @torch.no_grad()
+    def beliefs(self, step: StepInput) -> torch.Tensor:
+        """Update the memories of the robots in ``step``; their decoded beliefs ``(B, R, H, W)``."""
+        if self.belief_kind == "exact":
+            prev = self.exact[step.episodes]
+            got = (step.neighbours[..., None, None] & prev[:, None]).any(2)
+            self.exact[step.episodes] = prev | step.obs.astype(bool) | got
+            return torch.from_numpy(self.exact[step.episodes]).to(self.device, torch.float32)
+        e = torch.from_numpy(step.episodes).to(self.device)
+        prev = self.memory[e]  # (B, R, H): also the messages neighbours receive now
+        obs = torch.from_numpy(step.obs).to(self.device, torch.float32)
+        adj = torch.from_numpy(step.neighbours).to(self.device)
+        new = self.mm.step(prev, obs, prev, adj)
+        self.seen[step.episodes] += step.window
+        self.occupied[step.episodes] += step.obs.astype(np.int16)
+        alive = torch.from_numpy(step.alive).to(self.device)[..., None]
+        self.memory[e] = torch.where(alive, new, prev)  # failed robots keep (and send) nothing new
+        b, r = step.obs.shape[:2]
+        prob = torch.sigmoid(self.mm.decode(new.reshape(b * r, -1))).view(b, r, *obs.shape[2:])
+        self.last_belief[step.episodes] = prob.cpu().numpy()
+        return prob
+
+    @torch.no_grad()
+    def act(self, step: StepInput) -> np.ndarray:
+        prob = self.beliefs(step)
+        out = np.zeros(step.acting.shape, np.int64)
+        bi, ri = np.nonzero(step.acting)
+        if bi.size == 0:
+            return out
+        belief = prob[torch.from_numpy(bi), torch.from_numpy(ri)]  # (K, H, W)
+        if self.belief_kind == "threshold":
+            belief = (belief > self.threshold).float()
+        obs = step.obs[bi, ri]  # (K, H, W)
+        if self.own_map:
+            e = step.episodes[bi]
+            seen, occ = self.seen[e, ri] > 0, 2 * self.occupied[e, ri] > self.seen[e, ri]
+            belief = torch.where(
+                torch.from_numpy(seen).to(self.device), torch.from_numpy(occ).to(belief), belief
+            )
+        if self.trust_observation:
+            seen = torch.from_numpy(obs).to(belief)
+            if self.noisy:
+                belief = torch.maximum(belief, seen)
+            else:
+                window = torch.from_numpy(step.window[bi, ri]).to(self.device)
+                belief = torch.where(window, seen, belief)
+        pos, goal = step.pos[bi, ri], step.goal[bi, ri]
+        k = np.arange(bi.size)
+        belief[k, pos[:, 0], pos[:, 1]] = 0.0
+        belief[k, goal[:, 0], goal[:, 1]] = 0.0
+        logits = self.vin.model.forward_maps(
+            belief, torch.from_numpy(goal).to(self.device), self.vin.k
+        ).logits[k, :, pos[:, 0], pos[:, 1]]  # (K, 8)
+        if self.trust_observation:
+            legal = allowed_moves(obs, self.corner_cutting)[k, pos[:, 0], pos[:, 1]]  # (K, 8)
+            legal[~legal.any(1)] = True  # boxed in by what it sees (noise): let the VIN choose
+            logits = logits.masked_fill(torch.from_numpy(~legal).to(self.device), -torch.inf)
+        out[bi, ri] = logits.argmax(1).cpu().numpy()
+        return out
+
+
+def d2m2n_own(**kw) -> D2M2NAgent:
+    """The ``d2m2n-own`` agent: D2M2N with each robot's own map of what it saw (see above)."""
+    kw.setdefault("belief", "threshold")
+    kw.setdefault("threshold", 0.95)
+    return D2M2NAgent(own_map=True, **kw)

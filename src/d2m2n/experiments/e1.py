@@ -1,0 +1,182 @@
+"""E1: the Memory Maintenance module alone (paper Table "mm_res").
+
+For every size × H cell: a memory trained by ``d2m2n train mm`` (the project recipe: pairs plus
+simulated teams) within ``budget`` seconds, then evaluated on fresh COMPLEX maps — accuracy and
+obstacle IoU of ``D(A(E(M1), E(M2)))`` against ``M1 OR M2`` (the paper's number is the accuracy;
+IoU is beside it because an all-free guess already scores high), and the drift curve over 100
+aggregations. For 16×16, H=32 (the multi-robot setting) also a pairs-only model at the same
+budget: the drift curve with and without unrolled (team) training.
+
+Each cell's checkpoint lives in ``out/models/<size>-<H>[-pairs]/``; a rerun evaluates what is
+there and trains only what is missing (``--quick`` trains nothing: it evaluates the shipped
+16×16, H=32 checkpoint alone).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from d2m2n.checkpoints import load_checkpoint, shipped_checkpoint
+from d2m2n.io import atomic_write_bytes, atomic_write_json
+from d2m2n.maps.generators import make_grids
+from d2m2n.memory_eval import evaluate_memory
+
+# Paper Table "mm_res": reconstruction accuracy (%) per size and H
+PAPER = {
+    12: {16: 97.8, 32: 99.2, 64: 99.8, 128: 99.9},
+    16: {16: 96.9, 32: 98.8, 64: 99.6, 128: 99.9},
+    20: {16: 93.3, 32: 97.7, 64: 99.2, 128: 99.8},
+    24: {16: 90.1, 32: 95.8, 64: 98.4, 128: 99.4},
+}
+SIZES, HS = (12, 16, 20, 24), (16, 32, 64, 128)
+EVAL_SEED = 5_000_011  # evaluation maps and views, far from training seeds
+
+
+def eval_maps(size: int, n: int) -> np.ndarray:
+    """The held-out COMPLEX maps of E1 for ``size`` (the trainer never draws this seed)."""
+    return make_grids("complex", n, size, np.random.default_rng(EVAL_SEED + size))
+
+
+def _train(
+    path: Path, size: int, h: int, budget: float, teams: int, train_maps: int, progress: bool
+) -> None:
+    from d2m2n.train.memory import TrainMMConfig, train_mm
+
+    steps = max(50, int(budget * 25))  # ~25 steps/s on 2 cores at 16x16; the budget stops it
+    train_mm(
+        TrainMMConfig(
+            size=size, h=h, steps=steps, time_budget=budget, teams=teams, maps=train_maps
+        ),
+        out=path,
+        progress=progress,
+    )
+
+
+def run_e1(
+    out: Path,
+    budget: float = 300.0,
+    sizes: tuple[int, ...] = SIZES,
+    hs: tuple[int, ...] = HS,
+    quick: bool = False,
+    maps: int = 500,
+    pairs: int = 2000,
+    walks: int = 500,
+    train_maps: int = 20_000,
+    progress: bool = True,
+) -> dict:
+    """Run E1; writes ``e1.json``, ``e1.md`` and ``e1-drift.png`` into ``out``."""
+    cells = [(s, h, "teams") for s in sizes for h in hs]
+    if quick:
+        cells = [(16, 32, "shipped")]
+    elif 16 in sizes and 32 in hs:
+        cells.append((16, 32, "pairs"))
+    rows = []
+    for size, h, recipe in tqdm(cells, desc="E1", disable=not progress):
+        if recipe == "shipped":
+            path = shipped_checkpoint("mm", "complex", 16)
+        else:
+            d = out / "models" / f"{size}-{h}{'-pairs' if recipe == 'pairs' else ''}"
+            path = d / "mm.safetensors"
+            if not path.is_file():
+                _train(d, size, h, budget, 0 if recipe == "pairs" else 64, train_maps, progress)
+        model, card = load_checkpoint(path)
+        res = evaluate_memory(
+            model, eval_maps(size, maps), seed=EVAL_SEED, pairs=pairs, walks_n=walks
+        )
+        rows.append(
+            {
+                "size": size,
+                "H": h,
+                "recipe": recipe,
+                "checkpoint": str(path),
+                "train_seconds": card.get("metrics", {}).get("train_seconds"),
+                "paper_accuracy": PAPER.get(size, {}).get(h),
+                **res,
+            }
+        )
+    result = {
+        "experiment": "E1",
+        "maps_per_size": maps,
+        "pairs": pairs,
+        "walks": walks,
+        "seed": EVAL_SEED,
+        "budget_seconds": None if quick else budget,
+        "rows": rows,
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(out / "e1.json", result)
+    atomic_write_bytes(out / "e1.md", e1_table(result).encode())
+    plot_drift(out / "e1-drift.png", result)
+    return result
+
+
+def e1_table(result: dict) -> str:
+    """Markdown: accuracy (ours / paper) and IoU per size × H, then the drift of each model."""
+    rows = [r for r in result["rows"] if r["recipe"] != "pairs"]
+    hs = sorted({r["H"] for r in rows})
+    lines = [
+        "Pair reconstruction on held-out COMPLEX maps: accuracy % ours / paper (obstacle IoU)",
+        "",
+        "| size | " + " | ".join(f"H={h}" for h in hs) + " |",
+        "|---|" + "---|" * len(hs),
+    ]
+    for size in sorted({r["size"] for r in rows}):
+        cells = []
+        for h in hs:
+            r = next((x for x in rows if x["size"] == size and x["H"] == h), None)
+            cells.append(
+                "—"
+                if r is None
+                else f"{100 * r['accuracy']:.1f} / {PAPER.get(size, {}).get(h, '—')} "
+                f"({r['iou']:.2f})"
+            )
+        lines.append(f"| {size}x{size} | " + " | ".join(cells) + " |")
+    lines += ["", "Drift: accuracy / IoU after n aggregations along 100-step walks", ""]
+    steps = [d["aggregations"] for d in result["rows"][0]["drift"]]
+    lines.append("| model | " + " | ".join(str(s) for s in steps) + " |")
+    lines.append("|---|" + "---|" * len(steps))
+    for r in result["rows"]:
+        name = f"{r['size']}x{r['size']} H={r['H']} {r['recipe']}"
+        lines.append(
+            f"| {name} | "
+            + " | ".join(f"{d['accuracy']:.3f} / {d['iou']:.2f}" for d in r["drift"])
+            + " |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def plot_drift(path: str | os.PathLike, result: dict) -> None:
+    """Accuracy and IoU against the number of aggregations, one line per 16×16 model (or all)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from d2m2n.plots import atomic_save
+
+    rows = [r for r in result["rows"] if r["size"] == 16 and r["H"] == 32] or result["rows"]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), dpi=110)
+    for r in rows:
+        xs = [d["aggregations"] for d in r["drift"]]
+        label = {"teams": "pairs + teams (project)", "pairs": "pairs only (paper)"}.get(
+            r["recipe"], r["recipe"]
+        )
+        label = f"{r['size']}x{r['size']} H={r['H']}, {label}"
+        for ax, key in zip(axes, ("accuracy", "iou"), strict=True):
+            ax.plot(xs, [d[key] for d in r["drift"]], marker="o", label=label)
+    for ax, key, target in zip(axes, ("accuracy", "obstacle IoU"), (0.97, 0.90), strict=True):
+        ax.axhline(target, color="#888", ls=":", label=f"target {target}")
+        ax.set_xscale("log")
+        ax.set_xlabel("aggregations of real 7x7 observations along a walk")
+        ax.set_ylabel(key)
+        ax.set_ylim(0, 1.02)
+        ax.grid(alpha=0.3)
+    axes[1].legend(fontsize=7, loc="lower left")
+    fig.suptitle(f"E1: memory drift on {result['walks']} held-out walks")
+    fig.tight_layout()
+    atomic_save(path, lambda f: fig.savefig(f, format="png"))
+    plt.close(fig)

@@ -1,0 +1,187 @@
+"""``d2m2n train d2m2n``: fine-tune the memory and the VIN jointly, end to end (SPEC §5).
+
+The paper trains the two modules apart; its title says *differentiable*. Starting from the
+separately trained checkpoints, simulated teams (:class:`d2m2n.train.memory.TeamPool`: COMPLEX
+maps, goal-directed walks, the experiments' fields of view, ranges, team sizes and noise) run the
+memory step by step; at each step every robot's decoded belief — its own window written over it,
+as the agent does — goes through the VIN with the robot's goal, and the set-valued loss of the
+logits at the robot's cell against the BFS optimal actions *on the true map* flows back through
+the VIN, the decoder, the aggregator and the encoder. The memory's belief loss stays in (weight
+``memory_weight``) so the belief keeps meaning what it says. Model selection: SPL of the D2M2N
+agent on held-out validation teams (the E3 defaults), every ``eval_every`` steps.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from d2m2n.agents.d2m2n import D2M2NAgent
+from d2m2n.checkpoints import save_checkpoint
+from d2m2n.expert import expert_labels
+from d2m2n.io import atomic_write_json
+from d2m2n.maps.generators import make_grids
+from d2m2n.maps.labels import map_hashes
+from d2m2n.maps.scenarios import generate_scenarios
+from d2m2n.sim import WorldConfig, simulate
+from d2m2n.train.common import NonFiniteLoss, check_finite, resolve_device, seed_everything
+from d2m2n.train.memory import TeamPool
+from d2m2n.train.vin import set_valued_loss
+
+VAL_SEED = 4_000_037  # validation scenarios (E3 uses other seeds)
+
+
+@dataclass(frozen=True)
+class TrainD2M2NConfig:
+    """Everything an end-to-end fine-tuning run depends on (stored in both cards)."""
+
+    size: int = 16
+    """Map side length (COMPLEX maps)."""
+    checkpoint: str = "default"
+    """VIN to start from (default: the shipped COMPLEX one)."""
+    memory: str = "default"
+    """Memory module to start from (default: the shipped one)."""
+    maps: int = 5_000
+    """Training maps."""
+    teams: int = 32
+    """Simulated teams per step."""
+    robots: int = 6
+    """Largest team."""
+    team_length: int = 120
+    """Longest team lifetime in steps."""
+    steps: int = 1_500
+    """Optimizer steps."""
+    lr: float = 1e-4
+    """Adam learning rate (cosine schedule)."""
+    memory_weight: float = 1.0
+    """Weight of the belief BCE beside the planning loss."""
+    eval_every: int = 250
+    """Validate (D2M2N SPL on held-out teams) every this many steps."""
+    val_episodes: int = 100
+    """Validation episodes (4 robots, E3 defaults)."""
+    seed: int = 0
+    """Seed of maps, walks and noise."""
+    time_budget: float | None = None
+    """Stop after this many training seconds."""
+    device: str = "cpu"
+    """cpu or cuda."""
+
+
+def _validate(agent: D2M2NAgent, sc) -> float:
+    agent.vin.model.eval()
+    agent.mm.eval()
+    res = simulate(sc, agent, WorldConfig(), seed=VAL_SEED)
+    agent.vin.model.train()
+    agent.mm.train()
+    from d2m2n.metrics import spl
+
+    return spl(res.success, res.shortest, res.steps)
+
+
+def train_d2m2n(cfg: TrainD2M2NConfig, out: Path | None = None, progress: bool = True) -> dict:
+    """Fine-tune; writes ``out/vin.safetensors`` and ``out/mm.safetensors`` (+ cards)."""
+    from d2m2n import __version__
+
+    device = resolve_device(cfg.device)
+    seed_everything(cfg.seed)
+    rng = np.random.default_rng(cfg.seed + 77)
+    agent = D2M2NAgent(cfg.checkpoint, cfg.memory, "complex", cfg.size, str(device), belief="prob")
+    vin, mm = agent.vin.model, agent.mm
+    val = generate_scenarios("complex", cfg.size, cfg.val_episodes, robots=4, seed=VAL_SEED)
+    grids = make_grids("complex", cfg.maps, cfg.size, rng)
+    grids = grids[np.array([h not in set(map_hashes(val.grids)) for h in map_hashes(grids)])]
+    pool = TeamPool(grids, cfg.teams, cfg.robots, cfg.team_length, rng)
+    params = list(vin.parameters()) + list(mm.parameters())
+    opt = torch.optim.Adam(params, lr=cfg.lr)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.steps)
+    vin.train()
+    mm.train()
+    start_spl = _validate(agent, val)
+    best = (start_spl, copy.deepcopy(vin.state_dict()), copy.deepcopy(mm.state_dict()))
+    history = [{"step": 0, "train_seconds": 0.0, "val_spl": start_spl}]
+    train_seconds = 0.0
+    bar = tqdm(range(1, cfg.steps + 1), desc="train d2m2n (end to end)", disable=not progress)
+    for step in bar:
+        t0 = time.perf_counter()
+        ts = pool.step(mm, device)
+        belief = torch.sigmoid(ts.logits)
+        belief = torch.where(
+            torch.from_numpy(ts.window).to(device),
+            torch.from_numpy(ts.obs).to(device, torch.float32),
+            belief,
+        )
+        pos, goal = ts.pos[ts.present], ts.goal[ts.present]  # (K, 2)
+        k = np.arange(len(pos))
+        free = torch.ones_like(belief)
+        free[k, pos[:, 0], pos[:, 1]] = 0.0
+        free[k, goal[:, 0], goal[:, 1]] = 0.0
+        belief = belief * free  # own cell and goal planned as free, as the agent does
+        maps = grids[np.repeat(ts.slot, ts.present.sum(1))]
+        lab = expert_labels(maps, goal)
+        logits = vin.forward_maps(belief, torch.from_numpy(goal).to(device), agent.vin.k).logits
+        at = logits[k, :, pos[:, 0], pos[:, 1]][..., None, None]  # (K, 8, 1, 1)
+        opt_at = torch.from_numpy(lab.optimal[k, pos[:, 0], pos[:, 1]]).to(device)[:, None, None]
+        dist_at = torch.from_numpy(lab.dist[k, pos[:, 0], pos[:, 1]].astype(np.int64)).to(device)
+        plan = set_valued_loss(at, opt_at, dist_at[:, None, None])
+        loss = plan + cfg.memory_weight * ts.loss
+        try:
+            value = check_finite(loss, step)
+        except NonFiniteLoss:
+            if out is not None:
+                _save(out, agent, best, cfg, history, __version__)
+            raise
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(params, 1.0)
+        opt.step()
+        sched.step()
+        train_seconds += time.perf_counter() - t0
+        bar.set_postfix(plan=f"{float(plan):.3f}", belief=f"{float(ts.loss):.3f}")
+        last = step == cfg.steps or (cfg.time_budget and train_seconds >= cfg.time_budget)
+        if step % cfg.eval_every == 0 or last:
+            s = _validate(agent, val)
+            history.append(
+                {"step": step, "train_seconds": train_seconds, "loss": value, "val_spl": s}
+            )
+            if s > best[0]:
+                best = (s, copy.deepcopy(vin.state_dict()), copy.deepcopy(mm.state_dict()))
+            if out is not None:
+                atomic_write_json(out / "history.json", history)
+        if last:
+            break
+    if out is not None:
+        _save(out, agent, best, cfg, history, __version__)
+    vin.load_state_dict(best[1])
+    mm.load_state_dict(best[2])
+    vin.eval()
+    mm.eval()
+    return {"start_spl": start_spl, "best_spl": best[0], "history": history, "agent": agent}
+
+
+def _save(out: Path, agent: D2M2NAgent, best, cfg, history, version) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    spl, vin_state, mm_state = best
+    meta = {
+        "end_to_end": asdict(cfg),
+        "version": version,
+        "val_spl": spl,
+        "val_episodes": cfg.val_episodes,
+        "val_seed": VAL_SEED,
+    }
+    for model, state, card, name in (
+        (agent.vin.model, vin_state, agent.vin.card, "vin"),
+        (agent.mm, mm_state, agent.mm_card, "mm"),
+    ):
+        current = copy.deepcopy(model.state_dict())
+        model.load_state_dict(state)
+        new_card = {k: v for k, v in card.items() if k != "command"}
+        new_card["finetuned"] = meta
+        save_checkpoint(out / f"{name}.safetensors", model, new_card)
+        model.load_state_dict(current)
+    atomic_write_json(out / "history.json", history)

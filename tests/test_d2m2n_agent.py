@@ -1,0 +1,83 @@
+import numpy as np
+import pytest
+
+from d2m2n.agents.d2m2n import D2M2NAgent
+from d2m2n.checkpoints import save_checkpoint
+from d2m2n.cli import main
+from d2m2n.errors import D2M2NError
+from d2m2n.evaluation import evaluate
+from d2m2n.maps.scenarios import generate_scenarios
+from d2m2n.models.memory import MemoryConfig, MemoryModule
+from d2m2n.sim import World, WorldConfig, simulate, simulate_reference
+
+
+@pytest.fixture(scope="module")
+def mm12(tmp_path_factory):
+    """An untrained 12×12 memory: its beliefs are noise, which is what the safety tests need."""
+    import torch
+
+    torch.manual_seed(0)
+    cfg = MemoryConfig(size=12, h=8, hidden=32, agg_hidden=16)
+    path = tmp_path_factory.mktemp("mm") / "mm.safetensors"
+    save_checkpoint(path, MemoryModule(cfg), {"model": "mm", "config": cfg.to_dict(), "size": 12})
+    return path
+
+
+@pytest.fixture(scope="module")
+def sc():
+    return generate_scenarios("complex", 12, 30, robots=3, seed=77)
+
+
+def test_evaluate_reports_messages_of_h_floats(sc, mm12):
+    res = evaluate(sc, "d2m2n", memory=str(mm12))
+    assert 0 <= res["spl"] <= 1 and 0 <= res["asa"] <= 1
+    assert res["message_bytes"] == 4 * 8
+    assert res["bytes_received_per_robot_step"] == pytest.approx(32 * res["neighbours_per_step"])
+    assert res["memory"] == str(mm12) and res["checkpoint"].endswith("vin-complex-12.safetensors")
+
+
+def test_trusting_the_own_window_means_no_crash_without_noise(sc, mm12):
+    agent = D2M2NAgent(memory=mm12, dataset="complex", size=12)
+    world = World(sc, WorldConfig())
+    agent.reset(world.n, world.r, (12, 12))
+    crashes = 0
+    while world.running:
+        _, crashed, _ = world.step(agent.act(world.observe()))
+        crashes += int(crashed.sum())
+    assert crashes == 0
+
+
+def test_batched_equals_reference_loop(mm12):
+    sc = generate_scenarios("complex", 12, 5, robots=3, goals=2, seed=5)
+    cfg = WorldConfig(noise=0.02)
+
+    def make():
+        return D2M2NAgent(memory=mm12, dataset="complex", size=12)
+
+    a = simulate(sc, make(), cfg, seed=3, record_paths=True)
+    b = simulate_reference(sc, make(), cfg, seed=3, record_paths=True)
+    np.testing.assert_array_equal(a.paths, b.paths)
+    np.testing.assert_array_equal(a.success, b.success)
+
+
+def test_vin_on_the_exact_belief_plans_like_the_oracle(mm12):
+    sc = generate_scenarios("complex", 12, 60, robots=4, seed=8)
+    exact = evaluate(sc, "d2m2n", memory=str(mm12), belief="exact")
+    oracle = evaluate(sc, "oracle")
+    assert exact["success_rate"] == 1.0
+    assert exact["spl"] >= oracle["spl"] - 0.03, (exact["spl"], oracle["spl"])
+
+
+def test_bad_options(sc, mm12, tmp_path, capsys):
+    with pytest.raises(D2M2NError, match="belief"):
+        D2M2NAgent(memory=mm12, dataset="complex", size=12, belief="maybe")
+    with pytest.raises(D2M2NError, match="12x12"):
+        evaluate(generate_scenarios("complex", 16, 2, robots=2, seed=1), "d2m2n", memory=str(mm12))
+    f = tmp_path / "s.npz"
+    from d2m2n.maps.scenarios import save_scenarios
+
+    save_scenarios(f, sc)
+    for args in (["--belief", "maybe"], ["--memory", str(tmp_path / "none.safetensors")]):
+        assert main(["evaluate", "--agent", "d2m2n", "--scenarios", str(f), *args]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("d2m2n: error:") and len(err.splitlines()) == 1
