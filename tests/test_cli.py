@@ -198,7 +198,7 @@ def test_demo_writes_table_and_picture(tmp_path, capsys):
 
     with Image.open(tmp_path / "demo" / "episode.gif") as gif:
         assert gif.n_frames > 5
-        assert gif.width > 2 * gif.height  # the map and the robots' belief panels beside it
+        assert gif.width > 1.5 * gif.height  # the map, and the belief panels beside it
     res = json.loads((tmp_path / "demo" / "results.json").read_text())
     assert res["multi_robot"]["expert"]["spl"] == 1.0
     assert res["multi_robot"]["d2m2n"]["bytes_per_message"] == 128  # H = 32 float32

@@ -456,6 +456,17 @@ def train_d2m2n_cmd(
     memory_weight: Annotated[
         float, typer.Option(help="Weight of the belief loss beside the planning loss.")
     ] = 1.0,
+    vin_lr_scale: Annotated[
+        float,
+        typer.Option(help="VIN learning rate as a multiple of --lr (0: freeze the planner)."),
+    ] = 1.0,
+    labels: Annotated[
+        str,
+        typer.Option(
+            help="Planning labels: true (BFS on the true map, SPEC §5) or belief (BFS on each "
+            "robot's exact shared belief: imitate the Oracle)."
+        ),
+    ] = "true",
     eval_every: Annotated[
         int, typer.Option(help="Validate (D2M2N SPL on held-out teams) every this many steps.")
     ] = 250,
@@ -474,8 +485,13 @@ def train_d2m2n_cmd(
     """Fine-tune the memory and the VIN jointly, end to end, on simulated multi-robot teams."""
     from d2m2n.train.d2m2n import TrainD2M2NConfig, train_d2m2n
 
-    if steps < 1 or lr <= 0 or eval_every < 1:
-        raise D2M2NError("--steps and --eval-every must be >= 1 and --lr positive")
+    if labels not in ("true", "belief"):
+        raise D2M2NError(f"--labels must be true or belief, got {labels!r}")
+    if steps < 1 or lr <= 0 or eval_every < 1 or vin_lr_scale < 0 or memory_weight < 0:
+        raise D2M2NError(
+            "--steps and --eval-every must be >= 1, --lr positive, --vin-lr-scale and "
+            "--memory-weight >= 0"
+        )
     cfg = TrainD2M2NConfig(
         size=size,
         checkpoint=checkpoint,
@@ -487,6 +503,8 @@ def train_d2m2n_cmd(
         eval_every=10 if quick else eval_every,
         lr=lr,
         memory_weight=memory_weight,
+        vin_lr_scale=vin_lr_scale,
+        labels=labels,
         seed=seed,
         time_budget=time_budget,
         device=device,

@@ -76,7 +76,6 @@ def evaluate(
         device=device,
         grids=sc.grids,
         memory=memory,
-        noise=noise,
         **extra_opts,
     )
     t0 = time.perf_counter()

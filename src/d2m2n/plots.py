@@ -56,6 +56,7 @@ def plot_episode(
 
 AGENT_STYLE = {
     "d2m2n": ("#1f77b4", "o", "D2M2N"),
+    "d2m2n-own": ("#9467bd", "D", "D2M2N + own map"),
     "oracle": ("#2ca02c", "s", "Oracle"),
     "magat": ("#d62728", "^", "MAGAT"),
     "expert": ("#7f7f7f", "x", "expert (true map)"),
@@ -212,7 +213,7 @@ def animate_episode(
     return len(frames)
 
 
-def _with_beliefs(im, belief: np.ndarray, pos: np.ndarray, exact, cell: int = 8):
+def _with_beliefs(im, belief: np.ndarray, pos: np.ndarray, exact, cell: int = 10):
     """``im`` with one small belief panel per robot to its right (two columns)."""
     from PIL import Image, ImageDraw
 
@@ -241,7 +242,7 @@ def _with_beliefs(im, belief: np.ndarray, pos: np.ndarray, exact, cell: int = 8)
         for mask, fill in marks:
             for rr, cc in np.argwhere(mask):
                 cx, cy = x0 + cc * cell + cell // 2, y0 + rr * cell + cell // 2
-                d.ellipse([cx - 1, cy - 1, cx + 1, cy + 1], fill=fill)
+                d.ellipse([cx - 2, cy - 2, cx + 2, cy + 2], fill=fill)
         pr, pc = pos[k]
         d.rectangle(
             [x0 + pc * cell, y0 + pr * cell, x0 + (pc + 1) * cell - 1, y0 + (pr + 1) * cell - 1],

@@ -14,11 +14,11 @@ Two choices the paper leaves open, both options here (measured in NOTES.md):
 - ``trust_observation`` (default on): the robot also knows what it sees *now* — its current
   window overrides the decoded belief inside the window (the observation is the robot's own
   sensor reading, not shared information), and moves into cells its window shows occupied are
-  never chosen while another move is left. With a noisy sensor (``noise > 0``, the sensor's
-  specification, known to the robot) a reading of "free" no longer erases what the memory
-  believes occupied: the window is max-ed into the belief instead, so a wall that one noisy
-  reading misses stays a wall. Its own cell and its goal are planned as free, as the Oracle
-  does.
+  never chosen while another move is left. The same with a noisy sensor: max-ing the window
+  into the belief instead (so that one missed wall reading cannot erase a remembered wall) was
+  measured and is far worse (SPL 0.08 vs 0.48 at p = 0.005, 200 episodes): the memory's phantom
+  walls next to the robot then never clear. Its own cell and its goal are planned as free, as
+  the Oracle does.
 
 **``d2m2n-own``** (beyond the paper, a separate agent name): each robot also keeps its own map of
 what it has seen itself — per cell, the majority of its own readings, exact without noise —
@@ -71,7 +71,6 @@ class D2M2NAgent:
         trust_observation: bool = True,
         corner_cutting: bool = True,
         k: int | None = None,
-        noise: float = 0.0,
         own_map: bool = False,
         threshold: float = 0.5,
         **_: object,
@@ -89,7 +88,6 @@ class D2M2NAgent:
         self.belief_kind = belief
         self.trust_observation = trust_observation
         self.corner_cutting = corner_cutting
-        self.noisy = noise > 0
         self.own_map = own_map
         self.threshold = threshold
         self.memory: torch.Tensor | None = None
@@ -142,20 +140,17 @@ class D2M2NAgent:
         belief = prob[torch.from_numpy(bi), torch.from_numpy(ri)]  # (K, H, W)
         if self.belief_kind == "threshold":
             belief = (belief > self.threshold).float()
-        obs = step.obs[bi, ri]  # (K, H, W)
-        if self.own_map:
+        obs = step.obs[bi, ri]  # (K, H, W): what it sees now, the basis of the move mask
+        if self.own_map:  # its own majority-vote map wherever it has looked (current view included)
             e = step.episodes[bi]
             seen, occ = self.seen[e, ri] > 0, 2 * self.occupied[e, ri] > self.seen[e, ri]
             belief = torch.where(
                 torch.from_numpy(seen).to(self.device), torch.from_numpy(occ).to(belief), belief
             )
-        if self.trust_observation:
-            seen = torch.from_numpy(obs).to(belief)
-            if self.noisy:
-                belief = torch.maximum(belief, seen)
-            else:
-                window = torch.from_numpy(step.window[bi, ri]).to(self.device)
-                belief = torch.where(window, seen, belief)
+            obs = occ.astype(np.uint8)
+        elif self.trust_observation:
+            window = torch.from_numpy(step.window[bi, ri]).to(self.device)
+            belief = torch.where(window, torch.from_numpy(obs).to(belief), belief)
         pos, goal = step.pos[bi, ri], step.goal[bi, ri]
         k = np.arange(bi.size)
         belief[k, pos[:, 0], pos[:, 1]] = 0.0

@@ -6,7 +6,8 @@ maps, goal-directed walks, the experiments' fields of view, ranges, team sizes a
 memory step by step; at each step every robot's decoded belief — its own window written over it,
 as the agent does — goes through the VIN with the robot's goal, and the set-valued loss of the
 logits at the robot's cell against the BFS optimal actions *on the true map* flows back through
-the VIN, the decoder, the aggregator and the encoder. The memory's belief loss stays in (weight
+the VIN, the decoder, the aggregator and the encoder (``labels="belief"``: BFS on the robot's
+exact shared belief instead, i.e. imitate the Oracle). The memory's belief loss stays in (weight
 ``memory_weight``) so the belief keeps meaning what it says. Model selection: SPL of the D2M2N
 agent on held-out validation teams (the E3 defaults), every ``eval_every`` steps.
 """
@@ -61,6 +62,12 @@ class TrainD2M2NConfig:
     """Adam learning rate (cosine schedule)."""
     memory_weight: float = 1.0
     """Weight of the belief BCE beside the planning loss."""
+    labels: str = "true"
+    """Planning labels: BFS optimal actions on the true map (``true``) or on each robot's exact
+    shared belief, unknown = free (``belief``: imitate the Oracle, which needs no unseen walls)."""
+    vin_lr_scale: float = 1.0
+    """The VIN's learning rate as a multiple of ``lr`` (0 freezes the planner: only the memory
+    learns, from the planning loss through the decoded belief)."""
     eval_every: int = 250
     """Validate (D2M2N SPL on held-out teams) every this many steps."""
     val_episodes: int = 100
@@ -98,7 +105,12 @@ def train_d2m2n(cfg: TrainD2M2NConfig, out: Path | None = None, progress: bool =
     grids = grids[np.array([h not in set(map_hashes(val.grids)) for h in map_hashes(grids)])]
     pool = TeamPool(grids, cfg.teams, cfg.robots, cfg.team_length, rng)
     params = list(vin.parameters()) + list(mm.parameters())
-    opt = torch.optim.Adam(params, lr=cfg.lr)
+    groups = [{"params": list(mm.parameters()), "lr": cfg.lr}]
+    if cfg.vin_lr_scale > 0:
+        groups.append({"params": list(vin.parameters()), "lr": cfg.lr * cfg.vin_lr_scale})
+    else:
+        vin.requires_grad_(False)
+    opt = torch.optim.Adam(groups)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.steps)
     vin.train()
     mm.train()
@@ -122,7 +134,12 @@ def train_d2m2n(cfg: TrainD2M2NConfig, out: Path | None = None, progress: bool =
         free[k, pos[:, 0], pos[:, 1]] = 0.0
         free[k, goal[:, 0], goal[:, 1]] = 0.0
         belief = belief * free  # own cell and goal planned as free, as the agent does
-        maps = grids[np.repeat(ts.slot, ts.present.sum(1))]
+        if cfg.labels == "belief":
+            maps = ts.belief.astype(np.uint8)
+            maps[k, pos[:, 0], pos[:, 1]] = 0
+            maps[k, goal[:, 0], goal[:, 1]] = 0
+        else:
+            maps = grids[np.repeat(ts.slot, ts.present.sum(1))]
         lab = expert_labels(maps, goal)
         logits = vin.forward_maps(belief, torch.from_numpy(goal).to(device), agent.vin.k).logits
         at = logits[k, :, pos[:, 0], pos[:, 1]][..., None, None]  # (K, 8, 1, 1)
@@ -142,7 +159,7 @@ def train_d2m2n(cfg: TrainD2M2NConfig, out: Path | None = None, progress: bool =
         opt.step()
         sched.step()
         train_seconds += time.perf_counter() - t0
-        bar.set_postfix(plan=f"{float(plan):.3f}", belief=f"{float(ts.loss):.3f}")
+        bar.set_postfix(plan=f"{plan.item():.3f}", belief=f"{ts.loss.item():.3f}")
         last = step == cfg.steps or (cfg.time_budget and train_seconds >= cfg.time_budget)
         if step % cfg.eval_every == 0 or last:
             s = _validate(agent, val)

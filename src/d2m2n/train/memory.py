@@ -137,6 +137,7 @@ class TeamStep(NamedTuple):
     goal: np.ndarray  # (B, R, 2) the goal each robot is heading for
     obs: np.ndarray  # (K, S, S) the (noisy) observations
     window: np.ndarray  # (K, S, S) their windows
+    belief: np.ndarray  # (K, S, S) bool, the exact shared beliefs (the targets)
 
 
 class TeamPool:
@@ -233,7 +234,15 @@ class TeamPool:
         target = torch.from_numpy(self.belief[present]).to(device, torch.float32)
         loss = F.binary_cross_entropy_with_logits(logits, target)
         out = TeamStep(
-            loss, logits, self.slot.copy(), present, pos, goal, obs[present], window[present]
+            loss,
+            logits,
+            self.slot.copy(),
+            present,
+            pos,
+            goal,
+            obs[present],
+            window[present],
+            self.belief[present],
         )
         self.memory = new.detach()
         self.t += 1
