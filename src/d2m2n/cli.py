@@ -652,6 +652,7 @@ def experiment_e1(
         "16,32,64,128"
     ),
     maps: Annotated[int, typer.Option(help="Held-out maps per size.")] = 500,
+    train_maps: Annotated[int, typer.Option(help="Training maps per cell.")] = 20_000,
     quick: Annotated[
         bool,
         typer.Option("--quick", help="Evaluate the shipped 16x16 H=32 memory only; no training."),
@@ -670,9 +671,9 @@ def experiment_e1(
         return vals
 
     sz, hh = ints(sizes, "--sizes"), ints(hs, "--hs")
-    if budget <= 0:
-        raise D2M2NError(f"--budget must be positive, got {budget}")
-    run_e1(out, budget=budget, sizes=sz, hs=hh, quick=quick, maps=maps)
+    if budget <= 0 or maps < 1 or train_maps < 10:
+        raise D2M2NError("--budget must be positive, --maps >= 1 and --train-maps >= 10")
+    run_e1(out, budget=budget, sizes=sz, hs=hh, quick=quick, maps=maps, train_maps=train_maps)
     typer.echo((out / "e1.md").read_text())
     typer.echo(f"wrote {out / 'e1.json'}, {out / 'e1.md'} and {out / 'e1-drift.png'}")
 
