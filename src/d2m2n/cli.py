@@ -402,6 +402,14 @@ def train_mm_cmd(
     ] = 64,
     robots: Annotated[int, typer.Option(help="Largest team size of the simulated teams.")] = 6,
     hidden: Annotated[int, typer.Option(help="Hidden width of the mlp encoder/decoder.")] = 512,
+    agg_hidden: Annotated[int, typer.Option(help="Hidden width of the aggregator.")] = 256,
+    separate_aggregators: Annotated[
+        bool,
+        typer.Option(
+            "--separate-aggregators",
+            help="Observation and message aggregators with their own weights (default: shared).",
+        ),
+    ] = False,
     seed: Annotated[int, typer.Option(help="Seed of maps, views and initialisation.")] = 0,
     time_budget: Annotated[
         float | None, typer.Option(help="Stop after this many training seconds.")
@@ -427,6 +435,8 @@ def train_mm_cmd(
         teams=teams,
         robots=robots,
         hidden=hidden,
+        agg_hidden=agg_hidden,
+        separate_aggregators=separate_aggregators,
         seed=seed,
         time_budget=time_budget,
         device=device,

@@ -74,6 +74,8 @@ class TrainMMConfig:
     """Hidden width of the mlp encoder/decoder."""
     agg_hidden: int = 256
     """Hidden width of the aggregator."""
+    separate_aggregators: bool = False
+    """Observation and message aggregators with their own weights."""
     seed: int = 0
     """Seed of maps, views and initialisation."""
     time_budget: float | None = None
@@ -277,7 +279,12 @@ def train_mm(cfg: TrainMMConfig, out: Path | None = None, progress: bool = True)
     grids = grids[keep]
     pool = ViewPool(grids, max(cfg.max_walk, cfg.unroll), rng, cfg.fov)
     mcfg = MemoryConfig(
-        size=cfg.size, h=cfg.h, kind=cfg.kind, hidden=cfg.hidden, agg_hidden=cfg.agg_hidden
+        size=cfg.size,
+        h=cfg.h,
+        kind=cfg.kind,
+        hidden=cfg.hidden,
+        agg_hidden=cfg.agg_hidden,
+        separate_aggregators=cfg.separate_aggregators,
     )
     model = MemoryModule(mcfg).to(device)
     teams = (
