@@ -222,3 +222,12 @@ def test_evaluation_does_not_depend_on_batching():
     )
     np.testing.assert_array_equal(whole.success[:4], part.success)
     np.testing.assert_array_equal(whole.steps[:4], part.steps)
+
+
+def test_vin_training_is_deterministic_on_cpu():
+    from d2m2n.train.vin import TrainVINConfig, train_vin
+
+    cfg = TrainVINConfig(dataset="complex", size=12, states=20_000, epochs=1, batch=32, seed=5)
+    a = train_vin(cfg, progress=False).model.state_dict()
+    b = train_vin(cfg, progress=False).model.state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)
