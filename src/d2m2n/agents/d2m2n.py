@@ -45,7 +45,10 @@ BELIEFS = ("prob", "threshold", "exact")
 
 def load_memory(memory: str | Path, size: int, device: str = "cpu"):
     """The memory module at ``memory`` (``default``: the shipped COMPLEX one for ``size``)."""
-    path = resolve_checkpoint(memory, "mm", "complex", size)
+    try:
+        path = resolve_checkpoint(memory, "mm", "complex", size)
+    except D2M2NError as e:  # the shipped-checkpoint message names --checkpoint, here --memory
+        raise D2M2NError(str(e).replace("--checkpoint PATH", "--memory PATH")) from None
     model, card = load_checkpoint(path, device)
     if card.get("model") != "mm":
         raise D2M2NError(f"{path}: a {card.get('model')} checkpoint, not a memory module")
