@@ -83,3 +83,12 @@ def test_e1_tiny_trains_evaluates_and_resumes(tmp_path):
     table = e1_table(res)
     assert "| 12x12 |" in table and "12x12 H=8 teams" in table
     assert (tmp_path / "e1-drift.png").stat().st_size > 10_000
+
+
+def test_e7_draws_every_dataset_and_size(tmp_path):
+    from d2m2n.experiments.e7 import run_e7
+
+    res = run_e7(tmp_path, sizes=(12, 16))
+    assert res["panels"] == 4 and {s["dataset"] for s in res["samples"]} == {"simple", "complex"}
+    assert all(s["path_length"] >= 1 for s in res["samples"])
+    assert (tmp_path / "e7.png").stat().st_size > 10_000

@@ -756,6 +756,20 @@ def experiment_e5(
     _multi_cmd("e5", out, episodes)
 
 
+@experiment_app.command("e7")
+def experiment_e7(
+    out: Annotated[Path, typer.Option(help="Folder for e7.png and e7.json.")] = Path("runs/e7"),
+    seed: Annotated[int, typer.Option(help="Seed of the samples (seed + size per panel).")] = (
+        6_000_001
+    ),
+) -> None:
+    """E7: SIMPLE and COMPLEX samples at 12/16/20/24 with start and goal (paper fig_2dataset)."""
+    from d2m2n.experiments.e7 import run_e7
+
+    res = run_e7(out, seed=seed)
+    typer.echo(f"wrote {out / 'e7.png'} ({res['panels']} panels) and {out / 'e7.json'}")
+
+
 @app.command()
 def demo(
     out: Annotated[Path, typer.Option(help="Folder for the pictures and results.")] = Path(

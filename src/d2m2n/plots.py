@@ -250,3 +250,37 @@ def _with_beliefs(im, belief: np.ndarray, pos: np.ndarray, exact, cell: int = 10
         )
         d.rectangle([x0 - 1, y0 - 1, x0 + w * cell, y0 + h * cell], outline=col, width=1)
     return out
+
+
+def plot_dataset_samples(path: str | os.PathLike, samples: dict[str, list]) -> int:
+    """E7 (the paper's figure ``fig_2dataset``): one row per dataset, one panel per sample.
+
+    Args:
+        samples: ``{row title: [(grid, start, goal, caption), ...]}``.
+    Returns:
+        The number of panels drawn.
+    """
+    rows = list(samples)
+    cols = max(len(v) for v in samples.values())
+    fig, axes = plt.subplots(len(rows), cols, figsize=(2.6 * cols, 2.9 * len(rows)), dpi=110)
+    axes = np.atleast_2d(axes)
+    panels = 0
+    for r, name in enumerate(rows):
+        for c in range(cols):
+            ax = axes[r, c]
+            if c >= len(samples[name]):
+                ax.axis("off")
+                continue
+            grid, start, goal, caption = samples[name][c]
+            draw_grid(ax, grid)
+            ax.plot(start[1], start[0], "o", color="#1f77b4", markersize=8, markeredgecolor="k")
+            ax.plot(goal[1], goal[0], "s", color="#d62728", markersize=8, markeredgecolor="k")
+            ax.set_title(caption, fontsize=8)
+            if c == 0:
+                ax.set_ylabel(name, fontsize=10)
+            panels += 1
+    fig.suptitle("E7: dataset samples (start ●, goal ■)", fontsize=11)
+    fig.tight_layout()
+    atomic_save(path, lambda f: fig.savefig(f, format="png"))
+    plt.close(fig)
+    return panels
