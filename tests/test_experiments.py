@@ -92,3 +92,12 @@ def test_e7_draws_every_dataset_and_size(tmp_path):
     assert res["panels"] == 4 and {s["dataset"] for s in res["samples"]} == {"simple", "complex"}
     assert all(s["path_length"] >= 1 for s in res["samples"])
     assert (tmp_path / "e7.png").stat().st_size > 10_000
+
+
+def test_e6_draws_the_qualitative_example(tmp_path):
+    from d2m2n.experiments.e6 import run_e6
+
+    res = run_e6(tmp_path, seed=0)
+    assert res["panels"] == 7 and res["t"] >= 3 and res["robot"] != res["neighbour"]
+    assert 0 <= res["false_negatives"] <= res["known_obstacles"]
+    assert (tmp_path / "e6.png").stat().st_size > 20_000

@@ -756,6 +756,23 @@ def experiment_e5(
     _multi_cmd("e5", out, episodes)
 
 
+@experiment_app.command("e6")
+def experiment_e6(
+    out: Annotated[Path, typer.Option(help="Folder for e6.png and e6.json.")] = Path("runs/e6"),
+    seed: Annotated[int, typer.Option(help="First scenario seed to try.")] = 0,
+) -> None:
+    """E6: the paper's qualitative example (fig_example) from a real D2M2N run."""
+    from d2m2n.experiments.e6 import run_e6
+
+    res = run_e6(out, seed=seed)
+    typer.echo(
+        f"wrote {out / 'e6.png'} ({res['panels']} panels: robot {res['robot']} at t={res['t']} "
+        f"hearing robot {res['neighbour']}, {res['false_negatives']} FN / "
+        f"{res['false_positives']} FP of {res['known_obstacles']} known obstacles) and "
+        f"{out / 'e6.json'}"
+    )
+
+
 @experiment_app.command("e7")
 def experiment_e7(
     out: Annotated[Path, typer.Option(help="Folder for e7.png and e7.json.")] = Path("runs/e7"),
