@@ -101,3 +101,17 @@ def test_e6_draws_the_qualitative_example(tmp_path):
     assert res["panels"] == 7 and res["t"] >= 3 and res["robot"] != res["neighbour"]
     assert 0 <= res["false_negatives"] <= res["known_obstacles"]
     assert (tmp_path / "e6.png").stat().st_size > 20_000
+
+
+def test_reproduce_quick_at_test_scale_writes_the_report(tmp_path):
+    from d2m2n.cli import main
+
+    assert main(["reproduce", "--quick", "--episodes", "3", "--out", str(tmp_path)]) == 0
+    report = (tmp_path / "report.md").read_text()
+    for exp in ("E1", "E2", "E3", "E4", "E5", "E6", "E7"):
+        assert f"## {exp} " in report
+    for fig in ("e1/e1-drift.png", "e3/e3.png", "e4/e4.png", "e5/e5.png", "e6/e6.png", "e7/e7.png"):
+        assert f"]({fig})" in report and (tmp_path / fig).stat().st_size > 10_000
+    stamp = (tmp_path / "e3" / "e3.json").stat().st_mtime_ns
+    assert main(["reproduce", "--quick", "--episodes", "3", "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "e3" / "e3.json").stat().st_mtime_ns == stamp  # done parts are skipped

@@ -788,6 +788,34 @@ def experiment_e7(
 
 
 @app.command()
+def reproduce(
+    out: Annotated[
+        Path, typer.Option(help="Folder for every results file, figure and report.md.")
+    ] = (Path("runs/reproduce")),
+    quick: Annotated[
+        bool,
+        typer.Option("--quick", help="Shipped checkpoints and small samples (about 10 minutes)."),
+    ] = False,
+    episodes: Annotated[
+        int | None,
+        typer.Option(help="Held-out episodes per multi-robot point (default 100 quick, 500 full)."),
+    ] = None,
+    e1_budget: Annotated[
+        float, typer.Option(help="Full run: training seconds per E1 memory (17 of them).")
+    ] = 300.0,
+) -> None:
+    """Run E1-E7 and write report.md with every number beside the paper's (reruns skip done ones)."""
+    from d2m2n.experiments.reproduce import run_reproduce
+
+    if episodes is not None and episodes < 1:
+        raise D2M2NError(f"--episodes must be >= 1, got {episodes}")
+    if e1_budget <= 0:
+        raise D2M2NError(f"--e1-budget must be positive, got {e1_budget}")
+    run_reproduce(out, quick=quick, episodes=episodes, e1_budget=e1_budget)
+    typer.echo(f"wrote {out / 'report.md'} (E1-E7, figures beside it)")
+
+
+@app.command()
 def demo(
     out: Annotated[Path, typer.Option(help="Folder for the pictures and results.")] = Path(
         "d2m2n-demo"

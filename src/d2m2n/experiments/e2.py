@@ -99,12 +99,17 @@ def run_e2(
     maps_dir: Path | None = None,
     progress: bool = True,
     ablation_budget: float = 300.0,
+    episodes: int | None = None,
+    states: int | None = None,
 ) -> dict:
-    """Run E2 into ``out`` (``e2.json``, ``e2.md``); training runs already in ``out`` are reused."""
+    """Run E2 into ``out`` (``e2.json``, ``e2.md``); training runs already in ``out`` are reused.
+
+    ``episodes`` and ``states`` override the evaluation sizes (200 / 20 000 quick, 1000 /
+    200 000 otherwise)."""
     from tqdm import tqdm
 
-    episodes = 200 if quick else 1000
-    states = 20_000 if quick else 200_000
+    episodes = episodes or (200 if quick else 1000)
+    states = states or (20_000 if quick else 200_000)
     rows = []
     cells = [(d, s) for d in ("simple", "complex") for s in (12, 16, 20, 24)]
     for dataset, size in tqdm(cells, desc="E2", disable=not progress):

@@ -1,0 +1,154 @@
+"""``d2m2n reproduce``: every experiment of the paper into one folder and one ``report.md``.
+
+E1 (memory table and drift), E2 (VIN table), E3–E5 (multi-robot curves), E6 (qualitative
+example), E7 (dataset samples); the report sets each number beside the paper's, with sample
+counts and seeds, and links the figures. ``--quick`` uses the shipped checkpoints and small
+samples. The full run evaluates at the experiments' full sizes and trains what the experiments
+train (E1's 17 memories at ``e1_budget`` seconds each, E2's extra training seeds and ablation);
+a rerun skips experiments whose results file is already there.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from d2m2n.io import atomic_write_bytes
+
+
+def run_reproduce(
+    out: Path,
+    quick: bool = False,
+    episodes: int | None = None,
+    e1_budget: float = 300.0,
+    progress: bool = True,
+) -> dict:
+    """Run E1–E7 into ``out`` and write ``out/report.md``; returns the results per experiment."""
+    from d2m2n.experiments import multi
+    from d2m2n.experiments.e1 import run_e1
+    from d2m2n.experiments.e2 import run_e2
+    from d2m2n.experiments.e6 import run_e6
+    from d2m2n.experiments.e7 import run_e7
+
+    n = episodes or (100 if quick else 500)
+    maps_dir = Path("data/movingai")
+    jobs = {
+        "e1": lambda d: run_e1(
+            d,
+            quick=quick,
+            budget=e1_budget,
+            maps=min(500, 5 * n),
+            pairs=min(2000, 20 * n),
+            walks=min(500, 5 * n),
+            progress=progress,
+        ),
+        "e2": lambda d: run_e2(
+            d,
+            quick=quick,
+            maps_dir=maps_dir if maps_dir.is_dir() and not quick else None,
+            episodes=n if quick else None,
+            states=200 * n if quick else None,
+            progress=progress,
+        ),
+        "e3": lambda d: multi.run_e3(d, episodes=n, progress=progress),
+        "e4": lambda d: multi.run_e4(d, episodes=n, progress=progress),
+        "e5": lambda d: multi.run_e5(d, episodes=n, progress=progress),
+        "e6": lambda d: run_e6(d),
+        "e7": lambda d: run_e7(d),
+    }
+    results = {}
+    for name, job in jobs.items():
+        d = out / name
+        done = d / f"{name}.json"
+        if done.is_file():
+            results[name] = json.loads(done.read_text())
+            continue
+        results[name] = job(d)
+    atomic_write_bytes(out / "report.md", report(results, quick, n).encode())
+    return results
+
+
+def report(results: dict, quick: bool, episodes: int) -> str:
+    """The Markdown report: each experiment's table beside the paper's, and its figures."""
+    from d2m2n.experiments.e1 import e1_table
+    from d2m2n.experiments.e2 import e2_table
+
+    def spl(point: dict, agent: str) -> str:
+        v = point.get(agent)
+        return "—" if v is None else f"{v['spl']:.3f}"
+
+    lines = [
+        "# d2m2n: reproduction of the paper's experiments",
+        "",
+        f"Mode: {'quick (shipped checkpoints, small samples)' if quick else 'full'}; "
+        f"{episodes} held-out episodes per multi-robot point. Settings this project fixed where "
+        "the paper is silent are listed in README.md; raw numbers in each experiment's JSON.",
+        "",
+        "## E1 — memory reconstruction (paper Table mm_res)",
+        "",
+        e1_table(results["e1"]),
+        "![E1 drift](e1/e1-drift.png)",
+        "",
+        "## E2 — VIN, single robot, full observability (paper Table vin_res)",
+        "",
+        e2_table(results["e2"]),
+        "",
+    ]
+    e3, e4, e5 = results["e3"], results["e4"], results["e5"]
+    agents = e3["agents"]
+    lines += [
+        "## E3 — multi-robot SPL vs robots, range, field of view (paper fig_3exp)",
+        "",
+        f"Paper at the defaults: D2M2N ≈ {e3['paper']['d2m2n']}, Oracle ≈ {e3['paper']['oracle']},"
+        f" MAGAT ≈ {e3['paper']['magat']}. {e3['episodes_per_point']} episodes per point.",
+        "",
+        "| sweep | value | " + " | ".join(agents) + " |",
+        "|---|---|" + "---|" * len(agents),
+    ]
+    for name, points in e3["sweeps"].items():
+        for p in points:
+            lines.append(
+                f"| {name} | {p['value']} | "
+                + " | ".join(spl(p["agents"], a) for a in agents)
+                + " |"
+            )
+    lines += ["", "![E3](e3/e3.png)", "", "## E4 — sensor noise", ""]
+    lines += [
+        "| p | " + " | ".join(agents) + " | paper D2M2N | paper MAGAT |",
+        "|---|" + "---|" * (len(agents) + 2),
+    ]
+    for k, p in enumerate(e4["points"]):
+        lines.append(
+            f"| {p['value']} | "
+            + " | ".join(spl(p["agents"], a) for a in agents)
+            + f" | {e4['paper']['d2m2n'][k]} | {e4['paper']['magat'][k]} |"
+        )
+    lines += ["", "![E4](e4/e4.png)", "", "## E5 — multiple goals (SPL per goal index)", ""]
+    lines += [
+        "| agent | " + " | ".join(str(g + 1) for g in range(e5["goals"])) + " |",
+        "|---|" + "---|" * e5["goals"],
+    ]
+    for a in agents:
+        lines.append(
+            f"| {a} | " + " | ".join(f"{x:.3f}" for x in e5["results"][a]["spl_per_goal"]) + " |"
+        )
+    lines.append("| paper D2M2N | " + " | ".join(str(x) for x in e5["paper"]["d2m2n"]) + " |")
+    e6 = results["e6"]
+    lines += [
+        "",
+        "![E5](e5/e5.png)",
+        "",
+        "## E6 — qualitative example (paper fig_example)",
+        "",
+        f"Robot {e6['robot']} at step {e6['t']} hearing robot {e6['neighbour']} (scenario seed "
+        f"{e6['seed']}): {e6['false_negatives']} missed and {e6['false_positives']} phantom "
+        f"obstacles of {e6['known_obstacles']} it knows of.",
+        "",
+        "![E6](e6/e6.png)",
+        "",
+        "## E7 — dataset samples (paper fig_2dataset)",
+        "",
+        "![E7](e7/e7.png)",
+        "",
+    ]
+    return "\n".join(lines) + "\n"
