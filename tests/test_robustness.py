@@ -1,6 +1,7 @@
 """Hostile input, safe loading and determinism (issue: scale and robustness)."""
 
 import io
+import os
 import pickle
 import zipfile
 
@@ -17,7 +18,15 @@ from d2m2n.maps import scenarios as scenarios_mod
 from d2m2n.maps.movingai import read_map, read_scen
 from d2m2n.maps.scenarios import generate_scenarios, load_scenarios, save_scenarios
 
-FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# derandomized: CI sees the same examples every run (a found bug fails every run, not one in ten);
+# HYPOTHESIS_FUZZ=N explores N fresh random examples per test locally
+_N = int(os.environ.get("HYPOTHESIS_FUZZ", "0"))
+FUZZ = settings(
+    max_examples=_N or 150,
+    deadline=None,
+    derandomize=not _N,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+)
 
 
 def _loads_or_refuses(fn, path):

@@ -160,7 +160,7 @@ def load_labels(path: str | os.PathLike) -> LabelSet:
             meta = json.loads(str(z["meta"])) if "meta" in z.files else {}
     except D2M2NError:
         raise
-    except (OSError, ValueError, EOFError) as e:
+    except Exception as e:  # untrusted bytes: zipfile and numpy raise many kinds on corruption
         raise D2M2NError(f"{p}: not a readable label file ({type(e).__name__})") from None
     ls = LabelSet(**arrays, meta=meta)
     n, m = len(ls.goals), len(ls.grids)

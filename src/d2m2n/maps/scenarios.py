@@ -153,7 +153,7 @@ def load_scenarios(path: str | os.PathLike, corner_cutting: bool | None = None) 
             meta_raw = npz["meta"] if "meta" in keys else None
     except D2M2NError:
         raise
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError) as e:
+    except Exception as e:  # untrusted bytes: zipfile and numpy raise many kinds on corruption
         raise D2M2NError(
             f"{name}: not a readable .npz scenario file ({type(e).__name__})"
         ) from None
