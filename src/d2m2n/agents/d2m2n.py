@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from d2m2n.agents.oracle import share_beliefs
 from d2m2n.agents.vin import resolve_checkpoint
 from d2m2n.checkpoints import load_checkpoint
 from d2m2n.errors import D2M2NError
@@ -115,17 +116,18 @@ class D2M2NAgent:
     def beliefs(self, step: StepInput) -> torch.Tensor:
         """Update the memories of the robots in ``step``; their decoded beliefs ``(B, R, H, W)``."""
         if self.belief_kind == "exact":
-            prev = self.exact[step.episodes]
-            got = (step.neighbours[..., None, None] & prev[:, None]).any(2)
-            self.exact[step.episodes] = prev | step.obs.astype(bool) | got
+            self.exact[step.episodes] = share_beliefs(
+                self.exact[step.episodes], step.obs, step.neighbours
+            )
             return torch.from_numpy(self.exact[step.episodes]).to(self.device, torch.float32)
         e = torch.from_numpy(step.episodes).to(self.device)
         prev = self.memory[e]  # (B, R, H): also the messages neighbours receive now
         obs = torch.from_numpy(step.obs).to(self.device, torch.float32)
         adj = torch.from_numpy(step.neighbours).to(self.device)
         new = self.mm.step(prev, obs, prev, adj)
-        self.seen[step.episodes] += step.window
-        self.occupied[step.episodes] += step.obs.astype(np.int16)
+        if self.own_map:
+            self.seen[step.episodes] += step.window
+            self.occupied[step.episodes] += step.obs.astype(np.int16)
         alive = torch.from_numpy(step.alive).to(self.device)[..., None]
         self.memory[e] = torch.where(alive, new, prev)  # failed robots keep (and send) nothing new
         b, r = step.obs.shape[:2]

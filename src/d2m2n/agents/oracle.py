@@ -19,6 +19,13 @@ from d2m2n.sim import StepInput
 from d2m2n.world import ACTIONS, allowed_moves
 
 
+def share_beliefs(prev: np.ndarray, obs: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
+    """The exact belief update: ``prev`` ``(B, R, H, W)`` OR the observations OR what each robot
+    hears (``neighbours[b, i, j]``: ``i`` hears ``j``'s belief after the previous step)."""
+    received = (neighbours[..., None, None] & prev[:, None]).any(2)  # (B, R, H, W)
+    return prev | obs.astype(bool) | received
+
+
 def plan_on_beliefs(
     beliefs: np.ndarray, pos: np.ndarray, goals: np.ndarray, corner_cutting: bool = True
 ) -> np.ndarray:
@@ -62,8 +69,7 @@ class OracleAgent:
     def act(self, step: StepInput) -> np.ndarray:
         e = step.episodes
         prev = self.belief[e]  # (B, R, H, W): beliefs after t - 1, what neighbours send now
-        received = (step.neighbours[..., None, None] & prev[:, None]).any(2)  # (B, R, H, W)
-        belief = prev | step.obs.astype(bool) | received
+        belief = share_beliefs(prev, step.obs, step.neighbours)
         self.belief[e] = belief
         out = np.zeros(step.acting.shape, np.int64)
         bi, ri = np.nonzero(step.acting)

@@ -102,7 +102,8 @@ def train_d2m2n(cfg: TrainD2M2NConfig, out: Path | None = None, progress: bool =
     vin, mm = agent.vin.model, agent.mm
     val = generate_scenarios("complex", cfg.size, cfg.val_episodes, robots=4, seed=VAL_SEED)
     grids = make_grids("complex", cfg.maps, cfg.size, rng)
-    grids = grids[np.array([h not in set(map_hashes(val.grids)) for h in map_hashes(grids)])]
+    held_out = set(map_hashes(val.grids))
+    grids = grids[np.array([h not in held_out for h in map_hashes(grids)])]
     pool = TeamPool(grids, cfg.teams, cfg.robots, cfg.team_length, rng)
     params = list(vin.parameters()) + list(mm.parameters())
     groups = [{"params": list(mm.parameters()), "lr": cfg.lr}]

@@ -24,6 +24,7 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
+from d2m2n.agents.oracle import share_beliefs
 from d2m2n.checkpoints import save_checkpoint
 from d2m2n.io import atomic_write_json
 from d2m2n.maps.generators import make_grids
@@ -209,7 +210,7 @@ class TeamPool:
         b, r = self.teams, self.robots
         h, w = self.grids.shape[1:]
         fresh = torch.from_numpy(self.t == 0).to(device)[:, None, None]
-        m0 = model.initial(b * r, device).view(b, r, -1)
+        m0 = model.initial(1, device).view(1, 1, -1).expand(b, r, -1)  # E(empty) for every robot
         memory = m0 if self.memory is None else torch.where(fresh, m0, self.memory)
         at = (self.slot[:, None], np.arange(r), self.t[:, None])
         pos, goal = self.paths[at], self.goals[at]  # (B, R, 2)
@@ -223,8 +224,7 @@ class TeamPool:
         manh = np.abs(pos[:, :, None] - pos[:, None]).sum(-1)  # (B, R, R)
         adj = (manh <= self.comm[:, None, None]) & ~self.eye
         adj &= present[:, :, None] & present[:, None, :]
-        received = (adj[..., None, None] & self.belief[:, None]).any(2)  # (B, R, H, W)
-        self.belief = self.belief | clean | received
+        self.belief = share_beliefs(self.belief, clean, adj)
         new = model.step(
             memory,
             torch.from_numpy(obs).to(device, torch.float32),
