@@ -25,12 +25,14 @@ SHIPPED = Path(__file__).parent / "checkpoints"
 
 
 def _builders() -> dict[str, Callable[[dict], nn.Module]]:
+    from d2m2n.models.magat import MAGAT, MAGATConfig
     from d2m2n.models.memory import MemoryConfig, MemoryModule
     from d2m2n.models.vin import VIN, VINConfig
 
     return {
         "vin": lambda cfg: VIN(VINConfig(**cfg)),
         "mm": lambda cfg: MemoryModule(MemoryConfig(**cfg)),
+        "magat": lambda cfg: MAGAT(MAGATConfig(**cfg)),
     }
 
 

@@ -201,8 +201,9 @@ def evaluate(
         typer.Option(
             help="Agent to roll out: expert (BFS on the true map), vin (the VIN planner; with "
             "--full-observability), d2m2n (memory + VIN, decentralized), d2m2n-own (the same, "
-            "each robot also planning on its own map of what it saw) and oracle (exact shared "
-            "beliefs + BFS), in the multi-robot simulator."
+            "each robot also planning on its own map of what it saw), magat (the MAGAT baseline; "
+            "also with --full-observability) and oracle (exact shared beliefs + BFS), in the "
+            "multi-robot simulator."
         ),
     ] = "expert",
     full_observability: Annotated[
@@ -220,7 +221,8 @@ def evaluate(
     checkpoint: Annotated[
         str,
         typer.Option(
-            help="Planner checkpoint (VIN for vin and d2m2n), or 'default' for the shipped one."
+            help="Planner checkpoint (VIN for vin and d2m2n, MAGAT for magat), or 'default' for "
+            "the shipped one."
         ),
     ] = "default",
     memory: Annotated[
@@ -235,6 +237,10 @@ def evaluate(
             "Oracle's exact shared belief."
         ),
     ] = None,
+    sample: Annotated[
+        bool,
+        typer.Option("--sample", help="magat: draw actions from the softmax (default: argmax)."),
+    ] = False,
     seed: Annotated[int, typer.Option(help="Seed for noise and sampling.")] = 0,
     json_out: Annotated[
         Path | None, typer.Option("--json", help="Write the metrics here (JSON).")
@@ -291,6 +297,7 @@ def evaluate(
         collisions,
         memory,
         belief,
+        sample,
     )
     res["scenarios"] = str(scenarios)
     _write_json(json_out, res)
@@ -350,8 +357,20 @@ def train_vin_cmd(
     quick: Annotated[
         bool, typer.Option("--quick", help="Tiny run (60K states, 2 epochs) to check the pipeline.")
     ] = False,
+    resume: Annotated[
+        bool,
+        typer.Option(
+            "--resume",
+            help="Continue the interrupted run in --out from its last epoch (out/state.pt; same "
+            "options).",
+        ),
+    ] = False,
 ) -> None:
-    """Train the VIN planner on expert labels of generated maps."""
+    """Train the VIN planner on expert labels of generated maps.
+
+    Multi-process: ``torchrun --nproc_per_node=N -m d2m2n train vin ...`` (gloo on CPU, nccl
+    on CUDA) splits every batch over the processes; rank 0 writes.
+    """
     from d2m2n.train.vin import TrainVINConfig, train_vin
 
     cfg = TrainVINConfig(
@@ -369,7 +388,9 @@ def train_vin_cmd(
         device=device,
         mix_simple=mix_simple,
     )
-    res = train_vin(cfg, out=out)
+    res = train_vin(cfg, out=out, resume=resume)
+    if not res.card:  # not rank 0 of a torchrun job
+        return
     m = res.card["metrics"]
     typer.echo(
         f"wrote {out / 'vin.safetensors'}: val ASA {m['val_asa']:.4f}, test ASA "
@@ -523,6 +544,83 @@ def train_d2m2n_cmd(
     typer.echo(
         f"wrote {out / 'vin.safetensors'} and {out / 'mm.safetensors'}: validation SPL "
         f"{res['start_spl']:.4f} (separate) -> {res['best_spl']:.4f} (end to end)"
+    )
+
+
+@train_app.command("magat")
+def train_magat_cmd(
+    setting: Annotated[
+        str,
+        typer.Option(
+            help="multi: ego field-of-view windows in the multi-robot simulator (E3-E5); full: one "
+            "robot seeing the whole map (E2)."
+        ),
+    ] = "multi",
+    dataset: Annotated[Dataset, typer.Option(help="Map generator of the training tasks.")] = (
+        Dataset.complex
+    ),
+    size: Annotated[int, typer.Option(help="Map side length.")] = 16,
+    fov: Annotated[int, typer.Option(help="multi: field of view F = 2Z+1 (one model per F).")] = 7,
+    variant: Annotated[
+        str, typer.Option(help="F-128 (1 head, default), F-32-P4 or B-32-P4 (4 heads).")
+    ] = "F-128",
+    out: Annotated[
+        Path, typer.Option(help="Folder for magat.safetensors, its card and history.json.")
+    ] = Path("runs/magat"),
+    steps: Annotated[int, typer.Option(help="Optimizer steps (batches of 64 team snapshots).")] = (
+        12_000
+    ),
+    dagger_every: Annotated[
+        int,
+        typer.Option(
+            help="Optimizer steps between on-policy collection rounds (states relabelled by BFS)."
+        ),
+    ] = 400,
+    robots: Annotated[int, typer.Option(help="multi: largest team (teams of 1..robots).")] = 6,
+    lr: Annotated[float, typer.Option(help="Adam learning rate (cosine schedule).")] = 1e-3,
+    seed: Annotated[int, typer.Option(help="Seed of maps, tasks and initialisation.")] = 0,
+    time_budget: Annotated[
+        float | None,
+        typer.Option(help="Stop after this many seconds of training and collection."),
+    ] = None,
+    device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
+    quick: Annotated[
+        bool,
+        typer.Option("--quick", help="Tiny run (300 maps, 60 steps) to check the pipeline."),
+    ] = False,
+) -> None:
+    """Train the MAGAT baseline by imitation of BFS with on-policy relabelling (DAgger)."""
+    from d2m2n.train.magat import TrainMAGATConfig, train_magat
+
+    cfg = TrainMAGATConfig(
+        setting=setting,
+        dataset=dataset.value,
+        size=size,
+        fov=fov,
+        variant=variant,
+        robots=robots,
+        steps=60 if quick else steps,
+        dagger_every=30 if quick else dagger_every,
+        eval_every=30 if quick else 1_000,
+        val_episodes=20 if quick else 200,
+        episodes_per_round=60 if quick else 600,
+        maps=300 if quick else 20_000,
+        lr=lr,
+        seed=seed,
+        time_budget=time_budget,
+        device=device,
+    )
+    from d2m2n.models.magat import VARIANTS
+
+    if variant not in VARIANTS:
+        raise D2M2NError(f"unknown MAGAT variant {variant!r}; choose one of {', '.join(VARIANTS)}")
+    cfg.check()
+    res = train_magat(cfg, out=out)
+    m = res["card"]["metrics"]
+    typer.echo(
+        f"wrote {out / 'magat.safetensors'} ({cfg.variant}, {m['parameters']} parameters): "
+        f"validation success {m['val_success_rate']:.3f}, SPL {m['val_spl']:.3f} "
+        f"({m['train_seconds']:.0f}s, {m['steps']} steps, {m['snapshots_seen']} snapshots)"
     )
 
 

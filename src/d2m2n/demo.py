@@ -1,8 +1,8 @@
 """``d2m2n demo``: the main job. One COMPLEX scenario, every agent that exists, tables, pictures.
 
 In the multi-robot simulator (7×7 fields of view, communication range 8): D2M2N on the shipped
-checkpoints, the Oracle and the true-map expert (MAGAT joins when its issue lands); with the whole
-map in view, the expert and the shipped VIN planner. The picture and the animation show D2M2N's
+checkpoints (also with each robot's own map), MAGAT, the Oracle and the true-map expert; with the
+whole map in view, the expert, the shipped VIN planner and the whole-map MAGAT. The picture and the animation show D2M2N's
 episode, with every robot's decoded belief beside the map.
 """
 

@@ -49,6 +49,7 @@ def evaluate(
     collisions: str = "ignore",
     memory: str = "default",
     belief: str | None = None,
+    sample: bool = False,
 ) -> dict:
     """Evaluate ``agent`` on ``sc``; returns the JSON-ready metrics dict.
 
@@ -76,6 +77,9 @@ def evaluate(
         device=device,
         grids=sc.grids,
         memory=memory,
+        fov=fov,
+        sample=sample,
+        seed=seed,
         **extra_opts,
     )
     t0 = time.perf_counter()
@@ -108,6 +112,9 @@ def evaluate(
             "checkpoint": str(getattr(policy, "path", "")) or None,
             "memory": str(getattr(policy, "memory_path", "")) or None,
             "belief": getattr(policy, "belief_kind", None),
+            "variant": getattr(policy, "card", {}).get("variant"),
+            "parameters": getattr(policy, "card", {}).get("parameters"),
+            "sample": sample if agent == "magat" else None,
             "version": __version__,
         }
     )

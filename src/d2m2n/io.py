@@ -61,3 +61,13 @@ def atomic_save(path: str | os.PathLike, writer: Callable[[IO[bytes]], None]) ->
     """
     with atomic_open(path, "wb") as f:
         writer(f)
+
+
+def remove_stale_temps(folder: str | os.PathLike) -> list[Path]:
+    """Delete the temporary files a killed writer left in ``folder`` (``.NAME.*.tmp``); the
+    artifacts themselves are always whole. Returns what was removed."""
+    gone = []
+    for tmp in Path(folder).glob(".*.tmp"):
+        tmp.unlink(missing_ok=True)
+        gone.append(tmp)
+    return gone

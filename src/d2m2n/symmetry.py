@@ -35,10 +35,14 @@ def _action_perm() -> np.ndarray:
 ACTION_PERM = _action_perm()  # (8 transforms, 8 actions)
 
 
+def permute_action_bits(optimal: torch.Tensor, t: int) -> torch.Tensor:
+    """The uint8 optimal-action bitmasks of any shape, actions permuted by transform ``t``."""
+    out = torch.zeros_like(optimal)
+    for a in range(NUM_ACTIONS):
+        out |= ((optimal >> a) & 1) << int(ACTION_PERM[t, a])
+    return out
+
+
 def d4_bitmask(optimal: torch.Tensor, t: int) -> torch.Tensor:
     """Transform uint8 optimal-action bitmasks ``(..., H, W)``: move the cells, permute the bits."""
-    moved = d4(optimal, t)
-    out = torch.zeros_like(moved)
-    for a in range(NUM_ACTIONS):
-        out |= ((moved >> a) & 1) << int(ACTION_PERM[t, a])
-    return out
+    return permute_action_bits(d4(optimal, t), t)

@@ -1,9 +1,9 @@
 """Agents behind two small protocols, and the names the CLI accepts.
 
-- Full observability (:class:`d2m2n.rollout.FullObservabilityPolicy`): ``expert``, ``vin``.
+- Full observability (:class:`d2m2n.rollout.FullObservabilityPolicy`): ``expert``, ``vin``,
+  ``magat`` (whole-map input).
 - The multi-robot simulator (:class:`d2m2n.sim.Agent`): ``d2m2n``, ``d2m2n-own`` (with each
-  robot's own map of what it saw), ``oracle``, ``expert``
-  (``magat`` joins when its module lands).
+  robot's own map of what it saw), ``magat`` (ego windows, messages), ``oracle``, ``expert``.
 """
 
 from __future__ import annotations
@@ -12,16 +12,22 @@ from collections.abc import Callable
 
 from d2m2n.agents.d2m2n import D2M2NAgent, d2m2n_own
 from d2m2n.agents.expert import ExpertAgent
+from d2m2n.agents.magat import MAGATAgent
 from d2m2n.agents.oracle import OracleAgent, SimExpertAgent
 from d2m2n.agents.vin import VINAgent
 from d2m2n.errors import D2M2NError
 
 # Every factory takes keyword options (checkpoint, dataset, size, device, corner_cutting, grids,
 # ...) and ignores those it does not use.
-FULL_AGENTS: dict[str, Callable[..., object]] = {"expert": ExpertAgent, "vin": VINAgent}
+FULL_AGENTS: dict[str, Callable[..., object]] = {
+    "expert": ExpertAgent,
+    "vin": VINAgent,
+    "magat": MAGATAgent,
+}
 SIM_AGENTS: dict[str, Callable[..., object]] = {
     "d2m2n": D2M2NAgent,
     "d2m2n-own": d2m2n_own,
+    "magat": MAGATAgent,
     "oracle": OracleAgent,
     "expert": SimExpertAgent,
 }

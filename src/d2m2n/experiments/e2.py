@@ -39,7 +39,13 @@ EVAL_SEED = 7_000_003  # scenario and label seeds of the evaluation, far from tr
 
 
 def training_hashes(card: dict) -> set[str]:
-    """Hashes of the maps a checkpoint was trained on, regenerated from its card."""
+    """Hashes of the maps a checkpoint (VIN or MAGAT) was trained on, regenerated from its card."""
+    if card["model"] == "magat":
+        from d2m2n.train.magat import TrainMAGATConfig, training_grids
+
+        t = card["training"]
+        cfg = TrainMAGATConfig(**{**t, "comm_ranges": tuple(t["comm_ranges"])})
+        return set(map_hashes(training_grids(cfg)))
     d = card["data"]
     train, test = make_labels(d["dataset"], d["size"], card["training"]["states"], d["seed"])
     return set(map_hashes(train.grids))
@@ -50,14 +56,28 @@ def _drop_seen(sc: Scenarios, seen: set[str]) -> tuple[Scenarios, int]:
     return Scenarios(sc.grids[keep], sc.starts[keep], sc.goals[keep], sc.meta), int((~keep).sum())
 
 
-def dataset_asa(model, ls: LabelSet) -> tuple[float, int]:
-    """Dense ASA over every labelled state of ``ls``."""
+def dataset_asa(model, ls: LabelSet, batch: int = 1024) -> tuple[float, int]:
+    """ASA over every labelled state of ``ls`` (the VIN densely; MAGAT one state at a time)."""
     import torch
 
-    from d2m2n.train.vin import dense_asa
+    from d2m2n.models.magat import MAGAT
 
-    asa, _, n = dense_asa(model, ls, np.arange(len(ls)), torch.device("cpu"))
-    return asa, n
+    if not isinstance(model, MAGAT):
+        from d2m2n.train.vin import dense_asa
+
+        asa, _, n = dense_asa(model, ls, np.arange(len(ls)), torch.device("cpu"))
+        return asa, n
+    from d2m2n.agents.magat import MAGATAgent
+
+    agent = MAGATAgent(model=model)
+    pair, rows, cols = np.nonzero(ls.dist > 0)
+    hits = 0
+    for lo in range(0, len(pair), batch):
+        p, r, c = pair[lo : lo + batch], rows[lo : lo + batch], cols[lo : lo + batch]
+        pos = np.stack([r, c], 1)
+        a = agent.act_full(ls.grids[ls.map_index[p]], pos, ls.goals[p].astype(np.int64))
+        hits += int(((ls.optimal[p, r, c] >> a.astype(np.uint8)) & 1).sum())
+    return hits / max(len(pair), 1), len(pair)
 
 
 def evaluate_checkpoint(path: Path, dataset: str, size: int, episodes: int, states: int) -> dict:
@@ -66,7 +86,7 @@ def evaluate_checkpoint(path: Path, dataset: str, size: int, episodes: int, stat
     seen = training_hashes(card)
     sc = generate_scenarios(dataset, size, episodes, seed=EVAL_SEED + size)
     sc, dropped = _drop_seen(sc, seen)
-    roll = evaluate(sc, "vin", full_observability=True, checkpoint=str(path))
+    roll = evaluate(sc, card["model"], full_observability=True, checkpoint=str(path))
     a, b = make_labels(dataset, size, states, seed=EVAL_SEED + 1 + size)
     held = [x for x in (a, b)]
     asa_sum = n_sum = 0
@@ -79,8 +99,11 @@ def evaluate_checkpoint(path: Path, dataset: str, size: int, episodes: int, stat
         n_sum += n
     return {
         "checkpoint": str(path),
+        "model": card["model"],
         "seed": card["data"]["seed"],
-        "k": card["config"]["k"],
+        "k": card["config"].get("k"),
+        "variant": card.get("variant"),
+        "parameters": card.get("parameters"),
         "rollout_asa": roll["asa"],
         "spl": roll["spl"],
         "success_rate": roll["success_rate"],
@@ -116,7 +139,10 @@ def run_e2(
         r = evaluate_checkpoint(
             shipped_checkpoint("vin", dataset, size), dataset, size, episodes, states
         )
-        rows.append({"dataset": dataset, "size": size, "runs": [r]})
+        m = evaluate_checkpoint(
+            shipped_checkpoint("magat-full", dataset, size), dataset, size, episodes, states
+        )
+        rows.append({"dataset": dataset, "size": size, "runs": [r], "magat": m})
     if not quick:
         from d2m2n.train.vin import TrainVINConfig, train_vin
 
@@ -247,11 +273,23 @@ def _fmt(stat: dict, pct: bool = False) -> str:
     return f"{f(stat['mean'])} ({f(stat['min'])}–{f(stat['max'])})"
 
 
+def _magat_cells(row: dict) -> str:
+    m, p = row.get("magat"), row["paper"]
+    ours = (
+        f" {100 * m['dataset_asa']:.2f} / {100 * m['rollout_asa']:.2f} / {m['spl']:.3f} / "
+        f"{m['success_rate']:.3f} |"
+        if m
+        else " – |"
+    )
+    return ours + f" {100 * p['magat_asa']:.0f} / {p['magat_spl']:.2f} |"
+
+
 def e2_table(result: dict) -> str:
     """Markdown table of an E2 results dict, our numbers beside the paper's."""
     lines = [
-        "| dataset | size | ASA % (states) | rollout ASA % | SPL | success | paper ASA / SPL | target | runs × episodes |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| dataset | size | ASA % (states) | rollout ASA % | SPL | success | paper ASA / SPL | target | runs × episodes "
+        "| MAGAT ASA % / rollout ASA % / SPL / success | paper MAGAT ASA / SPL |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in result["rows"]:
         p, t = r["paper"], r["target"]
@@ -261,6 +299,7 @@ def e2_table(result: dict) -> str:
             f"| {_fmt(r['rollout_asa'], True)} | {_fmt(r['spl'])} | {_fmt(r['success_rate'])} "
             f"| {100 * p['asa']:.0f} / {p['spl']:.2f} | {100 * t['asa']:.1f} / {t['spl']:.2f}"
             f"{' ✓' if r['meets_target'] else ' ✗'} | {len(r['runs'])} × {n['episodes']} |"
+            + _magat_cells(r)
         )
     if result.get("movingai_crops"):
         lines += [
@@ -284,6 +323,14 @@ def e2_table(result: dict) -> str:
                 f"| {a['recipe']} | {a.get('train_seconds') or a['budget_seconds']:.0f}s of {a['budget_seconds']:.0f}s | {100 * a['dataset_asa']:.2f} "
                 f"({a['dataset_states']}) | {a['spl']:.3f} | {a['success_rate']:.3f} |"
             )
+    magat = next((r["magat"] for r in result["rows"] if r.get("magat")), None)
+    if magat:
+        lines += [
+            "",
+            f"MAGAT: variant {magat['variant']}, whole map as input (one model per dataset and "
+            f"size, e.g. {magat['parameters']} parameters at {result['rows'][-1]['size']}: see "
+            "each card), argmax actions, the same held-out episodes and states as the VIN.",
+        ]
     seeds = ", ".join(str(x["seed"]) for r in result["rows"] for x in r["runs"][:1])
     lines += [
         "",

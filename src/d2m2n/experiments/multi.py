@@ -6,7 +6,8 @@
 - E5: SPL of each goal index 1–5 when every robot visits five goals in order.
 
 Every point runs on its own freshly generated held-out scenario file (``--episodes``, at least
-500 by default) with every multi-robot agent that exists (D2M2N and MAGAT join as they land).
+500 by default) with every multi-robot agent but the true-map expert: D2M2N, D2M2N with its own
+map, MAGAT (argmax; at the E3 defaults also sampling from its softmax, once) and the Oracle.
 """
 
 from __future__ import annotations
@@ -42,11 +43,22 @@ def agents_to_run() -> list[str]:
     return [a for a in SIM_AGENTS if a != "expert"]
 
 
-def _point(robots: int, goals: int, episodes: int, seed: int, agents: list[str], **world) -> dict:
+def _point(
+    robots: int,
+    goals: int,
+    episodes: int,
+    seed: int,
+    agents: list[str],
+    sampled_magat: bool = False,
+    **world,
+) -> dict:
     sc = generate_scenarios("complex", 16, episodes, robots=robots, goals=goals, seed=seed)
     out = {}
-    for a in agents:
-        r = evaluate(sc, a, full_observability=False, seed=seed, **world)
+    runs = [(a, a, False) for a in agents]
+    if sampled_magat and "magat" in agents:  # reported once: MAGAT sampling from its softmax
+        runs.append(("magat-sampled", "magat", True))
+    for key, a, sample in runs:
+        r = evaluate(sc, a, full_observability=False, seed=seed, sample=sample, **world)
         keep = (
             "spl",
             "success_rate",
@@ -57,8 +69,10 @@ def _point(robots: int, goals: int, episodes: int, seed: int, agents: list[str],
             "bytes_received_per_robot_step",
             "message_bytes",
             "spl_per_goal",
+            "variant",
+            "parameters",
         )
-        out[a] = {k: r[k] for k in keep if k in r}
+        out[key] = {k: r[k] for k in keep if r.get(k) is not None}
     return out
 
 
@@ -78,6 +92,7 @@ def run_e3(out: Path, episodes: int = 500, progress: bool = True) -> dict:
                 episodes,
                 SEED + 1_000 * si + 100 * i,  # fixed per point (str hash is salted)
                 agents,
+                sampled_magat=si == 0 and cfg == DEFAULTS,
                 fov=cfg["fov"],
                 comm_range=cfg["comm_range"],
                 noise=0.0,

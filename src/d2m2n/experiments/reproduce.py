@@ -112,6 +112,22 @@ def report(results: dict, quick: bool, episodes: int) -> str:
                 + " | ".join(spl(p["agents"], a) for a in agents)
                 + " |"
             )
+    sampled = next(
+        (
+            p["agents"]
+            for p in e3["sweeps"]["robots"]
+            if "magat-sampled" in p["agents"] and "magat" in p["agents"]
+        ),
+        None,
+    )
+    if sampled:
+        m, ms = sampled["magat"], sampled["magat-sampled"]
+        lines += [
+            "",
+            f"MAGAT ({m.get('variant', 'F-128')}, {m.get('parameters', '?')} parameters) acts by "
+            f"argmax; sampling from its softmax at the defaults gives SPL {ms['spl']:.3f} "
+            f"(success {ms['success_rate']:.3f}) against {m['spl']:.3f} ({m['success_rate']:.3f}).",
+        ]
     lines += ["", "![E3](e3/e3.png)", "", "## E4 — sensor noise", ""]
     lines += [
         "| p | " + " | ".join(agents) + " | paper D2M2N | paper MAGAT |",
@@ -132,7 +148,8 @@ def report(results: dict, quick: bool, episodes: int) -> str:
         lines.append(
             f"| {a} | " + " | ".join(f"{x:.3f}" for x in e5["results"][a]["spl_per_goal"]) + " |"
         )
-    lines.append("| paper D2M2N | " + " | ".join(str(x) for x in e5["paper"]["d2m2n"]) + " |")
+    for a, ys in e5["paper"].items():
+        lines.append(f"| paper {a} | " + " | ".join(str(x) for x in ys) + " |")
     e6 = results["e6"]
     lines += [
         "",

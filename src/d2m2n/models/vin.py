@@ -114,7 +114,12 @@ class VIN(nn.Module):
         logits = self.fc(q.permute(0, 2, 3, 1)).permute(0, 3, 1, 2)  # (B, 8, H, W)
         return VINOutput(logits, q, v[:, :, 1:-1, 1:-1], reward[:, :, 1:-1, 1:-1])
 
-    def forward(self, maps: torch.Tensor, goals: torch.Tensor, pos: torch.Tensor) -> torch.Tensor:
-        """Action logits ``(B, 8)`` at the robots' cells ``pos`` ``(B, 2)``."""
+    def forward(
+        self, maps: torch.Tensor, goals: torch.Tensor, pos: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """Action logits ``(B, 8)`` at the robots' cells ``pos`` ``(B, 2)``; without ``pos``
+        the dense logits ``(B, 8, H, W)`` (what DDP training calls)."""
         logits = self.forward_maps(maps, goals).logits  # (B, 8, H, W)
+        if pos is None:
+            return logits
         return logits[torch.arange(len(pos)), :, pos[:, 0], pos[:, 1]]  # (B, 8)

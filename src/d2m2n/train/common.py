@@ -32,9 +32,9 @@ class NonFiniteLoss(D2M2NError):
     """Training produced a NaN/inf loss; the last good checkpoint is kept."""
 
 
-def check_finite(loss: torch.Tensor, step: int) -> float:
+def check_finite(loss: torch.Tensor | float, step: int) -> float:
     """The loss as a float; raises :class:`NonFiniteLoss` if it is NaN or infinite."""
-    value = float(loss.detach())
+    value = float(loss.detach()) if isinstance(loss, torch.Tensor) else float(loss)
     if not math.isfinite(value):
         raise NonFiniteLoss(
             f"loss became {value} at step {step}; stopped, the last good checkpoint is kept"

@@ -29,11 +29,12 @@ from tqdm import tqdm
 from d2m2n.checkpoints import save_checkpoint
 from d2m2n.errors import D2M2NError
 from d2m2n.expert import FIRST_OPTIMAL
-from d2m2n.io import atomic_write_json
+from d2m2n.io import atomic_write_json, remove_stale_temps
 from d2m2n.maps.labels import LabelSet, concat_labels, make_labels
 from d2m2n.models.vin import VIN, VINConfig
 from d2m2n.symmetry import d4, d4_bitmask
-from d2m2n.train.common import NonFiniteLoss, check_finite, resolve_device, seed_everything
+from d2m2n.train.common import NonFiniteLoss, check_finite, seed_everything
+from d2m2n.train.distributed import load_state, rng_state, save_state, set_rng_state, setup
 
 PRESETS = ("project", "paper")
 PRESET_DEFAULTS = {
@@ -178,12 +179,20 @@ def train_vin(
     progress: bool = True,
     data: tuple[LabelSet, LabelSet] | None = None,
     on_eval: Callable[[dict], None] | None = None,
+    resume: bool = False,
 ) -> TrainResult:
-    """Train a VIN; writes ``out/vin.safetensors`` (+ card) and ``out/history.json`` if given."""
+    """Train a VIN; writes ``out/vin.safetensors`` (+ card) and ``out/history.json`` if given.
+
+    The full training state goes to ``out/state.pt`` after every epoch; ``resume=True``
+    continues from it (same config required). Under ``torchrun`` every rank trains its share of
+    each batch (:mod:`d2m2n.train.distributed`); rank 0 validates and writes.
+    """
     from d2m2n import __version__
 
     cfg = cfg.resolved()
-    device = resolve_device(cfg.device)
+    dctx = setup(cfg.device)
+    device = dctx.device
+    progress = progress and dctx.main
     gen = seed_everything(cfg.seed)
     rng = np.random.default_rng(cfg.seed + 1)
     t_data = time.perf_counter()
@@ -204,6 +213,7 @@ def train_vin(
             f"max {k_stats['max']:.0f} -> K = {k}"
         )
     model = VIN(VINConfig(cfg.l_h, cfg.l_q, k, cfg.vi_init)).to(device)
+    net = dctx.wrap(model)
     if cfg.preset == "paper":
         opt = torch.optim.RMSprop(model.parameters(), lr=cfg.lr, eps=1e-6)
         # one labelled state per sample: (pair, row, col, tie-broken label)
@@ -223,6 +233,24 @@ def train_vin(
     next_eval = cfg.eval_every
     step = 0
     stop = False
+    start_epoch = 0
+    state_path = out / "state.pt" if out is not None else None
+    if resume:
+        if state_path is None:
+            raise D2M2NError("--resume needs the output folder of the interrupted run")
+        remove_stale_temps(out)
+        st = load_state(state_path)
+        if st["config"] != _plain_config(cfg):
+            raise D2M2NError(
+                f"{state_path}: saved by a run with other settings; resume with the same options"
+            )
+        model.load_state_dict(st["model"])
+        opt.load_state_dict(st["optimizer"])
+        sched.load_state_dict(st["scheduler"])
+        set_rng_state(st["rng"], rng, gen)
+        history, best, best_state = st["history"], tuple(st["best"]), st["best_state"]
+        start_epoch, step, train_seconds = st["epoch"], st["step"], st["train_seconds"]
+        next_eval = st["next_eval"]
 
     def evaluate(epoch: float) -> None:
         nonlocal best, best_state
@@ -242,35 +270,43 @@ def train_vin(
             best = (asa, loss)
             best_state = {k_: v.detach().clone() for k_, v in model.state_dict().items()}
 
-    evaluate(0.0)
+    if dctx.main and start_epoch == 0:
+        evaluate(0.0)
     bar = tqdm(
         total=cfg.epochs * steps_per_epoch,
+        initial=step,
         desc=f"train vin ({cfg.preset})",
         disable=not progress,
         unit="step",
     )
-    for epoch in range(cfg.epochs):
+    for epoch in range(start_epoch, cfg.epochs):
         perm = torch.randperm(n_items, generator=gen).numpy()
         for lo in range(0, n_items, cfg.batch):
             t0 = time.perf_counter()
             sel = perm[lo : lo + cfg.batch]
+            t = int(torch.randint(8, (1,), generator=gen)) if cfg.augment else 0
+            if len(sel) < dctx.world:
+                continue  # a last batch too small to give every rank a share
+            sel = dctx.shard(sel)
             if cfg.preset == "paper":
                 s = samples[sel]
                 maps, goals, _, _ = _batch(train, s[:, 0], device)
                 pos = torch.from_numpy(s[:, 1:]).to(device)
-                logits = model(maps, goals, pos)  # (B, 8)
+                logits = net(maps, goals, pos)  # (B, 8)
                 loss = F.cross_entropy(logits, torch.from_numpy(labels[sel]).to(device))
+                weight = len(sel)
             else:
                 maps, goals, optimal, dist = _batch(train, tr_idx[sel], device)
                 if cfg.augment:
-                    t = int(torch.randint(8, (1,), generator=gen))
                     maps, goals, optimal, dist = _transform(maps, goals, optimal, dist, t)
-                loss = set_valued_loss(model.forward_maps(maps, goals).logits, optimal, dist)
+                loss = set_valued_loss(net(maps, goals), optimal, dist)
+                weight = int((dist > 0).sum())
+            loss, value = dctx.global_mean(loss, weight)
             try:
-                value = check_finite(loss, step)
+                value = check_finite(value, step)
             except NonFiniteLoss:
                 bar.close()
-                if out is not None:  # keep the best weights seen before the blow-up
+                if out is not None and dctx.main:  # keep the best weights seen before the blow-up
                     _save(
                         out,
                         model,
@@ -295,20 +331,41 @@ def train_vin(
             bar.update(1)
             if step % 20 == 0:
                 bar.set_postfix(loss=f"{value:.4f}", val_asa=f"{best[0]:.4f}")
-            if next_eval is not None and train_seconds >= next_eval:
+            if dctx.main and next_eval is not None and train_seconds >= next_eval:
                 evaluate(epoch + lo / n_items)
                 next_eval += cfg.eval_every
-            if cfg.time_budget is not None and train_seconds >= cfg.time_budget:
+            if dctx.agree(cfg.time_budget is not None and train_seconds >= cfg.time_budget):
                 stop = True
                 break
-        evaluate(epoch + 1.0 if not stop else epoch + lo / n_items)
-        bar.set_postfix(loss=f"{value:.4f}", val_asa=f"{best[0]:.4f}")
-        if out is not None:  # the best model so far is always on disk
+        if dctx.main:
+            evaluate(epoch + 1.0 if not stop else epoch + lo / n_items)
+            bar.set_postfix(loss=f"{value:.4f}", val_asa=f"{best[0]:.4f}")
+        if out is not None and dctx.main:  # the best model so far is always on disk
             _save(out, model, best_state, cfg, k, k_stats, train, test, history, None, __version__)
+            save_state(
+                state_path,
+                {
+                    "config": _plain_config(cfg),
+                    "model": model.state_dict(),
+                    "optimizer": opt.state_dict(),
+                    "scheduler": sched.state_dict(),
+                    "rng": rng_state(rng, gen),
+                    "history": history,
+                    "best": list(best),
+                    "best_state": best_state,
+                    "epoch": epoch + 1,
+                    "step": step,
+                    "train_seconds": train_seconds,
+                    "next_eval": next_eval,
+                },
+            )
         if stop:
             break
     bar.close()
+    dctx.close()
     model.load_state_dict(best_state)
+    if not dctx.main:  # rank 0 tests and writes
+        return TrainResult(model, {}, history)
     test_idx = np.arange(len(test))
     test_asa, test_loss, n_test = dense_asa(model, test, test_idx, device)
     metrics = {
@@ -326,6 +383,10 @@ def train_vin(
     if out is not None:
         _save(out, model, best_state, cfg, k, k_stats, train, test, history, metrics, __version__)
     return TrainResult(model, card, history)
+
+
+def _plain_config(cfg: TrainVINConfig) -> dict:
+    return {k: v for k, v in asdict(cfg).items() if k not in ("device",)}
 
 
 def _card(cfg, k, k_stats, train, test, metrics, version) -> dict:

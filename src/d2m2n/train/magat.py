@@ -1,0 +1,390 @@
+"""``d2m2n train magat``: imitation of the BFS expert with on-policy relabelling (DAgger).
+
+Data are *team snapshots*: at one step of a simulated episode, every robot's MAGAT observation,
+the communication graph, who is alive and acting, and the BFS optimal-action set of each acting
+robot on the true map. Round 0 follows the expert; every ``dagger_every`` optimizer steps a new
+round runs the current model (argmax) on fresh tasks — a move into an obstacle is replaced by the
+expert's action so the robot lives on and its later states are seen too — and every visited state
+is relabelled by BFS (free: the labels of every cell are computed once per leg). Snapshots go into
+a ring buffer.
+
+- ``setting="multi"``: the simulator of :mod:`d2m2n.sim` with ego windows; teams of 1..``robots``
+  robots, communication ranges drawn from ``comm_ranges``, a share ``noisy`` of rounds with
+  sensor noise up to 0.05 (the conditions E3–E5 test); one model per field of view.
+- ``setting="full"``: one robot seeing the whole map (E2), one model per (dataset, size).
+
+Loss: the set-valued ``-log Σ_{a ∈ optimal} π(a)`` over acting robots (as the VIN); D4
+augmentation of whole snapshots (labels permuted); Adam (lr 1e-3, weight decay 1e-5), cosine
+schedule (over the steps or the time budget), batch 64 snapshots. The best checkpoint by validation success (then SPL) on held-out
+tasks is kept. The training maps are a fixed pool regenerated from the card (``data``), so any
+evaluation can check that its maps were never trained on.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from d2m2n.agents.magat import MAGATAgent, ego_observations, full_observations, observation_window
+from d2m2n.checkpoints import save_checkpoint
+from d2m2n.errors import D2M2NError
+from d2m2n.evaluation import summarize
+from d2m2n.expert import FIRST_OPTIMAL
+from d2m2n.io import atomic_write_json
+from d2m2n.maps.generators import DATASET_RULE, make_grids, sample_tasks
+from d2m2n.maps.labels import map_hashes
+from d2m2n.maps.scenarios import Scenarios, generate_scenarios
+from d2m2n.models.magat import MAGAT, MAGATConfig, parameter_count
+from d2m2n.rollout import rollout_full_observability
+from d2m2n.sim import World, WorldConfig, simulate
+from d2m2n.symmetry import d4, permute_action_bits
+from d2m2n.train.common import NonFiniteLoss, check_finite, resolve_device, seed_everything
+from d2m2n.train.vin import set_valued_loss
+
+SETTINGS = ("multi", "full")
+VAL_SEED = 4_100_043  # validation tasks; the experiments use other seeds
+
+
+@dataclass(frozen=True)
+class TrainMAGATConfig:
+    """Everything a MAGAT training run depends on (stored in the checkpoint card)."""
+
+    setting: str = "multi"
+    """multi (ego windows in the multi-robot simulator) or full (one robot, whole map: E2)."""
+    dataset: str = "complex"
+    """Map generator: simple or complex."""
+    size: int = 16
+    """Map side length."""
+    fov: int = 7
+    """Field of view F of the ego windows (multi)."""
+    variant: str = "F-128"
+    """F-128 (1 head), F-32-P4 or B-32-P4."""
+    robots: int = 6
+    """Largest team (multi: teams of 1..robots robots)."""
+    comm_ranges: tuple[int, int] = (4, 14)
+    """Communication ranges drawn uniformly from this interval (multi)."""
+    noisy: float = 0.3
+    """Share of the collection rounds' teams with sensor noise (p up to 0.05; multi)."""
+    maps: int = 20_000
+    """Training map pool."""
+    episodes_per_round: int = 600
+    """Tasks per collection round (split over team sizes)."""
+    dagger_every: int = 400
+    """Optimizer steps between on-policy collection rounds."""
+    buffer: int = 250_000
+    """Snapshots kept (ring buffer)."""
+    steps: int = 12_000
+    """Optimizer steps."""
+    batch: int = 64
+    """Snapshots per step."""
+    lr: float = 1e-3
+    weight_decay: float = 1e-5
+    augment: bool = True
+    """D4 rotations/reflections of whole snapshots."""
+    eval_every: int = 1_000
+    """Validate every this many steps."""
+    val_episodes: int = 200
+    """Validation tasks (multi: 4 robots, range 8)."""
+    seed: int = 0
+    time_budget: float | None = None
+    """Stop after this many seconds (training and collection; validation not counted)."""
+    device: str = "cpu"
+
+    def check(self) -> None:
+        if self.setting not in SETTINGS:
+            raise D2M2NError(f"unknown setting {self.setting!r}; choose multi or full")
+        if self.fov < 1 or self.fov % 2 == 0:
+            raise D2M2NError(f"field of view must be a positive odd number, got {self.fov}")
+        if self.robots < 1 or self.steps < 1 or self.batch < 1 or self.maps < 1:
+            raise D2M2NError("robots, steps, batch and maps must all be at least 1")
+        lo, hi = self.comm_ranges
+        if not 0 <= lo <= hi:
+            raise D2M2NError(f"communication ranges must satisfy 0 <= lo <= hi, got {lo}, {hi}")
+
+    @property
+    def mode(self) -> str:
+        return "full" if self.setting == "full" else "ego"
+
+
+def training_grids(cfg: TrainMAGATConfig) -> np.ndarray:
+    """The training map pool (deterministic in the config's seed)."""
+    return make_grids(cfg.dataset, cfg.maps, cfg.size, np.random.default_rng(cfg.seed + 17))
+
+
+def validation_tasks(cfg: TrainMAGATConfig) -> Scenarios:
+    robots = 1 if cfg.setting == "full" else 4
+    return generate_scenarios(cfg.dataset, cfg.size, cfg.val_episodes, robots, seed=VAL_SEED)
+
+
+class SnapshotBuffer:
+    """A ring buffer of team snapshots, robots padded to ``robots``."""
+
+    def __init__(self, capacity: int, robots: int, window: int) -> None:
+        self.obs = np.zeros((capacity, robots, 3, window, window), np.uint8)
+        self.adj = np.zeros((capacity, robots, robots), bool)
+        self.alive = np.zeros((capacity, robots), bool)
+        self.acting = np.zeros((capacity, robots), bool)
+        self.optimal = np.zeros((capacity, robots), np.uint8)
+        self.capacity, self.robots = capacity, robots
+        self.size = self.head = 0
+        self.added = 0
+
+    def add(self, obs, adj, alive, acting, optimal) -> None:
+        n, r = alive.shape
+        for lo in range(0, n, self.capacity):
+            hi = min(n, lo + self.capacity)
+            idx = (self.head + np.arange(hi - lo)) % self.capacity
+            for dst, src in (
+                (self.obs, obs),
+                (self.alive, alive),
+                (self.acting, acting),
+                (self.optimal, optimal),
+            ):
+                dst[idx] = 0
+                dst[idx, :r] = src[lo:hi]
+            self.adj[idx] = False
+            self.adj[idx, :r, :r] = adj[lo:hi]
+            self.head = (self.head + hi - lo) % self.capacity
+            self.size = min(self.capacity, self.size + hi - lo)
+        self.added += n
+
+    def sample(self, n: int, rng: np.random.Generator):
+        i = rng.integers(0, self.size, n)
+        return self.obs[i], self.adj[i], self.alive[i], self.acting[i], self.optimal[i]
+
+
+def collect(
+    model: MAGAT | None,
+    sc: Scenarios,
+    world: WorldConfig,
+    mode: str,
+    seed: int,
+    device: torch.device,
+) -> tuple[np.ndarray, ...]:
+    """Run ``sc`` with the expert (``model=None``) or the model (shielded) and record snapshots.
+
+    Returns ``(obs, adj, alive, acting, optimal)`` stacked over every (episode, step).
+    """
+    w = World(sc, world, seed)
+    agent = MAGATAgent(model=model, fov=world.fov, device=str(device)) if model else None
+    out: list[list[np.ndarray]] = [[], [], [], [], []]
+    while w.running:
+        step = w.observe()
+        e = step.episodes
+        li = np.minimum(w.leg[e], w.g - 1)  # (B, R)
+        bi, ri = np.indices(step.acting.shape)
+        optimal = w.optimal[e[:, None], ri, li, step.pos[..., 0], step.pos[..., 1]]  # (B, R)
+        optimal = np.where(step.acting, optimal, 0).astype(np.uint8)
+        if mode == "full":
+            b, r = step.acting.shape
+            grids = sc.grids[np.repeat(e, r)]
+            obs = full_observations(grids, step.pos.reshape(-1, 2), step.goal.reshape(-1, 2))
+            obs = obs.reshape(b, r, *obs.shape[1:])
+        else:
+            obs = ego_observations(step.obs, step.pos, step.goal, step.alive, world.fov)
+        expert = FIRST_OPTIMAL[optimal].clip(0, 7)
+        if agent is None:
+            actions = expert
+        else:
+            actions = agent._actions(obs, step.neighbours, step.alive)
+            legal = w.moves[e[:, None], step.pos[..., 0], step.pos[..., 1], actions]
+            actions = np.where(legal, actions, expert)  # the shield: the robot lives on
+        for lst, x in zip(
+            out, (obs, step.neighbours, step.alive, step.acting, optimal), strict=True
+        ):
+            lst.append(x)
+        w.step(actions)
+    return tuple(np.concatenate(x) for x in out)
+
+
+def _round_tasks(cfg: TrainMAGATConfig, grids: np.ndarray, rng: np.random.Generator):
+    """The (scenarios, world) pairs of one collection round."""
+    rule = DATASET_RULE[cfg.dataset]
+    if cfg.setting == "full":
+        sizes = [1]
+    else:
+        sizes = list(range(1, cfg.robots + 1))
+    per = max(1, cfg.episodes_per_round // len(sizes))
+    out = []
+    for r in sizes:
+        pick = grids[rng.integers(0, len(grids), per)]
+        starts, goals, ok = sample_tasks(pick, r, 1, rule, rng)
+        if not ok.any():
+            continue
+        sc = Scenarios(pick[ok], starts[ok], goals[ok], {"generator": cfg.dataset})
+        if cfg.setting == "full":
+            world = WorldConfig(fov=2 * cfg.size + 1, comm_range=0)
+        else:
+            lo, hi = cfg.comm_ranges
+            noise = float(rng.uniform(0.0, 0.05)) if rng.random() < cfg.noisy else 0.0
+            world = WorldConfig(cfg.fov, int(rng.integers(lo, hi + 1)), noise)
+        out.append((sc, world))
+    return out
+
+
+def validate(model: MAGAT, cfg: TrainMAGATConfig, val: Scenarios, device) -> dict:
+    """Success rate and SPL of the model on the validation tasks."""
+    agent = MAGATAgent(model=model, fov=cfg.fov, device=str(device), size=cfg.size)
+    if cfg.setting == "full":
+        res = rollout_full_observability(val, agent)
+    else:
+        res = simulate(val, agent, WorldConfig(cfg.fov, 8), seed=VAL_SEED)
+    m = summarize(val, res)
+    model.train()
+    return {"success_rate": m["success_rate"], "spl": m["spl"], "asa": m["asa"]}
+
+
+def _progress(cfg: TrainMAGATConfig, step: int, seconds: float) -> float:
+    """Share of the run done: of the steps, or of the time budget if that ends first."""
+    done = step / cfg.steps
+    if cfg.time_budget:
+        done = max(done, seconds / cfg.time_budget)
+    return min(1.0, done)
+
+
+def _augment(obs: torch.Tensor, optimal: torch.Tensor, t: int):
+    return d4(obs, t), permute_action_bits(optimal, t)
+
+
+def train_magat(cfg: TrainMAGATConfig, out: Path | None = None, progress: bool = True) -> dict:
+    """Train MAGAT; writes ``out/magat.safetensors`` (+ card) and ``out/history.json`` if given."""
+    from d2m2n import __version__
+
+    cfg.check()
+    device = resolve_device(cfg.device)
+    gen = seed_everything(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    grids = training_grids(cfg)
+    val = validation_tasks(cfg)
+    held = set(map_hashes(val.grids))
+    grids = grids[np.array([h not in held for h in map_hashes(grids)])]
+    window = observation_window(cfg.mode, cfg.fov, cfg.size)
+    model = MAGAT(MAGATConfig.of_variant(cfg.variant, window=window, mode=cfg.mode)).to(device)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    robots = 1 if cfg.setting == "full" else cfg.robots
+    buf = SnapshotBuffer(cfg.buffer, robots, window)
+    history: list[dict] = []
+    best: tuple[tuple[float, float], dict | None, dict] = ((-1.0, -1.0), None, {})
+    seconds = collect_seconds = 0.0
+    rounds = 0
+
+    def new_round(policy: MAGAT | None) -> None:
+        nonlocal rounds, collect_seconds
+        t0 = time.perf_counter()
+        if policy is not None:
+            policy.eval()
+        for sc, world in _round_tasks(cfg, grids, rng):
+            buf.add(*collect(policy, sc, world, cfg.mode, int(rng.integers(2**31)), device))
+        model.train()
+        rounds += 1
+        collect_seconds += time.perf_counter() - t0
+
+    new_round(None)  # expert trajectories
+    bar = tqdm(range(cfg.steps), desc=f"train magat ({cfg.setting})", disable=not progress)
+    value = float("nan")
+    step = 0
+    for step in bar:
+        t0 = time.perf_counter()
+        if step and step % cfg.dagger_every == 0:
+            new_round(model)
+        obs, adj, alive, acting, optimal = (torch.from_numpy(x) for x in buf.sample(cfg.batch, rng))
+        obs = obs.to(device, torch.float32)
+        optimal = optimal.to(device)
+        if cfg.augment:
+            t = int(torch.randint(8, (1,), generator=gen))
+            obs, optimal = _augment(obs, optimal, t)
+        logits = model(obs, adj.to(device), alive.to(device))  # (B, R, 8)
+        act = acting.to(device) & (optimal > 0)
+        lg = logits[act]  # (N, 8)
+        loss = set_valued_loss(
+            lg[:, :, None, None], optimal[act][:, None, None], torch.ones(len(lg), 1, 1)
+        )
+        try:
+            value = check_finite(loss, step)
+        except NonFiniteLoss:
+            if out is not None and best[1] is not None:
+                model.load_state_dict(best[1])
+                _save(out, model, cfg, history, best[2], __version__)
+            raise
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+        opt.step()
+        seconds += time.perf_counter() - t0
+        for group in opt.param_groups:  # cosine over the steps or the time budget, which ends first
+            group["lr"] = cfg.lr * 0.5 * (1 + math.cos(math.pi * _progress(cfg, step + 1, seconds)))
+        last = step == cfg.steps - 1 or (cfg.time_budget is not None and seconds >= cfg.time_budget)
+        if (step + 1) % cfg.eval_every == 0 or last:
+            m = validate(model, cfg, val, device)
+            history.append(
+                {
+                    "step": step + 1,
+                    "train_seconds": seconds,
+                    "collect_seconds": collect_seconds,
+                    "loss": value,
+                    "snapshots_seen": buf.added,
+                    "rounds": rounds,
+                    "val_" + "success_rate": m["success_rate"],
+                    "val_spl": m["spl"],
+                    "val_asa": m["asa"],
+                }
+            )
+            bar.set_postfix(
+                loss=f"{value:.3f}", succ=f"{m['success_rate']:.3f}", spl=f"{m['spl']:.3f}"
+            )
+            key = (m["success_rate"], m["spl"])
+            if key > best[0]:
+                state = copy.deepcopy(model.state_dict())
+                best = (key, state, m)
+            if out is not None:
+                out.mkdir(parents=True, exist_ok=True)
+                atomic_write_json(out / "history.json", history)
+        if last:
+            break
+    if best[1] is not None:
+        model.load_state_dict(best[1])
+    model.eval()
+    metrics = {
+        "val_success_rate": best[2].get("success_rate"),
+        "val_spl": best[2].get("spl"),
+        "val_asa": best[2].get("asa"),
+        "val_episodes": int(val.episodes),
+        "train_seconds": seconds,
+        "collect_seconds": collect_seconds,
+        "steps": step + 1,
+        "snapshots_seen": buf.added,
+        "rounds": rounds,
+        "parameters": parameter_count(model),
+        "train_maps": int(len(grids)),
+    }
+    if out is not None:
+        _save(out, model, cfg, history, metrics, __version__)
+    return {"model": model, "card": _card(model, cfg, metrics, __version__), "history": history}
+
+
+def _card(model: MAGAT, cfg: TrainMAGATConfig, metrics: dict, version: str) -> dict:
+    return {
+        "model": "magat",
+        "config": model.cfg.to_dict(),
+        "training": asdict(cfg),
+        "data": {"dataset": cfg.dataset, "size": cfg.size, "maps": cfg.maps, "seed": cfg.seed},
+        "size": cfg.size,
+        "dataset": cfg.dataset,
+        "variant": cfg.variant,
+        "parameters": parameter_count(model),
+        "version": version,
+        "metrics": metrics,
+    }
+
+
+def _save(out: Path, model, cfg, history, metrics, version) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    save_checkpoint(out / "magat.safetensors", model, _card(model, cfg, metrics, version))
+    atomic_write_json(out / "history.json", history)

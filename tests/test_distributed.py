@@ -1,0 +1,110 @@
+"""Multi-process training under torchrun, and kill-and-resume of a training run."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from d2m2n.checkpoints import load_checkpoint
+from d2m2n.errors import D2M2NError
+from d2m2n.train.distributed import load_state
+
+ENV = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
+VIN_QUICK = ["-m", "d2m2n", "train", "vin", "--quick", "--size", "12"]
+
+
+def _run(args: list[str], **kw) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, *args], env=ENV, capture_output=True, text=True, timeout=300, **kw
+    )
+
+
+def test_torchrun_two_processes_trains_vin_like_one(tmp_path):
+    one, two = tmp_path / "one", tmp_path / "two"
+    r1 = _run([*VIN_QUICK, "--out", str(one)])
+    assert r1.returncode == 0, r1.stderr[-2000:]
+    r2 = _run(
+        ["-m", "torch.distributed.run", "--nproc_per_node=2", "--master_port=29531", *VIN_QUICK]
+        + ["--out", str(two)]
+    )
+    assert r2.returncode == 0, r2.stderr[-2000:]
+    assert r2.stdout.count("wrote ") == 1  # one writer
+    model, card = load_checkpoint(two / "vin.safetensors")
+    assert card["metrics"]["test_asa"] > 0.5
+    a, b = load_file(one / "vin.safetensors"), load_file(two / "vin.safetensors")
+    for k in a:  # the same global batches: the same training, up to the order of float sums
+        assert torch.allclose(a[k], b[k], atol=1e-3), k
+
+
+def _wait_for(path: Path, proc: subprocess.Popen, limit: float = 240.0) -> None:
+    t0 = time.time()
+    while not path.exists():
+        assert proc.poll() is None, proc.stderr.read()[-2000:]
+        assert time.time() - t0 < limit, "no training state appeared"
+        time.sleep(0.02)
+
+
+def test_sigkill_mid_training_then_resume_finishes_identically(tmp_path):
+    args = [*VIN_QUICK, "--epochs", "8"]
+    ref, run = tmp_path / "ref", tmp_path / "run"
+    r = _run([*args, "--out", str(ref)])
+    assert r.returncode == 0, r.stderr[-2000:]
+    proc = subprocess.Popen(
+        [sys.executable, *args, "--out", str(run)],
+        env=ENV,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    _wait_for(run / "state.pt", proc)
+    time.sleep(0.3)  # into the next epoch
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    # Whatever the kill interrupted, every artifact is whole: each one reads back.
+    st = load_state(run / "state.pt")
+    assert 1 <= st["epoch"] < 8
+    load_checkpoint(run / "vin.safetensors")
+    json.loads((run / "history.json").read_text())
+    assert all(
+        p.name.startswith(".") and p.suffix == ".tmp" for p in run.iterdir() if "tmp" in p.name
+    )
+    r = _run([*args, "--out", str(run), "--resume"])
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert not list(run.glob(".*.tmp"))
+    assert load_state(run / "state.pt")["epoch"] == 8
+    a, b = load_file(ref / "vin.safetensors"), load_file(run / "vin.safetensors")
+    assert all(torch.equal(a[k], b[k]) for k in a)  # resumed == uninterrupted, bit for bit
+    card = json.loads((run / "vin.json").read_text())
+    assert (
+        card["metrics"]["test_asa"]
+        == json.loads((ref / "vin.json").read_text())["metrics"]["test_asa"]
+    )
+
+
+def test_resume_refuses_other_settings_and_unsafe_state(tmp_path):
+    r = _run([*VIN_QUICK, "--out", str(tmp_path)])
+    assert r.returncode == 0, r.stderr[-2000:]
+    r = _run([*VIN_QUICK, "--out", str(tmp_path), "--resume", "--lr", "0.5"])
+    assert r.returncode == 2 and "other settings" in r.stderr
+    assert "Traceback" not in r.stderr
+
+    class Boom:
+        def __reduce__(self):
+            return (os.system, ("touch " + str(tmp_path / "pwned"),))
+
+    torch.save({"x": Boom()}, tmp_path / "state.pt")
+    with pytest.raises(D2M2NError, match="never run as code"):
+        load_state(tmp_path / "state.pt")
+    assert not (tmp_path / "pwned").exists()
+    r = _run([*VIN_QUICK, "--out", str(tmp_path / "none"), "--resume"])
+    assert r.returncode == 2 and "no training state" in r.stderr
