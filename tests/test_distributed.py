@@ -108,3 +108,62 @@ def test_resume_refuses_other_settings_and_unsafe_state(tmp_path):
     assert not (tmp_path / "pwned").exists()
     r = _run([*VIN_QUICK, "--out", str(tmp_path / "none"), "--resume"])
     assert r.returncode == 2 and "no training state" in r.stderr
+
+
+MM_SCRIPT = """
+import sys
+from pathlib import Path
+from d2m2n.train.memory import TrainMMConfig, train_mm
+cfg = TrainMMConfig(maps=300, steps=60, batch=32, teams=8, eval_every=10, max_walk=20, seed=3)
+train_mm(cfg, out=Path(sys.argv[1]), progress=False, resume=len(sys.argv) > 2)
+"""
+
+
+def test_memory_training_killed_and_resumed_ends_with_the_same_weights(tmp_path):
+    ref, run = tmp_path / "ref", tmp_path / "run"
+    r = _run(["-c", MM_SCRIPT, str(ref)])
+    assert r.returncode == 0, r.stderr[-2000:]
+    proc = subprocess.Popen(
+        [sys.executable, "-c", MM_SCRIPT, str(run)], env=ENV, stderr=subprocess.PIPE, text=True
+    )
+    _wait_for(run / "state.pt", proc)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert load_state(run / "state.pt")["step"] < 60
+    r = _run(["-c", MM_SCRIPT, str(run), "resume"])
+    assert r.returncode == 0, r.stderr[-2000:]
+    a, b = load_file(ref / "mm.safetensors"), load_file(run / "mm.safetensors")
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+@pytest.mark.parametrize("trainer", ["mm", "magat"])
+def test_torchrun_two_processes_other_trainers(tmp_path, trainer):
+    r = _run(
+        ["-m", "torch.distributed.run", "--nproc_per_node=2", "--master_port=29532"]
+        + ["-m", "d2m2n", "train", trainer, "--quick", "--out", str(tmp_path)]
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.count("wrote ") == 1
+    model, card = load_checkpoint(tmp_path / f"{trainer}.safetensors")
+    assert card["metrics"]
+
+
+def test_magat_training_killed_and_resumed_completes(tmp_path):
+    args = ["-m", "d2m2n", "train", "magat", "--quick", "--out", str(tmp_path)]
+    proc = subprocess.Popen(
+        [sys.executable, *args],
+        env=ENV,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    _wait_for(tmp_path / "state.pt", proc)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert load_state(tmp_path / "state.pt")["step"] == 30
+    r = _run([*args, "--resume"])
+    assert r.returncode == 0, r.stderr[-2000:]
+    hist = json.loads((tmp_path / "history.json").read_text())
+    assert [h["step"] for h in hist] == [30, 60]
+    card = json.loads((tmp_path / "magat.json").read_text())
+    assert card["metrics"]["steps"] == 60

@@ -439,8 +439,19 @@ def train_mm_cmd(
     quick: Annotated[
         bool, typer.Option("--quick", help="Tiny run (500 maps, 40 steps) to check the pipeline.")
     ] = False,
+    resume: Annotated[
+        bool,
+        typer.Option(
+            "--resume",
+            help="Continue the interrupted run in --out from its last validation (out/state.pt; "
+            "same options); ends with the weights of an uninterrupted run.",
+        ),
+    ] = False,
 ) -> None:
-    """Train the Memory Maintenance module (encoder, decoder, aggregator) on OR-ed views."""
+    """Train the Memory Maintenance module (encoder, decoder, aggregator) on OR-ed views.
+
+    Multi-process: ``torchrun --nproc_per_node=N -m d2m2n train mm ...``; rank 0 writes.
+    """
     from d2m2n.models.memory import KINDS
     from d2m2n.train.memory import TrainMMConfig, train_mm
 
@@ -462,7 +473,9 @@ def train_mm_cmd(
         time_budget=time_budget,
         device=device,
     )
-    res = train_mm(cfg, out=out)
+    res = train_mm(cfg, out=out, resume=resume)
+    if not res["card"]:  # not rank 0 of a torchrun job
+        return
     m = res["card"]["metrics"]
     typer.echo(
         f"wrote {out / 'mm.safetensors'}: held-out pair accuracy {m['val_accuracy']:.4f}, "
@@ -588,8 +601,20 @@ def train_magat_cmd(
         bool,
         typer.Option("--quick", help="Tiny run (300 maps, 60 steps) to check the pipeline."),
     ] = False,
+    resume: Annotated[
+        bool,
+        typer.Option(
+            "--resume",
+            help="Continue the interrupted run in --out from its last validation (out/state.pt; "
+            "same options; the snapshot buffer is re-collected).",
+        ),
+    ] = False,
 ) -> None:
-    """Train the MAGAT baseline by imitation of BFS with on-policy relabelling (DAgger)."""
+    """Train the MAGAT baseline by imitation of BFS with on-policy relabelling (DAgger).
+
+    Multi-process: ``torchrun --nproc_per_node=N -m d2m2n train magat ...``; each process
+    collects its own rounds and trains its share of every batch; rank 0 writes.
+    """
     from d2m2n.train.magat import TrainMAGATConfig, train_magat
 
     cfg = TrainMAGATConfig(
@@ -615,7 +640,9 @@ def train_magat_cmd(
     if variant not in VARIANTS:
         raise D2M2NError(f"unknown MAGAT variant {variant!r}; choose one of {', '.join(VARIANTS)}")
     cfg.check()
-    res = train_magat(cfg, out=out)
+    res = train_magat(cfg, out=out, resume=resume)
+    if not res["card"]:  # not rank 0 of a torchrun job
+        return
     m = res["card"]["metrics"]
     typer.echo(
         f"wrote {out / 'magat.safetensors'} ({cfg.variant}, {m['parameters']} parameters): "

@@ -46,14 +46,14 @@ class Dist:
         """This rank's share of a global batch (ranks beyond its length get an empty share)."""
         return batch[self.rank :: self.world]
 
-    def wrap(self, model: torch.nn.Module) -> torch.nn.Module:
+    def wrap(self, model: torch.nn.Module, find_unused: bool = False) -> torch.nn.Module:
         """``model`` under DDP when there are several processes; itself otherwise."""
         if not self.active:
             return model
         from torch.nn.parallel import DistributedDataParallel
 
         ids = [self.device.index] if self.device.type == "cuda" else None
-        return DistributedDataParallel(model, device_ids=ids)
+        return DistributedDataParallel(model, device_ids=ids, find_unused_parameters=find_unused)
 
     def agree(self, flag: bool) -> bool:
         """Rank 0's ``flag`` on every rank (for decisions that read the clock)."""

@@ -37,7 +37,7 @@ from d2m2n.checkpoints import save_checkpoint
 from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import summarize
 from d2m2n.expert import FIRST_OPTIMAL
-from d2m2n.io import atomic_write_json
+from d2m2n.io import atomic_write_json, remove_stale_temps
 from d2m2n.maps.generators import DATASET_RULE, make_grids, sample_tasks
 from d2m2n.maps.labels import map_hashes
 from d2m2n.maps.scenarios import Scenarios, generate_scenarios
@@ -45,7 +45,8 @@ from d2m2n.models.magat import MAGAT, MAGATConfig, parameter_count
 from d2m2n.rollout import rollout_full_observability
 from d2m2n.sim import World, WorldConfig, simulate
 from d2m2n.symmetry import d4, permute_action_bits
-from d2m2n.train.common import NonFiniteLoss, check_finite, resolve_device, seed_everything
+from d2m2n.train.common import NonFiniteLoss, check_finite, seed_everything
+from d2m2n.train.distributed import load_state, save_state, setup
 from d2m2n.train.vin import set_valued_loss
 
 SETTINGS = ("multi", "full")
@@ -253,20 +254,33 @@ def _augment(obs: torch.Tensor, optimal: torch.Tensor, t: int):
     return d4(obs, t), permute_action_bits(optimal, t)
 
 
-def train_magat(cfg: TrainMAGATConfig, out: Path | None = None, progress: bool = True) -> dict:
-    """Train MAGAT; writes ``out/magat.safetensors`` (+ card) and ``out/history.json`` if given."""
+def train_magat(
+    cfg: TrainMAGATConfig, out: Path | None = None, progress: bool = True, resume: bool = False
+) -> dict:
+    """Train MAGAT; writes ``out/magat.safetensors`` (+ card) and ``out/history.json`` if given.
+
+    The training state goes to ``out/state.pt`` at every validation; ``resume=True`` continues
+    from it (same config): model, optimizer, counters, history and best checkpoint are restored,
+    the snapshot buffer (hundreds of MB) is re-collected — an expert round and an on-policy round
+    with the restored model — so a resumed run is not bit-identical to an uninterrupted one.
+    Under ``torchrun`` each rank collects its own rounds and trains its share of every batch;
+    rank 0 validates and writes.
+    """
     from d2m2n import __version__
 
     cfg.check()
-    device = resolve_device(cfg.device)
+    dctx = setup(cfg.device)
+    device = dctx.device
+    progress = progress and dctx.main
     gen = seed_everything(cfg.seed)
-    rng = np.random.default_rng(cfg.seed)
+    rng = np.random.default_rng([cfg.seed, dctx.rank])
     grids = training_grids(cfg)
     val = validation_tasks(cfg)
     held = set(map_hashes(val.grids))
     grids = grids[np.array([h not in held for h in map_hashes(grids)])]
     window = observation_window(cfg.mode, cfg.fov, cfg.size)
     model = MAGAT(MAGATConfig.of_variant(cfg.variant, window=window, mode=cfg.mode)).to(device)
+    net = dctx.wrap(model)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     robots = 1 if cfg.setting == "full" else cfg.robots
     buf = SnapshotBuffer(cfg.buffer, robots, window)
@@ -274,6 +288,25 @@ def train_magat(cfg: TrainMAGATConfig, out: Path | None = None, progress: bool =
     best: tuple[tuple[float, float], dict | None, dict] = ((-1.0, -1.0), None, {})
     seconds = collect_seconds = 0.0
     rounds = 0
+    start = 0
+    state_path = out / "state.pt" if out is not None else None
+    if resume:
+        if state_path is None:
+            raise D2M2NError("--resume needs the output folder of the interrupted run")
+        remove_stale_temps(out)
+        st = load_state(state_path)
+        if st["config"] != _plain_config(cfg):
+            raise D2M2NError(
+                f"{state_path}: saved by a run with other settings; resume with the same options"
+            )
+        model.load_state_dict(st["model"])
+        opt.load_state_dict(st["optimizer"])
+        history, start = st["history"], st["step"]
+        seconds, collect_seconds, rounds = st["seconds"], st["collect_seconds"], st["rounds"]
+        best = ((st["best_key"][0], st["best_key"][1]), st["best_state"], st["best_metrics"])
+        rng = np.random.default_rng([cfg.seed, dctx.rank, start])
+        gen.manual_seed(cfg.seed + start)
+        buf.added = st["snapshots_seen"]
 
     def new_round(policy: MAGAT | None) -> None:
         nonlocal rounds, collect_seconds
@@ -287,29 +320,39 @@ def train_magat(cfg: TrainMAGATConfig, out: Path | None = None, progress: bool =
         collect_seconds += time.perf_counter() - t0
 
     new_round(None)  # expert trajectories
-    bar = tqdm(range(cfg.steps), desc=f"train magat ({cfg.setting})", disable=not progress)
+    if start:
+        new_round(model)  # and the restored model's own states
+    bar = tqdm(
+        range(start, cfg.steps),
+        initial=start,
+        total=cfg.steps,
+        desc=f"train magat ({cfg.setting})",
+        disable=not progress,
+    )
     value = float("nan")
-    step = 0
+    done = start
+    local = len(dctx.shard(np.arange(cfg.batch)))
     for step in bar:
         t0 = time.perf_counter()
-        if step and step % cfg.dagger_every == 0:
+        if step and step % cfg.dagger_every == 0 and step != start:
             new_round(model)
-        obs, adj, alive, acting, optimal = (torch.from_numpy(x) for x in buf.sample(cfg.batch, rng))
+        obs, adj, alive, acting, optimal = (torch.from_numpy(x) for x in buf.sample(local, rng))
         obs = obs.to(device, torch.float32)
         optimal = optimal.to(device)
         if cfg.augment:
             t = int(torch.randint(8, (1,), generator=gen))
             obs, optimal = _augment(obs, optimal, t)
-        logits = model(obs, adj.to(device), alive.to(device))  # (B, R, 8)
+        logits = net(obs, adj.to(device), alive.to(device))  # (B, R, 8)
         act = acting.to(device) & (optimal > 0)
         lg = logits[act]  # (N, 8)
         loss = set_valued_loss(
             lg[:, :, None, None], optimal[act][:, None, None], torch.ones(len(lg), 1, 1)
         )
+        loss, value = dctx.global_mean(loss, len(lg))
         try:
-            value = check_finite(loss, step)
+            value = check_finite(value, step)
         except NonFiniteLoss:
-            if out is not None and best[1] is not None:
+            if out is not None and best[1] is not None and dctx.main:
                 model.load_state_dict(best[1])
                 _save(out, model, cfg, history, best[2], __version__)
             raise
@@ -317,11 +360,14 @@ def train_magat(cfg: TrainMAGATConfig, out: Path | None = None, progress: bool =
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
         opt.step()
+        done = step + 1
         seconds += time.perf_counter() - t0
         for group in opt.param_groups:  # cosine over the steps or the time budget, which ends first
             group["lr"] = cfg.lr * 0.5 * (1 + math.cos(math.pi * _progress(cfg, step + 1, seconds)))
-        last = step == cfg.steps - 1 or (cfg.time_budget is not None and seconds >= cfg.time_budget)
-        if (step + 1) % cfg.eval_every == 0 or last:
+        last = dctx.agree(
+            step == cfg.steps - 1 or (cfg.time_budget is not None and seconds >= cfg.time_budget)
+        )
+        if ((step + 1) % cfg.eval_every == 0 or last) and dctx.main:
             m = validate(model, cfg, val, device)
             history.append(
                 {
@@ -346,8 +392,28 @@ def train_magat(cfg: TrainMAGATConfig, out: Path | None = None, progress: bool =
             if out is not None:
                 out.mkdir(parents=True, exist_ok=True)
                 atomic_write_json(out / "history.json", history)
+                save_state(
+                    state_path,
+                    {
+                        "config": _plain_config(cfg),
+                        "model": model.state_dict(),
+                        "optimizer": opt.state_dict(),
+                        "history": history,
+                        "step": step + 1,
+                        "snapshots_seen": buf.added,
+                        "seconds": seconds,
+                        "collect_seconds": collect_seconds,
+                        "rounds": rounds,
+                        "best_key": list(best[0]),
+                        "best_state": best[1],
+                        "best_metrics": best[2],
+                    },
+                )
         if last:
             break
+    dctx.close()
+    if not dctx.main:
+        return {"model": model, "card": {}, "history": history}
     if best[1] is not None:
         model.load_state_dict(best[1])
     model.eval()
@@ -358,7 +424,7 @@ def train_magat(cfg: TrainMAGATConfig, out: Path | None = None, progress: bool =
         "val_episodes": int(val.episodes),
         "train_seconds": seconds,
         "collect_seconds": collect_seconds,
-        "steps": step + 1,
+        "steps": done,
         "snapshots_seen": buf.added,
         "rounds": rounds,
         "parameters": parameter_count(model),
@@ -367,6 +433,12 @@ def train_magat(cfg: TrainMAGATConfig, out: Path | None = None, progress: bool =
     if out is not None:
         _save(out, model, cfg, history, metrics, __version__)
     return {"model": model, "card": _card(model, cfg, metrics, __version__), "history": history}
+
+
+def _plain_config(cfg: TrainMAGATConfig) -> dict:
+    d = {k: v for k, v in asdict(cfg).items() if k != "device"}
+    d["comm_ranges"] = list(d["comm_ranges"])
+    return d
 
 
 def _card(model: MAGAT, cfg: TrainMAGATConfig, metrics: dict, version: str) -> dict:

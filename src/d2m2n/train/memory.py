@@ -22,17 +22,20 @@ from typing import NamedTuple
 import numpy as np
 import torch
 import torch.nn.functional as F
+from torch import nn
 from tqdm import tqdm
 
 from d2m2n.agents.oracle import share_beliefs
 from d2m2n.checkpoints import save_checkpoint
-from d2m2n.io import atomic_write_json
+from d2m2n.errors import D2M2NError
+from d2m2n.io import atomic_write_json, remove_stale_temps
 from d2m2n.maps.generators import make_grids
 from d2m2n.maps.labels import map_hashes
 from d2m2n.maps.views import observations, walks
 from d2m2n.metrics import cell_accuracy, obstacle_iou
 from d2m2n.models.memory import MemoryConfig, MemoryModule
-from d2m2n.train.common import NonFiniteLoss, check_finite, resolve_device, seed_everything
+from d2m2n.train.common import NonFiniteLoss, check_finite, seed_everything
+from d2m2n.train.distributed import load_state, rng_state, save_state, set_rng_state, setup
 
 
 @dataclass(frozen=True)
@@ -77,6 +80,8 @@ class TrainMMConfig:
     """Hidden width of the aggregator."""
     separate_aggregators: bool = False
     """Observation and message aggregators with their own weights."""
+    eval_every: int = 250
+    """Validate (and save the training state) every this many steps."""
     seed: int = 0
     """Seed of maps, views and initialisation."""
     time_budget: float | None = None
@@ -191,6 +196,20 @@ class TeamPool:
         # spread the first lifetimes so the depths are mixed from the start
         self.life = self.rng.integers(1, length + 1, size=teams)
 
+    DYNAMIC = ("slot", "t", "life", "fov", "comm", "count", "noise", "belief")
+
+    def state(self) -> dict:
+        """The pool's changing state (the walks are rebuilt from the seed), as tensors."""
+        st = {k: torch.from_numpy(getattr(self, k).copy()) for k in self.DYNAMIC}
+        if self.memory is not None:
+            st["memory"] = self.memory.detach().cpu()
+        return st
+
+    def load_state(self, st: dict, device: torch.device) -> None:
+        for k in self.DYNAMIC:
+            setattr(self, k, st[k].numpy().copy())
+        self.memory = st["memory"].to(device) if "memory" in st else None
+
     def _restart(self, which: np.ndarray) -> None:
         k, rng = len(which), self.rng
         self.slot[which] = rng.integers(len(self.grids), size=k)
@@ -265,11 +284,44 @@ def unrolled_loss(model: MemoryModule, obs: torch.Tensor, seen: torch.Tensor) ->
     return torch.stack(losses).mean()
 
 
-def train_mm(cfg: TrainMMConfig, out: Path | None = None, progress: bool = True) -> dict:
-    """Train the memory module; writes ``out/mm.safetensors`` (+ card) and ``history.json``."""
+class _Loss(nn.Module):
+    """One training step's loss as a module's forward, so DDP can wrap it."""
+
+    def __init__(self, model: MemoryModule, team_weight: float) -> None:
+        super().__init__()
+        self.model, self.team_weight = model, team_weight
+
+    def forward(self, kind: str, a, b, c=None, teams: TeamPool | None = None, device=None):
+        model = self.model
+        if kind == "unroll":
+            loss = unrolled_loss(model, a, b)
+        else:
+            e1, e2 = model.encode(a), model.encode(b)
+            loss = (
+                F.binary_cross_entropy_with_logits(model.decode(model.agg_obs(e1, e2)), c)
+                + 0.5 * F.binary_cross_entropy_with_logits(model.decode(e1), a)
+                + 0.5 * F.binary_cross_entropy_with_logits(model.decode(e2), b)
+            )
+        if teams is not None:
+            loss = loss + self.team_weight * teams.step(model, device).loss
+        return loss
+
+
+def train_mm(
+    cfg: TrainMMConfig, out: Path | None = None, progress: bool = True, resume: bool = False
+) -> dict:
+    """Train the memory module; writes ``out/mm.safetensors`` (+ card) and ``history.json``.
+
+    The full training state (model, optimizer, schedule, RNGs, the team pool's state, history)
+    goes to ``out/state.pt`` at every validation; ``resume=True`` continues from it and ends
+    with the same weights as an uninterrupted run. Under ``torchrun`` each rank draws its own
+    share of every batch and of the teams; rank 0 validates and writes.
+    """
     from d2m2n import __version__
 
-    device = resolve_device(cfg.device)
+    dctx = setup(cfg.device)
+    device = dctx.device
+    progress = progress and dctx.main
     seed_everything(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     grids = make_grids("complex", cfg.maps, cfg.size, rng)
@@ -277,6 +329,9 @@ def train_mm(cfg: TrainMMConfig, out: Path | None = None, progress: bool = True)
     seen_hashes = set(map_hashes(test))
     keep = np.array([h not in seen_hashes for h in map_hashes(grids)])
     grids = grids[keep]
+    if dctx.rank:  # the same maps on every rank, each rank its own views and teams
+        rng = np.random.default_rng([cfg.seed, dctx.rank])
+    share = lambda n: len(dctx.shard(np.arange(n)))  # noqa: E731 - this rank's share of n
     pool = ViewPool(grids, max(cfg.max_walk, cfg.unroll), rng, cfg.fov)
     mcfg = MemoryConfig(
         size=cfg.size,
@@ -287,8 +342,9 @@ def train_mm(cfg: TrainMMConfig, out: Path | None = None, progress: bool = True)
         separate_aggregators=cfg.separate_aggregators,
     )
     model = MemoryModule(mcfg).to(device)
+    net = dctx.wrap(_Loss(model, cfg.team_weight), find_unused=True)
     teams = (
-        TeamPool(grids, cfg.teams, cfg.robots, cfg.team_length, rng, cfg.team_noise)
+        TeamPool(grids, share(cfg.teams), cfg.robots, cfg.team_length, rng, cfg.team_noise)
         if cfg.teams
         else None
     )
@@ -299,33 +355,56 @@ def train_mm(cfg: TrainMMConfig, out: Path | None = None, progress: bool = True)
     history: list[dict] = []
     train_seconds = 0.0
     best = (-1.0, None)
-    bar = tqdm(range(cfg.steps), desc=f"train mm ({cfg.kind}, H={cfg.h})", disable=not progress)
+    start = 0
+    state_path = out / "state.pt" if out is not None else None
+    if resume:
+        if state_path is None:
+            raise D2M2NError("--resume needs the output folder of the interrupted run")
+        remove_stale_temps(out)
+        st = load_state(state_path)
+        if st["config"] != _plain_config(cfg):
+            raise D2M2NError(
+                f"{state_path}: saved by a run with other settings; resume with the same options"
+            )
+        model.load_state_dict(st["model"])
+        opt.load_state_dict(st["optimizer"])
+        sched.load_state_dict(st["scheduler"])
+        set_rng_state(st["rng"], rng, None)
+        if teams is not None:
+            teams.load_state(st["teams"], device)
+        history, start, train_seconds = st["history"], st["step"], st["train_seconds"]
+        best = (st["best_iou"], st["best_state"])
+    bar = tqdm(
+        range(start, cfg.steps),
+        initial=start,
+        total=cfg.steps,
+        desc=f"train mm ({cfg.kind}, H={cfg.h})",
+        disable=not progress,
+    )
+    step = start - 1
     for step in bar:
         t0 = time.perf_counter()
         if cfg.unroll and step % cfg.unroll_every == 1:
             t_len = max(2, int(cfg.unroll * min(1.0, (step + 1) / (0.6 * cfg.steps))))
-            o, s = pool.sequences(max(16, cfg.batch // 4), t_len, rng)
-            loss = unrolled_loss(
-                model,
+            o, s = pool.sequences(share(max(16, cfg.batch // 4)), t_len, rng)
+            loss = net(
+                "unroll",
                 torch.from_numpy(o).float().to(device),
                 torch.from_numpy(s).float().to(device),
+                teams=teams,
+                device=device,
             )
         else:
             m1, m2, m = (
-                torch.from_numpy(x).to(device) for x in pool.pairs(cfg.batch, cfg.max_walk, rng)
+                torch.from_numpy(x).to(device)
+                for x in pool.pairs(share(cfg.batch), cfg.max_walk, rng)
             )
-            e1, e2 = model.encode(m1), model.encode(m2)
-            loss = (
-                F.binary_cross_entropy_with_logits(model.decode(model.agg_obs(e1, e2)), m)
-                + 0.5 * F.binary_cross_entropy_with_logits(model.decode(e1), m1)
-                + 0.5 * F.binary_cross_entropy_with_logits(model.decode(e2), m2)
-            )
-        if teams is not None:
-            loss = loss + cfg.team_weight * teams.step(model, device).loss
+            loss = net("pairs", m1, m2, m, teams=teams, device=device)
+        loss, value = dctx.global_mean(loss, 1.0)  # equal shares: the mean of the rank means
         try:
-            value = check_finite(loss, step)
+            value = check_finite(value, step)
         except NonFiniteLoss:
-            if out is not None and best[1] is not None:
+            if out is not None and best[1] is not None and dctx.main:
                 model.load_state_dict(best[1])
                 _save(out, model, cfg, history, {}, __version__)
             raise
@@ -335,7 +414,8 @@ def train_mm(cfg: TrainMMConfig, out: Path | None = None, progress: bool = True)
         opt.step()
         sched.step()
         train_seconds += time.perf_counter() - t0
-        if step % 250 == 0 or step == cfg.steps - 1:
+        stop = dctx.agree(cfg.time_budget is not None and train_seconds >= cfg.time_budget)
+        if (step % cfg.eval_every == 0 or step == cfg.steps - 1 or stop) and dctx.main:
             acc, iou = pair_metrics(model, val, device)
             history.append(
                 {
@@ -351,8 +431,27 @@ def train_mm(cfg: TrainMMConfig, out: Path | None = None, progress: bool = True)
                 best = (iou, {k: v.detach().clone() for k, v in model.state_dict().items()})
             if out is not None:
                 atomic_write_json(out / "history.json", history)
-        if cfg.time_budget is not None and train_seconds >= cfg.time_budget:
+                save_state(
+                    state_path,
+                    {
+                        "config": _plain_config(cfg),
+                        "model": model.state_dict(),
+                        "optimizer": opt.state_dict(),
+                        "scheduler": sched.state_dict(),
+                        "rng": rng_state(rng, None),
+                        "teams": teams.state() if teams is not None else {},
+                        "history": history,
+                        "step": step + 1,
+                        "train_seconds": train_seconds,
+                        "best_iou": best[0],
+                        "best_state": best[1],
+                    },
+                )
+        if stop:
             break
+    dctx.close()
+    if not dctx.main:
+        return {"model": model, "card": {}, "history": history}
     if best[1] is not None:
         model.load_state_dict(best[1])
     acc, iou = pair_metrics(model, val, device)
@@ -379,6 +478,10 @@ def pair_metrics(model: MemoryModule, batch, device) -> tuple[float, float]:
     target = m.bool().cpu().numpy()
     p = pred.cpu().numpy()
     return cell_accuracy(p, target), obstacle_iou(p, target)
+
+
+def _plain_config(cfg: TrainMMConfig) -> dict:
+    return {k: v for k, v in asdict(cfg).items() if k != "device"}
 
 
 def _card(model, cfg, metrics, version) -> dict:
