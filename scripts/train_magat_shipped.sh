@@ -12,7 +12,7 @@ run() {  # name, then d2m2n train magat options
   cp "runs/magat/$name/magat.safetensors" "src/d2m2n/checkpoints/$name.safetensors"
   cp "runs/magat/$name/magat.json" "src/d2m2n/checkpoints/$name.json"
 }
-run magat-ego-f7-complex-16 --fov 7 --time-budget "${MAGAT_EGO7_BUDGET:-900}" --steps 8000
+run magat-ego-f7-complex-16 --fov 7 --time-budget "${MAGAT_EGO7_BUDGET:-1800}" --steps 16000
 for ds in simple complex; do
   for n in 12 16 20 24; do
     run "magat-full-$ds-$n" --setting full --dataset "$ds" --size "$n" \

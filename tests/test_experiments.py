@@ -10,7 +10,11 @@ from d2m2n.plots import plot_multi
 def test_e3_e4_e5_tiny(tmp_path):
     r3 = multi.run_e3(tmp_path, episodes=4, progress=False)
     assert [p["value"] for p in r3["sweeps"]["fov"]] == [5, 7, 9, 11, 13, 15]
-    assert "oracle" in r3["agents"] and "expert" not in r3["agents"]
+    assert "oracle" in r3["agents"] and "magat" in r3["agents"] and "expert" not in r3["agents"]
+    sampled = [p for p in r3["sweeps"]["robots"] if "magat-sampled" in p["agents"]]
+    assert [p["value"] for p in sampled] == [4]  # sampling reported once, at the defaults
+    assert all("magat-sampled" not in p["agents"] for p in r3["sweeps"]["fov"])
+    assert r3["sweeps"]["fov"][0]["agents"]["magat"]["parameters"] > 100_000
     r4 = multi.run_e4(tmp_path, episodes=4, progress=False)
     assert len(r4["points"]) == 5
     r5 = multi.run_e5(tmp_path, episodes=4, progress=False)
@@ -58,12 +62,21 @@ def test_e2_table_renders_rows_and_targets():
         "rollout_asa": stat,
         "spl": stat,
         "success_rate": stat,
-        "paper": {"asa": 0.93, "spl": 0.83},
+        "paper": {"asa": 0.93, "spl": 0.83, "magat_asa": 0.71, "magat_spl": 0.16},
         "target": {"asa": 0.995, "spl": 0.99},
         "meets_target": True,
+        "magat": {
+            "dataset_asa": 0.8,
+            "rollout_asa": 0.75,
+            "spl": 0.5,
+            "success_rate": 0.55,
+            "variant": "F-128",
+            "parameters": 123,
+        },
     }
     text = e2_table({"rows": [row], "eval_seed": 1, "movingai_crops": [], "ablation": []})
     assert "| complex | 16 |" in text and "93 / 0.83" in text and "✓" in text
+    assert "80.00 / 75.00 / 0.500 / 0.550 | 71 / 0.16 |" in text and "16: 123" in text
     assert np.isfinite(stat["mean"])
 
 
@@ -110,6 +123,9 @@ def test_reproduce_quick_at_test_scale_writes_the_report(tmp_path):
     report = (tmp_path / "report.md").read_text()
     for exp in ("E1", "E2", "E3", "E4", "E5", "E6", "E7"):
         assert f"## {exp} " in report
+    assert "MAGAT (F-128" in report and "| magat |" in report and "paper magat" in report
+    head = (tmp_path / "headline.md").read_text()
+    assert "| E3 SPL, 4 robots" in head and "| E2 SPL" in head and head.count("\n|") >= 7
     for fig in ("e1/e1-drift.png", "e3/e3.png", "e4/e4.png", "e5/e5.png", "e6/e6.png", "e7/e7.png"):
         assert f"]({fig})" in report and (tmp_path / fig).stat().st_size > 10_000
     stamp = (tmp_path / "e3" / "e3.json").stat().st_mtime_ns

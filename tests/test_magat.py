@@ -184,3 +184,10 @@ def test_sampling_is_seeded(tmp_path):
     a = evaluate(sc, "magat", checkpoint=str(tmp_path / "m.safetensors"), sample=True, seed=3)
     b = evaluate(sc, "magat", checkpoint=str(tmp_path / "m.safetensors"), sample=True, seed=3)
     assert a["spl"] == b["spl"] and a["decisions"] == b["decisions"] and a["sample"] is True
+
+
+def test_training_is_deterministic_on_cpu(tmp_path):
+    _, a = _tiny(tmp_path / "a", fov=5)
+    _, b = _tiny(tmp_path / "b", fov=5)
+    sa, sb = a["model"].state_dict(), b["model"].state_dict()
+    assert all(torch.equal(sa[k], sb[k]) for k in sa)

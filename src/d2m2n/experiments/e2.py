@@ -124,11 +124,13 @@ def run_e2(
     ablation_budget: float = 300.0,
     episodes: int | None = None,
     states: int | None = None,
+    magat_dir: Path | None = None,
 ) -> dict:
     """Run E2 into ``out`` (``e2.json``, ``e2.md``); training runs already in ``out`` are reused.
 
     ``episodes`` and ``states`` override the evaluation sizes (200 / 20 000 quick, 1000 /
-    200 000 otherwise)."""
+    200 000 otherwise); ``magat_dir``: train the MAGAT column from scratch there (default: the
+    shipped MAGAT checkpoints)."""
     from tqdm import tqdm
 
     episodes = episodes or (200 if quick else 1000)
@@ -139,9 +141,12 @@ def run_e2(
         r = evaluate_checkpoint(
             shipped_checkpoint("vin", dataset, size), dataset, size, episodes, states
         )
-        m = evaluate_checkpoint(
-            shipped_checkpoint("magat-full", dataset, size), dataset, size, episodes, states
-        )
+        from d2m2n.train.magat import magat_checkpoint
+
+        ck = magat_checkpoint(f"magat-full-{dataset}-{size}", magat_dir, progress)
+        if ck == "default":
+            ck = shipped_checkpoint("magat-full", dataset, size)
+        m = evaluate_checkpoint(Path(ck), dataset, size, episodes, states)
         rows.append({"dataset": dataset, "size": size, "runs": [r], "magat": m})
     if not quick:
         from d2m2n.train.vin import TrainVINConfig, train_vin
@@ -323,13 +328,14 @@ def e2_table(result: dict) -> str:
                 f"| {a['recipe']} | {a.get('train_seconds') or a['budget_seconds']:.0f}s of {a['budget_seconds']:.0f}s | {100 * a['dataset_asa']:.2f} "
                 f"({a['dataset_states']}) | {a['spl']:.3f} | {a['success_rate']:.3f} |"
             )
-    magat = next((r["magat"] for r in result["rows"] if r.get("magat")), None)
+    magat = [r for r in result["rows"] if r.get("magat")]
     if magat:
+        params = ", ".join(dict.fromkeys(f"{r['size']}: {r['magat']['parameters']}" for r in magat))
         lines += [
             "",
-            f"MAGAT: variant {magat['variant']}, whole map as input (one model per dataset and "
-            f"size, e.g. {magat['parameters']} parameters at {result['rows'][-1]['size']}: see "
-            "each card), argmax actions, the same held-out episodes and states as the VIN.",
+            f"MAGAT: variant {magat[0]['magat']['variant']}, the whole map as input (one model "
+            f"per dataset and size; parameters by size {params}), argmax actions, on the same "
+            "held-out episodes and states as the VIN (its own training maps dropped too).",
         ]
     seeds = ", ".join(str(x["seed"]) for r in result["rows"] for x in r["runs"][:1])
     lines += [

@@ -50,6 +50,7 @@ def _point(
     seed: int,
     agents: list[str],
     sampled_magat: bool = False,
+    magat_dir: Path | None = None,
     **world,
 ) -> dict:
     sc = generate_scenarios("complex", 16, episodes, robots=robots, goals=goals, seed=seed)
@@ -58,7 +59,14 @@ def _point(
     if sampled_magat and "magat" in agents:  # reported once: MAGAT sampling from its softmax
         runs.append(("magat-sampled", "magat", True))
     for key, a, sample in runs:
-        r = evaluate(sc, a, full_observability=False, seed=seed, sample=sample, **world)
+        ck = "default"
+        if a == "magat":
+            from d2m2n.train.magat import magat_checkpoint
+
+            ck = magat_checkpoint(f"magat-ego-f{world['fov']}-complex-16", magat_dir)
+        r = evaluate(
+            sc, a, full_observability=False, seed=seed, sample=sample, checkpoint=ck, **world
+        )
         keep = (
             "spl",
             "success_rate",
@@ -76,7 +84,9 @@ def _point(
     return out
 
 
-def run_e3(out: Path, episodes: int = 500, progress: bool = True) -> dict:
+def run_e3(
+    out: Path, episodes: int = 500, progress: bool = True, magat_dir: Path | None = None
+) -> dict:
     """E3: the three sweeps; writes ``e3.json`` and ``e3.png``."""
     agents = agents_to_run()
     sweeps = {}
@@ -93,6 +103,7 @@ def run_e3(out: Path, episodes: int = 500, progress: bool = True) -> dict:
                 SEED + 1_000 * si + 100 * i,  # fixed per point (str hash is salted)
                 agents,
                 sampled_magat=si == 0 and cfg == DEFAULTS,
+                magat_dir=magat_dir,
                 fov=cfg["fov"],
                 comm_range=cfg["comm_range"],
                 noise=0.0,
@@ -113,7 +124,9 @@ def run_e3(out: Path, episodes: int = 500, progress: bool = True) -> dict:
     return result
 
 
-def run_e4(out: Path, episodes: int = 500, progress: bool = True) -> dict:
+def run_e4(
+    out: Path, episodes: int = 500, progress: bool = True, magat_dir: Path | None = None
+) -> dict:
     """E4: sensor noise; writes ``e4.json`` and ``e4.png``."""
     agents = agents_to_run()
     points = []
@@ -124,6 +137,7 @@ def run_e4(out: Path, episodes: int = 500, progress: bool = True) -> dict:
             episodes,
             SEED + 7_000 + i,
             agents,
+            magat_dir=magat_dir,
             fov=DEFAULTS["fov"],
             comm_range=DEFAULTS["comm_range"],
             noise=p,
@@ -141,7 +155,13 @@ def run_e4(out: Path, episodes: int = 500, progress: bool = True) -> dict:
     return result
 
 
-def run_e5(out: Path, episodes: int = 500, goals: int = 5, progress: bool = True) -> dict:
+def run_e5(
+    out: Path,
+    episodes: int = 500,
+    goals: int = 5,
+    progress: bool = True,
+    magat_dir: Path | None = None,
+) -> dict:
     """E5: five goals per robot, SPL per goal index; writes ``e5.json`` and ``e5.png``."""
     agents = agents_to_run()
     res = _point(
@@ -150,6 +170,7 @@ def run_e5(out: Path, episodes: int = 500, goals: int = 5, progress: bool = True
         episodes,
         SEED + 8_000,
         agents,
+        magat_dir=magat_dir,
         fov=DEFAULTS["fov"],
         comm_range=DEFAULTS["comm_range"],
         noise=0.0,

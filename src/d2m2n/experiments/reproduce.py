@@ -4,7 +4,8 @@ E1 (memory table and drift), E2 (VIN table), E3–E5 (multi-robot curves), E6 (q
 example), E7 (dataset samples); the report sets each number beside the paper's, with sample
 counts and seeds, and links the figures. ``--quick`` uses the shipped checkpoints and small
 samples. The full run evaluates at the experiments' full sizes and trains what the experiments
-train (E1's 17 memories at ``e1_budget`` seconds each, E2's extra training seeds and ablation);
+train (E1's 17 memories at ``e1_budget`` seconds each, E2's extra training seeds and ablation,
+every MAGAT from scratch with the shipped recipes: ``d2m2n.train.magat.SHIPPED_RUNS``);
 a rerun skips experiments whose results file is already there.
 """
 
@@ -32,6 +33,7 @@ def run_reproduce(
 
     n = episodes or (100 if quick else 500)
     maps_dir = Path("data/movingai")
+    magat_dir = None if quick else out / "magat"  # the full run retrains every MAGAT
     jobs = {
         "e1": lambda d: run_e1(
             d,
@@ -49,10 +51,11 @@ def run_reproduce(
             episodes=n if quick else None,
             states=200 * n if quick else None,
             progress=progress,
+            magat_dir=magat_dir,
         ),
-        "e3": lambda d: multi.run_e3(d, episodes=n, progress=progress),
-        "e4": lambda d: multi.run_e4(d, episodes=n, progress=progress),
-        "e5": lambda d: multi.run_e5(d, episodes=n, progress=progress),
+        "e3": lambda d: multi.run_e3(d, episodes=n, progress=progress, magat_dir=magat_dir),
+        "e4": lambda d: multi.run_e4(d, episodes=n, progress=progress, magat_dir=magat_dir),
+        "e5": lambda d: multi.run_e5(d, episodes=n, progress=progress, magat_dir=magat_dir),
         "e6": lambda d: run_e6(d),
         "e7": lambda d: run_e7(d),
     }
@@ -65,7 +68,59 @@ def run_reproduce(
             continue
         results[name] = job(d)
     atomic_write_bytes(out / "report.md", report(results, quick, n).encode())
+    atomic_write_bytes(out / "headline.md", headline(results, n).encode())
     return results
+
+
+def headline(results: dict, episodes: int) -> str:
+    """The README's headline table: each method's key numbers beside the paper's."""
+
+    def spl(res: dict, agent: str) -> str:
+        v = res.get(agent)
+        return "—" if v is None else f"{v['spl']:.2f}"
+
+    e1 = next(
+        (r for r in results["e1"]["rows"] if r["size"] == 16 and r["H"] == 32),
+        results["e1"]["rows"][0],
+    )
+    e2 = {(r["dataset"], r["size"]): r for r in results["e2"]["rows"]}
+    e3 = next(p["agents"] for p in results["e3"]["sweeps"]["robots"] if p["value"] == 4)
+    e4 = results["e4"]["points"][-1]
+    e5 = results["e5"]["results"]
+    pe3, pe4, pe5 = results["e3"]["paper"], results["e4"]["paper"], results["e5"]["paper"]
+    last = lambda agent: (  # noqa: E731 - SPL at the last goal of E5
+        f"{e5[agent]['spl_per_goal'][-1]:.2f}" if agent in e5 else "—"
+    )
+    lines = [
+        "| result (held-out) | D2M2N | D2M2N + own map | MAGAT | Oracle | paper D2M2N / MAGAT |",
+        "|---|---|---|---|---|---|",
+    ]
+    for ds, n in (("simple", 12), ("complex", 16), ("complex", 24)):
+        r = e2[(ds, n)]
+        m = r.get("magat")
+        lines.append(
+            f"| E2 SPL, one robot sees the map, {ds.upper()} {n}×{n} | {r['spl']['mean']:.2f} (VIN) "
+            f"| — | {m['spl']:.2f} | — | {r['paper']['spl']:.2f} / {r['paper']['magat_spl']:.2f} |"
+            if m
+            else f"| E2 SPL, {ds.upper()} {n}×{n} | {r['spl']['mean']:.2f} (VIN) | — | — | — | "
+            f"{r['paper']['spl']:.2f} / {r['paper']['magat_spl']:.2f} |"
+        )
+    lines += [
+        f"| E3 SPL, 4 robots, range 8, 7×7 view | {spl(e3, 'd2m2n')} | {spl(e3, 'd2m2n-own')} "
+        f"| {spl(e3, 'magat')} | {spl(e3, 'oracle')} | {pe3['d2m2n']} / {pe3['magat']} |",
+        f"| E4 SPL, sensor noise p = {e4['value']} | {spl(e4['agents'], 'd2m2n')} "
+        f"| {spl(e4['agents'], 'd2m2n-own')} | {spl(e4['agents'], 'magat')} "
+        f"| {spl(e4['agents'], 'oracle')} | {pe4['d2m2n'][-1]} / {pe4['magat'][-1]} |",
+        f"| E5 SPL at goal {len(pe5['d2m2n'])} of {len(pe5['d2m2n'])} | {last('d2m2n')} "
+        f"| {last('d2m2n-own')} | {last('magat')} | {last('oracle')} "
+        f"| {pe5['d2m2n'][-1]} / {pe5['magat'][-1]} |",
+        f"| E1 memory, 16×16 H=32: pair accuracy (IoU) | {100 * e1['accuracy']:.1f}% "
+        f"({e1['iou']:.2f}) | | | | {e1.get('paper_accuracy')}% |",
+        "",
+        f"{episodes} held-out episodes per multi-robot point; `d2m2n reproduce` writes this table "
+        "(`headline.md`) and the E3 figure (`e3/e3.png`).",
+    ]
+    return "\n".join(lines) + "\n"
 
 
 def report(results: dict, quick: bool, episodes: int) -> str:

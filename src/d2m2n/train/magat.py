@@ -460,3 +460,41 @@ def _save(out: Path, model, cfg, history, metrics, version) -> None:
     out.mkdir(parents=True, exist_ok=True)
     save_checkpoint(out / "magat.safetensors", model, _card(model, cfg, metrics, version))
     atomic_write_json(out / "history.json", history)
+
+
+# The shipped checkpoints and how each was trained (scripts/train_magat_shipped.sh runs the same
+# commands); `d2m2n reproduce` (full) retrains them from scratch with these settings.
+SHIPPED_RUNS: dict[str, dict] = {
+    "magat-ego-f7-complex-16": {"fov": 7, "time_budget": 1800.0, "steps": 16000},
+    **{
+        f"magat-full-{ds}-{n}": {
+            "setting": "full",
+            "dataset": ds,
+            "size": n,
+            "time_budget": 300.0,
+            "steps": 5000,
+        }
+        for ds in ("simple", "complex")
+        for n in (12, 16, 20, 24)
+    },
+    **{
+        f"magat-ego-f{f}-complex-16": {"fov": f, "time_budget": 300.0, "steps": 3000}
+        for f in (5, 9, 11, 13, 15)
+    },
+}
+
+
+def magat_checkpoint(name: str, root: Path | None, progress: bool = True) -> str:
+    """``default`` (the shipped ``name``) without ``root``; else ``root/name``'s checkpoint,
+    trained from scratch with the shipped settings first if it is not there (resumed if a
+    training state is)."""
+    if root is None:
+        return "default"
+    if name not in SHIPPED_RUNS:
+        raise D2M2NError(f"no training recipe for {name}; known: {', '.join(SHIPPED_RUNS)}")
+    d = Path(root) / name
+    ck = d / "magat.safetensors"
+    if not (d / "magat.json").is_file():
+        cfg = TrainMAGATConfig(**SHIPPED_RUNS[name])
+        train_magat(cfg, out=d, progress=progress, resume=(d / "state.pt").is_file())
+    return str(ck)
