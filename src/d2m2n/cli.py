@@ -827,12 +827,26 @@ def experiment_e2(
         Path | None,
         typer.Option(help="Folder of MovingAI .map files to evaluate crops of (16 and 24)."),
     ] = Path("data/movingai"),
+    episodes: Annotated[
+        int | None,
+        typer.Option(help="Held-out episodes per cell (default 200 with --quick, else 1000)."),
+    ] = None,
+    states: Annotated[
+        int | None,
+        typer.Option(
+            help="Held-out labelled states per cell for the ASA (default 20 000 quick, else "
+            "200 000)."
+        ),
+    ] = None,
 ) -> None:
-    """E2: the VIN alone under full observability (paper Table "vin_res"), ours beside the paper's."""
+    """E2: the VIN and MAGAT alone under full observability (paper Table "vin_res"), ours beside
+    the paper's."""
     from d2m2n.experiments.e2 import run_e2
 
+    if (episodes is not None and episodes < 1) or (states is not None and states < 1):
+        raise D2M2NError("--episodes and --states must be at least 1")
     maps_dir = maps if maps is not None and maps.is_dir() else None
-    res = run_e2(out, quick=quick, maps_dir=maps_dir)
+    res = run_e2(out, quick=quick, maps_dir=maps_dir, episodes=episodes, states=states)
     typer.echo((out / "e2.md").read_text())
     missed = [f"{r['dataset']} {r['size']}" for r in res["rows"] if not r["meets_target"]]
     typer.echo(

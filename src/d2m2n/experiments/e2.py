@@ -1,7 +1,9 @@
-"""E2: the VIN alone, single robot, full observability (paper Table "vin_res"), D2M2N side.
+"""E2: the planner alone, single robot, full observability (paper Table "vin_res"): the VIN (the
+D2M2N side) and MAGAT with the whole map as input.
 
 For SIMPLE and COMPLEX at 12/16/20/24: rollout ASA, SPL and success on freshly generated held-out
-episodes, and the dataset-level ASA over every labelled state of fresh held-out (map, goal) pairs.
+episodes, and the dataset-level ASA over every labelled state of fresh held-out (map, goal) pairs,
+for both models on the same episodes and states.
 Held-out is checked, not assumed: the training maps are regenerated from each checkpoint's card
 (generation is deterministic) and any evaluation map among them is dropped. Also: training-seed
 spread for COMPLEX 16 and 24, an ablation (paper recipe / dense / dense + VI initialisation) on

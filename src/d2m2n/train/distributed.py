@@ -167,3 +167,36 @@ def load_state(path: Path) -> dict:
             f"{path}: not a readable training state ({type(e).__name__}); it is never run as "
             "code — delete it and train without --resume"
         ) from None
+
+
+def training_state_path(out: Path | None) -> Path | None:
+    """Where a trainer writing into ``out`` keeps its training state."""
+    return Path(out) / "state.pt" if out is not None else None
+
+
+def resume_from(
+    out: Path | None,
+    config: dict,
+    model: torch.nn.Module,
+    optimizer: torch.optim.Optimizer,
+    scheduler=None,
+) -> dict:
+    """Load ``out/state.pt`` for ``--resume``: stale temporary files removed, the settings
+    checked against ``config``, model/optimizer/scheduler restored; returns the state."""
+    path = training_state_path(out)
+    if path is None:
+        raise D2M2NError("--resume needs the output folder of the interrupted run")
+    from d2m2n.io import remove_stale_temps
+
+    if path.parent.is_dir():
+        remove_stale_temps(path.parent)
+    st = load_state(path)
+    if st["config"] != config:
+        raise D2M2NError(
+            f"{path}: saved by a run with other settings; resume with the same options"
+        )
+    model.load_state_dict(st["model"])
+    optimizer.load_state_dict(st["optimizer"])
+    if scheduler is not None:
+        scheduler.load_state_dict(st["scheduler"])
+    return st

@@ -37,7 +37,7 @@ from d2m2n.checkpoints import save_checkpoint
 from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import summarize
 from d2m2n.expert import FIRST_OPTIMAL
-from d2m2n.io import atomic_write_json, remove_stale_temps
+from d2m2n.io import atomic_write_json
 from d2m2n.maps.generators import DATASET_RULE, make_grids, sample_tasks
 from d2m2n.maps.labels import map_hashes
 from d2m2n.maps.scenarios import Scenarios, generate_scenarios
@@ -46,7 +46,7 @@ from d2m2n.rollout import rollout_full_observability
 from d2m2n.sim import World, WorldConfig, simulate
 from d2m2n.symmetry import d4, permute_action_bits
 from d2m2n.train.common import NonFiniteLoss, check_finite, seed_everything
-from d2m2n.train.distributed import load_state, save_state, setup
+from d2m2n.train.distributed import resume_from, save_state, setup, training_state_path
 from d2m2n.train.vin import set_valued_loss
 
 SETTINGS = ("multi", "full")
@@ -289,18 +289,9 @@ def train_magat(
     seconds = collect_seconds = 0.0
     rounds = 0
     start = 0
-    state_path = out / "state.pt" if out is not None else None
+    state_path = training_state_path(out)
     if resume:
-        if state_path is None:
-            raise D2M2NError("--resume needs the output folder of the interrupted run")
-        remove_stale_temps(out)
-        st = load_state(state_path)
-        if st["config"] != _plain_config(cfg):
-            raise D2M2NError(
-                f"{state_path}: saved by a run with other settings; resume with the same options"
-            )
-        model.load_state_dict(st["model"])
-        opt.load_state_dict(st["optimizer"])
+        st = resume_from(out, _plain_config(cfg), model, opt)
         history, start = st["history"], st["step"]
         seconds, collect_seconds, rounds = st["seconds"], st["collect_seconds"], st["rounds"]
         best = ((st["best_key"][0], st["best_key"][1]), st["best_state"], st["best_metrics"])

@@ -27,15 +27,21 @@ from tqdm import tqdm
 
 from d2m2n.agents.oracle import share_beliefs
 from d2m2n.checkpoints import save_checkpoint
-from d2m2n.errors import D2M2NError
-from d2m2n.io import atomic_write_json, remove_stale_temps
+from d2m2n.io import atomic_write_json
 from d2m2n.maps.generators import make_grids
 from d2m2n.maps.labels import map_hashes
 from d2m2n.maps.views import observations, walks
 from d2m2n.metrics import cell_accuracy, obstacle_iou
 from d2m2n.models.memory import MemoryConfig, MemoryModule
 from d2m2n.train.common import NonFiniteLoss, check_finite, seed_everything
-from d2m2n.train.distributed import load_state, rng_state, save_state, set_rng_state, setup
+from d2m2n.train.distributed import (
+    resume_from,
+    rng_state,
+    save_state,
+    set_rng_state,
+    setup,
+    training_state_path,
+)
 
 
 @dataclass(frozen=True)
@@ -356,19 +362,9 @@ def train_mm(
     train_seconds = 0.0
     best = (-1.0, None)
     start = 0
-    state_path = out / "state.pt" if out is not None else None
+    state_path = training_state_path(out)
     if resume:
-        if state_path is None:
-            raise D2M2NError("--resume needs the output folder of the interrupted run")
-        remove_stale_temps(out)
-        st = load_state(state_path)
-        if st["config"] != _plain_config(cfg):
-            raise D2M2NError(
-                f"{state_path}: saved by a run with other settings; resume with the same options"
-            )
-        model.load_state_dict(st["model"])
-        opt.load_state_dict(st["optimizer"])
-        sched.load_state_dict(st["scheduler"])
+        st = resume_from(out, _plain_config(cfg), model, opt, sched)
         set_rng_state(st["rng"], rng, None)
         if teams is not None:
             teams.load_state(st["teams"], device)

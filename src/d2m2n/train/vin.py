@@ -29,12 +29,19 @@ from tqdm import tqdm
 from d2m2n.checkpoints import save_checkpoint
 from d2m2n.errors import D2M2NError
 from d2m2n.expert import FIRST_OPTIMAL
-from d2m2n.io import atomic_write_json, remove_stale_temps
+from d2m2n.io import atomic_write_json
 from d2m2n.maps.labels import LabelSet, concat_labels, make_labels
 from d2m2n.models.vin import VIN, VINConfig
 from d2m2n.symmetry import d4, d4_bitmask
 from d2m2n.train.common import NonFiniteLoss, check_finite, seed_everything
-from d2m2n.train.distributed import load_state, rng_state, save_state, set_rng_state, setup
+from d2m2n.train.distributed import (
+    resume_from,
+    rng_state,
+    save_state,
+    set_rng_state,
+    setup,
+    training_state_path,
+)
 
 PRESETS = ("project", "paper")
 PRESET_DEFAULTS = {
@@ -234,19 +241,9 @@ def train_vin(
     step = 0
     stop = False
     start_epoch = 0
-    state_path = out / "state.pt" if out is not None else None
+    state_path = training_state_path(out)
     if resume:
-        if state_path is None:
-            raise D2M2NError("--resume needs the output folder of the interrupted run")
-        remove_stale_temps(out)
-        st = load_state(state_path)
-        if st["config"] != _plain_config(cfg):
-            raise D2M2NError(
-                f"{state_path}: saved by a run with other settings; resume with the same options"
-            )
-        model.load_state_dict(st["model"])
-        opt.load_state_dict(st["optimizer"])
-        sched.load_state_dict(st["scheduler"])
+        st = resume_from(out, _plain_config(cfg), model, opt, sched)
         set_rng_state(st["rng"], rng, gen)
         history, best, best_state = st["history"], tuple(st["best"]), st["best_state"]
         start_epoch, step, train_seconds = st["epoch"], st["step"], st["train_seconds"]
