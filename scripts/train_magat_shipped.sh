@@ -1,24 +1,33 @@
 #!/usr/bin/env bash
-# Train every shipped MAGAT checkpoint (skips those already trained under runs/magat/), then copy
-# them into src/d2m2n/checkpoints/. The full reproduction retrains them with `d2m2n reproduce`.
+# Train every shipped MAGAT checkpoint with the recipes of d2m2n.train.magat.SHIPPED_RUNS (fixed
+# step counts), two queues side by side (one thread each), then copy them into
+# src/d2m2n/checkpoints/. Runs already finished under runs/magat/ are kept; an interrupted one
+# resumes from its training state.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source .venv/bin/activate
+export OMP_NUM_THREADS=1
 run() {  # name, then d2m2n train magat options
   local name=$1; shift
+  local resume=()
   if [ ! -f "runs/magat/$name/magat.json" ]; then
-    d2m2n train magat --out "runs/magat/$name" "$@"
+    [ -f "runs/magat/$name/state.pt" ] && resume=(--resume)
+    d2m2n train magat --out "runs/magat/$name" "$@" "${resume[@]}"
   fi
   cp "runs/magat/$name/magat.safetensors" "src/d2m2n/checkpoints/$name.safetensors"
   cp "runs/magat/$name/magat.json" "src/d2m2n/checkpoints/$name.json"
 }
-run magat-ego-f7-complex-16 --fov 7 --time-budget "${MAGAT_EGO7_BUDGET:-1800}" --steps 16000
-for ds in simple complex; do
-  for n in 12 16 20 24; do
-    run "magat-full-$ds-$n" --setting full --dataset "$ds" --size "$n" \
-      --time-budget "${MAGAT_FULL_BUDGET:-300}" --steps 5000
+ego() {
+  run magat-ego-f7-complex-16 --fov 7 --steps 9000
+  for f in 5 9 11 13 15; do run "magat-ego-f$f-complex-16" --fov "$f" --steps 2000; done
+}
+full() {
+  for ds in simple complex; do
+    for n in 12 16 20 24; do
+      run "magat-full-$ds-$n" --setting full --dataset "$ds" --size "$n" --steps 3000
+    done
   done
-done
-for f in 5 9 11 13 15; do
-  run "magat-ego-f$f-complex-16" --fov "$f" --time-budget "${MAGAT_EGO_BUDGET:-300}" --steps 3000
-done
+}
+ego > runs/magat-ego.log 2>&1 &
+full > runs/magat-full.log 2>&1 &
+wait

@@ -81,3 +81,21 @@ def test_bad_options(sc, mm12, tmp_path, capsys):
         assert main(["evaluate", "--agent", "d2m2n", "--scenarios", str(f), *args]) == 2
         err = capsys.readouterr().err.strip()
         assert err.startswith("d2m2n: error:") and len(err.splitlines()) == 1
+
+
+@pytest.mark.parametrize("noise", [0.0, 0.02])
+def test_reused_plans_give_the_same_episodes(noise):
+    """Reading the last dense logits off when a robot's VIN input is unchanged is exact."""
+    sc = generate_scenarios("complex", 16, 8, robots=4, goals=2, seed=12)
+    runs = [
+        simulate(
+            sc,
+            D2M2NAgent(dataset="complex", size=16, reuse_plans=reuse),
+            WorldConfig(noise=noise),
+            seed=4,
+            record_paths=True,
+        )
+        for reuse in (False, True)
+    ]
+    np.testing.assert_array_equal(runs[0].paths, runs[1].paths)
+    np.testing.assert_array_equal(runs[0].correct, runs[1].correct)

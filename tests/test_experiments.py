@@ -51,6 +51,59 @@ def test_plot_multi_draws_one_line_per_agent(tmp_path, monkeypatch):
     assert ax.get_xlabel().startswith("sensor noise") and ax.get_ylabel() == "SPL"
 
 
+def _capture(monkeypatch):
+    import matplotlib.pyplot as plt
+
+    captured = {}
+    real_close = plt.close
+
+    def keep(fig):
+        captured["fig"] = fig
+        real_close(fig)
+
+    monkeypatch.setattr(plt, "close", keep)
+    return captured
+
+
+def test_plot_e3_three_panels_one_line_per_agent_and_e5(tmp_path, monkeypatch):
+    captured = _capture(monkeypatch)
+    agents = ["d2m2n", "d2m2n-own", "magat", "oracle"]
+    sweeps = {
+        name: [
+            {"value": v, "agents": {a: {"spl": 0.1 * i} for i, a in enumerate(agents)}}
+            for v in values
+        ]
+        for name, values in multi.SWEEPS.items()
+    }
+    res = {
+        "experiment": "E3",
+        "episodes_per_point": 1,
+        "defaults": multi.DEFAULTS,
+        "agents": agents,
+        "sweeps": sweeps,
+        "paper": multi.PAPER["E3_defaults"],
+    }
+    plot_multi(tmp_path / "e3.png", res)
+    axes = captured["fig"].axes
+    assert len(axes) == 3
+    for ax in axes:  # one line per agent + one paper marker per paper agent
+        assert len(ax.get_lines()) == len(agents) + len(multi.PAPER["E3_defaults"])
+        assert ax.get_xlabel()
+    labels = [t.get_text() for t in axes[-1].get_legend().get_texts()]
+    assert "MAGAT" in labels and "Oracle" in labels
+    res5 = {
+        "experiment": "E5",
+        "episodes": 1,
+        "goals": 5,
+        "agents": agents,
+        "results": {a: {"spl_per_goal": [0.5] * 5} for a in agents},
+        "paper": multi.PAPER["E5"],
+    }
+    plot_multi(tmp_path / "e5.png", res5)
+    ax = captured["fig"].axes[0]
+    assert len(ax.get_lines()) == len(agents) + 2 and ax.get_xlabel() == "goal index"
+
+
 def test_e2_table_renders_rows_and_targets():
     stat = {"mean": 0.999, "min": 0.998, "max": 1.0}
     run = {"dataset_states": 1000, "episodes": 10, "seed": 0}

@@ -77,6 +77,7 @@ class D2M2NAgent:
         k: int | None = None,
         own_map: bool = False,
         threshold: float = 0.5,
+        reuse_plans: bool = True,
         **_: object,
     ) -> None:
         from d2m2n.agents.vin import VINAgent
@@ -94,6 +95,7 @@ class D2M2NAgent:
         self.corner_cutting = corner_cutting
         self.own_map = own_map
         self.threshold = threshold
+        self.reuse_plans = reuse_plans
         self.memory: torch.Tensor | None = None
         self.last_belief: np.ndarray | None = None  # (N, R, H, W) float32, for pictures
 
@@ -108,6 +110,11 @@ class D2M2NAgent:
         self.exact = np.zeros((n, robots, *shape), bool)
         self.seen = np.zeros((n, robots, *shape), np.int16)  # own readings of each cell
         self.occupied = np.zeros((n, robots, *shape), np.int16)  # ... that said "occupied"
+        # The VIN's last input and dense logits per robot: an unchanged input (belief and goal)
+        # gives the same logits everywhere, so they are read off at the new cell, not recomputed.
+        self.plan_input = torch.full((n, robots, *shape), -1.0, device=self.device)
+        self.plan_goal = torch.full((n, robots, 2), -1, dtype=torch.long, device=self.device)
+        self.plan_logits = torch.zeros((n, robots, 8, *shape), device=self.device)
 
     def message_bytes(self) -> int:
         return 4 * self.mm.cfg.h  # H float32 numbers
@@ -160,15 +167,35 @@ class D2M2NAgent:
         k = np.arange(bi.size)
         belief[k, pos[:, 0], pos[:, 1]] = 0.0
         belief[k, goal[:, 0], goal[:, 1]] = 0.0
-        logits = self.vin.model.forward_maps(
-            belief, torch.from_numpy(goal).to(self.device), self.vin.k
-        ).logits[k, :, pos[:, 0], pos[:, 1]]  # (K, 8)
+        goal_t = torch.from_numpy(goal).to(self.device)
+        logits = self._dense_logits(step.episodes[bi], ri, belief, goal_t)[
+            k, :, pos[:, 0], pos[:, 1]
+        ]  # (K, 8)
         if self.trust_observation:
             legal = allowed_moves(obs, self.corner_cutting)[k, pos[:, 0], pos[:, 1]]  # (K, 8)
             legal[~legal.any(1)] = True  # boxed in by what it sees (noise): let the VIN choose
             logits = logits.masked_fill(torch.from_numpy(~legal).to(self.device), -torch.inf)
         out[bi, ri] = logits.argmax(1).cpu().numpy()
         return out
+
+    def _dense_logits(
+        self, e: np.ndarray, r: np.ndarray, belief: torch.Tensor, goal: torch.Tensor
+    ) -> torch.Tensor:
+        """VIN logits ``(K, 8, H, W)``, recomputed only for robots whose input changed."""
+        if not self.reuse_plans:
+            return self.vin.model.forward_maps(belief, goal, self.vin.k).logits
+        et, rt = torch.from_numpy(e).to(self.device), torch.from_numpy(r).to(self.device)
+        same = (self.plan_input[et, rt] == belief).flatten(1).all(1) & (
+            self.plan_goal[et, rt] == goal
+        ).all(1)
+        todo = torch.nonzero(~same).flatten()
+        if todo.numel():
+            fresh = self.vin.model.forward_maps(belief[todo], goal[todo], self.vin.k).logits
+            te, tr = et[todo], rt[todo]
+            self.plan_logits[te, tr] = fresh
+            self.plan_input[te, tr] = belief[todo]
+            self.plan_goal[te, tr] = goal[todo]
+        return self.plan_logits[et, rt]
 
 
 def d2m2n_own(**kw) -> D2M2NAgent:

@@ -454,24 +454,16 @@ def _save(out: Path, model, cfg, history, metrics, version) -> None:
 
 
 # The shipped checkpoints and how each was trained (scripts/train_magat_shipped.sh runs the same
-# commands); `d2m2n reproduce` (full) retrains them from scratch with these settings.
+# recipes); `d2m2n reproduce` (full) retrains them from scratch with these settings. Fixed step
+# counts, not time budgets, so a recipe gives the same weights on any machine.
 SHIPPED_RUNS: dict[str, dict] = {
-    "magat-ego-f7-complex-16": {"fov": 7, "time_budget": 1800.0, "steps": 16000},
+    "magat-ego-f7-complex-16": {"fov": 7, "steps": 9000},
     **{
-        f"magat-full-{ds}-{n}": {
-            "setting": "full",
-            "dataset": ds,
-            "size": n,
-            "time_budget": 300.0,
-            "steps": 5000,
-        }
+        f"magat-full-{ds}-{n}": {"setting": "full", "dataset": ds, "size": n, "steps": 3000}
         for ds in ("simple", "complex")
         for n in (12, 16, 20, 24)
     },
-    **{
-        f"magat-ego-f{f}-complex-16": {"fov": f, "time_budget": 300.0, "steps": 3000}
-        for f in (5, 9, 11, 13, 15)
-    },
+    **{f"magat-ego-f{f}-complex-16": {"fov": f, "steps": 2000} for f in (5, 9, 11, 13, 15)},
 }
 
 
