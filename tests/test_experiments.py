@@ -125,6 +125,7 @@ def test_e2_table_renders_rows_and_targets():
             "success_rate": 0.55,
             "variant": "F-128",
             "parameters": 123,
+            "dataset_states": 500,
         },
     }
     text = e2_table({"rows": [row], "eval_seed": 1, "movingai_crops": [], "ablation": []})

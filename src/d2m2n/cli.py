@@ -943,7 +943,10 @@ def reproduce(
         float, typer.Option(help="Full run: training seconds per E1 memory (17 of them).")
     ] = 300.0,
 ) -> None:
-    """Run E1-E7 and write report.md with every number beside the paper's (reruns skip done ones)."""
+    """Run E1-E7 and write report.md with every number beside the paper's (reruns skip done ones).
+
+    The full run (no --quick) also retrains every MAGAT from scratch with the shipped recipes;
+    the summary table (headline.md) is printed at the end."""
     from d2m2n.experiments.reproduce import run_reproduce
 
     if episodes is not None and episodes < 1:
@@ -951,7 +954,8 @@ def reproduce(
     if e1_budget <= 0:
         raise D2M2NError(f"--e1-budget must be positive, got {e1_budget}")
     run_reproduce(out, quick=quick, episodes=episodes, e1_budget=e1_budget)
-    typer.echo(f"wrote {out / 'report.md'} (E1-E7, figures beside it)")
+    typer.echo((out / "headline.md").read_text())
+    typer.echo(f"wrote {out / 'report.md'} (E1-E7, figures beside it) and {out / 'headline.md'}")
 
 
 @app.command()

@@ -58,8 +58,11 @@ def _drop_seen(sc: Scenarios, seen: set[str]) -> tuple[Scenarios, int]:
     return Scenarios(sc.grids[keep], sc.starts[keep], sc.goals[keep], sc.meta), int((~keep).sum())
 
 
-def dataset_asa(model, ls: LabelSet, batch: int = 1024) -> tuple[float, int]:
-    """ASA over every labelled state of ``ls`` (the VIN densely; MAGAT one state at a time)."""
+def dataset_asa(
+    model, ls: LabelSet, batch: int = 1024, limit: int | None = None
+) -> tuple[float, int]:
+    """ASA over every labelled state of ``ls`` (the VIN densely); MAGAT needs one forward pass
+    per state, so it is measured on at most ``limit`` of them, drawn uniformly (seeded)."""
     import torch
 
     from d2m2n.models.magat import MAGAT
@@ -73,6 +76,9 @@ def dataset_asa(model, ls: LabelSet, batch: int = 1024) -> tuple[float, int]:
 
     agent = MAGATAgent(model=model)
     pair, rows, cols = np.nonzero(ls.dist > 0)
+    if limit is not None and len(pair) > limit:
+        keep = np.sort(np.random.default_rng(EVAL_SEED).choice(len(pair), limit, replace=False))
+        pair, rows, cols = pair[keep], rows[keep], cols[keep]
     hits = 0
     for lo in range(0, len(pair), batch):
         p, r, c = pair[lo : lo + batch], rows[lo : lo + batch], cols[lo : lo + batch]
@@ -96,7 +102,7 @@ def evaluate_checkpoint(path: Path, dataset: str, size: int, episodes: int, stat
         keep = np.array([h not in seen for h in map_hashes(ls.grids)])
         sel = np.flatnonzero(keep[ls.map_index])
         sub = LabelSet(ls.grids, ls.map_index[sel], ls.goals[sel], ls.dist[sel], ls.optimal[sel])
-        asa, n = dataset_asa(model, sub)
+        asa, n = dataset_asa(model, sub, limit=states // 2)
         asa_sum += asa * n
         n_sum += n
     return {
@@ -337,7 +343,9 @@ def e2_table(result: dict) -> str:
             "",
             f"MAGAT: variant {magat[0]['magat']['variant']}, the whole map as input (one model "
             f"per dataset and size; parameters by size {params}), argmax actions, on the same "
-            "held-out episodes and states as the VIN (its own training maps dropped too).",
+            "held-out episodes as the VIN (its own training maps dropped too); its state-level "
+            f"ASA on a uniform sample of {magat[0]['magat']['dataset_states']} of the VIN's "
+            "held-out states (one forward pass per state).",
         ]
     seeds = ", ".join(str(x["seed"]) for r in result["rows"] for x in r["runs"][:1])
     lines += [
