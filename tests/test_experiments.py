@@ -185,3 +185,14 @@ def test_reproduce_quick_at_test_scale_writes_the_report(tmp_path):
     stamp = (tmp_path / "e3" / "e3.json").stat().st_mtime_ns
     assert main(["reproduce", "--quick", "--episodes", "3", "--out", str(tmp_path)]) == 0
     assert (tmp_path / "e3" / "e3.json").stat().st_mtime_ns == stamp  # done parts are skipped
+
+
+def test_rerunning_some_agents_keeps_the_others(tmp_path):
+    first = multi.run_e5(tmp_path, episodes=2, goals=2, progress=False)
+    assert first["agents"] == multi.agents_to_run()
+    again = multi.run_e5(tmp_path, episodes=2, goals=2, progress=False, agents=["oracle"])
+    assert again["agents"] == first["agents"]
+    assert again["results"]["d2m2n"] == first["results"]["d2m2n"]
+    assert again["results"]["oracle"] == first["results"]["oracle"]  # deterministic
+    other = multi.run_e5(tmp_path / "x", episodes=2, goals=2, progress=False, agents=["oracle"])
+    assert other["agents"] == ["oracle"]

@@ -854,10 +854,19 @@ def experiment_e2(
     )
 
 
-def _multi_cmd(name: str, out: Path, episodes: int) -> None:
+AGENTS_OPTION = typer.Option(
+    help="Comma-separated agents to run (default: all); the other agents' results already in "
+    "--out for the same --episodes are kept (e.g. after retraining one model)."
+)
+
+
+def _multi_cmd(name: str, out: Path, episodes: int, agents: str | None = None) -> None:
     from d2m2n.experiments import multi
 
-    res = getattr(multi, f"run_{name}")(out, episodes=episodes)
+    if episodes < 1:
+        raise D2M2NError(f"--episodes must be >= 1, got {episodes}")
+    chosen = [a.strip() for a in agents.split(",") if a.strip()] if agents else None
+    res = getattr(multi, f"run_{name}")(out, episodes=episodes, agents=chosen)
     typer.echo(
         f"wrote {out / (name + '.json')} and {out / (name + '.png')} "
         f"(agents: {', '.join(res['agents'])})"
@@ -870,9 +879,10 @@ def experiment_e3(
     episodes: Annotated[
         int, typer.Option(help="Episodes per point (held-out, freshly generated).")
     ] = 500,
+    agents: Annotated[str | None, AGENTS_OPTION] = None,
 ) -> None:
     """E3: SPL vs robots (1-6), communication range (4-14), field of view (5-15)."""
-    _multi_cmd("e3", out, episodes)
+    _multi_cmd("e3", out, episodes, agents)
 
 
 @experiment_app.command("e4")
@@ -881,18 +891,20 @@ def experiment_e4(
     episodes: Annotated[
         int, typer.Option(help="Episodes per point (held-out, freshly generated).")
     ] = 500,
+    agents: Annotated[str | None, AGENTS_OPTION] = None,
 ) -> None:
     """E4: SPL vs sensor noise p in {0, .005, .01, .02, .05}."""
-    _multi_cmd("e4", out, episodes)
+    _multi_cmd("e4", out, episodes, agents)
 
 
 @experiment_app.command("e5")
 def experiment_e5(
     out: Annotated[Path, typer.Option(help="Folder for e5.json and e5.png.")] = Path("runs/e5"),
     episodes: Annotated[int, typer.Option(help="Episodes (held-out, freshly generated).")] = 500,
+    agents: Annotated[str | None, AGENTS_OPTION] = None,
 ) -> None:
     """E5: five goals per robot, SPL of each goal index."""
-    _multi_cmd("e5", out, episodes)
+    _multi_cmd("e5", out, episodes, agents)
 
 
 @experiment_app.command("e6")

@@ -119,7 +119,8 @@ def plot_multi(path: str | os.PathLike, result: dict) -> None:
             ax.set_xticks(xs)
             title = f"E5: multiple goals, {result['episodes']} episodes"
         for agent, ys in result.get("paper", {}).items():
-            _line(ax, xs, ys, agent, paper=True)
+            n = min(len(xs), len(ys))  # E5 with fewer goals than the paper's five
+            _line(ax, xs[:n], ys[:n], agent, paper=True)
         ax.set_ylabel("SPL")
         ax.set_ylim(0, 1.02)
         ax.grid(alpha=0.3)

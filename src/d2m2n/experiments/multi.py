@@ -43,6 +43,34 @@ def agents_to_run() -> list[str]:
     return [a for a in SIM_AGENTS if a != "expert"]
 
 
+def _choose(agents: list[str] | None, out: Path, name: str, episodes: int):
+    """The agents to run now and the earlier results to keep: with ``agents`` given, the other
+    agents' numbers already in ``out/name.json`` (same episodes per point) are kept."""
+    import json
+
+    from d2m2n.errors import D2M2NError
+
+    every = agents_to_run()
+    if agents is None:
+        return every, None
+    bad = [a for a in agents if a not in every]
+    if bad:
+        raise D2M2NError(f"unknown agent(s) {', '.join(bad)}; choose from {', '.join(every)}")
+    f = out / f"{name}.json"
+    prev = json.loads(f.read_text()) if f.is_file() else None
+    n = (prev or {}).get("episodes_per_point", (prev or {}).get("episodes"))
+    return agents, (prev if n == episodes else None)
+
+
+def _merged(new: dict, old: dict | None) -> dict:
+    """One point's agents: the earlier run's, overwritten by this run's."""
+    return {**(old or {}), **new}
+
+
+def _order(result_agents: set[str]) -> list[str]:
+    return [a for a in agents_to_run() if a in result_agents]
+
+
 def _point(
     robots: int,
     goals: int,
@@ -85,10 +113,15 @@ def _point(
 
 
 def run_e3(
-    out: Path, episodes: int = 500, progress: bool = True, magat_dir: Path | None = None
+    out: Path,
+    episodes: int = 500,
+    progress: bool = True,
+    magat_dir: Path | None = None,
+    agents: list[str] | None = None,
 ) -> dict:
-    """E3: the three sweeps; writes ``e3.json`` and ``e3.png``."""
-    agents = agents_to_run()
+    """E3: the three sweeps; writes ``e3.json`` and ``e3.png`` (``agents``: only those, keeping
+    the others' results already in ``out``)."""
+    agents, prev = _choose(agents, out, "e3", episodes)
     sweeps = {}
     total = sum(len(v) for v in SWEEPS.values())
     bar = tqdm(total=total, desc="E3", disable=not progress)
@@ -108,7 +141,8 @@ def run_e3(
                 comm_range=cfg["comm_range"],
                 noise=0.0,
             )
-            points.append({"value": v, "agents": res})
+            old = prev["sweeps"][name][i]["agents"] if prev else None
+            points.append({"value": v, "agents": _merged(res, old)})
             bar.update(1)
         sweeps[name] = points
     bar.close()
@@ -116,7 +150,7 @@ def run_e3(
         "experiment": "E3",
         "episodes_per_point": episodes,
         "defaults": DEFAULTS,
-        "agents": agents,
+        "agents": _order({a for pts in sweeps.values() for p in pts for a in p["agents"]}),
         "sweeps": sweeps,
         "paper": PAPER["E3_defaults"],
     }
@@ -125,10 +159,14 @@ def run_e3(
 
 
 def run_e4(
-    out: Path, episodes: int = 500, progress: bool = True, magat_dir: Path | None = None
+    out: Path,
+    episodes: int = 500,
+    progress: bool = True,
+    magat_dir: Path | None = None,
+    agents: list[str] | None = None,
 ) -> dict:
     """E4: sensor noise; writes ``e4.json`` and ``e4.png``."""
-    agents = agents_to_run()
+    agents, prev = _choose(agents, out, "e4", episodes)
     points = []
     for i, p in enumerate(tqdm(NOISE, desc="E4", disable=not progress)):
         res = _point(
@@ -142,12 +180,13 @@ def run_e4(
             comm_range=DEFAULTS["comm_range"],
             noise=p,
         )
-        points.append({"value": p, "agents": res})
+        old = prev["points"][i]["agents"] if prev else None
+        points.append({"value": p, "agents": _merged(res, old)})
     result = {
         "experiment": "E4",
         "episodes_per_point": episodes,
         "defaults": DEFAULTS,
-        "agents": agents,
+        "agents": _order({a for p in points for a in p["agents"]}),
         "points": points,
         "paper": PAPER["E4"],
     }
@@ -161,9 +200,10 @@ def run_e5(
     goals: int = 5,
     progress: bool = True,
     magat_dir: Path | None = None,
+    agents: list[str] | None = None,
 ) -> dict:
     """E5: five goals per robot, SPL per goal index; writes ``e5.json`` and ``e5.png``."""
-    agents = agents_to_run()
+    agents, prev = _choose(agents, out, "e5", episodes)
     res = _point(
         DEFAULTS["robots"],
         goals,
@@ -180,8 +220,8 @@ def run_e5(
         "episodes": episodes,
         "goals": goals,
         "defaults": DEFAULTS,
-        "agents": agents,
-        "results": res,
+        "agents": _order(set(_merged(res, prev and prev["results"]))),
+        "results": _merged(res, prev and prev["results"]),
         "paper": PAPER["E5"],
     }
     _save(out, "e5", result)
