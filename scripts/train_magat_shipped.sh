@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Train every shipped MAGAT checkpoint with the recipes of d2m2n.train.magat.SHIPPED_RUNS (fixed
-# step counts), two queues side by side (one thread each), then copy them into
+# step counts; see the note there on the unequal counts), two queues side by side (one thread each), then copy them into
 # src/d2m2n/checkpoints/. Runs already finished under runs/magat/ are kept; an interrupted one
 # resumes from its training state.
 set -euo pipefail
@@ -19,12 +19,15 @@ run() {  # name, then d2m2n train magat options
 }
 ego() {
   run magat-ego-f7-complex-16 --fov 7 --steps 9000
-  for f in 5 9 11 13 15; do run "magat-ego-f$f-complex-16" --fov "$f" --steps 2000; done
+  for f in 5 9; do run "magat-ego-f$f-complex-16" --fov "$f" --steps 2000; done
+  for f in 11 13 15; do run "magat-ego-f$f-complex-16" --fov "$f" --steps 1000; done
 }
 full() {
   for ds in simple complex; do
     for n in 12 16 20 24; do
-      run "magat-full-$ds-$n" --setting full --dataset "$ds" --size "$n" --steps 3000
+      steps=3000
+      [ "$ds-$n" = complex-20 ] && steps=2000
+      run "magat-full-$ds-$n" --setting full --dataset "$ds" --size "$n" --steps "$steps"
     done
   done
 }

@@ -455,7 +455,10 @@ def _save(out: Path, model, cfg, history, metrics, version) -> None:
 
 # The shipped checkpoints and how each was trained (scripts/train_magat_shipped.sh runs the same
 # recipes); `d2m2n reproduce` (full) retrains them from scratch with these settings. Fixed step
-# counts, not time budgets, so a recipe gives the same weights on any machine.
+# counts, not time budgets, so a recipe gives the same weights on any machine. The session that
+# made them ran out of time for equal counts: F = 7 (every E3-E5 default) got 9000 steps, F = 5
+# and 9 2000, F = 11, 13, 15 1000 (E3's field-of-view sweep, where MAGAT is under-trained beside
+# F = 7); the whole-map models 3000, COMPLEX 20 2000.
 SHIPPED_RUNS: dict[str, dict] = {
     "magat-ego-f7-complex-16": {"fov": 7, "steps": 9000},
     **{
@@ -463,8 +466,10 @@ SHIPPED_RUNS: dict[str, dict] = {
         for ds in ("simple", "complex")
         for n in (12, 16, 20, 24)
     },
-    **{f"magat-ego-f{f}-complex-16": {"fov": f, "steps": 2000} for f in (5, 9, 11, 13, 15)},
+    **{f"magat-ego-f{f}-complex-16": {"fov": f, "steps": 2000} for f in (5, 9)},
+    **{f"magat-ego-f{f}-complex-16": {"fov": f, "steps": 1000} for f in (11, 13, 15)},
 }
+SHIPPED_RUNS["magat-full-complex-20"]["steps"] = 2000
 
 
 def magat_checkpoint(name: str, root: Path | None, progress: bool = True) -> str:
