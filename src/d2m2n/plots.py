@@ -84,7 +84,10 @@ def plot_multi(path: str | os.PathLike, result: dict) -> None:
         for ax, (name, points) in zip(axes, result["sweeps"].items(), strict=True):
             xs = [p["value"] for p in points]
             for agent in result["agents"]:
-                _line(ax, xs, [p["agents"][agent]["spl"] for p in points], agent)
+                have = [
+                    (p["value"], p["agents"][agent]["spl"]) for p in points if agent in p["agents"]
+                ]
+                _line(ax, [x for x, _ in have], [y for _, y in have], agent)
             for agent, v in result.get("paper", {}).items():
                 d = result["defaults"][name]
                 col, marker, label = AGENT_STYLE.get(agent, ("#333", ".", agent))

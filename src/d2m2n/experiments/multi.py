@@ -7,7 +7,9 @@
 
 Every point runs on its own freshly generated held-out scenario file (``--episodes``, at least
 500 by default) with every multi-robot agent but the true-map expert: D2M2N, D2M2N with its own
-map, MAGAT (argmax; at the E3 defaults also sampling from its softmax, once) and the Oracle.
+map, MAGAT (argmax; at the E3 defaults also sampling from its softmax, once; a field of view
+without a shipped MAGAT model is left out of MAGAT's curve unless the models are trained) and the
+Oracle.
 """
 
 from __future__ import annotations
@@ -89,9 +91,13 @@ def _point(
     for key, a, sample in runs:
         ck = "default"
         if a == "magat":
+            from d2m2n.checkpoints import SHIPPED
             from d2m2n.train.magat import magat_checkpoint
 
-            ck = magat_checkpoint(f"magat-ego-f{world['fov']}-complex-16", magat_dir)
+            name = f"magat-ego-f{world['fov']}-complex-16"
+            if magat_dir is None and not (SHIPPED / f"{name}.safetensors").is_file():
+                continue  # not shipped (the full reproduction trains it); the point lacks MAGAT
+            ck = magat_checkpoint(name, magat_dir)
         r = evaluate(
             sc, a, full_observability=False, seed=seed, sample=sample, checkpoint=ck, **world
         )

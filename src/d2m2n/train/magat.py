@@ -457,8 +457,9 @@ def _save(out: Path, model, cfg, history, metrics, version) -> None:
 # recipes); `d2m2n reproduce` (full) retrains them from scratch with these settings. Fixed step
 # counts, not time budgets, so a recipe gives the same weights on any machine. The session that
 # made them ran out of time for equal counts: F = 7 (every E3-E5 default) got 9000 steps, F = 5
-# and 9 2000, F = 11, 13, 15 1000 (E3's field-of-view sweep, where MAGAT is under-trained beside
-# F = 7); the whole-map models 3000, COMPLEX 20 2000.
+# and 9 2000, F = 11 1000 (E3's field-of-view sweep, where MAGAT is under-trained beside F = 7);
+# F = 13 and 15 were not trained for shipping (E3 leaves MAGAT out there; `reproduce` trains
+# them with these recipes); the whole-map models 3000, COMPLEX 20 2000.
 SHIPPED_RUNS: dict[str, dict] = {
     "magat-ego-f7-complex-16": {"fov": 7, "steps": 9000},
     **{
