@@ -945,7 +945,9 @@ def reproduce(
     ] = (Path("runs/reproduce")),
     quick: Annotated[
         bool,
-        typer.Option("--quick", help="Shipped checkpoints and small samples (about 6 min on 2 cores)."),
+        typer.Option(
+            "--quick", help="Shipped checkpoints and small samples (about 6 min on 2 cores)."
+        ),
     ] = False,
     episodes: Annotated[
         int | None,

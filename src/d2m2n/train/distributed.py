@@ -106,6 +106,14 @@ def unwrap(model: torch.nn.Module) -> torch.nn.Module:
 # --- resumable training state -----------------------------------------------------------------
 
 
+def plain_config(cfg) -> dict:
+    """A trainer's config as a resume check compares it: every field but the device, tuples as
+    lists (as a saved state holds them)."""
+    from dataclasses import asdict
+
+    return _plain({k: v for k, v in asdict(cfg).items() if k != "device"})
+
+
 def rng_state(np_rng: np.random.Generator | None, gen: torch.Generator | None) -> dict:
     """Every RNG a trainer uses, as tensors and plain numbers (safe to load)."""
     st: dict = {

@@ -46,7 +46,13 @@ from d2m2n.rollout import rollout_full_observability
 from d2m2n.sim import World, WorldConfig, simulate
 from d2m2n.symmetry import d4, permute_action_bits
 from d2m2n.train.common import NonFiniteLoss, check_finite, seed_everything
-from d2m2n.train.distributed import resume_from, save_state, setup, training_state_path
+from d2m2n.train.distributed import (
+    plain_config,
+    resume_from,
+    save_state,
+    setup,
+    training_state_path,
+)
 from d2m2n.train.vin import set_valued_loss
 
 SETTINGS = ("multi", "full")
@@ -291,7 +297,7 @@ def train_magat(
     start = 0
     state_path = training_state_path(out)
     if resume:
-        st = resume_from(out, _plain_config(cfg), model, opt)
+        st = resume_from(out, plain_config(cfg), model, opt)
         history, start = st["history"], st["step"]
         seconds, collect_seconds, rounds = st["seconds"], st["collect_seconds"], st["rounds"]
         best = ((st["best_key"][0], st["best_key"][1]), st["best_state"], st["best_metrics"])
@@ -386,7 +392,7 @@ def train_magat(
                 save_state(
                     state_path,
                     {
-                        "config": _plain_config(cfg),
+                        "config": plain_config(cfg),
                         "model": model.state_dict(),
                         "optimizer": opt.state_dict(),
                         "history": history,
@@ -424,12 +430,6 @@ def train_magat(
     if out is not None:
         _save(out, model, cfg, history, metrics, __version__)
     return {"model": model, "card": _card(model, cfg, metrics, __version__), "history": history}
-
-
-def _plain_config(cfg: TrainMAGATConfig) -> dict:
-    d = {k: v for k, v in asdict(cfg).items() if k != "device"}
-    d["comm_ranges"] = list(d["comm_ranges"])
-    return d
 
 
 def _card(model: MAGAT, cfg: TrainMAGATConfig, metrics: dict, version: str) -> dict:

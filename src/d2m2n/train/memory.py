@@ -35,6 +35,7 @@ from d2m2n.metrics import cell_accuracy, obstacle_iou
 from d2m2n.models.memory import MemoryConfig, MemoryModule
 from d2m2n.train.common import NonFiniteLoss, check_finite, seed_everything
 from d2m2n.train.distributed import (
+    plain_config,
     resume_from,
     rng_state,
     save_state,
@@ -364,7 +365,7 @@ def train_mm(
     start = 0
     state_path = training_state_path(out)
     if resume:
-        st = resume_from(out, _plain_config(cfg), model, opt, sched)
+        st = resume_from(out, plain_config(cfg), model, opt, sched)
         set_rng_state(st["rng"], rng, None)
         if teams is not None:
             teams.load_state(st["teams"], device)
@@ -430,7 +431,7 @@ def train_mm(
                 save_state(
                     state_path,
                     {
-                        "config": _plain_config(cfg),
+                        "config": plain_config(cfg),
                         "model": model.state_dict(),
                         "optimizer": opt.state_dict(),
                         "scheduler": sched.state_dict(),
@@ -474,10 +475,6 @@ def pair_metrics(model: MemoryModule, batch, device) -> tuple[float, float]:
     target = m.bool().cpu().numpy()
     p = pred.cpu().numpy()
     return cell_accuracy(p, target), obstacle_iou(p, target)
-
-
-def _plain_config(cfg: TrainMMConfig) -> dict:
-    return {k: v for k, v in asdict(cfg).items() if k != "device"}
 
 
 def _card(model, cfg, metrics, version) -> dict:

@@ -35,6 +35,7 @@ from d2m2n.models.vin import VIN, VINConfig
 from d2m2n.symmetry import d4, d4_bitmask
 from d2m2n.train.common import NonFiniteLoss, check_finite, seed_everything
 from d2m2n.train.distributed import (
+    plain_config,
     resume_from,
     rng_state,
     save_state,
@@ -243,7 +244,7 @@ def train_vin(
     start_epoch = 0
     state_path = training_state_path(out)
     if resume:
-        st = resume_from(out, _plain_config(cfg), model, opt, sched)
+        st = resume_from(out, plain_config(cfg), model, opt, sched)
         set_rng_state(st["rng"], rng, gen)
         history, best, best_state = st["history"], tuple(st["best"]), st["best_state"]
         start_epoch, step, train_seconds = st["epoch"], st["step"], st["train_seconds"]
@@ -342,7 +343,7 @@ def train_vin(
             save_state(
                 state_path,
                 {
-                    "config": _plain_config(cfg),
+                    "config": plain_config(cfg),
                     "model": model.state_dict(),
                     "optimizer": opt.state_dict(),
                     "scheduler": sched.state_dict(),
@@ -380,10 +381,6 @@ def train_vin(
     if out is not None:
         _save(out, model, best_state, cfg, k, k_stats, train, test, history, metrics, __version__)
     return TrainResult(model, card, history)
-
-
-def _plain_config(cfg: TrainVINConfig) -> dict:
-    return {k: v for k, v in asdict(cfg).items() if k not in ("device",)}
 
 
 def _card(cfg, k, k_stats, train, test, metrics, version) -> dict:
