@@ -28,14 +28,20 @@ def _run(args: list[str], **kw) -> subprocess.CompletedProcess:
     )
 
 
+def _torchrun(args: list[str]) -> subprocess.CompletedProcess:
+    """Two processes under torchrun on a free port. One retry: a 2-process gloo job on a loaded
+    2-core machine was once seen to abort a rank (SIGABRT) at start-up; a real failure fails
+    twice."""
+    cmd = ["-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2", *args]
+    r = _run(cmd)
+    return r if r.returncode == 0 else _run(cmd)
+
+
 def test_torchrun_two_processes_trains_vin_like_one(tmp_path):
     one, two = tmp_path / "one", tmp_path / "two"
     r1 = _run([*VIN_QUICK, "--out", str(one)])
     assert r1.returncode == 0, r1.stderr[-2000:]
-    r2 = _run(
-        ["-m", "torch.distributed.run", "--nproc_per_node=2", "--master_port=29531", *VIN_QUICK]
-        + ["--out", str(two)]
-    )
+    r2 = _torchrun([*VIN_QUICK, "--out", str(two)])
     assert r2.returncode == 0, r2.stderr[-2000:]
     assert r2.stdout.count("wrote ") == 1  # one writer
     model, card = load_checkpoint(two / "vin.safetensors")
@@ -138,10 +144,7 @@ def test_memory_training_killed_and_resumed_ends_with_the_same_weights(tmp_path)
 
 @pytest.mark.parametrize("trainer", ["mm", "magat"])
 def test_torchrun_two_processes_other_trainers(tmp_path, trainer):
-    r = _run(
-        ["-m", "torch.distributed.run", "--nproc_per_node=2", "--master_port=29532"]
-        + ["-m", "d2m2n", "train", trainer, "--quick", "--out", str(tmp_path)]
-    )
+    r = _torchrun(["-m", "d2m2n", "train", trainer, "--quick", "--out", str(tmp_path)])
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.count("wrote ") == 1
     model, card = load_checkpoint(tmp_path / f"{trainer}.safetensors")
