@@ -35,6 +35,36 @@ def test_step_folds_observation_then_neighbours_in_ascending_id():
         torch.testing.assert_close(out[0, 1:2], r1)
 
 
+def test_max_aggregator_memory_is_the_max_of_every_encoding_it_folded_in():
+    """A team's memories under ``max`` equal the element-wise max of the encodings of every
+    observation a robot has seen or heard of, whatever the order and repetition."""
+    torch.manual_seed(0)
+    m = MemoryModule(MemoryConfig(size=8, h=6, hidden=16, aggregator="max"))
+    assert not any(True for _ in m.agg_obs.parameters())
+    obs = torch.rand(5, 1, 3, 8, 8).round()  # 5 steps, 1 episode, 3 robots
+    nb = torch.tensor([[[False, True, False], [False, False, False], [False, True, False]]])
+    mem = m.initial(3).view(1, 3, 6)
+    with torch.no_grad():
+        for t in range(5):
+            mem = m.step(mem, obs[t], mem, nb)
+        enc = m.encode(obs.reshape(-1, 8, 8)).view(5, 3, 6)
+        m0 = m.initial(1)[0]
+        own = torch.maximum(enc.amax(0), m0)  # (3, 6): every robot's own observations
+        # robot 1 hears nobody; robots 0 and 2 hear robot 1's memory of the step before
+        heard = torch.maximum(enc[:4, 1].amax(0), m0)
+        torch.testing.assert_close(mem[0, 1], own[1])
+        torch.testing.assert_close(mem[0, 0], torch.maximum(own[0], heard))
+        torch.testing.assert_close(mem[0, 2], torch.maximum(own[2], heard))
+        # folding the same observation in again changes nothing (idempotent)
+        again = m.step(mem, obs[4], mem, torch.zeros_like(nb))
+        torch.testing.assert_close(again, mem)
+
+
+def test_unknown_aggregator_is_refused():
+    with pytest.raises(ValueError, match="aggregator"):
+        MemoryModule(MemoryConfig(size=8, h=6, aggregator="sum"))
+
+
 def test_views_are_ors_of_windows():
     g = make_grids("complex", 6, 12, np.random.default_rng(0))
     path = walks(g, 20, np.random.default_rng(1))

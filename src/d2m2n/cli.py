@@ -431,6 +431,13 @@ def train_mm_cmd(
             help="Observation and message aggregators with their own weights (default: shared).",
         ),
     ] = False,
+    aggregator: Annotated[
+        str,
+        typer.Option(
+            help="mlp: the paper's learned aggregator; max: element-wise maximum of the "
+            "embeddings (OR's algebra: order-free, idempotent, no drift)."
+        ),
+    ] = "mlp",
     seed: Annotated[int, typer.Option(help="Seed of maps, views and initialisation.")] = 0,
     time_budget: Annotated[
         float | None, typer.Option(help="Stop after this many training seconds.")
@@ -452,11 +459,15 @@ def train_mm_cmd(
 
     Multi-process: ``torchrun --nproc_per_node=N -m d2m2n train mm ...``; rank 0 writes.
     """
-    from d2m2n.models.memory import KINDS
+    from d2m2n.models.memory import AGGREGATORS, KINDS
     from d2m2n.train.memory import TrainMMConfig, train_mm
 
     if kind not in KINDS:
         raise D2M2NError(f"unknown memory kind {kind!r}; choose one of {', '.join(KINDS)}")
+    if aggregator not in AGGREGATORS:
+        raise D2M2NError(
+            f"unknown aggregator {aggregator!r}; choose one of {', '.join(AGGREGATORS)}"
+        )
     cfg = TrainMMConfig(
         size=size,
         h=h,
@@ -469,6 +480,7 @@ def train_mm_cmd(
         hidden=hidden,
         agg_hidden=agg_hidden,
         separate_aggregators=separate_aggregators,
+        aggregator=aggregator,
         seed=seed,
         time_budget=time_budget,
         device=device,

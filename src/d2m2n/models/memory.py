@@ -8,10 +8,15 @@ A robot's belief of the whole ``S × S`` map is an ``H``-dimensional embedding. 
     m_i^t = h*;  b_i^t = sigmoid(D(m_i^t))
 
 ``m_i^0 = E(empty map)``. Two encoder/decoder kinds: ``mlp`` and ``conv`` (a convolutional
-autoencoder). The aggregator is an MLP on ``[a, b]`` with a residual path
-(``A(a, b) = (a + b) / 2 + MLP([a, b])``), so that folding in an uninformative view changes little
-— what keeps the memory from drifting over 50–100 aggregations. ``A_obs`` and ``A_msg`` share
-weights unless ``separate_aggregators``.
+autoencoder). Two aggregator kinds:
+
+- ``mlp`` (the paper): an MLP on ``[a, b]`` with a residual path
+  (``A(a, b) = (a + b) / 2 + MLP([a, b])``), so that folding in an uninformative view changes
+  little. ``A_obs`` and ``A_msg`` share weights unless ``separate_aggregators``.
+- ``max`` (beyond the paper): ``A(a, b) = max(a, b)`` element-wise. It has OR's algebra —
+  commutative, associative, idempotent — so a memory is exactly the element-wise max of the
+  encodings of every observation it has folded in, itself or through its neighbours, in any
+  order and however often: it cannot drift; the decoder alone decides its quality.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ import torch
 from torch import nn
 
 KINDS = ("mlp", "conv")
+AGGREGATORS = ("mlp", "max")
 
 
 @dataclass(frozen=True)
@@ -35,6 +41,7 @@ class MemoryConfig:
     agg_hidden: int = 256  # hidden width of the aggregator
     channels: int = 32  # conv kind: base channels
     separate_aggregators: bool = False  # observation and message aggregators apart
+    aggregator: str = "mlp"  # mlp (the paper, learned) or max (element-wise, OR's algebra)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -99,6 +106,13 @@ class Aggregator(nn.Module):
         return 0.5 * (a + b) + self.mlp(torch.cat([a, b], -1))
 
 
+class MaxAggregator(nn.Module):
+    """``A(a, b) = max(a, b)``: no weights, commutative, associative and idempotent."""
+
+    def forward(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+        return torch.maximum(a, b)
+
+
 class MemoryModule(nn.Module):
     """Encoder ``E``, decoder ``D`` and aggregator(s) ``A`` of the memory."""
 
@@ -106,6 +120,10 @@ class MemoryModule(nn.Module):
         super().__init__()
         if cfg.kind not in KINDS:
             raise ValueError(f"unknown memory kind {cfg.kind!r}; choose one of {', '.join(KINDS)}")
+        if cfg.aggregator not in AGGREGATORS:
+            raise ValueError(
+                f"unknown aggregator {cfg.aggregator!r}; choose one of {', '.join(AGGREGATORS)}"
+            )
         self.cfg = cfg
         n = cfg.size * cfg.size
         if cfg.kind == "mlp":
@@ -114,14 +132,18 @@ class MemoryModule(nn.Module):
         else:
             self.enc = ConvEncoder(cfg)
             self.dec = ConvDecoder(cfg)
-        self.agg_obs = Aggregator(cfg)
-        if cfg.separate_aggregators:
-            self.agg_msg_own = Aggregator(cfg)
+        if cfg.aggregator == "max":
+            self.agg_obs = MaxAggregator()
+        else:
+            self.agg_obs = Aggregator(cfg)
+            if cfg.separate_aggregators:
+                self.agg_msg_own = Aggregator(cfg)
 
     @property
     def agg_msg(self) -> Aggregator:
         """The message aggregator: the observation aggregator unless kept separate."""
-        return self.agg_msg_own if self.cfg.separate_aggregators else self.agg_obs
+        own = self.cfg.separate_aggregators and self.cfg.aggregator == "mlp"
+        return self.agg_msg_own if own else self.agg_obs
 
     def encode(self, x: torch.Tensor) -> torch.Tensor:
         """Maps ``(B, S, S)`` in [0, 1] → embeddings ``(B, H)``."""

@@ -87,6 +87,8 @@ class TrainMMConfig:
     """Hidden width of the aggregator."""
     separate_aggregators: bool = False
     """Observation and message aggregators with their own weights."""
+    aggregator: str = "mlp"
+    """Aggregator kind: mlp (the paper, learned) or max (element-wise maximum, cannot drift)."""
     eval_every: int = 250
     """Validate (and save the training state) every this many steps."""
     seed: int = 0
@@ -347,6 +349,7 @@ def train_mm(
         hidden=cfg.hidden,
         agg_hidden=cfg.agg_hidden,
         separate_aggregators=cfg.separate_aggregators,
+        aggregator=cfg.aggregator,
     )
     model = MemoryModule(mcfg).to(device)
     net = dctx.wrap(_Loss(model, cfg.team_weight), find_unused=True)
