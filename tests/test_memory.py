@@ -100,6 +100,10 @@ def test_quick_training_and_evaluation(tmp_path):
     ev = evaluate_memory(model, grids, pairs=64, walks_n=16)
     assert [d["aggregations"] for d in ev["drift"]] == list(DRIFT_STEPS)
     assert 0 <= ev["accuracy"] <= 1 and 0 <= ev["iou"] <= 1
+    for d in ev["drift"]:  # the wrong cells, split three ways, add up to 1 - accuracy
+        wrong = d["missed_obstacles"] + d["phantoms_looked"] + d["phantoms_unlooked"]
+        assert wrong == pytest.approx((1 - d["accuracy"]) * 144, rel=1e-6, abs=1e-9)
+        assert d["missed_obstacles"] <= d["obstacles_seen"]
 
 
 def test_view_pool_sequences():
@@ -107,6 +111,10 @@ def test_view_pool_sequences():
     pool = ViewPool(g, 30, np.random.default_rng(4), 7)
     obs, seen = pool.sequences(7, 10, np.random.default_rng(5))
     assert obs.shape == (7, 10, 12, 12) and (seen[:, 1:] >= seen[:, :-1]).all()
+    o2, s2, looked = pool.sequences(7, 10, np.random.default_rng(5), looked=True)
+    np.testing.assert_array_equal(o2, obs)
+    assert (looked[:, 1:] >= looked[:, :-1]).all() and (seen <= looked).all()
+    assert (looked.sum((2, 3)) >= 25).all()  # a 7x7 window keeps >= 5x5 cells on the map
 
 
 def test_view_pool_pairs_are_prefix_ors_of_the_walks():

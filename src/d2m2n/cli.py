@@ -706,6 +706,13 @@ def evaluate_memory_cmd(
         f"({res['pairs']} pairs; all-free guess {res['all_free_accuracy']:.3f}); "
         f"drift acc/IoU after n aggregations: {drift}"
     )
+    last = res["drift"][-1]
+    typer.echo(
+        f"after {last['aggregations']} aggregations, per walk: {last['obstacles_seen']:.1f} "
+        f"obstacles seen, {last['missed_obstacles']:.1f} of them lost, "
+        f"{last['phantoms_looked']:.1f} phantom obstacles on cells looked at, "
+        f"{last['phantoms_unlooked']:.1f} on cells never looked at"
+    )
 
 
 @bench_app.command("expert")

@@ -4,7 +4,8 @@
   views along goal-directed walks on the given (held-out) maps;
 - **drift**: starting from ``m_0 = E(empty)``, the observations of a 100-step walk are folded in
   one by one, ``m_t = A(m_{t-1}, E(o_t))``; accuracy and IoU of the decoded belief against the
-  exact OR of ``o_1..o_t`` after 1, 2, 5, 10, 20, 50 and 100 aggregations.
+  exact OR of ``o_1..o_t`` after 1, 2, 5, 10, 20, 50 and 100 aggregations, and where the wrong
+  cells are: seen obstacles lost, phantom obstacles where it looked, and where it never looked.
 """
 
 from __future__ import annotations
@@ -47,18 +48,25 @@ def evaluate_memory(
         "pairs": pairs,
         "all_free_accuracy": cell_accuracy(np.zeros_like(m, bool), m > 0.5),
     }
-    obs, seen = pool.sequences(walks_n, max(DRIFT_STEPS), rng)  # (W, T, S, S)
+    obs, seen, looked = pool.sequences(walks_n, max(DRIFT_STEPS), rng, looked=True)
     mem = model.initial(walks_n)
     drift = []
     for t in range(1, max(DRIFT_STEPS) + 1):
         mem = model.agg_obs(mem, model.encode(torch.from_numpy(obs[:, t - 1]).float()))
         if t in DRIFT_STEPS:
             p = (model.decode(mem) > 0).numpy()
+            target, lk = seen[:, t - 1], looked[:, t - 1]
             drift.append(
                 {
                     "aggregations": t,
-                    "accuracy": cell_accuracy(p, seen[:, t - 1]),
-                    "iou": obstacle_iou(p, seen[:, t - 1]),
+                    "accuracy": cell_accuracy(p, target),
+                    "iou": obstacle_iou(p, target),
+                    # where the wrong cells are, per walk: seen obstacles it lost, phantom
+                    # obstacles on cells it looked at (and saw free), and on cells never looked at
+                    "obstacles_seen": float(target.sum((1, 2)).mean()),
+                    "missed_obstacles": float((target & ~p).sum((1, 2)).mean()),
+                    "phantoms_looked": float((p & ~target & lk).sum((1, 2)).mean()),
+                    "phantoms_unlooked": float((p & ~lk).sum((1, 2)).mean()),
                 }
             )
     out["drift"] = drift

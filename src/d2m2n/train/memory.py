@@ -30,7 +30,7 @@ from d2m2n.checkpoints import save_checkpoint
 from d2m2n.io import atomic_write_json
 from d2m2n.maps.generators import make_grids
 from d2m2n.maps.labels import map_hashes
-from d2m2n.maps.views import observations, walks
+from d2m2n.maps.views import observations, walks, window_masks
 from d2m2n.metrics import cell_accuracy, obstacle_iou
 from d2m2n.models.memory import MemoryConfig, MemoryModule
 from d2m2n.train.common import NonFiniteLoss, check_finite, seed_everything
@@ -134,13 +134,18 @@ class ViewPool:
         )
         return m1.astype(np.float32), m2.astype(np.float32), (m1 | m2).astype(np.float32)
 
-    def sequences(self, n: int, length: int, rng: np.random.Generator):
-        """``n`` observation sequences and their running OR, ``(n, length, S, S)`` each."""
+    def sequences(self, n: int, length: int, rng: np.random.Generator, looked: bool = False):
+        """``n`` observation sequences and their running OR, ``(n, length, S, S)`` each; with
+        ``looked`` also the running OR of the windows (every cell looked at so far)."""
         idx = rng.integers(len(self.grids), size=n)
         start = rng.integers(0, self.paths.shape[2] - length + 1, size=n)
         steps = start[:, None] + np.arange(length)  # (n, length)
         path = self.paths[idx[:, None], 0, steps]  # (n, length, 2)
-        return observations(self.grids[idx], path, self.fov)
+        obs, seen = observations(self.grids[idx], path, self.fov)
+        if not looked:
+            return obs, seen
+        win = window_masks(path, self.grids.shape[1:], self.fov)
+        return obs, seen, np.logical_or.accumulate(win, axis=1)
 
 
 class TeamStep(NamedTuple):
