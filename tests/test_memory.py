@@ -155,3 +155,30 @@ def test_team_pool_beliefs_are_the_exact_shared_ors():
                         want[b, i] |= prev[b, j]
         np.testing.assert_array_equal(pool.belief, want)
     assert pool.memory.shape == (3, 3, 4) and not pool.memory.requires_grad
+
+
+def test_max_aggregator_unrolled_loss_is_the_sequential_one_on_the_drawn_prefixes():
+    """The batched cumulative-max path equals folding the observations in one by one."""
+    import torch.nn.functional as F
+
+    from d2m2n.train.memory import UNROLL_DECODES, unrolled_loss
+
+    torch.manual_seed(0)
+    m = MemoryModule(MemoryConfig(size=8, h=6, hidden=16, aggregator="max"))
+    obs = torch.rand(3, 20, 8, 8).round()
+    seen = torch.from_numpy(np.logical_or.accumulate(obs.numpy() > 0, axis=1)).float()
+    torch.manual_seed(7)
+    fast = unrolled_loss(m, obs, seen)
+    torch.manual_seed(7)
+    k = torch.randint(0, 20, (3, UNROLL_DECODES))
+    mem, decoded = m.initial(3), []
+    for t in range(20):
+        mem = m.agg_obs(mem, m.encode(obs[:, t]))
+        decoded.append(m.decode(mem))
+    logits = torch.stack(decoded, 1)[torch.arange(3)[:, None], k].flatten(0, 1)
+    slow = F.binary_cross_entropy_with_logits(
+        logits, seen[torch.arange(3)[:, None], k].flatten(0, 1)
+    )
+    torch.testing.assert_close(fast, slow)
+    fast.backward()  # the gradient reaches the encoder
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in m.enc.parameters())

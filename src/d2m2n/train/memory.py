@@ -287,10 +287,26 @@ class TeamPool:
         return out
 
 
+UNROLL_DECODES = 12
+"""Max aggregator: prefixes decoded per sequence and step (all of them take T decodes)."""
+
+
 def unrolled_loss(model: MemoryModule, obs: torch.Tensor, seen: torch.Tensor) -> torch.Tensor:
-    """Mean BCE of the decoded memory against the running OR, over a sequence ``(B, T, S, S)``."""
+    """Mean BCE of the decoded memory against the running OR, over a sequence ``(B, T, S, S)``.
+
+    With the max aggregator the memory after ``k`` steps is ``max(m0, E(o_1), ..., E(o_k))``:
+    every prefix comes from one batched encode and a cumulative max, the gradient reaches every
+    observation's encoding, and ``UNROLL_DECODES`` random prefixes per sequence are decoded.
+    """
     b, t = obs.shape[:2]
     m = model.initial(b, obs.device)
+    if model.cfg.aggregator == "max":
+        e = model.encode(obs.flatten(0, 1)).view(b, t, -1)
+        prefix = torch.maximum(torch.cummax(e, 1).values, m[:, None])  # (B, T, H)
+        k = torch.randint(0, t, (b, min(t, UNROLL_DECODES)), device=obs.device)
+        rows = torch.arange(b, device=obs.device)[:, None]
+        logits = model.decode(prefix[rows, k].flatten(0, 1))
+        return F.binary_cross_entropy_with_logits(logits, seen[rows, k].flatten(0, 1))
     losses = []
     for k in range(t):
         m = model.agg_obs(m, model.encode(obs[:, k]))
