@@ -27,6 +27,7 @@ full() {
     for n in 12 16 20 24; do
       steps=3000
       [ "$ds-$n" = complex-20 ] && steps=2000
+      [ "$ds-$n" = complex-16 ] && steps=10000
       run "magat-full-$ds-$n" --setting full --dataset "$ds" --size "$n" --steps "$steps"
     done
   done

@@ -459,7 +459,8 @@ def _save(out: Path, model, cfg, history, metrics, version) -> None:
 # made them ran out of time for equal counts: F = 7 (every E3-E5 default) got 9000 steps, F = 5
 # and 9 2000, F = 11 1000 (E3's field-of-view sweep, where MAGAT is under-trained beside F = 7);
 # F = 13 and 15 were not trained for shipping (E3 leaves MAGAT out there; `reproduce` trains
-# them with these recipes); the whole-map models 3000, COMPLEX 20 2000.
+# them with these recipes); the whole-map models 3000, COMPLEX 20 2000. Session 4 retrained
+# COMPLEX 16 with 10 000 steps (validation success 0.015 at 3000 steps, 0.72 at 10 000).
 SHIPPED_RUNS: dict[str, dict] = {
     "magat-ego-f7-complex-16": {"fov": 7, "steps": 9000},
     **{
@@ -471,6 +472,7 @@ SHIPPED_RUNS: dict[str, dict] = {
     **{f"magat-ego-f{f}-complex-16": {"fov": f, "steps": 1000} for f in (11, 13, 15)},
 }
 SHIPPED_RUNS["magat-full-complex-20"]["steps"] = 2000
+SHIPPED_RUNS["magat-full-complex-16"]["steps"] = 10_000
 
 
 def magat_checkpoint(name: str, root: Path | None, progress: bool = True) -> str:
