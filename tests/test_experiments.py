@@ -196,3 +196,19 @@ def test_rerunning_some_agents_keeps_the_others(tmp_path):
     assert again["results"]["oracle"] == first["results"]["oracle"]  # deterministic
     other = multi.run_e5(tmp_path / "x", episodes=2, goals=2, progress=False, agents=["oracle"])
     assert other["agents"] == ["oracle"]
+
+
+def test_e1_at_16x16_h32_compares_three_recipes(tmp_path):
+    """The multi-robot setting gets the project recipe, the paper's pairs-only recipe and the
+    max aggregator with unrolled training, each trained as its recipe says."""
+    from d2m2n.checkpoints import load_checkpoint
+    from d2m2n.experiments.e1 import run_e1
+
+    kw = dict(budget=1.0, sizes=(16,), hs=(32,), maps=10, pairs=32, walks=4, train_maps=120)
+    res = run_e1(tmp_path, progress=False, **kw)
+    assert [r["recipe"] for r in res["rows"]] == ["teams", "pairs", "max"]
+    cards = {r["recipe"]: load_checkpoint(r["checkpoint"])[1] for r in res["rows"]}
+    assert (
+        cards["max"]["config"]["aggregator"] == "max" and cards["max"]["training"]["unroll"] == 100
+    )
+    assert cards["pairs"]["training"]["teams"] == 0 and cards["teams"]["training"]["teams"] == 64

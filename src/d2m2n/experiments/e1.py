@@ -4,10 +4,11 @@ For every size × H cell: a memory trained by ``d2m2n train mm`` (the project re
 simulated teams) within ``budget`` seconds, then evaluated on fresh COMPLEX maps — accuracy and
 obstacle IoU of ``D(A(E(M1), E(M2)))`` against ``M1 OR M2`` (the paper's number is the accuracy;
 IoU is beside it because an all-free guess already scores high), and the drift curve over 100
-aggregations. For 16×16, H=32 (the multi-robot setting) also a pairs-only model at the same
-budget: the drift curve with and without unrolled (team) training.
+aggregations. For 16×16, H=32 (the multi-robot setting) also a pairs-only model and a model with
+the max aggregator and 100-step unrolled training (beyond the paper) at the same budget: the
+drift curve with and without unrolled (team) training, and with an aggregator that cannot drift.
 
-Each cell's checkpoint lives in ``out/models/<size>-<H>[-pairs]/``; a rerun evaluates what is
+Each cell's checkpoint lives in ``out/models/<size>-<H>[-pairs|-max]/``; a rerun evaluates what is
 there and trains only what is missing (``--quick`` trains nothing: it evaluates the shipped
 16×16, H=32 checkpoint alone).
 """
@@ -41,15 +42,27 @@ def eval_maps(size: int, n: int) -> np.ndarray:
     return make_grids("complex", n, size, np.random.default_rng(EVAL_SEED + size))
 
 
+RECIPES = {  # E1 recipe -> train mm options beyond size, H and the budget
+    "teams": {},
+    "pairs": {"teams": 0},
+    "max": {"aggregator": "max", "unroll": 100},
+}
+
+
 def _train(
-    path: Path, size: int, h: int, budget: float, teams: int, train_maps: int, progress: bool
+    path: Path, size: int, h: int, budget: float, recipe: str, train_maps: int, progress: bool
 ) -> None:
     from d2m2n.train.memory import TrainMMConfig, train_mm
 
     steps = max(50, int(budget * 25))  # ~25 steps/s on 2 cores at 16x16; the budget stops it
     train_mm(
         TrainMMConfig(
-            size=size, h=h, steps=steps, time_budget=budget, teams=teams, maps=train_maps
+            size=size,
+            h=h,
+            steps=steps,
+            time_budget=budget,
+            maps=train_maps,
+            **RECIPES[recipe],
         ),
         out=path,
         progress=progress,
@@ -73,16 +86,16 @@ def run_e1(
     if quick:
         cells = [(16, 32, "shipped")]
     elif 16 in sizes and 32 in hs:
-        cells.append((16, 32, "pairs"))
+        cells += [(16, 32, "pairs"), (16, 32, "max")]
     rows = []
     for size, h, recipe in tqdm(cells, desc="E1", disable=not progress):
         if recipe == "shipped":
             path = shipped_checkpoint("mm", "complex", 16)
         else:
-            d = out / "models" / f"{size}-{h}{'-pairs' if recipe == 'pairs' else ''}"
+            d = out / "models" / f"{size}-{h}{'' if recipe == 'teams' else '-' + recipe}"
             path = d / "mm.safetensors"
             if not path.is_file():
-                _train(d, size, h, budget, 0 if recipe == "pairs" else 64, train_maps, progress)
+                _train(d, size, h, budget, recipe, train_maps, progress)
         model, card = load_checkpoint(path)
         res = evaluate_memory(
             model, eval_maps(size, maps), seed=EVAL_SEED, pairs=pairs, walks_n=walks
@@ -116,7 +129,7 @@ def run_e1(
 
 def e1_table(result: dict) -> str:
     """Markdown: accuracy (ours / paper) and IoU per size × H, then the drift of each model."""
-    rows = [r for r in result["rows"] if r["recipe"] != "pairs"]
+    rows = [r for r in result["rows"] if r["recipe"] in ("teams", "shipped")]
     hs = sorted({r["H"] for r in rows})
     lines = [
         "Pair reconstruction on held-out COMPLEX maps: accuracy % ours / paper (obstacle IoU)",
@@ -162,9 +175,11 @@ def plot_drift(path: str | os.PathLike, result: dict) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), dpi=110)
     for r in rows:
         xs = [d["aggregations"] for d in r["drift"]]
-        label = {"teams": "pairs + teams (project)", "pairs": "pairs only (paper)"}.get(
-            r["recipe"], r["recipe"]
-        )
+        label = {
+            "teams": "pairs + teams (project)",
+            "pairs": "pairs only (paper)",
+            "max": "max aggregator + unrolled (project)",
+        }.get(r["recipe"], r["recipe"])
         label = f"{r['size']}x{r['size']} H={r['H']}, {label}"
         for ax, key in zip(axes, ("accuracy", "iou"), strict=True):
             ax.plot(xs, [d[key] for d in r["drift"]], marker="o", label=label)

@@ -4,7 +4,7 @@ E1 (memory table and drift), E2 (VIN table), E3–E5 (multi-robot curves), E6 (q
 example), E7 (dataset samples); the report sets each number beside the paper's, with sample
 counts and seeds, and links the figures. ``--quick`` uses the shipped checkpoints and small
 samples. The full run evaluates at the experiments' full sizes and trains what the experiments
-train (E1's 17 memories at ``e1_budget`` seconds each, E2's extra training seeds and ablation,
+train (E1's 18 memories at ``e1_budget`` seconds each, E2's extra training seeds and ablation,
 every MAGAT from scratch with the shipped recipes: ``d2m2n.train.magat.SHIPPED_RUNS``);
 a rerun skips experiments whose results file is already there.
 """
