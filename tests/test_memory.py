@@ -182,3 +182,35 @@ def test_max_aggregator_unrolled_loss_is_the_sequential_one_on_the_drawn_prefixe
     torch.testing.assert_close(fast, slow)
     fast.backward()  # the gradient reaches the encoder
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in m.enc.parameters())
+
+
+def test_shipped_memories_load_by_name_and_the_max_one_does_not_drift():
+    from d2m2n.agents.d2m2n import load_memory
+    from d2m2n.errors import D2M2NError
+
+    mlp, card, _ = load_memory("default", 16)
+    mx, mcard, path = load_memory("max", 16)
+    assert card["config"].get("aggregator", "mlp") == "mlp"  # cards from before the option
+    assert mcard["config"]["aggregator"] == "max" and path.name == "mm-max-complex-16.safetensors"
+    grids = make_grids("complex", 60, 16, np.random.default_rng(424_242))  # fresh maps
+    ev = evaluate_memory(mx, grids, seed=1, pairs=256, walks_n=48)
+    acc = {d["aggregations"]: d["accuracy"] for d in ev["drift"]}
+    assert acc[100] >= 0.87 and acc[100] >= acc[20] - 0.06, acc  # measured 0.90 / 0.93 (500 walks)
+    with pytest.raises(D2M2NError, match="no shipped mm-max checkpoint for complex 12x12"):
+        load_memory("max", 12)
+
+
+def test_evaluate_memory_cli_named_checkpoint_and_wrong_size(tmp_path, capsys):
+    from d2m2n.cli import main
+
+    f = tmp_path / "m.npz"
+    assert main(["generate", "complex", "--size", "16", "--episodes", "12", "--out", str(f)]) == 0
+    capsys.readouterr()
+    assert main(["evaluate-memory", "--maps", str(f), "--checkpoint", "max"]) == 0
+    out = capsys.readouterr().out
+    assert "drift acc/IoU" in out and "of them lost" in out
+    g = tmp_path / "g.npz"
+    assert main(["generate", "complex", "--size", "12", "--episodes", "4", "--out", str(g)]) == 0
+    capsys.readouterr()
+    assert main(["evaluate-memory", "--maps", str(g), "--checkpoint", "max"]) == 2
+    assert "d2m2n: error" in capsys.readouterr().err

@@ -227,7 +227,10 @@ def evaluate(
     ] = "default",
     memory: Annotated[
         str,
-        typer.Option(help="d2m2n: memory-module checkpoint, or 'default' for the shipped one."),
+        typer.Option(
+            help="d2m2n: memory-module checkpoint, 'default' for the shipped one, or 'max' for "
+            "the shipped one with the max aggregator (no drift; NOTES.md, session 4)."
+        ),
     ] = "default",
     belief: Annotated[
         str | None,
@@ -667,7 +670,11 @@ def train_magat_cmd(
 def evaluate_memory_cmd(
     maps: Annotated[Path, typer.Option(help="Scenario .npz whose grids are the (held-out) maps.")],
     checkpoint: Annotated[
-        str, typer.Option(help="Memory checkpoint path, or 'default' for the shipped one.")
+        str,
+        typer.Option(
+            help="Memory checkpoint path, 'default' for the shipped one, or 'max' for the "
+            "shipped one with the max aggregator."
+        ),
     ] = "default",
     seed: Annotated[int, typer.Option(help="Seed of the walks and views.")] = 0,
     fov: Annotated[int, typer.Option(help="Field of view of the walks (odd).")] = 7,
@@ -676,25 +683,16 @@ def evaluate_memory_cmd(
     ] = None,
 ) -> None:
     """Reconstruction of OR-ed views (accuracy, obstacle IoU) and the drift curve over 100 steps."""
-    from d2m2n.checkpoints import load_checkpoint, shipped_checkpoint
+    from d2m2n.agents.d2m2n import load_memory
     from d2m2n.maps.scenarios import load_scenarios
     from d2m2n.memory_eval import evaluate_memory
     from d2m2n.sim import WorldConfig
 
     WorldConfig(fov=fov).check()
     sc = load_scenarios(maps)
-    size = sc.grids.shape[1]
-    path = (
-        shipped_checkpoint("mm", "complex", size) if checkpoint == "default" else Path(checkpoint)
-    )
-    model, card = load_checkpoint(path)
-    if card.get("model") != "mm":
-        raise D2M2NError(f"{path}: a {card.get('model')} checkpoint, not a memory module")
-    if card["config"]["size"] != size or sc.grids.shape[1] != sc.grids.shape[2]:
-        raise D2M2NError(
-            f"{path}: memory for {card['config']['size']}x{card['config']['size']} "
-            f"maps, the file holds {sc.grids.shape[1]}x{sc.grids.shape[2]}"
-        )
+    if sc.grids.shape[1] != sc.grids.shape[2]:
+        raise D2M2NError(f"{maps}: the memory needs square maps, got {sc.grids.shape[1:]}")
+    model, _, path = load_memory(checkpoint, sc.grids.shape[1])
     res = evaluate_memory(model, sc.grids, seed=seed, fov=fov)
     res["checkpoint"] = str(path)
     _write_json(json_out, res)

@@ -36,7 +36,7 @@ import torch
 
 from d2m2n.agents.oracle import share_beliefs
 from d2m2n.agents.vin import resolve_checkpoint
-from d2m2n.checkpoints import load_checkpoint
+from d2m2n.checkpoints import load_checkpoint, shipped_checkpoint
 from d2m2n.errors import D2M2NError
 from d2m2n.sim import StepInput
 from d2m2n.world import allowed_moves
@@ -45,9 +45,13 @@ BELIEFS = ("prob", "threshold", "exact")
 
 
 def load_memory(memory: str | Path, size: int, device: str = "cpu"):
-    """The memory module at ``memory`` (``default``: the shipped COMPLEX one for ``size``)."""
+    """The memory module at ``memory`` (``default``: the shipped COMPLEX one for ``size``;
+    ``max``: the shipped one with the max aggregator)."""
     try:
-        path = resolve_checkpoint(memory, "mm", "complex", size)
+        if str(memory) == "max":
+            path = shipped_checkpoint("mm-max", "complex", size)
+        else:
+            path = resolve_checkpoint(memory, "mm", "complex", size)
     except D2M2NError as e:  # the shipped-checkpoint message names --checkpoint, here --memory
         raise D2M2NError(str(e).replace("--checkpoint PATH", "--memory PATH")) from None
     model, card = load_checkpoint(path, device)
