@@ -108,7 +108,9 @@ class VIN(nn.Module):
         v = qr.amax(1, keepdim=True)  # (B, 1, H+2, W+2)
         q = qr
         for _ in range((k or self.cfg.k) - 1):
-            q = qr + F.conv2d(v, self.w, padding=1)  # (B, l_q, H+2, W+2)
+            # qr added into the convolution's fresh output: the same sums bit for bit (addition
+            # commutes), one allocation of the (B, l_q, H+2, W+2) map less per iteration
+            q = F.conv2d(v, self.w, padding=1).add_(qr)  # (B, l_q, H+2, W+2)
             v = q.amax(1, keepdim=True)
         q = q[:, :, 1:-1, 1:-1]  # (B, l_q, H, W)
         logits = self.fc(q.permute(0, 2, 3, 1)).permute(0, 3, 1, 2)  # (B, 8, H, W)
