@@ -18,15 +18,15 @@ run() {  # name, then d2m2n train magat options
   cp "runs/magat/$name/magat.json" "src/d2m2n/checkpoints/$name.json"
 }
 ego() {
-  run magat-ego-f7-complex-16 --fov 7 --steps 9000
-  for f in 5 9; do run "magat-ego-f$f-complex-16" --fov "$f" --steps 2000; done
+  for f in 7 5; do run "magat-ego-f$f-complex-16" --fov "$f" --steps 9000; done
+  run magat-ego-f9-complex-16 --fov 9 --steps 2000
   for f in 11 13 15; do run "magat-ego-f$f-complex-16" --fov "$f" --steps 1000; done
 }
 full() {
   for ds in simple complex; do
     for n in 12 16 20 24; do
       steps=3000
-      [ "$ds-$n" = complex-20 ] && steps=2000
+      [ "$ds-$n" = complex-20 ] && steps=12000
       [ "$ds-$n" = complex-16 ] && steps=10000
       run "magat-full-$ds-$n" --setting full --dataset "$ds" --size "$n" --steps "$steps"
     done

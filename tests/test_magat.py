@@ -175,6 +175,12 @@ def test_shipped_checkpoints_match_their_cards():
         model, card = load_checkpoint(p)
         assert card["parameters"] == parameter_count(model)
         assert card["metrics"]["val_success_rate"] is not None
+        # what `reproduce` (full) retrains is what was shipped: same recipe, field for field
+        from d2m2n.train.distributed import plain_config
+        from d2m2n.train.magat import SHIPPED_RUNS, TrainMAGATConfig
+
+        recipe = plain_config(TrainMAGATConfig(**SHIPPED_RUNS[p.stem]))
+        assert {k: card["training"][k] for k in recipe} == recipe, p.stem
 
 
 def test_sampling_is_seeded(tmp_path):

@@ -460,7 +460,9 @@ def _save(out: Path, model, cfg, history, metrics, version) -> None:
 # and 9 2000, F = 11 1000 (E3's field-of-view sweep, where MAGAT is under-trained beside F = 7);
 # F = 13 and 15 were not trained for shipping (E3 leaves MAGAT out there; `reproduce` trains
 # them with these recipes); the whole-map models 3000, COMPLEX 20 2000. Session 4 retrained
-# COMPLEX 16 with 10 000 steps (validation success 0.015 at 3000 steps, 0.72 at 10 000).
+# COMPLEX 16 with 10 000 steps (validation success 0.015 at 3000 steps, 0.72 at 10 000) and
+# COMPLEX 20 with 12 000 (0.00 at 2000, 0.575 at 12 000), and F = 5 with 9000 like F = 7
+# (0.077 at 2000, 0.128 at 9000); COMPLEX 24 is still the 3000-step model, F = 9 and 11 as above.
 SHIPPED_RUNS: dict[str, dict] = {
     "magat-ego-f7-complex-16": {"fov": 7, "steps": 9000},
     **{
@@ -468,11 +470,12 @@ SHIPPED_RUNS: dict[str, dict] = {
         for ds in ("simple", "complex")
         for n in (12, 16, 20, 24)
     },
-    **{f"magat-ego-f{f}-complex-16": {"fov": f, "steps": 2000} for f in (5, 9)},
+    "magat-ego-f5-complex-16": {"fov": 5, "steps": 9000},
+    "magat-ego-f9-complex-16": {"fov": 9, "steps": 2000},
     **{f"magat-ego-f{f}-complex-16": {"fov": f, "steps": 1000} for f in (11, 13, 15)},
 }
-SHIPPED_RUNS["magat-full-complex-20"]["steps"] = 2000
 SHIPPED_RUNS["magat-full-complex-16"]["steps"] = 10_000
+SHIPPED_RUNS["magat-full-complex-20"]["steps"] = 12_000
 
 
 def magat_checkpoint(name: str, root: Path | None, progress: bool = True) -> str:
