@@ -89,7 +89,7 @@ def test_plot_e3_three_panels_one_line_per_agent_and_e5(tmp_path, monkeypatch):
     for ax in axes:  # one line per agent + one paper marker per paper agent
         assert len(ax.get_lines()) == len(agents) + len(multi.PAPER["E3_defaults"])
         assert ax.get_xlabel()
-    labels = [t.get_text() for t in axes[-1].get_legend().get_texts()]
+    labels = [t.get_text() for t in captured["fig"].legends[0].get_texts()]
     assert "MAGAT" in labels and "Oracle" in labels
     res5 = {
         "experiment": "E5",

@@ -80,7 +80,7 @@ def plot_multi(path: str | os.PathLike, result: dict) -> None:
     """E3 (three panels), E4 or E5 from their results dicts; lines per agent, paper dashed."""
     exp = result["experiment"]
     if exp == "E3":
-        fig, axes = plt.subplots(1, 3, figsize=(13, 3.8), dpi=110, sharey=True)
+        fig, axes = plt.subplots(1, 3, figsize=(13, 4.4), dpi=110, sharey=True)
         for ax, (name, points) in zip(axes, result["sweeps"].items(), strict=True):
             xs = [p["value"] for p in points]
             for agent in result["agents"]:
@@ -104,9 +104,13 @@ def plot_multi(path: str | os.PathLike, result: dict) -> None:
             ax.set_ylim(0, 1.02)
             ax.grid(alpha=0.3)
         axes[0].set_ylabel("SPL")
-        axes[-1].legend(fontsize=7, loc="lower right")
+        # one legend under the panels, where it covers no line
+        handles, labels = axes[-1].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=8, frameon=False)
         fig.suptitle(f"E3: COMPLEX 16x16, {result['episodes_per_point']} episodes per point")
+        rect = (0, 0.13, 1, 1)
     else:
+        rect = (0, 0, 1, 1)
         fig, ax = plt.subplots(figsize=(5.5, 4), dpi=110)
         if exp == "E4":
             xs = [p["value"] for p in result["points"]]
@@ -129,7 +133,7 @@ def plot_multi(path: str | os.PathLike, result: dict) -> None:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
         ax.set_title(title)
-    fig.tight_layout()
+    fig.tight_layout(rect=rect)
     atomic_save(path, lambda f: fig.savefig(f, format="png"))
     plt.close(fig)
 
