@@ -177,10 +177,30 @@ def test_shipped_checkpoints_match_their_cards():
         assert card["metrics"]["val_success_rate"] is not None
         # what `reproduce` (full) retrains is what was shipped: same recipe, field for field
         from d2m2n.train.distributed import plain_config
-        from d2m2n.train.magat import SHIPPED_RUNS, TrainMAGATConfig
+        from d2m2n.train.magat import SHIPPED_RUNS, TrainMAGATConfig, recipe_command
 
         recipe = plain_config(TrainMAGATConfig(**SHIPPED_RUNS[p.stem]))
         assert {k: card["training"][k] for k in recipe} == recipe, p.stem
+        assert card["command"] == recipe_command(p.stem, SHIPPED_RUNS[p.stem]), p.stem
+
+
+def test_recipes_train_side_by_side_and_reruns_skip_them(tmp_path):
+    from d2m2n.train.magat import recipe_command, train_recipes
+
+    tiny = dict(maps=60, episodes_per_round=24, steps=4, dagger_every=2, eval_every=4)
+    tiny |= dict(val_episodes=4, batch=8)
+    recipes = {
+        "ego": {"fov": 5, **tiny},
+        "whole": {"setting": "full", "dataset": "simple", "size": 12, **tiny},
+    }
+    # the larger-window run is the costlier one and goes first
+    assert train_recipes(tmp_path, recipes, workers=2, progress=False) == ["ego", "whole"]
+    for name, recipe in recipes.items():
+        card = json.loads((tmp_path / name / "magat.json").read_text())
+        assert card["command"] == recipe_command(name, recipe, tmp_path)
+        assert card["training"]["steps"] == 4 and card["metrics"]["steps"] == 4
+        assert card["training"]["setting"] == recipe.get("setting", "multi")
+    assert train_recipes(tmp_path, recipes, workers=2, progress=False) == []
 
 
 def test_sampling_is_seeded(tmp_path):

@@ -5,7 +5,8 @@ example), E7 (dataset samples); the report sets each number beside the paper's, 
 counts and seeds, and links the figures. ``--quick`` uses the shipped checkpoints and small
 samples. The full run evaluates at the experiments' full sizes and trains what the experiments
 train (E1's 18 memories at ``e1_budget`` seconds each, E2's extra training seeds and ablation,
-every MAGAT from scratch with the shipped recipes: ``d2m2n.train.magat.SHIPPED_RUNS``);
+every MAGAT from scratch with the shipped recipes ``d2m2n.train.magat.SHIPPED_RUNS``, two
+at a time with one thread each, before the experiments that use them);
 a rerun skips experiments whose results file is already there.
 """
 
@@ -15,6 +16,8 @@ import json
 from pathlib import Path
 
 from d2m2n.io import atomic_write_bytes
+
+MAGAT_USERS = ("e2", "e3", "e4", "e5")  # the experiments that evaluate MAGAT
 
 
 def run_reproduce(
@@ -59,6 +62,10 @@ def run_reproduce(
         "e6": lambda d: run_e6(d),
         "e7": lambda d: run_e7(d),
     }
+    if magat_dir is not None and not all((out / e / f"{e}.json").is_file() for e in MAGAT_USERS):
+        from d2m2n.train.magat import train_recipes
+
+        train_recipes(magat_dir, progress=progress)  # every recipe first, two at a time
     results = {}
     for name, job in jobs.items():
         d = out / name

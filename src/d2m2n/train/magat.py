@@ -261,7 +261,11 @@ def _augment(obs: torch.Tensor, optimal: torch.Tensor, t: int):
 
 
 def train_magat(
-    cfg: TrainMAGATConfig, out: Path | None = None, progress: bool = True, resume: bool = False
+    cfg: TrainMAGATConfig,
+    out: Path | None = None,
+    progress: bool = True,
+    resume: bool = False,
+    command: str | None = None,
 ) -> dict:
     """Train MAGAT; writes ``out/magat.safetensors`` (+ card) and ``out/history.json`` if given.
 
@@ -270,7 +274,7 @@ def train_magat(
     the snapshot buffer (hundreds of MB) is re-collected — an expert round and an on-policy round
     with the restored model — so a resumed run is not bit-identical to an uninterrupted one.
     Under ``torchrun`` each rank collects its own rounds and trains its share of every batch;
-    rank 0 validates and writes.
+    rank 0 validates and writes. ``command`` goes into the card (default: the running command).
     """
     from d2m2n import __version__
 
@@ -351,7 +355,7 @@ def train_magat(
         except NonFiniteLoss:
             if out is not None and best[1] is not None and dctx.main:
                 model.load_state_dict(best[1])
-                _save(out, model, cfg, history, best[2], __version__)
+                _save(out, model, cfg, history, best[2], __version__, command)
             raise
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -428,7 +432,7 @@ def train_magat(
         "train_maps": int(len(grids)),
     }
     if out is not None:
-        _save(out, model, cfg, history, metrics, __version__)
+        _save(out, model, cfg, history, metrics, __version__, command)
     return {"model": model, "card": _card(model, cfg, metrics, __version__), "history": history}
 
 
@@ -447,9 +451,12 @@ def _card(model: MAGAT, cfg: TrainMAGATConfig, metrics: dict, version: str) -> d
     }
 
 
-def _save(out: Path, model, cfg, history, metrics, version) -> None:
+def _save(out: Path, model, cfg, history, metrics, version, command: str | None = None) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    save_checkpoint(out / "magat.safetensors", model, _card(model, cfg, metrics, version))
+    card = _card(model, cfg, metrics, version)
+    if command is not None:
+        card = {"command": command, **card}
+    save_checkpoint(out / "magat.safetensors", model, card)
     atomic_write_json(out / "history.json", history)
 
 
@@ -476,6 +483,67 @@ SHIPPED_RUNS: dict[str, dict] = {
 }
 SHIPPED_RUNS["magat-full-complex-16"]["steps"] = 10_000
 SHIPPED_RUNS["magat-full-complex-20"]["steps"] = 12_000
+
+
+def recipe_command(name: str, recipe: dict, root: Path = Path("runs/magat")) -> str:
+    """The ``d2m2n train magat`` command line that trains ``recipe`` into ``root/name``."""
+    opts = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in recipe.items())
+    return f"d2m2n train magat --out {Path(root) / name} {opts}"
+
+
+def _recipe_cost(recipe: dict) -> int:
+    """Rough CPU cost of a recipe: steps x CNN inputs per snapshot x window area."""
+    cfg = TrainMAGATConfig(**recipe)
+    side = observation_window(cfg.mode, cfg.fov, cfg.size)
+    return cfg.steps * (1 if cfg.setting == "full" else cfg.robots) * side * side
+
+
+def _train_recipe(job: tuple[str, dict, str]) -> tuple[str, dict]:
+    """One worker's job: train ``root/name`` with one thread (resumed if a state is there)."""
+    name, recipe, root = job
+    torch.set_num_threads(1)
+    d = Path(root) / name
+    res = train_magat(
+        TrainMAGATConfig(**recipe),
+        out=d,
+        progress=False,
+        resume=(d / "state.pt").is_file(),
+        command=recipe_command(name, recipe, Path(root)),
+    )
+    return name, res["card"].get("metrics", {})
+
+
+def train_recipes(
+    root: Path, recipes: dict[str, dict] | None = None, workers: int = 2, progress: bool = True
+) -> list[str]:
+    """Train every recipe (default :data:`SHIPPED_RUNS`) not finished under ``root``,
+    ``workers`` runs side by side with one thread each, longest first; returns the names trained.
+
+    One thread per run: the CNN's convolutions are small, so two runs side by side use two
+    cores better than one run with two threads.
+    """
+    import concurrent.futures as cf
+    import multiprocessing
+
+    recipes = SHIPPED_RUNS if recipes is None else recipes
+    todo = [n for n in recipes if not (Path(root) / n / "magat.json").is_file()]
+    todo.sort(key=lambda n: -_recipe_cost(recipes[n]))
+    if not todo:
+        return []
+    jobs = [(n, recipes[n], str(root)) for n in todo]
+    bar = tqdm(
+        total=len(jobs),
+        desc=f"train {len(jobs)} MAGATs ({workers} at a time)",
+        disable=not progress,
+    )
+    ctx = multiprocessing.get_context("spawn")
+    with cf.ProcessPoolExecutor(max(1, workers), mp_context=ctx) as pool:
+        for fut in cf.as_completed([pool.submit(_train_recipe, j) for j in jobs]):
+            name, m = fut.result()
+            bar.update()
+            bar.write(f"{name}: validation success {m.get('val_success_rate', float('nan')):.3f}")
+    bar.close()
+    return todo
 
 
 def magat_checkpoint(name: str, root: Path | None, progress: bool = True) -> str:
