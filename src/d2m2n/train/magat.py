@@ -460,29 +460,34 @@ def _save(out: Path, model, cfg, history, metrics, version, command: str | None 
     atomic_write_json(out / "history.json", history)
 
 
-# The shipped checkpoints and how each was trained (scripts/train_magat_shipped.sh runs the same
-# recipes); `d2m2n reproduce` (full) retrains them from scratch with these settings. Fixed step
-# counts, not time budgets, so a recipe gives the same weights on any machine. The session that
-# made them ran out of time for equal counts: F = 7 (every E3-E5 default) got 9000 steps, F = 5
-# and 9 2000, F = 11 1000 (E3's field-of-view sweep, where MAGAT is under-trained beside F = 7);
-# F = 13 and 15 were not trained for shipping (E3 leaves MAGAT out there; `reproduce` trains
-# them with these recipes); the whole-map models 3000, COMPLEX 20 2000. Session 4 retrained
-# COMPLEX 16 with 10 000 steps (validation success 0.015 at 3000 steps, 0.72 at 10 000) and
-# COMPLEX 20 with 12 000 (0.00 at 2000, 0.575 at 12 000), and F = 5 with 9000 like F = 7
-# (0.077 at 2000, 0.128 at 9000); COMPLEX 24 is still the 3000-step model, F = 9 and 11 as above.
-SHIPPED_RUNS: dict[str, dict] = {
-    "magat-ego-f7-complex-16": {"fov": 7, "steps": 9000},
-    **{
-        f"magat-full-{ds}-{n}": {"setting": "full", "dataset": ds, "size": n, "steps": 3000}
-        for ds in ("simple", "complex")
-        for n in (12, 16, 20, 24)
-    },
-    "magat-ego-f5-complex-16": {"fov": 5, "steps": 9000},
-    "magat-ego-f9-complex-16": {"fov": 9, "steps": 2000},
-    **{f"magat-ego-f{f}-complex-16": {"fov": f, "steps": 1000} for f in (11, 13, 15)},
+# The shipped checkpoints and how each was trained (scripts/train_magat_shipped.sh and
+# `d2m2n reproduce` (full) run these recipes through `train_recipes`). Fixed step counts, not time
+# budgets, so a recipe gives the same weights on any machine. The counts are not equal: each
+# model got the steps its validation curve needed on this 2-core CPU (curves in the cards and
+# NOTES.md). Ego models: F = 5 and 7 (every E3-E5 default) 9000 steps; larger fields learn
+# sooner and get 4000 (F = 11: validation success 0.19 / 0.43 / 0.54 / 0.54 at 1k-4k steps;
+# F = 7 0.11 / 0.17 / 0.19 / 0.25, 0.32 at 9000).
+# Whole-map models: 3000 steps where that already beat the paper's MAGAT, more where the curve
+# was still rising or had not started (COMPLEX 16 0.015 validation success at 3000 steps, 0.72
+# at 10 000; COMPLEX 20 0.00 until 5000 steps, 0.575 at 12 000).
+_FULL_STEPS = {
+    ("simple", 12): 10_000,
+    ("simple", 16): 3000,
+    ("simple", 20): 3000,
+    ("simple", 24): 5000,
+    ("complex", 12): 3000,
+    ("complex", 16): 10_000,
+    ("complex", 20): 12_000,
+    ("complex", 24): 3000,
 }
-SHIPPED_RUNS["magat-full-complex-16"]["steps"] = 10_000
-SHIPPED_RUNS["magat-full-complex-20"]["steps"] = 12_000
+_EGO_STEPS = {5: 9000, 7: 9000, 9: 4000, 11: 4000, 13: 4000, 15: 4000}
+SHIPPED_RUNS: dict[str, dict] = {
+    **{f"magat-ego-f{f}-complex-16": {"fov": f, "steps": n} for f, n in _EGO_STEPS.items()},
+    **{
+        f"magat-full-{ds}-{size}": {"setting": "full", "dataset": ds, "size": size, "steps": n}
+        for (ds, size), n in _FULL_STEPS.items()
+    },
+}
 
 
 def recipe_command(name: str, recipe: dict, root: Path = Path("runs/magat")) -> str:
@@ -519,8 +524,8 @@ def train_recipes(
     """Train every recipe (default :data:`SHIPPED_RUNS`) not finished under ``root``,
     ``workers`` runs side by side with one thread each, longest first; returns the names trained.
 
-    One thread per run: the CNN's convolutions are small, so two runs side by side use two
-    cores better than one run with two threads.
+    Each worker process runs one recipe at a time with one thread; finished runs are skipped
+    and interrupted ones resume from their training state.
     """
     import concurrent.futures as cf
     import multiprocessing
