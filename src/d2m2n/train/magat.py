@@ -478,7 +478,7 @@ _FULL_STEPS = {
     ("complex", 12): 3000,
     ("complex", 16): 10_000,
     ("complex", 20): 12_000,
-    ("complex", 24): 3000,
+    ("complex", 24): 14_000,
 }
 _EGO_STEPS = {5: 9000, 7: 9000, 9: 4000, 11: 4000, 13: 4000, 15: 4000}
 SHIPPED_RUNS: dict[str, dict] = {
