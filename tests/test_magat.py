@@ -193,7 +193,7 @@ def test_recipes_train_side_by_side_and_reruns_skip_them(tmp_path):
         "ego": {"fov": 5, **tiny},
         "whole": {"setting": "full", "dataset": "simple", "size": 12, **tiny},
     }
-    # the larger-window run is the costlier one and goes first
+    # the costlier run goes first (6 robots x 7x7 windows per snapshot vs one 14x14 map)
     assert train_recipes(tmp_path, recipes, workers=2, progress=False) == ["ego", "whole"]
     for name, recipe in recipes.items():
         card = json.loads((tmp_path / name / "magat.json").read_text())

@@ -503,19 +503,25 @@ def _recipe_cost(recipe: dict) -> int:
     return cfg.steps * (1 if cfg.setting == "full" else cfg.robots) * side * side
 
 
-def _train_recipe(job: tuple[str, dict, str]) -> tuple[str, dict]:
-    """One worker's job: train ``root/name`` with one thread (resumed if a state is there)."""
-    name, recipe, root = job
-    torch.set_num_threads(1)
+def train_recipe(name: str, recipe: dict, root: Path, progress: bool = True) -> dict:
+    """Train ``recipe`` into ``root/name`` (resumed if a training state is there); the card
+    records the equivalent ``d2m2n train magat`` command. Returns the card's metrics."""
     d = Path(root) / name
     res = train_magat(
         TrainMAGATConfig(**recipe),
         out=d,
-        progress=False,
+        progress=progress,
         resume=(d / "state.pt").is_file(),
         command=recipe_command(name, recipe, Path(root)),
     )
-    return name, res["card"].get("metrics", {})
+    return res["card"].get("metrics", {})
+
+
+def _train_recipe(job: tuple[str, dict, str]) -> tuple[str, dict]:
+    """One worker process's job: :func:`train_recipe` with one thread."""
+    name, recipe, root = job
+    torch.set_num_threads(1)
+    return name, train_recipe(name, recipe, Path(root), progress=False)
 
 
 def train_recipes(
@@ -523,9 +529,7 @@ def train_recipes(
 ) -> list[str]:
     """Train every recipe (default :data:`SHIPPED_RUNS`) not finished under ``root``,
     ``workers`` runs side by side with one thread each, longest first; returns the names trained.
-
-    Each worker process runs one recipe at a time with one thread; finished runs are skipped
-    and interrupted ones resume from their training state.
+    Interrupted runs resume from their training state.
     """
     import concurrent.futures as cf
     import multiprocessing
@@ -562,6 +566,5 @@ def magat_checkpoint(name: str, root: Path | None, progress: bool = True) -> str
     d = Path(root) / name
     ck = d / "magat.safetensors"
     if not (d / "magat.json").is_file():
-        cfg = TrainMAGATConfig(**SHIPPED_RUNS[name])
-        train_magat(cfg, out=d, progress=progress, resume=(d / "state.pt").is_file())
+        train_recipe(name, SHIPPED_RUNS[name], Path(root), progress)
     return str(ck)
