@@ -140,12 +140,13 @@ def scen(tmp_path, capsys):
         (["generate", "mazes", "--out", "x.npz"], "mazes"),
         (["generate", "movingai", "--out", "x.npz"], "--map"),
         (["frobnicate"], "frobnicate"),
+        (["reproduce", "--device", "tpu", "--out", "{tmp}/r"], "unknown device"),
     ],
 )
 def test_user_mistakes_are_one_line_exit_2(tmp_path, capsys, scen, args, message):
     text = tmp_path / "t.npz"
     text.write_text("not a zip")
-    args = [a.format(scen=scen, text=text) for a in args]
+    args = [a.format(scen=scen, text=text, tmp=tmp_path) for a in args]
     code, _, err = run(capsys, *args)
     assert code == 2
     lines = err.strip().splitlines()

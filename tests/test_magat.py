@@ -203,6 +203,23 @@ def test_recipes_train_side_by_side_and_reruns_skip_them(tmp_path):
     assert train_recipes(tmp_path, recipes, workers=2, progress=False) == []
 
 
+def test_a_recipe_trains_on_the_device_asked_for(tmp_path, monkeypatch):
+    import d2m2n.train.magat as tm
+
+    seen = {}
+
+    def fake_train(cfg, out, progress, resume, command):
+        seen.update(device=cfg.device, steps=cfg.steps, command=command)
+        return {"card": {"metrics": {}}}
+
+    monkeypatch.setattr(tm, "train_magat", fake_train)
+    tm.train_recipe("r", {"fov": 5, "steps": 7}, tmp_path, progress=False, device="cuda")
+    assert seen["device"] == "cuda" and seen["steps"] == 7
+    assert seen["command"] == tm.recipe_command("r", {"fov": 5, "steps": 7}, tmp_path) + (
+        " --device cuda"
+    )
+
+
 def test_sampling_is_seeded(tmp_path):
     m = MAGAT(MAGATConfig(window=9))
     save_checkpoint(tmp_path / "m.safetensors", m, {"model": "magat", "config": m.cfg.to_dict()})

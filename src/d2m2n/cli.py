@@ -973,18 +973,26 @@ def reproduce(
     e1_budget: Annotated[
         float, typer.Option(help="Full run: training seconds per E1 memory (17 of them).")
     ] = 300.0,
+    device: Annotated[
+        str,
+        typer.Option(
+            help="Full run: where models train (cpu or cuda); evaluations run on the CPU."
+        ),
+    ] = "cpu",
 ) -> None:
     """Run E1-E7 and write report.md with every number beside the paper's (reruns skip done ones).
 
     The full run (no --quick) also retrains every MAGAT from scratch with the shipped recipes;
     the summary table (headline.md) is printed at the end."""
     from d2m2n.experiments.reproduce import run_reproduce
+    from d2m2n.train.common import resolve_device
 
+    resolve_device(device)
     if episodes is not None and episodes < 1:
         raise D2M2NError(f"--episodes must be >= 1, got {episodes}")
     if e1_budget <= 0:
         raise D2M2NError(f"--e1-budget must be positive, got {e1_budget}")
-    run_reproduce(out, quick=quick, episodes=episodes, e1_budget=e1_budget)
+    run_reproduce(out, quick=quick, episodes=episodes, e1_budget=e1_budget, device=device)
     typer.echo((out / "headline.md").read_text())
     typer.echo(f"wrote {out / 'report.md'} (E1-E7, figures beside it) and {out / 'headline.md'}")
 

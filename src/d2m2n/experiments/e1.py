@@ -50,7 +50,14 @@ RECIPES = {  # E1 recipe -> train mm options beyond size, H and the budget
 
 
 def _train(
-    path: Path, size: int, h: int, budget: float, recipe: str, train_maps: int, progress: bool
+    path: Path,
+    size: int,
+    h: int,
+    budget: float,
+    recipe: str,
+    train_maps: int,
+    progress: bool,
+    device: str = "cpu",
 ) -> None:
     from d2m2n.train.memory import TrainMMConfig, train_mm
 
@@ -62,6 +69,7 @@ def _train(
             steps=steps,
             time_budget=budget,
             maps=train_maps,
+            device=device,
             **RECIPES[recipe],
         ),
         out=path,
@@ -80,8 +88,10 @@ def run_e1(
     walks: int = 500,
     train_maps: int = 20_000,
     progress: bool = True,
+    device: str = "cpu",
 ) -> dict:
-    """Run E1; writes ``e1.json``, ``e1.md`` and ``e1-drift.png`` into ``out``."""
+    """Run E1; writes ``e1.json``, ``e1.md`` and ``e1-drift.png`` into ``out`` (memories
+    trained on ``device``, evaluated on the CPU)."""
     cells = [(s, h, "teams") for s in sizes for h in hs]
     if quick:
         cells = [(16, 32, "shipped")]
@@ -95,7 +105,7 @@ def run_e1(
             d = out / "models" / f"{size}-{h}{'' if recipe == 'teams' else '-' + recipe}"
             path = d / "mm.safetensors"
             if not path.is_file():
-                _train(d, size, h, budget, recipe, train_maps, progress)
+                _train(d, size, h, budget, recipe, train_maps, progress, device)
         model, card = load_checkpoint(path)
         res = evaluate_memory(
             model, eval_maps(size, maps), seed=EVAL_SEED, pairs=pairs, walks_n=walks

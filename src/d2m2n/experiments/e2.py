@@ -133,8 +133,10 @@ def run_e2(
     episodes: int | None = None,
     states: int | None = None,
     magat_dir: Path | None = None,
+    device: str = "cpu",
 ) -> dict:
-    """Run E2 into ``out`` (``e2.json``, ``e2.md``); training runs already in ``out`` are reused.
+    """Run E2 into ``out`` (``e2.json``, ``e2.md``); training runs already in ``out`` are reused,
+    new ones run on ``device``.
 
     ``episodes`` and ``states`` override the evaluation sizes (200 / 20 000 quick, 1000 /
     200 000 otherwise); ``magat_dir``: train the MAGAT column from scratch there (default: the
@@ -151,7 +153,7 @@ def run_e2(
         )
         from d2m2n.train.magat import magat_checkpoint
 
-        ck = magat_checkpoint(f"magat-full-{dataset}-{size}", magat_dir, progress)
+        ck = magat_checkpoint(f"magat-full-{dataset}-{size}", magat_dir, progress, device)
         if ck == "default":
             ck = shipped_checkpoint("magat-full", dataset, size)
         m = evaluate_checkpoint(Path(ck), dataset, size, episodes, states)
@@ -171,6 +173,7 @@ def run_e2(
                         size=row["size"],
                         seed=seed,
                         states=base["training"]["states"],
+                        device=device,
                     )
                     train_vin(cfg, out=d, progress=progress)
                 row["runs"].append(
@@ -202,7 +205,9 @@ def run_e2(
         )
     crops = _crops(maps_dir, episodes) if maps_dir is not None else []
     ablation = (
-        [] if quick else _ablation(out / "ablation", ablation_budget, episodes, states, progress)
+        []
+        if quick
+        else _ablation(out / "ablation", ablation_budget, episodes, states, progress, device)
     )
     result = {
         "experiment": "E2",
@@ -225,7 +230,9 @@ ABLATION = (
 )
 
 
-def _ablation(out: Path, budget: float, episodes: int, states: int, progress: bool) -> list[dict]:
+def _ablation(
+    out: Path, budget: float, episodes: int, states: int, progress: bool, device: str = "cpu"
+) -> list[dict]:
     """The three recipes on COMPLEX 16x16, each for the same training-time budget."""
     from d2m2n.train.vin import TrainVINConfig, train_vin
 
@@ -233,7 +240,9 @@ def _ablation(out: Path, budget: float, episodes: int, states: int, progress: bo
     for i, (name, kw) in enumerate(ABLATION):
         d = out / f"recipe-{i}"
         if not (d / "vin.json").is_file() or not _card_done(d / "vin.json"):
-            cfg = TrainVINConfig(dataset="complex", size=16, time_budget=budget, **kw)
+            cfg = TrainVINConfig(
+                dataset="complex", size=16, time_budget=budget, device=device, **kw
+            )
             train_vin(cfg, out=d, progress=progress)
         r = evaluate_checkpoint(d / "vin.safetensors", "complex", 16, episodes, states)
         secs = load_checkpoint(d / "vin.safetensors")[1]["metrics"].get("train_seconds")

@@ -26,8 +26,10 @@ def run_reproduce(
     episodes: int | None = None,
     e1_budget: float = 300.0,
     progress: bool = True,
+    device: str = "cpu",
 ) -> dict:
-    """Run E1–E7 into ``out`` and write ``out/report.md``; returns the results per experiment."""
+    """Run E1–E7 into ``out`` and write ``out/report.md``; returns the results per experiment.
+    ``device`` is where the full run trains (evaluations run on the CPU)."""
     from d2m2n.experiments import multi
     from d2m2n.experiments.e1 import run_e1
     from d2m2n.experiments.e2 import run_e2
@@ -46,6 +48,7 @@ def run_reproduce(
             pairs=min(2000, 20 * n),
             walks=min(500, 5 * n),
             progress=progress,
+            device=device,
         ),
         "e2": lambda d: run_e2(
             d,
@@ -55,6 +58,7 @@ def run_reproduce(
             states=200 * n if quick else None,
             progress=progress,
             magat_dir=magat_dir,
+            device=device,
         ),
         "e3": lambda d: multi.run_e3(d, episodes=n, progress=progress, magat_dir=magat_dir),
         "e4": lambda d: multi.run_e4(d, episodes=n, progress=progress, magat_dir=magat_dir),
@@ -65,7 +69,9 @@ def run_reproduce(
     if magat_dir is not None and not all((out / e / f"{e}.json").is_file() for e in MAGAT_USERS):
         from d2m2n.train.magat import train_recipes
 
-        train_recipes(magat_dir, progress=progress)  # every recipe first, two at a time
+        train_recipes(
+            magat_dir, progress=progress, device=device
+        )  # every recipe first, two at a time
     results = {}
     for name, job in jobs.items():
         d = out / name

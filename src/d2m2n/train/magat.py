@@ -503,33 +503,40 @@ def _recipe_cost(recipe: dict) -> int:
     return cfg.steps * (1 if cfg.setting == "full" else cfg.robots) * side * side
 
 
-def train_recipe(name: str, recipe: dict, root: Path, progress: bool = True) -> dict:
-    """Train ``recipe`` into ``root/name`` (resumed if a training state is there); the card
-    records the equivalent ``d2m2n train magat`` command. Returns the card's metrics."""
+def train_recipe(
+    name: str, recipe: dict, root: Path, progress: bool = True, device: str = "cpu"
+) -> dict:
+    """Train ``recipe`` into ``root/name`` on ``device`` (resumed if a training state is there);
+    the card records the equivalent ``d2m2n train magat`` command. Returns the card's metrics."""
     d = Path(root) / name
+    command = recipe_command(name, recipe, Path(root))
     res = train_magat(
-        TrainMAGATConfig(**recipe),
+        TrainMAGATConfig(**recipe, device=device),
         out=d,
         progress=progress,
         resume=(d / "state.pt").is_file(),
-        command=recipe_command(name, recipe, Path(root)),
+        command=command if device == "cpu" else f"{command} --device {device}",
     )
     return res["card"].get("metrics", {})
 
 
-def _train_recipe(job: tuple[str, dict, str]) -> tuple[str, dict]:
+def _train_recipe(job: tuple[str, dict, str, str]) -> tuple[str, dict]:
     """One worker process's job: :func:`train_recipe` with one thread."""
-    name, recipe, root = job
+    name, recipe, root, device = job
     torch.set_num_threads(1)
-    return name, train_recipe(name, recipe, Path(root), progress=False)
+    return name, train_recipe(name, recipe, Path(root), progress=False, device=device)
 
 
 def train_recipes(
-    root: Path, recipes: dict[str, dict] | None = None, workers: int = 2, progress: bool = True
+    root: Path,
+    recipes: dict[str, dict] | None = None,
+    workers: int = 2,
+    progress: bool = True,
+    device: str = "cpu",
 ) -> list[str]:
     """Train every recipe (default :data:`SHIPPED_RUNS`) not finished under ``root``,
-    ``workers`` runs side by side with one thread each, longest first; returns the names trained.
-    Interrupted runs resume from their training state.
+    ``workers`` runs side by side with one thread each (sharing the GPU with ``device="cuda"``),
+    longest first; returns the names trained. Interrupted runs resume from their training state.
     """
     import concurrent.futures as cf
     import multiprocessing
@@ -539,7 +546,7 @@ def train_recipes(
     todo.sort(key=lambda n: -_recipe_cost(recipes[n]))
     if not todo:
         return []
-    jobs = [(n, recipes[n], str(root)) for n in todo]
+    jobs = [(n, recipes[n], str(root), device) for n in todo]
     bar = tqdm(
         total=len(jobs),
         desc=f"train {len(jobs)} MAGATs ({workers} at a time)",
@@ -555,10 +562,12 @@ def train_recipes(
     return todo
 
 
-def magat_checkpoint(name: str, root: Path | None, progress: bool = True) -> str:
+def magat_checkpoint(
+    name: str, root: Path | None, progress: bool = True, device: str = "cpu"
+) -> str:
     """``default`` (the shipped ``name``) without ``root``; else ``root/name``'s checkpoint,
-    trained from scratch with the shipped settings first if it is not there (resumed if a
-    training state is)."""
+    trained from scratch (on ``device``) with the shipped settings first if it is not there
+    (resumed if a training state is)."""
     if root is None:
         return "default"
     if name not in SHIPPED_RUNS:
@@ -566,5 +575,5 @@ def magat_checkpoint(name: str, root: Path | None, progress: bool = True) -> str
     d = Path(root) / name
     ck = d / "magat.safetensors"
     if not (d / "magat.json").is_file():
-        train_recipe(name, SHIPPED_RUNS[name], Path(root), progress)
+        train_recipe(name, SHIPPED_RUNS[name], Path(root), progress, device)
     return str(ck)
