@@ -141,6 +141,7 @@ def scen(tmp_path, capsys):
         (["generate", "movingai", "--out", "x.npz"], "--map"),
         (["frobnicate"], "frobnicate"),
         (["reproduce", "--device", "tpu", "--out", "{tmp}/r"], "unknown device"),
+        (["train", "mm", "--blocks", "2", "--out", "{tmp}/m"], "--kind conv"),
     ],
 )
 def test_user_mistakes_are_one_line_exit_2(tmp_path, capsys, scen, args, message):

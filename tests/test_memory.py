@@ -10,14 +10,28 @@ from d2m2n.models.memory import MemoryConfig, MemoryModule
 from d2m2n.train.memory import TeamPool, TrainMMConfig, ViewPool, train_mm
 
 
-@pytest.mark.parametrize("kind", ["mlp", "conv"])
+@pytest.mark.parametrize("kind, blocks", [("mlp", 0), ("conv", 0), ("conv", 2)])
 @pytest.mark.parametrize("size", [12, 16, 20, 24])
-def test_shapes(kind, size):
-    m = MemoryModule(MemoryConfig(size=size, h=16, kind=kind, hidden=64, channels=8))
+def test_shapes(kind, blocks, size):
+    cfg = MemoryConfig(size=size, h=16, kind=kind, hidden=64, channels=8, blocks=blocks)
+    m = MemoryModule(cfg)
     x = torch.rand(5, size, size)
     e = m.encode(x)
     assert e.shape == (5, 16) and m.decode(e).shape == (5, size, size)
     assert m.initial(3).shape == (3, 16)
+
+
+def test_conv_blocks_add_residual_blocks_and_zero_keeps_the_plain_autoencoder():
+    plain = MemoryModule(MemoryConfig(kind="conv", channels=8, hidden=64))
+    # the plain conv kind's weights, name for name, as checkpoints before `blocks` hold them
+    assert sorted(k for k in plain.state_dict() if k.startswith(("enc", "dec"))) == sorted(
+        [f"enc.net.{i}.{w}" for i in (0, 2, 4) for w in ("weight", "bias")]
+        + [f"dec.net.{i}.{w}" for i in (1, 3, 5) for w in ("weight", "bias")]
+        + [f"{p}.fc.{w}" for p in ("enc", "dec") for w in ("weight", "bias")]
+    )
+    res = MemoryModule(MemoryConfig(kind="conv", channels=8, hidden=64, blocks=2))
+    kinds = [type(b).__name__ for b in [*res.enc.net, *res.dec.net]]
+    assert kinds.count("ResBlock") == 2 * 2 + 3 * 2  # two levels in, three out
 
 
 def test_step_folds_observation_then_neighbours_in_ascending_id():

@@ -427,6 +427,14 @@ def train_mm_cmd(
     robots: Annotated[int, typer.Option(help="Largest team size of the simulated teams.")] = 6,
     hidden: Annotated[int, typer.Option(help="Hidden width of the mlp encoder/decoder.")] = 512,
     agg_hidden: Annotated[int, typer.Option(help="Hidden width of the aggregator.")] = 256,
+    blocks: Annotated[
+        int,
+        typer.Option(
+            help="conv kind: residual blocks per resolution in the encoder and decoder "
+            "(0: the plain conv autoencoder)."
+        ),
+    ] = 0,
+    batch: Annotated[int, typer.Option(help="Pair examples per step.")] = 128,
     separate_aggregators: Annotated[
         bool,
         typer.Option(
@@ -471,6 +479,10 @@ def train_mm_cmd(
         raise D2M2NError(
             f"unknown aggregator {aggregator!r}; choose one of {', '.join(AGGREGATORS)}"
         )
+    if blocks < 0 or (blocks and kind != "conv"):
+        raise D2M2NError(f"--blocks must be >= 0 and needs --kind conv, got {blocks} ({kind})")
+    if batch < 1:
+        raise D2M2NError(f"--batch must be >= 1, got {batch}")
     cfg = TrainMMConfig(
         size=size,
         h=h,
@@ -482,6 +494,8 @@ def train_mm_cmd(
         robots=robots,
         hidden=hidden,
         agg_hidden=agg_hidden,
+        blocks=blocks,
+        batch=batch,
         separate_aggregators=separate_aggregators,
         aggregator=aggregator,
         seed=seed,

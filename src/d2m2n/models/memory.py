@@ -8,7 +8,8 @@ A robot's belief of the whole ``S × S`` map is an ``H``-dimensional embedding. 
     m_i^t = h*;  b_i^t = sigmoid(D(m_i^t))
 
 ``m_i^0 = E(empty map)``. Two encoder/decoder kinds: ``mlp`` and ``conv`` (a convolutional
-autoencoder). Two aggregator kinds:
+autoencoder; with ``blocks > 0`` residual blocks at every resolution and a hidden layer between
+the embedding and the decoder's coarsest grid). Two aggregator kinds:
 
 - ``mlp`` (the paper): an MLP on ``[a, b]`` with a residual path
   (``A(a, b) = (a + b) / 2 + MLP([a, b])``), so that folding in an uninformative view changes
@@ -40,6 +41,7 @@ class MemoryConfig:
     hidden: int = 512  # hidden width of the mlp encoder/decoder
     agg_hidden: int = 256  # hidden width of the aggregator
     channels: int = 32  # conv kind: base channels
+    blocks: int = 0  # conv kind: residual blocks per resolution (0: the plain autoencoder)
     separate_aggregators: bool = False  # observation and message aggregators apart
     aggregator: str = "mlp"  # mlp (the paper, learned) or max (element-wise, OR's algebra)
 
@@ -54,18 +56,44 @@ def _mlp(sizes: list[int]) -> nn.Sequential:
     return nn.Sequential(*layers[:-1])  # no activation after the last layer
 
 
+class ResBlock(nn.Module):
+    """``x + conv(relu(conv(relu(x))))``, 3×3, same channels and resolution."""
+
+    def __init__(self, c: int) -> None:
+        super().__init__()
+        self.a = nn.Conv2d(c, c, 3, padding=1)
+        self.b = nn.Conv2d(c, c, 3, padding=1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x + self.b(torch.relu(self.a(torch.relu(x))))
+
+
+def _blocks(c: int, n: int) -> list[nn.Module]:
+    return [ResBlock(c) for _ in range(n)]
+
+
 class ConvEncoder(nn.Module):
     def __init__(self, cfg: MemoryConfig) -> None:
         super().__init__()
-        c = cfg.channels
-        self.net = nn.Sequential(
-            nn.Conv2d(1, c, 3, padding=1),
-            nn.ReLU(),
-            nn.Conv2d(c, 2 * c, 3, stride=2, padding=1),
-            nn.ReLU(),  # S/2
-            nn.Conv2d(2 * c, 2 * c, 3, stride=2, padding=1),
-            nn.ReLU(),  # S/4
-        )
+        c, k = cfg.channels, cfg.blocks
+        if k:
+            self.net = nn.Sequential(
+                nn.Conv2d(1, c, 3, padding=1),
+                *_blocks(c, k),
+                nn.Conv2d(c, 2 * c, 3, stride=2, padding=1),  # S/2
+                *_blocks(2 * c, k),
+                nn.Conv2d(2 * c, 2 * c, 3, stride=2, padding=1),
+                nn.ReLU(),  # S/4
+            )
+        else:
+            self.net = nn.Sequential(
+                nn.Conv2d(1, c, 3, padding=1),
+                nn.ReLU(),
+                nn.Conv2d(c, 2 * c, 3, stride=2, padding=1),
+                nn.ReLU(),  # S/2
+                nn.Conv2d(2 * c, 2 * c, 3, stride=2, padding=1),
+                nn.ReLU(),  # S/4
+            )
         s4 = (cfg.size + 3) // 4
         self.fc = nn.Linear(2 * c * s4 * s4, cfg.h)
 
@@ -80,15 +108,30 @@ class ConvDecoder(nn.Module):
         self.s4 = (cfg.size + 3) // 4
         self.size = cfg.size
         self.c = c
-        self.fc = nn.Linear(cfg.h, 2 * c * self.s4 * self.s4)
-        self.net = nn.Sequential(
-            nn.ReLU(),
-            nn.ConvTranspose2d(2 * c, 2 * c, 4, stride=2, padding=1),
-            nn.ReLU(),  # S/2
-            nn.ConvTranspose2d(2 * c, c, 4, stride=2, padding=1),
-            nn.ReLU(),  # S
-            nn.Conv2d(c, 1, 3, padding=1),
-        )
+        k, coarse = cfg.blocks, 2 * c * self.s4 * self.s4
+        if k:
+            self.fc = nn.Sequential(
+                nn.Linear(cfg.h, cfg.hidden), nn.ReLU(), nn.Linear(cfg.hidden, coarse)
+            )
+            self.net = nn.Sequential(
+                *_blocks(2 * c, k),
+                nn.ConvTranspose2d(2 * c, c, 4, stride=2, padding=1),  # S/2
+                *_blocks(c, k),
+                nn.ConvTranspose2d(c, c, 4, stride=2, padding=1),  # S
+                *_blocks(c, k),
+                nn.ReLU(),
+                nn.Conv2d(c, 1, 3, padding=1),
+            )
+        else:
+            self.fc = nn.Linear(cfg.h, coarse)
+            self.net = nn.Sequential(
+                nn.ReLU(),
+                nn.ConvTranspose2d(2 * c, 2 * c, 4, stride=2, padding=1),
+                nn.ReLU(),  # S/2
+                nn.ConvTranspose2d(2 * c, c, 4, stride=2, padding=1),
+                nn.ReLU(),  # S
+                nn.Conv2d(c, 1, 3, padding=1),
+            )
 
     def forward(self, m: torch.Tensor) -> torch.Tensor:  # (B, H) -> (B, S, S) logits
         x = self.fc(m).view(-1, 2 * self.c, self.s4, self.s4)

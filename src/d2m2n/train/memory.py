@@ -85,6 +85,8 @@ class TrainMMConfig:
     """Hidden width of the mlp encoder/decoder."""
     agg_hidden: int = 256
     """Hidden width of the aggregator."""
+    blocks: int = 0
+    """Conv kind: residual blocks per resolution (0: the plain conv autoencoder)."""
     separate_aggregators: bool = False
     """Observation and message aggregators with their own weights."""
     aggregator: str = "mlp"
@@ -369,6 +371,7 @@ def train_mm(
         kind=cfg.kind,
         hidden=cfg.hidden,
         agg_hidden=cfg.agg_hidden,
+        blocks=cfg.blocks,
         separate_aggregators=cfg.separate_aggregators,
         aggregator=cfg.aggregator,
     )
