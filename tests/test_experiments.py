@@ -212,3 +212,52 @@ def test_e1_at_16x16_h32_compares_three_recipes(tmp_path):
         cards["max"]["config"]["aggregator"] == "max" and cards["max"]["training"]["unroll"] == 100
     )
     assert cards["pairs"]["training"]["teams"] == 0 and cards["teams"]["training"]["teams"] == 64
+
+
+def test_full_reproduction_retrains_e3_to_e5_s_vin_and_memory_as_shipped(tmp_path, monkeypatch):
+    import d2m2n.train.memory as tmm
+    import d2m2n.train.vin as tvin
+    from d2m2n.checkpoints import read_card, shipped_checkpoint
+    from d2m2n.experiments.reproduce import train_d2m2n_models
+
+    calls = []
+
+    def fake(model):
+        def train(cfg, out, progress, resume):
+            calls.append((model, cfg))
+            out.mkdir(parents=True)
+            (out / f"{model}.safetensors").write_bytes(b"")
+            card = {"model": model, "config": {}, "metrics": {"steps": 1}}
+            (out / f"{model}.json").write_text(json.dumps(card))
+
+        return train
+
+    monkeypatch.setattr(tvin, "train_vin", fake("vin"))
+    monkeypatch.setattr(tmm, "train_mm", fake("mm"))
+    paths = train_d2m2n_models(tmp_path, progress=False, device="cuda")
+    assert paths == {
+        "vin": str(tmp_path / "vin/vin.safetensors"),
+        "memory": str(tmp_path / "mm/mm.safetensors"),
+    }
+    for model, cfg in calls:  # the shipped card's settings, field for field, on the device asked
+        shipped = read_card(shipped_checkpoint(model, "complex", 16))["training"]
+        assert {k: getattr(cfg, k) for k in shipped if k != "device"} == {
+            k: v for k, v in shipped.items() if k != "device"
+        }
+        assert cfg.device == "cuda"
+    assert [m for m, _ in calls] == ["vin", "mm"]
+    assert train_d2m2n_models(tmp_path, progress=False) == paths and len(calls) == 2  # kept
+
+
+def test_retrained_models_reach_only_the_memory_agents(monkeypatch):
+    seen = {}
+
+    def fake_evaluate(sc, agent, checkpoint, memory, **kw):
+        seen[agent] = (checkpoint, memory)
+        return {"spl": 1.0}
+
+    monkeypatch.setattr(multi, "evaluate", fake_evaluate)
+    models = {"vin": "v.safetensors", "memory": "m.safetensors"}
+    multi._point(4, 1, 2, 5, ["d2m2n", "d2m2n-own", "oracle"], models=models, fov=7, comm_range=8)
+    assert seen["d2m2n"] == seen["d2m2n-own"] == ("v.safetensors", "m.safetensors")
+    assert seen["oracle"] == ("default", "default")

@@ -996,7 +996,8 @@ def reproduce(
 ) -> None:
     """Run E1-E7 and write report.md with every number beside the paper's (reruns skip done ones).
 
-    The full run (no --quick) also retrains every MAGAT from scratch with the shipped recipes;
+    The full run (no --quick) trains every model it uses from scratch with the shipped models'
+    settings (E1's memories, E2's VIN seeds, every MAGAT, E3-E5's VIN and memory; resumable);
     the summary table (headline.md) is printed at the end."""
     from d2m2n.experiments.reproduce import run_reproduce
     from d2m2n.train.common import resolve_device

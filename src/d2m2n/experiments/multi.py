@@ -31,6 +31,7 @@ SWEEPS = {
 }
 NOISE = [0.0, 0.005, 0.01, 0.02, 0.05]
 SEED = 9_000_017  # scenario seeds, far from any training seed
+MEMORY_AGENTS = ("d2m2n", "d2m2n-own")  # the agents that plan with a VIN on a memory
 # Paper numbers (D2M2N, MAGAT); E3's figure gives no table, only D2M2N ≈ 0.66, MAGAT ≈ 0.13 and
 # Oracle ≈ D2M2N + 0.2 at the defaults.
 PAPER = {
@@ -81,6 +82,7 @@ def _point(
     agents: list[str],
     sampled_magat: bool = False,
     magat_dir: Path | None = None,
+    models: dict[str, str] | None = None,
     **world,
 ) -> dict:
     sc = generate_scenarios("complex", 16, episodes, robots=robots, goals=goals, seed=seed)
@@ -89,7 +91,9 @@ def _point(
     if sampled_magat and "magat" in agents:  # reported once: MAGAT sampling from its softmax
         runs.append(("magat-sampled", "magat", True))
     for key, a, sample in runs:
-        ck = "default"
+        ck, memory = "default", "default"
+        if models is not None and a in MEMORY_AGENTS:  # the full run's retrained VIN and memory
+            ck, memory = models["vin"], models["memory"]
         if a == "magat":
             from d2m2n.checkpoints import SHIPPED
             from d2m2n.train.magat import magat_checkpoint
@@ -99,7 +103,14 @@ def _point(
                 continue  # not shipped (the full reproduction trains it); the point lacks MAGAT
             ck = magat_checkpoint(name, magat_dir)
         r = evaluate(
-            sc, a, full_observability=False, seed=seed, sample=sample, checkpoint=ck, **world
+            sc,
+            a,
+            full_observability=False,
+            seed=seed,
+            sample=sample,
+            checkpoint=ck,
+            memory=memory,
+            **world,
         )
         keep = (
             "spl",
@@ -124,6 +135,7 @@ def run_e3(
     progress: bool = True,
     magat_dir: Path | None = None,
     agents: list[str] | None = None,
+    models: dict[str, str] | None = None,
 ) -> dict:
     """E3: the three sweeps; writes ``e3.json`` and ``e3.png`` (``agents``: only those, keeping
     the others' results already in ``out``)."""
@@ -143,6 +155,7 @@ def run_e3(
                 agents,
                 sampled_magat=si == 0 and cfg == DEFAULTS,
                 magat_dir=magat_dir,
+                models=models,
                 fov=cfg["fov"],
                 comm_range=cfg["comm_range"],
                 noise=0.0,
@@ -170,6 +183,7 @@ def run_e4(
     progress: bool = True,
     magat_dir: Path | None = None,
     agents: list[str] | None = None,
+    models: dict[str, str] | None = None,
 ) -> dict:
     """E4: sensor noise; writes ``e4.json`` and ``e4.png``."""
     agents, prev = _choose(agents, out, "e4", episodes)
@@ -182,6 +196,7 @@ def run_e4(
             SEED + 7_000 + i,
             agents,
             magat_dir=magat_dir,
+            models=models,
             fov=DEFAULTS["fov"],
             comm_range=DEFAULTS["comm_range"],
             noise=p,
@@ -207,6 +222,7 @@ def run_e5(
     progress: bool = True,
     magat_dir: Path | None = None,
     agents: list[str] | None = None,
+    models: dict[str, str] | None = None,
 ) -> dict:
     """E5: five goals per robot, SPL per goal index; writes ``e5.json`` and ``e5.png``."""
     agents, prev = _choose(agents, out, "e5", episodes)
@@ -217,6 +233,7 @@ def run_e5(
         SEED + 8_000,
         agents,
         magat_dir=magat_dir,
+        models=models,
         fov=DEFAULTS["fov"],
         comm_range=DEFAULTS["comm_range"],
         noise=0.0,

@@ -3,11 +3,12 @@
 E1 (memory table and drift), E2 (VIN table), E3–E5 (multi-robot curves), E6 (qualitative
 example), E7 (dataset samples); the report sets each number beside the paper's, with sample
 counts and seeds, and links the figures. ``--quick`` uses the shipped checkpoints and small
-samples. The full run evaluates at the experiments' full sizes and trains what the experiments
-train (E1's 18 memories at ``e1_budget`` seconds each, E2's extra training seeds and ablation,
-every MAGAT from scratch with the shipped recipes ``d2m2n.train.magat.SHIPPED_RUNS``, two
-at a time with one thread each, before the experiments that use them);
-a rerun skips experiments whose results file is already there.
+samples. The full run evaluates at the experiments' full sizes and trains every model it uses
+from scratch: E1's 18 memories at ``e1_budget`` seconds each, E2's extra training seeds and
+ablation, every MAGAT with the shipped recipes ``d2m2n.train.magat.SHIPPED_RUNS`` (two at a time
+with one thread each), and E3–E5's VIN and memory with the shipped checkpoints' training
+settings (:func:`train_d2m2n_models`), each before the experiments that use it; a rerun skips
+experiments whose results file is already there and trainings whose card is complete.
 """
 
 from __future__ import annotations
@@ -18,6 +19,32 @@ from pathlib import Path
 from d2m2n.io import atomic_write_bytes
 
 MAGAT_USERS = ("e2", "e3", "e4", "e5")  # the experiments that evaluate MAGAT
+MULTI = ("e3", "e4", "e5")  # the experiments that evaluate D2M2N on a memory
+
+
+def train_d2m2n_models(root: Path, progress: bool = True, device: str = "cpu") -> dict[str, str]:
+    """Train the VIN and the memory E3–E5's D2M2N uses (COMPLEX 16×16) into ``root/vin`` and
+    ``root/mm`` with the training settings on the shipped checkpoints' cards (done ones, with a
+    complete card, are kept); returns their paths as ``{"vin": ..., "memory": ...}``."""
+    from d2m2n.checkpoints import read_card, shipped_checkpoint
+    from d2m2n.train.memory import TrainMMConfig, train_mm
+    from d2m2n.train.vin import TrainVINConfig, train_vin
+
+    jobs = (
+        ("vin", "vin", TrainVINConfig, train_vin),
+        ("memory", "mm", TrainMMConfig, train_mm),
+    )
+    paths = {}
+    for key, model, config, train in jobs:
+        d = Path(root) / model
+        ck = d / f"{model}.safetensors"
+        card = d / f"{model}.json"
+        if not (card.is_file() and read_card(ck).get("metrics")):
+            settings = read_card(shipped_checkpoint(model, "complex", 16))["training"]
+            cfg = config(**{**settings, "device": device})
+            train(cfg, out=d, progress=progress, resume=(d / "state.pt").is_file())
+        paths[key] = str(ck)
+    return paths
 
 
 def run_reproduce(
@@ -39,6 +66,9 @@ def run_reproduce(
     n = episodes or (100 if quick else 500)
     maps_dir = Path("data/movingai")
     magat_dir = None if quick else out / "magat"  # the full run retrains every MAGAT
+    models = None  # E3-E5's VIN and memory: the shipped ones, retrained in the full run
+    if not quick and not all((out / e / f"{e}.json").is_file() for e in MULTI):
+        models = train_d2m2n_models(out / "models", progress, device)
     jobs = {
         "e1": lambda d: run_e1(
             d,
@@ -60,9 +90,15 @@ def run_reproduce(
             magat_dir=magat_dir,
             device=device,
         ),
-        "e3": lambda d: multi.run_e3(d, episodes=n, progress=progress, magat_dir=magat_dir),
-        "e4": lambda d: multi.run_e4(d, episodes=n, progress=progress, magat_dir=magat_dir),
-        "e5": lambda d: multi.run_e5(d, episodes=n, progress=progress, magat_dir=magat_dir),
+        "e3": lambda d: multi.run_e3(
+            d, episodes=n, progress=progress, magat_dir=magat_dir, models=models
+        ),
+        "e4": lambda d: multi.run_e4(
+            d, episodes=n, progress=progress, magat_dir=magat_dir, models=models
+        ),
+        "e5": lambda d: multi.run_e5(
+            d, episodes=n, progress=progress, magat_dir=magat_dir, models=models
+        ),
         "e6": lambda d: run_e6(d),
         "e7": lambda d: run_e7(d),
     }
