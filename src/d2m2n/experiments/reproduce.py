@@ -181,10 +181,11 @@ def report(results: dict, quick: bool, episodes: int) -> str:
         v = point.get(agent)
         return "—" if v is None else f"{v['spl']:.3f}"
 
+    mode = "quick (shipped checkpoints, small samples)" if quick else "full (every model retrained)"
     lines = [
         "# d2m2n: reproduction of the paper's experiments",
         "",
-        f"Mode: {'quick (shipped checkpoints, small samples)' if quick else 'full'}; "
+        f"Mode: {mode}; "
         f"{episodes} held-out episodes per multi-robot point. Settings this project fixed where "
         "the paper is silent are listed in README.md; raw numbers in each experiment's JSON.",
         "",
