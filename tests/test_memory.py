@@ -212,6 +212,12 @@ def test_shipped_memories_load_by_name_and_the_max_one_does_not_drift():
     assert acc[100] >= 0.87 and acc[100] >= acc[20] - 0.06, acc  # measured 0.90 / 0.93 (500 walks)
     with pytest.raises(D2M2NError, match="no shipped mm-max checkpoint for complex 12x12"):
         load_memory("max", 12)
+    big, bcard, path = load_memory("max128", 16)
+    assert bcard["config"]["aggregator"] == "max" and bcard["config"]["h"] == 128
+    assert bcard["command"].startswith("d2m2n train mm --size 16 --H 128 --aggregator max")
+    ev = evaluate_memory(big, grids, seed=1, pairs=256, walks_n=48)
+    acc = {d["aggregations"]: d["accuracy"] for d in ev["drift"]}
+    assert acc[100] >= 0.94 and ev["accuracy"] >= 0.95, acc  # measured 0.965, 0.969 (500 walks)
 
 
 def test_evaluate_memory_cli_named_checkpoint_and_wrong_size(tmp_path, capsys):

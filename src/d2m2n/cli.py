@@ -228,8 +228,9 @@ def evaluate(
     memory: Annotated[
         str,
         typer.Option(
-            help="d2m2n: memory-module checkpoint, 'default' for the shipped one, or 'max' for "
-            "the shipped one with the max aggregator (no drift; NOTES.md, session 4)."
+            help="d2m2n: memory-module checkpoint, 'default' for the shipped one, 'max' for "
+            "the shipped one with the max aggregator (no drift; NOTES.md, session 4), or "
+            "'max128' for the max-aggregator memory at H=128 (the strongest; session 6)."
         ),
     ] = "default",
     belief: Annotated[
@@ -686,8 +687,8 @@ def evaluate_memory_cmd(
     checkpoint: Annotated[
         str,
         typer.Option(
-            help="Memory checkpoint path, 'default' for the shipped one, or 'max' for the "
-            "shipped one with the max aggregator."
+            help="Memory checkpoint path, 'default' for the shipped one, 'max' / 'max128' for "
+            "the shipped ones with the max aggregator (H=32 / H=128)."
         ),
     ] = "default",
     seed: Annotated[int, typer.Option(help="Seed of the walks and views.")] = 0,

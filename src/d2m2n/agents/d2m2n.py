@@ -44,12 +44,17 @@ from d2m2n.world import allowed_moves
 BELIEFS = ("prob", "threshold", "exact")
 
 
+NAMED_MEMORIES = {"max": "mm-max", "max128": "mm-max128"}
+"""Shipped memories beside the default, by ``--memory`` name: the max aggregator at H = 32 and
+at H = 128 (NOTES.md, sessions 4 and 6)."""
+
+
 def load_memory(memory: str | Path, size: int, device: str = "cpu"):
     """The memory module at ``memory`` (``default``: the shipped COMPLEX one for ``size``;
-    ``max``: the shipped one with the max aggregator)."""
+    ``max`` / ``max128``: the shipped ones with the max aggregator, H = 32 / 128)."""
     try:
-        if str(memory) == "max":
-            path = shipped_checkpoint("mm-max", "complex", size)
+        if str(memory) in NAMED_MEMORIES:
+            path = shipped_checkpoint(NAMED_MEMORIES[str(memory)], "complex", size)
         else:
             path = resolve_checkpoint(memory, "mm", "complex", size)
     except D2M2NError as e:  # the shipped-checkpoint message names --checkpoint, here --memory
