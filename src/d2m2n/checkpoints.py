@@ -76,6 +76,13 @@ def read_card(path: str | os.PathLike) -> dict:
     return card
 
 
+def training_done(card: str | os.PathLike) -> bool:
+    """True when the card ``card`` is there with its final metrics (a finished training run;
+    an interrupted one has no card yet, or one without metrics)."""
+    p = Path(card)
+    return p.is_file() and bool(json.loads(p.read_text()).get("metrics"))
+
+
 def load_checkpoint(path: str | os.PathLike, device: str = "cpu") -> tuple[nn.Module, dict]:
     """Rebuild the model named by the card and load its safetensors weights.
 

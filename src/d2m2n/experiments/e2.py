@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from d2m2n.checkpoints import load_checkpoint, shipped_checkpoint
+from d2m2n.checkpoints import load_checkpoint, shipped_checkpoint, training_done
 from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import evaluate
 from d2m2n.io import atomic_write_bytes, atomic_write_json
@@ -167,7 +167,7 @@ def run_e2(
             base = load_checkpoint(shipped_checkpoint("vin", "complex", row["size"]))[1]
             for seed in seeds:
                 d = out / "seeds" / f"vin-complex-{row['size']}-s{seed}"
-                if not (d / "vin.json").is_file() or not _card_done(d / "vin.json"):
+                if not training_done(d / "vin.json"):
                     cfg = TrainVINConfig(
                         dataset="complex",
                         size=row["size"],
@@ -239,7 +239,7 @@ def _ablation(
     rows = []
     for i, (name, kw) in enumerate(ABLATION):
         d = out / f"recipe-{i}"
-        if not (d / "vin.json").is_file() or not _card_done(d / "vin.json"):
+        if not training_done(d / "vin.json"):
             cfg = TrainVINConfig(
                 dataset="complex", size=16, time_budget=budget, device=device, **kw
             )
@@ -248,12 +248,6 @@ def _ablation(
         secs = load_checkpoint(d / "vin.safetensors")[1]["metrics"].get("train_seconds")
         rows.append({"recipe": name, "budget_seconds": budget, "train_seconds": secs, **r})
     return rows
-
-
-def _card_done(card_path: Path) -> bool:
-    import json
-
-    return bool(json.loads(card_path.read_text()).get("metrics"))
 
 
 def _crops(maps_dir: Path, episodes: int) -> list[dict]:

@@ -26,7 +26,7 @@ def train_d2m2n_models(root: Path, progress: bool = True, device: str = "cpu") -
     """Train the VIN and the memory E3–E5's D2M2N uses (COMPLEX 16×16) into ``root/vin`` and
     ``root/mm`` with the training settings on the shipped checkpoints' cards (done ones, with a
     complete card, are kept); returns their paths as ``{"vin": ..., "memory": ...}``."""
-    from d2m2n.checkpoints import read_card, shipped_checkpoint
+    from d2m2n.checkpoints import read_card, shipped_checkpoint, training_done
     from d2m2n.train.memory import TrainMMConfig, train_mm
     from d2m2n.train.vin import TrainVINConfig, train_vin
 
@@ -38,8 +38,7 @@ def train_d2m2n_models(root: Path, progress: bool = True, device: str = "cpu") -
     for key, model, config, train in jobs:
         d = Path(root) / model
         ck = d / f"{model}.safetensors"
-        card = d / f"{model}.json"
-        if not (card.is_file() and read_card(ck).get("metrics")):
+        if not training_done(d / f"{model}.json"):
             settings = read_card(shipped_checkpoint(model, "complex", 16))["training"]
             cfg = config(**{**settings, "device": device})
             train(cfg, out=d, progress=progress, resume=(d / "state.pt").is_file())
