@@ -99,3 +99,46 @@ def test_reused_plans_give_the_same_episodes(noise):
     ]
     np.testing.assert_array_equal(runs[0].paths, runs[1].paths)
     np.testing.assert_array_equal(runs[0].correct, runs[1].correct)
+
+
+@pytest.mark.parametrize("wall_p", [0.8, 1.0])
+def test_a_belief_that_cuts_the_goal_off_is_repaired(mm12, monkeypatch, wall_p):
+    """A decoded wall across the map between robot and goal, outside its window: with repair the
+    VIN plans without it (every leg is reachable, so the wall is wrong), whatever its confidence;
+    without repair the VIN reads it. A wall with a gap stays: it cuts nothing off."""
+    import torch
+
+    from d2m2n.sim import StepInput, _windows
+
+    pos, goal = np.array([[[6, 1]]]), np.array([[[6, 10]]])
+    window = _windows(pos, 12, 12, 3)
+    step = StepInput(
+        t=0,
+        episodes=np.array([0]),
+        obs=np.zeros((1, 1, 12, 12), np.uint8),
+        window=window,
+        pos=pos,
+        goal=goal,
+        neighbours=np.zeros((1, 1, 1), bool),
+        acting=np.ones((1, 1), bool),
+        alive=np.ones((1, 1), bool),
+    )
+    for gap, repair, kept in ((False, True, False), (False, False, True), (True, True, True)):
+        agent = D2M2NAgent(memory=mm12, dataset="complex", size=12, repair=repair)
+        agent.reset(1, 1, (12, 12))
+        prob = torch.full((1, 1, 12, 12), 0.01)
+        prob[..., 7] = wall_p
+        if gap:
+            prob[0, 0, 11, 7] = 0.01
+        monkeypatch.setattr(agent, "beliefs", lambda s, p=prob: p)
+        seen = {}
+        real = agent._dense_logits
+
+        def capture(e, r, belief, g, real=real, seen=seen):
+            seen["belief"] = belief.clone()
+            return real(e, r, belief, g)
+
+        monkeypatch.setattr(agent, "_dense_logits", capture)
+        agent.act(step)
+        assert bool(seen["belief"][0, :, 7].any()) == kept, (gap, repair)
+        assert not seen["belief"][0, :, :5].any()  # its window shows free cells

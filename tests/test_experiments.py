@@ -261,3 +261,31 @@ def test_retrained_models_reach_only_the_memory_agents(monkeypatch):
     multi._point(4, 1, 2, 5, ["d2m2n", "d2m2n-own", "oracle"], models=models, fov=7, comm_range=8)
     assert seen["d2m2n"] == seen["d2m2n-own"] == ("v.safetensors", "m.safetensors")
     assert seen["oracle"] == ("default", "default")
+
+
+def test_memory_option_reaches_only_the_memory_agents_and_is_recorded(tmp_path, monkeypatch):
+    seen = {}
+
+    def fake_evaluate(sc, agent, checkpoint, memory, **kw):
+        seen[agent] = memory
+        return {"spl": 0.5, "spl_per_goal": [0.5, 0.5]}
+
+    monkeypatch.setattr(multi, "evaluate", fake_evaluate)
+    captured = _capture(monkeypatch)
+    agents = ["d2m2n", "d2m2n-own", "oracle"]
+    res = multi.run_e5(tmp_path, 2, goals=2, progress=False, agents=agents, memory="max128")
+    assert seen == {"d2m2n": "max128", "d2m2n-own": "max128", "oracle": "default"}
+    assert res["memory"] == {"d2m2n": "max128", "d2m2n-own": "max128"}
+    assert "memory" not in res["results"]["oracle"]
+    labels = [t.get_text() for t in captured["fig"].axes[0].get_legend().get_texts()]
+    assert "D2M2N [memory max128]" in labels and "Oracle" in labels
+    # rerunning the Oracle alone keeps the memory agents' entries and what memory they used
+    again = multi.run_e5(tmp_path, 2, goals=2, progress=False, agents=["oracle"])
+    assert again["memory"] == res["memory"] and seen["oracle"] == "default"
+
+
+def test_experiment_refuses_an_unknown_memory_before_running(tmp_path):
+    from d2m2n.cli import main
+
+    assert main(["experiment", "e4", "--memory", "nope", "--out", str(tmp_path)]) == 2
+    assert not any(tmp_path.iterdir())

@@ -191,6 +191,13 @@ def labels(
     )
 
 
+MEMORY_OPTION = typer.Option(
+    help="d2m2n, d2m2n-own: memory-module checkpoint, 'default' for the shipped one (H=32), "
+    "'max' for the shipped one with the max aggregator (no drift; NOTES.md, session 4), or "
+    "'max128' for the max-aggregator memory at H=128 (the strongest; session 6)."
+)
+
+
 @app.command()
 def evaluate(
     scenarios: Annotated[
@@ -225,14 +232,7 @@ def evaluate(
             "the shipped one."
         ),
     ] = "default",
-    memory: Annotated[
-        str,
-        typer.Option(
-            help="d2m2n: memory-module checkpoint, 'default' for the shipped one, 'max' for "
-            "the shipped one with the max aggregator (no drift; NOTES.md, session 4), or "
-            "'max128' for the max-aggregator memory at H=128 (the strongest; session 6)."
-        ),
-    ] = "default",
+    memory: Annotated[str, MEMORY_OPTION] = "default",
     belief: Annotated[
         str | None,
         typer.Option(
@@ -241,6 +241,13 @@ def evaluate(
             "Oracle's exact shared belief."
         ),
     ] = None,
+    repair: Annotated[
+        bool,
+        typer.Option(
+            help="d2m2n, d2m2n-own: when the belief cuts the goal off, plan on the more "
+            "confident decoded walls only, until a path opens (--no-repair: plan on it as it is)."
+        ),
+    ] = True,
     sample: Annotated[
         bool,
         typer.Option("--sample", help="magat: draw actions from the softmax (default: argmax)."),
@@ -302,6 +309,7 @@ def evaluate(
         memory,
         belief,
         sample,
+        repair,
     )
     res["scenarios"] = str(scenarios)
     _write_json(json_out, res)
@@ -892,13 +900,17 @@ AGENTS_OPTION = typer.Option(
 )
 
 
-def _multi_cmd(name: str, out: Path, episodes: int, agents: str | None = None) -> None:
+def _multi_cmd(
+    name: str, out: Path, episodes: int, agents: str | None = None, memory: str = "default"
+) -> None:
+    from d2m2n.agents.d2m2n import load_memory
     from d2m2n.experiments import multi
 
     if episodes < 1:
         raise D2M2NError(f"--episodes must be >= 1, got {episodes}")
+    load_memory(memory, 16)  # a wrong --memory fails now, not after the first point's runs
     chosen = [a.strip() for a in agents.split(",") if a.strip()] if agents else None
-    res = getattr(multi, f"run_{name}")(out, episodes=episodes, agents=chosen)
+    res = getattr(multi, f"run_{name}")(out, episodes=episodes, agents=chosen, memory=memory)
     typer.echo(
         f"wrote {out / (name + '.json')} and {out / (name + '.png')} "
         f"(agents: {', '.join(res['agents'])})"
@@ -912,9 +924,10 @@ def experiment_e3(
         int, typer.Option(help="Episodes per point (held-out, freshly generated).")
     ] = 500,
     agents: Annotated[str | None, AGENTS_OPTION] = None,
+    memory: Annotated[str, MEMORY_OPTION] = "default",
 ) -> None:
     """E3: SPL vs robots (1-6), communication range (4-14), field of view (5-15)."""
-    _multi_cmd("e3", out, episodes, agents)
+    _multi_cmd("e3", out, episodes, agents, memory)
 
 
 @experiment_app.command("e4")
@@ -924,9 +937,10 @@ def experiment_e4(
         int, typer.Option(help="Episodes per point (held-out, freshly generated).")
     ] = 500,
     agents: Annotated[str | None, AGENTS_OPTION] = None,
+    memory: Annotated[str, MEMORY_OPTION] = "default",
 ) -> None:
     """E4: SPL vs sensor noise p in {0, .005, .01, .02, .05}."""
-    _multi_cmd("e4", out, episodes, agents)
+    _multi_cmd("e4", out, episodes, agents, memory)
 
 
 @experiment_app.command("e5")
@@ -934,9 +948,10 @@ def experiment_e5(
     out: Annotated[Path, typer.Option(help="Folder for e5.json and e5.png.")] = Path("runs/e5"),
     episodes: Annotated[int, typer.Option(help="Episodes (held-out, freshly generated).")] = 500,
     agents: Annotated[str | None, AGENTS_OPTION] = None,
+    memory: Annotated[str, MEMORY_OPTION] = "default",
 ) -> None:
     """E5: five goals per robot, SPL of each goal index."""
-    _multi_cmd("e5", out, episodes, agents)
+    _multi_cmd("e5", out, episodes, agents, memory)
 
 
 @experiment_app.command("e6")

@@ -50,6 +50,7 @@ def evaluate(
     memory: str = "default",
     belief: str | None = None,
     sample: bool = False,
+    repair: bool = True,
 ) -> dict:
     """Evaluate ``agent`` on ``sc``; returns the JSON-ready metrics dict.
 
@@ -80,6 +81,7 @@ def evaluate(
         fov=fov,
         sample=sample,
         seed=seed,
+        repair=repair,
         **extra_opts,
     )
     t0 = time.perf_counter()
@@ -112,6 +114,7 @@ def evaluate(
             "checkpoint": str(getattr(policy, "path", "")) or None,
             "memory": str(getattr(policy, "memory_path", "")) or None,
             "belief": getattr(policy, "belief_kind", None),
+            "repair": getattr(policy, "repair", None),
             "variant": getattr(policy, "card", {}).get("variant"),
             "parameters": getattr(policy, "card", {}).get("parameters"),
             "sample": sample if agent == "magat" else None,

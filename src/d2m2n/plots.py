@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import matplotlib
 
@@ -68,8 +69,10 @@ AXIS_LABEL = {
 }
 
 
-def _line(ax, xs, ys, agent, paper: bool = False) -> None:
+def _line(ax, xs, ys, agent, paper: bool = False, memory: str | None = None) -> None:
     col, marker, label = AGENT_STYLE.get(agent, ("#333333", ".", agent))
+    if memory not in (None, "default"):  # a memory agent run on another memory (--memory)
+        label = f"{label} [memory {Path(memory).stem if os.sep in memory else memory}]"
     if paper:
         ax.plot(xs, ys, "--", color=col, marker=marker, alpha=0.5, label=f"{label} (paper)")
     else:
@@ -79,6 +82,7 @@ def _line(ax, xs, ys, agent, paper: bool = False) -> None:
 def plot_multi(path: str | os.PathLike, result: dict) -> None:
     """E3 (three panels), E4 or E5 from their results dicts; lines per agent, paper dashed."""
     exp = result["experiment"]
+    mem = result.get("memory", {})
     if exp == "E3":
         fig, axes = plt.subplots(1, 3, figsize=(13, 4.4), dpi=110, sharey=True)
         for ax, (name, points) in zip(axes, result["sweeps"].items(), strict=True):
@@ -87,7 +91,7 @@ def plot_multi(path: str | os.PathLike, result: dict) -> None:
                 have = [
                     (p["value"], p["agents"][agent]["spl"]) for p in points if agent in p["agents"]
                 ]
-                _line(ax, [x for x, _ in have], [y for _, y in have], agent)
+                _line(ax, [x for x, _ in have], [y for _, y in have], agent, memory=mem.get(agent))
             for agent, v in result.get("paper", {}).items():
                 d = result["defaults"][name]
                 col, marker, label = AGENT_STYLE.get(agent, ("#333", ".", agent))
@@ -115,13 +119,15 @@ def plot_multi(path: str | os.PathLike, result: dict) -> None:
         if exp == "E4":
             xs = [p["value"] for p in result["points"]]
             for agent in result["agents"]:
-                _line(ax, xs, [p["agents"][agent]["spl"] for p in result["points"]], agent)
+                ys = [p["agents"][agent]["spl"] for p in result["points"]]
+                _line(ax, xs, ys, agent, memory=mem.get(agent))
             ax.set_xlabel("sensor noise p (flip probability per cell and step)")
             title = f"E4: noise, {result['episodes_per_point']} episodes per point"
         else:
             xs = list(range(1, result["goals"] + 1))
             for agent in result["agents"]:
-                _line(ax, xs, result["results"][agent]["spl_per_goal"], agent)
+                ys = result["results"][agent]["spl_per_goal"]
+                _line(ax, xs, ys, agent, memory=mem.get(agent))
             ax.set_xlabel("goal index")
             ax.set_xticks(xs)
             title = f"E5: multiple goals, {result['episodes']} episodes"

@@ -20,6 +20,15 @@ Two choices the paper leaves open, both options here (measured in NOTES.md):
   walls next to the robot then never clear. Its own cell and its goal are planned as free, as
   the Oracle does.
 
+- ``repair`` (default on): every leg of a scenario is reachable, so a belief that cuts the
+  robot off from its goal holds wrong walls; the robot then plans on the more confident decoded
+  walls only, raising the threshold rung by rung (``REPAIR_THRESHOLDS``) until a path opens, the
+  last rung keeping no decoded wall (only what it sees, or its own map). Without it a cut-off
+  robot's VIN has no value gradient to follow and it wanders until its horizon (``max128``,
+  threshold 0.7, 100 episodes: 47% of a failed robot's steps were cut off). At the E3 defaults
+  (500 episodes × 4 robots) repair lifts D2M2N from 0.512 to 0.561 (shipped memory) and from 0.686 to 0.790 (``max128``), and
+  ``d2m2n-own`` with ``max128`` from 0.90 to 0.92 (NOTES.md, session 7).
+
 **``d2m2n-own``** (beyond the paper, a separate agent name): each robot also keeps its own map of
 what it has seen itself — per cell, the majority of its own readings, exact without noise —
 and plans on that wherever it has looked; the decoded memory fills in only the cells it knows of
@@ -38,10 +47,14 @@ from d2m2n.agents.oracle import share_beliefs
 from d2m2n.agents.vin import resolve_checkpoint
 from d2m2n.checkpoints import load_checkpoint, shipped_checkpoint
 from d2m2n.errors import D2M2NError
+from d2m2n.expert import UNREACHABLE, expert_labels
 from d2m2n.sim import StepInput
 from d2m2n.world import allowed_moves
 
 BELIEFS = ("prob", "threshold", "exact")
+REPAIR_THRESHOLDS = (0.9, 0.97, 0.99, 0.999, float("inf"))
+"""``repair``: the thresholds tried in turn on a robot whose belief cuts its goal off; ``inf``
+keeps no decoded wall (only what the robot sees, or its own map)."""
 
 
 NAMED_MEMORIES = {"max": "mm-max", "max128": "mm-max128"}
@@ -87,6 +100,7 @@ class D2M2NAgent:
         own_map: bool = False,
         threshold: float = 0.5,
         reuse_plans: bool = True,
+        repair: bool = True,
         **_: object,
     ) -> None:
         from d2m2n.agents.vin import VINAgent
@@ -105,6 +119,7 @@ class D2M2NAgent:
         self.own_map = own_map
         self.threshold = threshold
         self.reuse_plans = reuse_plans
+        self.repair = repair
         self.memory: torch.Tensor | None = None
         self.last_belief: np.ndarray | None = None  # (N, R, H, W) float32, for pictures
 
@@ -158,9 +173,40 @@ class D2M2NAgent:
         bi, ri = np.nonzero(step.acting)
         if bi.size == 0:
             return out
-        belief = prob[torch.from_numpy(bi), torch.from_numpy(ri)]  # (K, H, W)
-        if self.belief_kind == "threshold":
-            belief = (belief > self.threshold).float()
+        prob = prob[torch.from_numpy(bi), torch.from_numpy(ri)]  # (K, H, W)
+        pos, goal = step.pos[bi, ri], step.goal[bi, ri]
+        cut = self.threshold if self.belief_kind == "threshold" else None
+        belief, obs = self._planning_map(prob, cut, step, bi, ri)
+        if self.repair and self.belief_kind != "exact":
+            # A goal cut off in the belief means wrong walls (every leg is reachable): trust
+            # only the more confident decoded walls, rung by rung, until a path opens; the last
+            # rung keeps only what the robot has seen itself (exact without noise).
+            todo = np.flatnonzero(self._cut_off(belief, pos, goal))
+            for t in [x for x in REPAIR_THRESHOLDS if x > (cut or 0.5)]:
+                if todo.size == 0:
+                    break
+                rb, _ = self._planning_map(prob[todo], t, step, bi[todo], ri[todo])
+                belief[todo] = rb
+                todo = todo[self._cut_off(rb, pos[todo], goal[todo])]
+        goal_t = torch.from_numpy(goal).to(self.device)
+        k = np.arange(bi.size)
+        logits = self._dense_logits(step.episodes[bi], ri, belief, goal_t)[
+            k, :, pos[:, 0], pos[:, 1]
+        ]  # (K, 8)
+        if self.trust_observation:
+            legal = allowed_moves(obs, self.corner_cutting)[k, pos[:, 0], pos[:, 1]]  # (K, 8)
+            legal[~legal.any(1)] = True  # boxed in by what it sees (noise): let the VIN choose
+            logits = logits.masked_fill(torch.from_numpy(~legal).to(self.device), -torch.inf)
+        out[bi, ri] = logits.argmax(1).cpu().numpy()
+        return out
+
+    def _planning_map(
+        self, prob: torch.Tensor, cut: float | None, step: StepInput, bi: np.ndarray, ri: np.ndarray
+    ) -> tuple[torch.Tensor, np.ndarray]:
+        """The VIN's input ``(K, H, W)`` for the robots ``(bi, ri)`` from their decoded beliefs
+        ``prob`` (thresholded at ``cut``; ``None``: the probabilities), and the occupancy its
+        move mask reads (what it sees now, or its own map)."""
+        belief = prob if cut is None else (prob > cut).to(prob.dtype)
         obs = step.obs[bi, ri]  # (K, H, W): what it sees now, the basis of the move mask
         if self.own_map:  # its own majority-vote map wherever it has looked (current view included)
             e = step.episodes[bi]
@@ -172,20 +218,19 @@ class D2M2NAgent:
         elif self.trust_observation:
             window = torch.from_numpy(step.window[bi, ri]).to(self.device)
             belief = torch.where(window, torch.from_numpy(obs).to(belief), belief)
+        else:
+            belief = belief.clone()
         pos, goal = step.pos[bi, ri], step.goal[bi, ri]
         k = np.arange(bi.size)
         belief[k, pos[:, 0], pos[:, 1]] = 0.0
         belief[k, goal[:, 0], goal[:, 1]] = 0.0
-        goal_t = torch.from_numpy(goal).to(self.device)
-        logits = self._dense_logits(step.episodes[bi], ri, belief, goal_t)[
-            k, :, pos[:, 0], pos[:, 1]
-        ]  # (K, 8)
-        if self.trust_observation:
-            legal = allowed_moves(obs, self.corner_cutting)[k, pos[:, 0], pos[:, 1]]  # (K, 8)
-            legal[~legal.any(1)] = True  # boxed in by what it sees (noise): let the VIN choose
-            logits = logits.masked_fill(torch.from_numpy(~legal).to(self.device), -torch.inf)
-        out[bi, ri] = logits.argmax(1).cpu().numpy()
-        return out
+        return belief, obs
+
+    def _cut_off(self, belief: torch.Tensor, pos: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """Robots ``(K,)`` whose goal their belief (walls: ``> 0.5``) leaves unreachable."""
+        walls = (belief > 0.5).cpu().numpy().astype(np.uint8)
+        dist = expert_labels(walls, goal, self.corner_cutting).dist
+        return dist[np.arange(len(pos)), pos[:, 0], pos[:, 1]] == UNREACHABLE
 
     def _dense_logits(
         self, e: np.ndarray, r: np.ndarray, belief: torch.Tensor, goal: torch.Tensor

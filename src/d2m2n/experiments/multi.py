@@ -83,6 +83,7 @@ def _point(
     sampled_magat: bool = False,
     magat_dir: Path | None = None,
     models: dict[str, str] | None = None,
+    memory: str = "default",
     **world,
 ) -> dict:
     sc = generate_scenarios("complex", 16, episodes, robots=robots, goals=goals, seed=seed)
@@ -91,9 +92,9 @@ def _point(
     if sampled_magat and "magat" in agents:  # reported once: MAGAT sampling from its softmax
         runs.append(("magat-sampled", "magat", True))
     for key, a, sample in runs:
-        ck, memory = "default", "default"
+        ck, mem = "default", memory if a in MEMORY_AGENTS else "default"
         if models is not None and a in MEMORY_AGENTS:  # the full run's retrained VIN and memory
-            ck, memory = models["vin"], models["memory"]
+            ck, mem = models["vin"], models["memory"]
         if a == "magat":
             from d2m2n.checkpoints import SHIPPED
             from d2m2n.train.magat import magat_checkpoint
@@ -109,7 +110,7 @@ def _point(
             seed=seed,
             sample=sample,
             checkpoint=ck,
-            memory=memory,
+            memory=mem,
             **world,
         )
         keep = (
@@ -126,7 +127,15 @@ def _point(
             "parameters",
         )
         out[key] = {k: r[k] for k in keep if r.get(k) is not None}
+        if a in MEMORY_AGENTS:
+            out[key]["memory"] = str(mem)
     return out
+
+
+def _memories(entries) -> dict[str, str]:
+    """The memory each memory agent used, from a result's per-point entries (``{agent: name}``;
+    the plot labels a non-default one)."""
+    return {a: e["memory"] for pts in entries for a, e in pts.items() if "memory" in e}
 
 
 def run_e3(
@@ -136,6 +145,7 @@ def run_e3(
     magat_dir: Path | None = None,
     agents: list[str] | None = None,
     models: dict[str, str] | None = None,
+    memory: str = "default",
 ) -> dict:
     """E3: the three sweeps; writes ``e3.json`` and ``e3.png`` (``agents``: only those, keeping
     the others' results already in ``out``)."""
@@ -156,6 +166,7 @@ def run_e3(
                 sampled_magat=si == 0 and cfg == DEFAULTS,
                 magat_dir=magat_dir,
                 models=models,
+                memory=memory,
                 fov=cfg["fov"],
                 comm_range=cfg["comm_range"],
                 noise=0.0,
@@ -171,6 +182,7 @@ def run_e3(
         "defaults": DEFAULTS,
         "agents": _order({a for pts in sweeps.values() for p in pts for a in p["agents"]}),
         "sweeps": sweeps,
+        "memory": _memories(p["agents"] for pts in sweeps.values() for p in pts),
         "paper": PAPER["E3_defaults"],
     }
     _save(out, "e3", result)
@@ -184,6 +196,7 @@ def run_e4(
     magat_dir: Path | None = None,
     agents: list[str] | None = None,
     models: dict[str, str] | None = None,
+    memory: str = "default",
 ) -> dict:
     """E4: sensor noise; writes ``e4.json`` and ``e4.png``."""
     agents, prev = _choose(agents, out, "e4", episodes)
@@ -197,6 +210,7 @@ def run_e4(
             agents,
             magat_dir=magat_dir,
             models=models,
+            memory=memory,
             fov=DEFAULTS["fov"],
             comm_range=DEFAULTS["comm_range"],
             noise=p,
@@ -209,6 +223,7 @@ def run_e4(
         "defaults": DEFAULTS,
         "agents": _order({a for p in points for a in p["agents"]}),
         "points": points,
+        "memory": _memories(p["agents"] for p in points),
         "paper": PAPER["E4"],
     }
     _save(out, "e4", result)
@@ -223,6 +238,7 @@ def run_e5(
     magat_dir: Path | None = None,
     agents: list[str] | None = None,
     models: dict[str, str] | None = None,
+    memory: str = "default",
 ) -> dict:
     """E5: five goals per robot, SPL per goal index; writes ``e5.json`` and ``e5.png``."""
     agents, prev = _choose(agents, out, "e5", episodes)
@@ -234,6 +250,7 @@ def run_e5(
         agents,
         magat_dir=magat_dir,
         models=models,
+        memory=memory,
         fov=DEFAULTS["fov"],
         comm_range=DEFAULTS["comm_range"],
         noise=0.0,
@@ -245,6 +262,7 @@ def run_e5(
         "defaults": DEFAULTS,
         "agents": _order(set(_merged(res, prev and prev["results"]))),
         "results": _merged(res, prev and prev["results"]),
+        "memory": _memories([_merged(res, prev and prev["results"])]),
         "paper": PAPER["E5"],
     }
     _save(out, "e5", result)
