@@ -142,3 +142,16 @@ def test_a_belief_that_cuts_the_goal_off_is_repaired(mm12, monkeypatch, wall_p):
         agent.act(step)
         assert bool(seen["belief"][0, :, 7].any()) == kept, (gap, repair)
         assert not seen["belief"][0, :, :5].any()  # its window shows free cells
+
+
+def test_no_repair_reaches_the_agent_from_the_cli(sc, mm12, tmp_path):
+    import json
+
+    from d2m2n.maps.scenarios import save_scenarios
+
+    f, out = tmp_path / "s.npz", tmp_path / "o.json"
+    save_scenarios(f, sc)
+    for flag, want in (("--no-repair", False), ("--repair", True)):
+        args = ["evaluate", "--agent", "d2m2n", "--scenarios", str(f), "--memory", str(mm12)]
+        assert main([*args, flag, "--json", str(out)]) == 0
+        assert json.loads(out.read_text())["repair"] is want
