@@ -101,6 +101,24 @@ def test_reused_plans_give_the_same_episodes(noise):
     np.testing.assert_array_equal(runs[0].correct, runs[1].correct)
 
 
+def _one_robot_step():
+    """One robot at (6, 1) of a free 12×12 map, its goal at (6, 10), seeing its 7×7 window."""
+    from d2m2n.sim import StepInput, _windows
+
+    pos = np.array([[[6, 1]]])
+    return StepInput(
+        t=0,
+        episodes=np.array([0]),
+        obs=np.zeros((1, 1, 12, 12), np.uint8),
+        window=_windows(pos, 12, 12, 3),
+        pos=pos,
+        goal=np.array([[[6, 10]]]),
+        neighbours=np.zeros((1, 1, 1), bool),
+        acting=np.ones((1, 1), bool),
+        alive=np.ones((1, 1), bool),
+    )
+
+
 @pytest.mark.parametrize("wall_p", [0.8, 1.0])
 def test_a_belief_that_cuts_the_goal_off_is_repaired(mm12, monkeypatch, wall_p):
     """A decoded wall across the map between robot and goal, outside its window: with repair the
@@ -108,21 +126,7 @@ def test_a_belief_that_cuts_the_goal_off_is_repaired(mm12, monkeypatch, wall_p):
     without repair the VIN reads it. A wall with a gap stays: it cuts nothing off."""
     import torch
 
-    from d2m2n.sim import StepInput, _windows
-
-    pos, goal = np.array([[[6, 1]]]), np.array([[[6, 10]]])
-    window = _windows(pos, 12, 12, 3)
-    step = StepInput(
-        t=0,
-        episodes=np.array([0]),
-        obs=np.zeros((1, 1, 12, 12), np.uint8),
-        window=window,
-        pos=pos,
-        goal=goal,
-        neighbours=np.zeros((1, 1, 1), bool),
-        acting=np.ones((1, 1), bool),
-        alive=np.ones((1, 1), bool),
-    )
+    step = _one_robot_step()
     for gap, repair, kept in ((False, True, False), (False, False, True), (True, True, True)):
         agent = D2M2NAgent(memory=mm12, dataset="complex", size=12, repair=repair)
         agent.reset(1, 1, (12, 12))
@@ -155,3 +159,26 @@ def test_no_repair_reaches_the_agent_from_the_cli(sc, mm12, tmp_path):
         args = ["evaluate", "--agent", "d2m2n", "--scenarios", str(f), "--memory", str(mm12)]
         assert main([*args, flag, "--json", str(out)]) == 0
         assert json.loads(out.read_text())["repair"] is want
+
+
+@pytest.mark.parametrize("readings", [(1, 2), (1, 3), (0, 1)])
+def test_own_map_move_mask_reads_a_tie_as_occupied(mm12, monkeypatch, readings):
+    """d2m2n-own never steps into a cell its readings call occupied at least half the time (a
+    wall read free as often as occupied is a crash if entered); a strict free majority is free."""
+    import torch
+
+    from d2m2n.agents.d2m2n import d2m2n_own
+    from d2m2n.world import ACTIONS
+
+    east = [tuple(a) for a in ACTIONS.tolist()].index((0, 1))
+    agent = d2m2n_own(memory=mm12, dataset="complex", size=12)
+    agent.reset(1, 1, (12, 12))
+    occupied, seen = readings
+    agent.seen[0, 0] = 3
+    agent.seen[0, 0, 6, 2], agent.occupied[0, 0, 6, 2] = seen, occupied
+    monkeypatch.setattr(agent, "beliefs", lambda s: torch.zeros((1, 1, 12, 12)))
+    logits = torch.zeros((1, 8, 12, 12))
+    logits[:, east] = 10.0  # the planner wants to go east
+    monkeypatch.setattr(agent, "_dense_logits", lambda e, r, b, g: logits)
+    action = int(agent.act(_one_robot_step())[0, 0])
+    assert (action == east) == (2 * occupied < seen), (readings, action)

@@ -33,7 +33,11 @@ Two choices the paper leaves open, both options here (measured in NOTES.md):
 what it has seen itself — per cell, the majority of its own readings, exact without noise —
 and plans on that wherever it has looked; the decoded memory fills in only the cells it knows of
 through messages, thresholded high (``P ≥ 0.95``) because a phantom wall there costs a detour. The
-messages are the same ``H`` floats; only the robot's private planning input changes.
+messages are the same ``H`` floats; only the robot's private planning input changes. Its move
+mask reads a tie of its own readings as occupied (planning keeps the strict majority): under
+noise a wall read free as often as occupied is a crash if entered and a free cell only a detour
+if avoided — at p = 0.05 (100 episodes at the E3 defaults) 103 of 400 robots crashed with the
+strict majority, and SPL rises 0.639 → 0.734 (p = 0.01: 0.863 → 0.879; p = 0 unchanged).
 """
 
 from __future__ import annotations
@@ -214,7 +218,9 @@ class D2M2NAgent:
             belief = torch.where(
                 torch.from_numpy(seen).to(self.device), torch.from_numpy(occ).to(belief), belief
             )
-            obs = occ.astype(np.uint8)
+            # the move mask reads a tie as occupied: under noise a wall read free as often as
+            # occupied is a crash if entered, a free cell a detour if avoided (NOTES.md, s. 7)
+            obs = ((2 * self.occupied[e, ri] >= self.seen[e, ri]) & seen).astype(np.uint8)
         elif self.trust_observation:
             window = torch.from_numpy(step.window[bi, ri]).to(self.device)
             belief = torch.where(window, torch.from_numpy(obs).to(belief), belief)
