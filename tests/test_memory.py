@@ -217,7 +217,9 @@ def test_shipped_memories_load_by_name_and_the_max_one_does_not_drift():
     assert bcard["command"].startswith("d2m2n train mm --size 16 --H 128 --aggregator max")
     ev = evaluate_memory(big, grids, seed=1, pairs=256, walks_n=48)
     acc = {d["aggregations"]: d["accuracy"] for d in ev["drift"]}
-    assert acc[100] >= 0.94 and ev["accuracy"] >= 0.95, acc  # measured 0.965, 0.969 (500 walks)
+    iou = {d["aggregations"]: d["iou"] for d in ev["drift"]}
+    # measured 0.990 / IoU 0.98 after 100, pairs 0.992 (500 maps, 500 walks; NOTES.md, session 7)
+    assert acc[100] >= 0.975 and iou[100] >= 0.93 and ev["accuracy"] >= 0.98, (acc, iou)
 
 
 def test_evaluate_memory_cli_named_checkpoint_and_wrong_size(tmp_path, capsys):

@@ -194,7 +194,7 @@ def labels(
 MEMORY_OPTION = typer.Option(
     help="d2m2n, d2m2n-own: memory-module checkpoint, 'default' for the shipped one (H=32), "
     "'max' for the shipped one with the max aggregator (no drift; NOTES.md, session 4), or "
-    "'max128' for the max-aggregator memory at H=128 (the strongest; session 6)."
+    "'max128' for the max-aggregator memory at H=128 (the strongest; NOTES.md, session 7)."
 )
 
 

@@ -26,8 +26,9 @@ Two choices the paper leaves open, both options here (measured in NOTES.md):
   last rung keeping no decoded wall (only what it sees, or its own map). Without it a cut-off
   robot's VIN has no value gradient to follow and it wanders until its horizon (``max128``,
   threshold 0.7, 100 episodes: 47% of a failed robot's steps were cut off). At the E3 defaults
-  (500 episodes × 4 robots) repair lifts D2M2N from 0.512 to 0.561 (shipped memory) and from 0.686 to 0.790 (``max128``), and
-  ``d2m2n-own`` with ``max128`` from 0.90 to 0.92 (NOTES.md, session 7).
+  (500 episodes × 4 robots) repair lifts D2M2N from 0.512 to 0.561 with the default memory and
+  from 0.868 to 0.892 with ``max128`` (``d2m2n-own``: 0.912 → 0.913, 0.929 → 0.930; NOTES.md,
+  session 7).
 
 **``d2m2n-own``** (beyond the paper, a separate agent name): each robot also keeps its own map of
 what it has seen itself — per cell, the majority of its own readings, exact without noise —
@@ -63,7 +64,7 @@ keeps no decoded wall (only what the robot sees, or its own map)."""
 
 NAMED_MEMORIES = {"max": "mm-max", "max128": "mm-max128"}
 """Shipped memories beside the default, by ``--memory`` name: the max aggregator at H = 32 and
-at H = 128 (NOTES.md, sessions 4 and 6)."""
+at H = 128 (NOTES.md, sessions 4 and 7)."""
 
 
 def load_memory(memory: str | Path, size: int, device: str = "cpu"):
