@@ -182,3 +182,15 @@ def test_own_map_move_mask_reads_a_tie_as_occupied(mm12, monkeypatch, readings):
     monkeypatch.setattr(agent, "_dense_logits", lambda e, r, b, g: logits)
     action = int(agent.act(_one_robot_step())[0, 0])
     assert (action == east) == (2 * occupied < seen), (readings, action)
+
+
+def test_thresholds_come_from_the_memory_card_unless_given():
+    from d2m2n.agents.d2m2n import THRESHOLDS, d2m2n_own, load_memory
+
+    _, card, _ = load_memory("max128", 16)
+    tuned = card["planning"]
+    assert D2M2NAgent(size=16).threshold == THRESHOLDS["threshold"]  # no calibration on the card
+    assert d2m2n_own(size=16).threshold == THRESHOLDS["own_threshold"]
+    assert D2M2NAgent(size=16, memory="max128").threshold == tuned["threshold"]
+    assert d2m2n_own(size=16, memory="max128").threshold == tuned["own_threshold"]
+    assert D2M2NAgent(size=16, memory="max128", threshold=0.6).threshold == 0.6

@@ -115,6 +115,7 @@ def evaluate(
             "memory": str(getattr(policy, "memory_path", "")) or None,
             "belief": getattr(policy, "belief_kind", None),
             "repair": getattr(policy, "repair", None),
+            "threshold": getattr(policy, "threshold", None),
             "variant": getattr(policy, "card", {}).get("variant"),
             "parameters": getattr(policy, "card", {}).get("parameters"),
             "sample": sample if agent == "magat" else None,

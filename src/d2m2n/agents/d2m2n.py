@@ -33,7 +33,8 @@ Two choices the paper leaves open, both options here (measured in NOTES.md):
 **``d2m2n-own``** (beyond the paper, a separate agent name): each robot also keeps its own map of
 what it has seen itself — per cell, the majority of its own readings, exact without noise —
 and plans on that wherever it has looked; the decoded memory fills in only the cells it knows of
-through messages, thresholded high (``P ≥ 0.95``) because a phantom wall there costs a detour. The
+through messages, thresholded high (``P ≥ 0.95`` for the shipped H = 32 memory, the card's
+``planning`` calibration for another) because a phantom wall there costs a detour. The
 messages are the same ``H`` floats; only the robot's private planning input changes. Its move
 mask reads a tie of its own readings as occupied (planning keeps the strict majority): under
 noise a wall read free as often as occupied is a crash if entered and a free cell only a detour
@@ -57,6 +58,10 @@ from d2m2n.sim import StepInput
 from d2m2n.world import allowed_moves
 
 BELIEFS = ("prob", "threshold", "exact")
+THRESHOLDS = {"threshold": 0.5, "own_threshold": 0.95}
+"""Thresholds on the decoded belief when the memory's card has no ``planning`` entry: D2M2N's,
+and ``d2m2n-own``'s on cells it knows only through messages (both best for the shipped H = 32
+memory, NOTES.md). A card's ``planning`` entry holds the ones measured best for that memory."""
 REPAIR_THRESHOLDS = (0.9, 0.97, 0.99, 0.999, float("inf"))
 """``repair``: the thresholds tried in turn on a robot whose belief cuts its goal off; ``inf``
 keeps no decoded wall (only what the robot sees, or its own map)."""
@@ -103,7 +108,7 @@ class D2M2NAgent:
         corner_cutting: bool = True,
         k: int | None = None,
         own_map: bool = False,
-        threshold: float = 0.5,
+        threshold: float | None = None,
         reuse_plans: bool = True,
         repair: bool = True,
         **_: object,
@@ -122,6 +127,9 @@ class D2M2NAgent:
         self.trust_observation = trust_observation
         self.corner_cutting = corner_cutting
         self.own_map = own_map
+        if threshold is None:  # the memory's own calibration, if its card has one
+            key = "own_threshold" if own_map else "threshold"
+            threshold = float(self.mm_card.get("planning", {}).get(key, THRESHOLDS[key]))
         self.threshold = threshold
         self.reuse_plans = reuse_plans
         self.repair = repair
@@ -262,5 +270,4 @@ class D2M2NAgent:
 def d2m2n_own(**kw) -> D2M2NAgent:
     """The ``d2m2n-own`` agent: D2M2N with each robot's own map of what it saw (see above)."""
     kw.setdefault("belief", "threshold")
-    kw.setdefault("threshold", 0.95)
     return D2M2NAgent(own_map=True, **kw)
