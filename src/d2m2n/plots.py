@@ -75,6 +75,8 @@ def _line(ax, xs, ys, agent, paper: bool = False, memory: str | None = None) -> 
         label = f"{label} [memory {Path(memory).stem if os.sep in memory else memory}]"
     if paper:
         ax.plot(xs, ys, "--", color=col, marker=marker, alpha=0.5, label=f"{label} (paper)")
+    elif agent == "oracle":  # wide and light, underneath: an agent level with it stays visible
+        ax.plot(xs, ys, "-", color=col, marker=marker, lw=4, alpha=0.45, zorder=1, label=label)
     else:
         ax.plot(xs, ys, "-", color=col, marker=marker, label=label)
 
