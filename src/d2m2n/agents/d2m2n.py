@@ -24,11 +24,11 @@ Two choices the paper leaves open, both options here (measured in NOTES.md):
   robot off from its goal holds wrong walls; the robot then plans on the more confident decoded
   walls only, raising the threshold rung by rung (``REPAIR_THRESHOLDS``) until a path opens, the
   last rung keeping no decoded wall (only what it sees, or its own map). Without it a cut-off
-  robot's VIN has no value gradient to follow and it wanders until its horizon (``max128``,
-  threshold 0.7, 100 episodes: 47% of a failed robot's steps were cut off). At the E3 defaults
-  (500 episodes × 4 robots) repair lifts D2M2N from 0.512 to 0.561 with the default memory and
-  from 0.868 to 0.892 with ``max128`` (``d2m2n-own``: 0.912 → 0.913, 0.929 → 0.930; NOTES.md,
-  session 7).
+  robot's VIN has no value gradient to follow and it wanders until its horizon (session 6's
+  H = 128 memory, threshold 0.7, 100 episodes: 47% of a failed robot's steps were cut off). At
+  the E3 defaults (500 episodes × 4 robots) repair lifts D2M2N from 0.512 to 0.561 with the
+  default memory and from 0.868 to 0.892 with ``max128`` at 0.5 (``d2m2n-own``: 0.912 → 0.913,
+  0.929 → 0.930; NOTES.md, session 7).
 
 **``d2m2n-own``** (beyond the paper, a separate agent name): each robot also keeps its own map of
 what it has seen itself — per cell, the majority of its own readings, exact without noise —
