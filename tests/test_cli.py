@@ -209,6 +209,17 @@ def test_demo_writes_table_and_picture(tmp_path, capsys):
     assert "magat" in res["full_observability"] and "magat" in out
 
 
+def test_demo_with_another_memory(tmp_path, capsys):
+    code, out, err = run(capsys, "demo", "--out", str(tmp_path / "d"), "--memory", "max128")
+    assert code == 0, err
+    res = json.loads((tmp_path / "d" / "results.json").read_text())
+    assert res["memory"] == "max128"
+    assert res["multi_robot"]["d2m2n"]["bytes_per_message"] == 512  # H = 128 float32
+    assert res["multi_robot"]["d2m2n-own"]["bytes_per_message"] == 512
+    code, _, err = run(capsys, "demo", "--out", str(tmp_path / "e"), "--memory", "nope")
+    assert code == 2 and err.startswith("d2m2n: error:") and len(err.strip().splitlines()) == 1
+
+
 def test_bench_expert_quick(tmp_path, capsys):
     code, out, _ = run(capsys, "bench", "expert", "--quick", "--json", str(tmp_path / "b.json"))
     assert code == 0 and "ratio" in out

@@ -1043,11 +1043,12 @@ def demo(
             help="Scenario .npz or MovingAI .map (cropped to --size) instead of a generated map.",
         ),
     ] = None,
+    memory: Annotated[str, MEMORY_OPTION] = "default",
 ) -> None:
     """The main job: a COMPLEX scenario, the agents that exist so far, a table and a picture."""
     from d2m2n.demo import run_demo
 
-    run_demo(out, seed=seed, robots=robots, size=size, map_file=map_file)
+    run_demo(out, seed=seed, robots=robots, size=size, map_file=map_file, memory=memory)
 
 
 def main(argv: list[str] | None = None) -> int:

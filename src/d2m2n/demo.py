@@ -36,9 +36,15 @@ def _demo_scenario(seed: int, robots: int, size: int, map_file: Path | None) -> 
 
 
 def run_demo(
-    out: Path, seed: int = 0, robots: int = 4, size: int = 16, map_file: Path | None = None
+    out: Path,
+    seed: int = 0,
+    robots: int = 4,
+    size: int = 16,
+    map_file: Path | None = None,
+    memory: str = "default",
 ) -> dict:
-    """Run the demo into ``out``; prints the tables and returns the results."""
+    """Run the demo into ``out``; prints the tables and returns the results (``memory``: the
+    memory module of D2M2N and d2m2n-own, as ``--memory`` of ``evaluate``)."""
     sc = _demo_scenario(seed, robots, size, map_file)
     out.mkdir(parents=True, exist_ok=True)
     save_scenarios(out / "scenario.npz", sc)
@@ -48,6 +54,7 @@ def run_demo(
         "dataset": gen if gen in ("simple", "complex") else "complex",
         "size": h if h == w else None,
         "grids": sc.grids,
+        "memory": memory,
     }
     world = WorldConfig()
     multi, full, paths = {}, {}, None
@@ -99,9 +106,16 @@ def run_demo(
         sc.starts[0],
         sc.goals[0],
         paths,
-        title=f"D2M2N paths, {h}x{w}, {sc.robots} robots, 7x7 view (seed {seed})",
+        title=f"D2M2N paths, {h}x{w}, {sc.robots} robots, 7x7 view (seed {seed})"
+        + ("" if memory == "default" else f", memory {memory}"),
     )
-    results = {"seed": seed, "multi_robot": multi, "full_observability": full, "meta": sc.meta}
+    results = {
+        "seed": seed,
+        "memory": memory,
+        "multi_robot": multi,
+        "full_observability": full,
+        "meta": sc.meta,
+    }
     atomic_write_json(out / "results.json", results)
     print(
         f"wrote {png}, {gif} ({frames} frames, orange lines: robots in communication range; "
