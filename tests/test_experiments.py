@@ -273,7 +273,8 @@ def test_memory_option_reaches_only_the_memory_agents_and_is_recorded(tmp_path, 
     monkeypatch.setattr(multi, "evaluate", fake_evaluate)
     captured = _capture(monkeypatch)
     agents = ["d2m2n", "d2m2n-own", "oracle"]
-    res = multi.run_e5(tmp_path, 2, goals=2, progress=False, agents=agents, memory="max128")
+    models = multi.memory_models("max128")
+    res = multi.run_e5(tmp_path, 2, goals=2, progress=False, agents=agents, models=models)
     assert seen == {"d2m2n": "max128", "d2m2n-own": "max128", "oracle": "default"}
     assert res["memory"] == {"d2m2n": "max128", "d2m2n-own": "max128"}
     assert "memory" not in res["results"]["oracle"]

@@ -910,7 +910,8 @@ def _multi_cmd(
         raise D2M2NError(f"--episodes must be >= 1, got {episodes}")
     load_memory(memory, 16)  # a wrong --memory fails now, not after the first point's runs
     chosen = [a.strip() for a in agents.split(",") if a.strip()] if agents else None
-    res = getattr(multi, f"run_{name}")(out, episodes=episodes, agents=chosen, memory=memory)
+    run = getattr(multi, f"run_{name}")
+    res = run(out, episodes=episodes, agents=chosen, models=multi.memory_models(memory))
     typer.echo(
         f"wrote {out / (name + '.json')} and {out / (name + '.png')} "
         f"(agents: {', '.join(res['agents'])})"

@@ -72,7 +72,7 @@ AXIS_LABEL = {
 def _line(ax, xs, ys, agent, paper: bool = False, memory: str | None = None) -> None:
     col, marker, label = AGENT_STYLE.get(agent, ("#333333", ".", agent))
     if memory not in (None, "default"):  # a memory agent run on another memory (--memory)
-        label = f"{label} [memory {Path(memory).stem if os.sep in memory else memory}]"
+        label = f"{label} [memory {Path(memory).stem}]"
     if paper:
         ax.plot(xs, ys, "--", color=col, marker=marker, alpha=0.5, label=f"{label} (paper)")
     elif agent == "oracle":  # wide and light, underneath: an agent level with it stays visible

@@ -41,6 +41,12 @@ PAPER = {
 }
 
 
+def memory_models(memory: str) -> dict[str, str] | None:
+    """``models`` for the memory agents on the memory ``memory`` with the shipped VIN (``None``:
+    the shipped default memory too)."""
+    return None if memory == "default" else {"vin": "default", "memory": memory}
+
+
 def agents_to_run() -> list[str]:
     """Every multi-robot agent but the true-map expert (it scores 1.0 by construction)."""
     return [a for a in SIM_AGENTS if a != "expert"]
@@ -83,7 +89,6 @@ def _point(
     sampled_magat: bool = False,
     magat_dir: Path | None = None,
     models: dict[str, str] | None = None,
-    memory: str = "default",
     **world,
 ) -> dict:
     sc = generate_scenarios("complex", 16, episodes, robots=robots, goals=goals, seed=seed)
@@ -92,8 +97,8 @@ def _point(
     if sampled_magat and "magat" in agents:  # reported once: MAGAT sampling from its softmax
         runs.append(("magat-sampled", "magat", True))
     for key, a, sample in runs:
-        ck, mem = "default", memory if a in MEMORY_AGENTS else "default"
-        if models is not None and a in MEMORY_AGENTS:  # the full run's retrained VIN and memory
+        ck, mem = "default", "default"
+        if models is not None and a in MEMORY_AGENTS:  # --memory, or the full run's retrained ones
             ck, mem = models["vin"], models["memory"]
         if a == "magat":
             from d2m2n.checkpoints import SHIPPED
@@ -145,7 +150,6 @@ def run_e3(
     magat_dir: Path | None = None,
     agents: list[str] | None = None,
     models: dict[str, str] | None = None,
-    memory: str = "default",
 ) -> dict:
     """E3: the three sweeps; writes ``e3.json`` and ``e3.png`` (``agents``: only those, keeping
     the others' results already in ``out``)."""
@@ -166,7 +170,6 @@ def run_e3(
                 sampled_magat=si == 0 and cfg == DEFAULTS,
                 magat_dir=magat_dir,
                 models=models,
-                memory=memory,
                 fov=cfg["fov"],
                 comm_range=cfg["comm_range"],
                 noise=0.0,
@@ -196,7 +199,6 @@ def run_e4(
     magat_dir: Path | None = None,
     agents: list[str] | None = None,
     models: dict[str, str] | None = None,
-    memory: str = "default",
 ) -> dict:
     """E4: sensor noise; writes ``e4.json`` and ``e4.png``."""
     agents, prev = _choose(agents, out, "e4", episodes)
@@ -210,7 +212,6 @@ def run_e4(
             agents,
             magat_dir=magat_dir,
             models=models,
-            memory=memory,
             fov=DEFAULTS["fov"],
             comm_range=DEFAULTS["comm_range"],
             noise=p,
@@ -238,7 +239,6 @@ def run_e5(
     magat_dir: Path | None = None,
     agents: list[str] | None = None,
     models: dict[str, str] | None = None,
-    memory: str = "default",
 ) -> dict:
     """E5: five goals per robot, SPL per goal index; writes ``e5.json`` and ``e5.png``."""
     agents, prev = _choose(agents, out, "e5", episodes)
@@ -250,7 +250,6 @@ def run_e5(
         agents,
         magat_dir=magat_dir,
         models=models,
-        memory=memory,
         fov=DEFAULTS["fov"],
         comm_range=DEFAULTS["comm_range"],
         noise=0.0,
