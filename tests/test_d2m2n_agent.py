@@ -128,7 +128,7 @@ def test_a_belief_that_cuts_the_goal_off_is_repaired(mm12, monkeypatch, wall_p):
 
     step = _one_robot_step()
     for gap, repair, kept in ((False, True, False), (False, False, True), (True, True, True)):
-        agent = D2M2NAgent(memory=mm12, dataset="complex", size=12, repair=repair)
+        agent = D2M2NAgent(memory=mm12, size=12, repair=repair, threshold=0.5)
         agent.reset(1, 1, (12, 12))
         prob = torch.full((1, 1, 12, 12), 0.01)
         prob[..., 7] = wall_p
@@ -194,3 +194,69 @@ def test_thresholds_come_from_the_memory_card_unless_given():
     assert D2M2NAgent(size=16, memory="max128").threshold == tuned["threshold"]
     assert d2m2n_own(size=16, memory="max128").threshold == tuned["own_threshold"]
     assert D2M2NAgent(size=16, memory="max128", threshold=0.6).threshold == 0.6
+
+
+@pytest.mark.parametrize("recent", [1, 3, 16])
+def test_own_readings_are_counted_over_the_last_recent_steps(mm12, recent):
+    """The counts a D2M2N robot plans on are the readings of its last ``recent`` steps, cell by
+    cell (checked against the sums recomputed from the kept steps); d2m2n-own keeps them all."""
+    from dataclasses import replace
+
+    from d2m2n.agents.d2m2n import d2m2n_own
+
+    rng = np.random.default_rng(recent)
+    agents = [D2M2NAgent(memory=mm12, size=12, recent=recent), d2m2n_own(memory=mm12, size=12)]
+    for a in agents:
+        a.reset(3, 2, (12, 12))
+    history = []
+    base = _one_robot_step()
+    for t in range(25):
+        window = rng.random((3, 2, 12, 12)) < 0.4
+        obs = ((rng.random((3, 2, 12, 12)) < 0.3) & window).astype(np.uint8)
+        history.append((window, obs))
+        step = replace(base, t=t, episodes=np.arange(3), obs=obs, window=window)
+        for a in agents:
+            a._record_readings(step)
+        for a, keep in zip(agents, (history[-recent:], history), strict=True):
+            np.testing.assert_array_equal(a.seen, sum(w.astype(int) for w, _ in keep))
+            np.testing.assert_array_equal(a.occupied, sum(o.astype(int) for _, o in keep))
+
+
+def test_a_wall_read_recently_stays_in_the_plan_after_it_leaves_the_window(mm12, monkeypatch):
+    """A wall the robot read 5 steps ago, outside its window now and absent from its decoded
+    memory: with ``recent`` ≥ 6 it plans around it, with the current view alone it does not."""
+    from dataclasses import replace
+
+    import torch
+
+    step = _one_robot_step()
+    wall = np.zeros((1, 1, 12, 12), np.uint8)
+    wall[0, 0, 4:9, 4] = 1  # column 4 of the robot's window at (6, 1)
+    for recent, kept in ((6, True), (16, True), (5, False), (1, False)):
+        agent = D2M2NAgent(memory=mm12, size=12, recent=recent, repair=False)
+        agent.reset(1, 1, (12, 12))
+        agent._record_readings(replace(step, obs=wall))
+        far = np.zeros_like(step.window)
+        far[0, 0, :, 9:] = True  # then five steps seeing only the far columns (all free)
+        for t in range(1, 6):
+            agent._record_readings(replace(step, t=t, window=far))
+        prob = torch.zeros((1, 12, 12))  # the memory knows no wall
+        now = replace(step, t=6, window=far)
+        belief, mask = agent._planning_map(prob, 0.5, now, np.array([0]), np.array([0]))
+        assert bool(belief[0, 6, 4] == 1) == kept == bool(mask[0, 6, 4] == 1), recent
+
+
+def test_recent_reaches_the_agent_from_the_cli_and_a_bad_one_is_refused(sc, mm12, tmp_path):
+    import json
+
+    from d2m2n.maps.scenarios import save_scenarios
+
+    f, out = tmp_path / "s.npz", tmp_path / "o.json"
+    save_scenarios(f, sc)
+    args = ["evaluate", "--scenarios", str(f), "--memory", str(mm12), "--json", str(out)]
+    assert main([*args, "--agent", "d2m2n", "--recent", "3"]) == 0
+    assert json.loads(out.read_text())["recent"] == 3
+    assert main([*args, "--agent", "d2m2n"]) == 0
+    assert json.loads(out.read_text())["recent"] == 16
+    assert main([*args, "--agent", "d2m2n", "--recent", "0"]) == 2
+    assert main([*args, "--agent", "d2m2n-own", "--recent", "3"]) == 2

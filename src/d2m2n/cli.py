@@ -248,6 +248,14 @@ def evaluate(
             "confident decoded walls only, until a path opens (--no-repair: plan on it as it is)."
         ),
     ] = True,
+    recent: Annotated[
+        int | None,
+        typer.Option(
+            help="d2m2n: steps of its own readings a robot plans on beside its decoded memory "
+            "(1: what it sees now; default 16, a short rolling buffer; d2m2n-own keeps all).",
+            min=1,
+        ),
+    ] = None,
     sample: Annotated[
         bool,
         typer.Option("--sample", help="magat: draw actions from the softmax (default: argmax)."),
@@ -310,6 +318,7 @@ def evaluate(
         belief,
         sample,
         repair,
+        recent,
     )
     res["scenarios"] = str(scenarios)
     _write_json(json_out, res)

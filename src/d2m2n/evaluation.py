@@ -51,6 +51,7 @@ def evaluate(
     belief: str | None = None,
     sample: bool = False,
     repair: bool = True,
+    recent: int | None = None,
 ) -> dict:
     """Evaluate ``agent`` on ``sc``; returns the JSON-ready metrics dict.
 
@@ -68,6 +69,8 @@ def evaluate(
     if dataset is None and sc.meta.get("generator") in ("simple", "complex"):
         dataset = sc.meta["generator"]
     extra_opts = {} if belief is None else {"belief": belief}
+    if recent is not None:  # else the agent's default
+        extra_opts["recent"] = recent
     policy = make_agent(
         agent,
         full_observability,
@@ -115,6 +118,7 @@ def evaluate(
             "memory": str(getattr(policy, "memory_path", "")) or None,
             "belief": getattr(policy, "belief_kind", None),
             "repair": getattr(policy, "repair", None),
+            "recent": getattr(policy, "recent", None),  # d2m2n-own: None, all its readings
             "threshold": getattr(policy, "threshold", None),
             "variant": getattr(policy, "card", {}).get("variant"),
             "parameters": getattr(policy, "card", {}).get("parameters"),

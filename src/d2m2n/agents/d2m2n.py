@@ -11,19 +11,28 @@ Two choices the paper leaves open, both options here (measured in NOTES.md):
   ``threshold`` (``threshold``, default: SPL 0.509 vs 0.476 with ``prob`` at the E3 defaults,
   500 episodes, NOTES.md); ``exact`` is a diagnostic, not a decentralized agent: the VIN reads the
   Oracle's exact shared belief, which separates planning errors from memory errors;
-- ``trust_observation`` (default on): the robot also knows what it sees *now* — its current
-  window overrides the decoded belief inside the window (the observation is the robot's own
-  sensor reading, not shared information), and moves into cells its window shows occupied are
-  never chosen while another move is left. The same with a noisy sensor: max-ing the window
-  into the belief instead (so that one missed wall reading cannot erase a remembered wall) was
-  measured and is far worse (SPL 0.08 vs 0.48 at p = 0.005, 200 episodes): the memory's phantom
-  walls next to the robot then never clear. Its own cell and its goal are planned as free, as
-  the Oracle does.
+- ``trust_observation`` (default on): the robot also knows what it has *read itself* in the
+  last ``recent`` steps (its own sensor, not shared information) — per cell, the strict majority
+  of those readings overrides the decoded belief, and moves into cells they call occupied at
+  least half the time are never chosen while another move is left. ``recent = 1`` is the current
+  window alone (sessions 2–7's agent); the default ``RECENT`` = 16 steps is a short rolling
+  buffer, like a robot's local costmap, and the long-term map stays in the ``H`` floats: without
+  it the robot forgets a wall it saw a few steps ago the moment the wall leaves its window when
+  the memory dropped it, turns back into it, and loops (session 7's failure analysis); under
+  noise one wrong reading of the wall next to it was a crash. Tuned on the seed-99 file (500
+  episodes × 4 robots, not E3's seeds), ``max128`` at threshold 0.5: 8 / 16 / 24 / 40 steps →
+  SPL 0.928 / 0.933 / 0.933 / 0.933 (p = 0.05: 0.720 / 0.750 / 0.752 / 0.751), and 0.901 (0.348)
+  with the current view alone; the H = 32 default memory at 0.9: 0.860 / 0.909 / 0.912 / 0.913,
+  and 0.561 alone. The memory still carries what the buffer does not: the same buffer with no
+  decoded wall scores 0.90 at 16 steps (NOTES.md, session 8). Max-ing the window into the belief instead (so that one
+  missed wall reading cannot erase a remembered wall) was measured and is far worse (SPL 0.08
+  vs 0.48 at p = 0.005, 200 episodes): the memory's phantom walls next to the robot then never
+  clear. Its own cell and its goal are planned as free, as the Oracle does.
 
 - ``repair`` (default on): every leg of a scenario is reachable, so a belief that cuts the
   robot off from its goal holds wrong walls; the robot then plans on the more confident decoded
   walls only, raising the threshold rung by rung (``REPAIR_THRESHOLDS``) until a path opens, the
-  last rung keeping no decoded wall (only what it sees, or its own map). Without it a cut-off
+  last rung keeping no decoded wall (only its own readings). Without it a cut-off
   robot's VIN has no value gradient to follow and it wanders until its horizon (session 6's
   H = 128 memory, threshold 0.7, 100 episodes: 47% of a failed robot's steps were cut off). At
   the E3 defaults (500 episodes × 4 robots) repair lifts D2M2N from 0.512 to 0.561 with the
@@ -58,13 +67,17 @@ from d2m2n.sim import StepInput
 from d2m2n.world import allowed_moves
 
 BELIEFS = ("prob", "threshold", "exact")
-THRESHOLDS = {"threshold": 0.5, "own_threshold": 0.95}
-"""Thresholds on the decoded belief when the memory's card has no ``planning`` entry: D2M2N's,
-and ``d2m2n-own``'s on cells it knows only through messages (both best for the shipped H = 32
+THRESHOLDS = {"threshold": 0.95, "own_threshold": 0.95}
+"""Thresholds on the decoded belief when the memory's card has no ``planning`` entry: D2M2N's
+(with ``RECENT`` steps of own readings; 0.5 was best with the current view alone), and
+``d2m2n-own``'s on cells it knows only through messages (both best for the shipped H = 32
 memory, NOTES.md). A card's ``planning`` entry holds the ones measured best for that memory."""
+RECENT = 16
+"""Steps of its own readings a D2M2N robot plans on beside its decoded memory (module
+docstring); ``d2m2n-own`` keeps all of them."""
 REPAIR_THRESHOLDS = (0.9, 0.97, 0.99, 0.999, float("inf"))
 """``repair``: the thresholds tried in turn on a robot whose belief cuts its goal off; ``inf``
-keeps no decoded wall (only what the robot sees, or its own map)."""
+keeps no decoded wall (only the robot's own readings)."""
 
 
 NAMED_MEMORIES = {"max": "mm-max", "max128": "mm-max128"}
@@ -111,6 +124,7 @@ class D2M2NAgent:
         threshold: float | None = None,
         reuse_plans: bool = True,
         repair: bool = True,
+        recent: int | None = None,
         **_: object,
     ) -> None:
         from d2m2n.agents.vin import VINAgent
@@ -133,6 +147,11 @@ class D2M2NAgent:
         self.threshold = threshold
         self.reuse_plans = reuse_plans
         self.repair = repair
+        if own_map and recent is not None:
+            raise D2M2NError("d2m2n-own plans on all its readings; recent is for d2m2n")
+        if recent is not None and recent < 1:
+            raise D2M2NError(f"recent must be at least 1 step (what it sees now), got {recent}")
+        self.recent = None if own_map else recent or RECENT  # None: every reading of the episode
         self.memory: torch.Tensor | None = None
         self.last_belief: np.ndarray | None = None  # (N, R, H, W) float32, for pictures
 
@@ -145,8 +164,13 @@ class D2M2NAgent:
         self.memory = m0.expand(n * robots, -1).reshape(n, robots, -1).clone()
         self.last_belief = np.zeros((n, robots, *shape), np.float32)
         self.exact = np.zeros((n, robots, *shape), bool)
-        self.seen = np.zeros((n, robots, *shape), np.int16)  # own readings of each cell
-        self.occupied = np.zeros((n, robots, *shape), np.int16)  # ... that said "occupied"
+        # Own readings of each cell over the last `recent` steps (all of them for d2m2n-own),
+        # and how many said "occupied"; the readings of those steps are kept to be subtracted.
+        self.seen = np.zeros((n, robots, *shape), np.int16)
+        self.occupied = np.zeros((n, robots, *shape), np.int16)
+        t = self.recent or 0
+        self.past_window = np.zeros((n, robots, t, *shape), bool)
+        self.past_obs = np.zeros((n, robots, t, *shape), np.uint8)
         # The VIN's last input and dense logits per robot: an unchanged input (belief and goal)
         # gives the same logits everywhere, so they are read off at the new cell, not recomputed.
         self.plan_input = torch.full((n, robots, *shape), -1.0, device=self.device)
@@ -159,6 +183,7 @@ class D2M2NAgent:
     @torch.no_grad()
     def beliefs(self, step: StepInput) -> torch.Tensor:
         """Update the memories of the robots in ``step``; their decoded beliefs ``(B, R, H, W)``."""
+        self._record_readings(step)
         if self.belief_kind == "exact":
             self.exact[step.episodes] = share_beliefs(
                 self.exact[step.episodes], step.obs, step.neighbours
@@ -169,15 +194,25 @@ class D2M2NAgent:
         obs = torch.from_numpy(step.obs).to(self.device, torch.float32)
         adj = torch.from_numpy(step.neighbours).to(self.device)
         new = self.mm.step(prev, obs, prev, adj)
-        if self.own_map:
-            self.seen[step.episodes] += step.window
-            self.occupied[step.episodes] += step.obs.astype(np.int16)
         alive = torch.from_numpy(step.alive).to(self.device)[..., None]
         self.memory[e] = torch.where(alive, new, prev)  # failed robots keep (and send) nothing new
         b, r = step.obs.shape[:2]
         prob = torch.sigmoid(self.mm.decode(new.reshape(b * r, -1))).view(b, r, *obs.shape[2:])
         self.last_belief[step.episodes] = prob.cpu().numpy()
         return prob
+
+    def _record_readings(self, step: StepInput) -> None:
+        """Add this step's readings to the robots' counts; with a finite ``recent``, drop the
+        readings of ``recent`` steps ago."""
+        e, window = step.episodes, step.window
+        obs = step.obs & window  # outside the window there is no reading
+        if self.recent is not None:
+            slot = step.t % self.recent
+            self.seen[e] -= self.past_window[e, :, slot]
+            self.occupied[e] -= self.past_obs[e, :, slot]
+            self.past_window[e, :, slot], self.past_obs[e, :, slot] = window, obs
+        self.seen[e] += window
+        self.occupied[e] += obs
 
     @torch.no_grad()
     def act(self, step: StepInput) -> np.ndarray:
@@ -208,7 +243,7 @@ class D2M2NAgent:
         ]  # (K, 8)
         if self.trust_observation:
             legal = allowed_moves(obs, self.corner_cutting)[k, pos[:, 0], pos[:, 1]]  # (K, 8)
-            legal[~legal.any(1)] = True  # boxed in by what it sees (noise): let the VIN choose
+            legal[~legal.any(1)] = True  # boxed in by its readings (noise): let the VIN choose
             logits = logits.masked_fill(torch.from_numpy(~legal).to(self.device), -torch.inf)
         out[bi, ri] = logits.argmax(1).cpu().numpy()
         return out
@@ -218,21 +253,23 @@ class D2M2NAgent:
     ) -> tuple[torch.Tensor, np.ndarray]:
         """The VIN's input ``(K, H, W)`` for the robots ``(bi, ri)`` from their decoded beliefs
         ``prob`` (thresholded at ``cut``; ``None``: the probabilities), and the occupancy its
-        move mask reads (what it sees now, or its own map)."""
+        move mask reads (its own readings of the last ``recent`` steps, or all of them)."""
         belief = prob if cut is None else (prob > cut).to(prob.dtype)
-        obs = step.obs[bi, ri]  # (K, H, W): what it sees now, the basis of the move mask
-        if self.own_map:  # its own majority-vote map wherever it has looked (current view included)
+        obs = step.obs[bi, ri]  # (K, H, W): what it sees now (the mask without trust_observation)
+        if self.own_map or self.trust_observation:
+            # its own majority vote wherever it has looked in the last `recent` steps (the whole
+            # episode for d2m2n-own; the current view alone for recent = 1, exact without noise)
             e = step.episodes[bi]
-            seen, occ = self.seen[e, ri] > 0, 2 * self.occupied[e, ri] > self.seen[e, ri]
+            n_seen, n_occ = self.seen[e, ri], self.occupied[e, ri]
+            seen = n_seen > 0
             belief = torch.where(
-                torch.from_numpy(seen).to(self.device), torch.from_numpy(occ).to(belief), belief
+                torch.from_numpy(seen).to(self.device),
+                torch.from_numpy(2 * n_occ > n_seen).to(belief),
+                belief,
             )
             # the move mask reads a tie as occupied: under noise a wall read free as often as
             # occupied is a crash if entered, a free cell a detour if avoided (NOTES.md, s. 7)
-            obs = ((2 * self.occupied[e, ri] >= self.seen[e, ri]) & seen).astype(np.uint8)
-        elif self.trust_observation:
-            window = torch.from_numpy(step.window[bi, ri]).to(self.device)
-            belief = torch.where(window, torch.from_numpy(obs).to(belief), belief)
+            obs = ((2 * n_occ >= n_seen) & seen).astype(np.uint8)
         else:
             belief = belief.clone()
         pos, goal = step.pos[bi, ri], step.goal[bi, ri]
