@@ -242,8 +242,9 @@ def test_a_wall_read_recently_stays_in_the_plan_after_it_leaves_the_window(mm12,
             agent._record_readings(replace(step, t=t, window=far))
         prob = torch.zeros((1, 12, 12))  # the memory knows no wall
         now = replace(step, t=6, window=far)
-        belief, mask = agent._planning_map(prob, 0.5, now, np.array([0]), np.array([0]))
-        assert bool(belief[0, 6, 4] == 1) == kept == bool(mask[0, 6, 4] == 1), recent
+        belief, masks = agent._planning_map(prob, 0.5, now, np.array([0]), np.array([0]))
+        assert all(bool(m[0, 6, 4]) == kept for m in masks), recent
+        assert bool(belief[0, 6, 4] == 1) == kept, recent
 
 
 def test_recent_reaches_the_agent_from_the_cli_and_a_bad_one_is_refused(sc, mm12, tmp_path):
@@ -260,3 +261,29 @@ def test_recent_reaches_the_agent_from_the_cli_and_a_bad_one_is_refused(sc, mm12
     assert json.loads(out.read_text())["recent"] == 16
     assert main([*args, "--agent", "d2m2n", "--recent", "0"]) == 2
     assert main([*args, "--agent", "d2m2n-own", "--recent", "3"]) == 2
+
+
+@pytest.mark.parametrize("noisy", [True, False])
+def test_a_robot_that_knows_its_sensor_is_noisy_asks_for_a_clearer_free_majority(
+    mm12, monkeypatch, noisy
+):
+    """A cell read free twice and occupied once: a robot whose readings disagree more than
+    ``NOISY`` of the time does not step into it (while another move is left); one whose readings
+    agree otherwise takes the majority's word."""
+    import torch
+
+    from d2m2n.world import ACTIONS
+
+    east = [tuple(a) for a in ACTIONS.tolist()].index((0, 1))
+    agent = D2M2NAgent(memory=mm12, size=12)
+    agent.reset(1, 1, (12, 12))
+    agent.seen[0, 0] = 3
+    if noisy:  # one wrong reading in every fifth cell: 1 of 15 readings off the majority
+        agent.occupied[0, 0].reshape(-1)[::5] = 1
+    agent.occupied[0, 0, 6, 2] = 1  # the cell east of the robot at (6, 1): 2 free, 1 occupied
+    monkeypatch.setattr(agent, "beliefs", lambda s: torch.zeros((1, 1, 12, 12)))
+    logits = torch.zeros((1, 8, 12, 12))
+    logits[:, east] = 10.0  # the planner wants to go east
+    monkeypatch.setattr(agent, "_dense_logits", lambda e, r, b, g: logits)
+    action = int(agent.act(_one_robot_step())[0, 0])
+    assert (action == east) == (not noisy)

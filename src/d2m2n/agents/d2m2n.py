@@ -72,6 +72,13 @@ THRESHOLDS = {"threshold": 0.95, "own_threshold": 0.95}
 (with ``RECENT`` steps of own readings; 0.5 was best with the current view alone), and
 ``d2m2n-own``'s on cells it knows only through messages (both best for the shipped H = 32
 memory, NOTES.md). A card's ``planning`` entry holds the ones measured best for that memory."""
+NOISY = 0.025
+"""A robot whose buffered readings disagree with their cells' majority more often than this
+knows its sensor is noisy; its move mask then asks for two free readings more than occupied
+ones before it enters a cell (p = 0.05, seed-99 file, 500 episodes × 4 robots: success 0.87 →
+0.91, SPL 0.748 → 0.751 with ``max128``; p = 0.01 and 0.02 within 0.003; p = 0 unchanged: no
+disagreement; a wall read free twice out of three as it came into reach had been half of the
+crashes; NOTES.md, session 8)."""
 RECENT = 16
 """Steps of its own readings a D2M2N robot plans on beside its decoded memory (module
 docstring); ``d2m2n-own`` keeps all of them."""
@@ -224,7 +231,7 @@ class D2M2NAgent:
         prob = prob[torch.from_numpy(bi), torch.from_numpy(ri)]  # (K, H, W)
         pos, goal = step.pos[bi, ri], step.goal[bi, ri]
         cut = self.threshold if self.belief_kind == "threshold" else None
-        belief, obs = self._planning_map(prob, cut, step, bi, ri)
+        belief, masks = self._planning_map(prob, cut, step, bi, ri)
         if self.repair and self.belief_kind != "exact":
             # A goal cut off in the belief means wrong walls (every leg is reachable): trust
             # only the more confident decoded walls, rung by rung, until a path opens; the last
@@ -242,7 +249,11 @@ class D2M2NAgent:
             k, :, pos[:, 0], pos[:, 1]
         ]  # (K, 8)
         if self.trust_observation:
-            legal = allowed_moves(obs, self.corner_cutting)[k, pos[:, 0], pos[:, 1]]  # (K, 8)
+            legal = np.zeros((bi.size, 8), bool)
+            for occupied in masks:  # the most cautious mask that leaves a move
+                ok = allowed_moves(occupied, self.corner_cutting)[k, pos[:, 0], pos[:, 1]]
+                free = ~legal.any(1) & ok.any(1)
+                legal[free] = ok[free]
             legal[~legal.any(1)] = True  # boxed in by its readings (noise): let the VIN choose
             logits = logits.masked_fill(torch.from_numpy(~legal).to(self.device), -torch.inf)
         out[bi, ri] = logits.argmax(1).cpu().numpy()
@@ -250,12 +261,13 @@ class D2M2NAgent:
 
     def _planning_map(
         self, prob: torch.Tensor, cut: float | None, step: StepInput, bi: np.ndarray, ri: np.ndarray
-    ) -> tuple[torch.Tensor, np.ndarray]:
+    ) -> tuple[torch.Tensor, list[np.ndarray]]:
         """The VIN's input ``(K, H, W)`` for the robots ``(bi, ri)`` from their decoded beliefs
-        ``prob`` (thresholded at ``cut``; ``None``: the probabilities), and the occupancy its
-        move mask reads (its own readings of the last ``recent`` steps, or all of them)."""
+        ``prob`` (thresholded at ``cut``; ``None``: the probabilities), and the occupancy maps
+        its move mask reads, the most cautious first (from its own readings of the last
+        ``recent`` steps, or all of them)."""
         belief = prob if cut is None else (prob > cut).to(prob.dtype)
-        obs = step.obs[bi, ri]  # (K, H, W): what it sees now (the mask without trust_observation)
+        masks = [step.obs[bi, ri]]  # (K, H, W): what it sees now (without trust_observation)
         if self.own_map or self.trust_observation:
             # its own majority vote wherever it has looked in the last `recent` steps (the whole
             # episode for d2m2n-own; the current view alone for recent = 1, exact without noise)
@@ -268,15 +280,21 @@ class D2M2NAgent:
                 belief,
             )
             # the move mask reads a tie as occupied: under noise a wall read free as often as
-            # occupied is a crash if entered, a free cell a detour if avoided (NOTES.md, s. 7)
-            obs = ((2 * n_occ >= n_seen) & seen).astype(np.uint8)
+            # occupied is a crash if entered, a free cell a detour if avoided (NOTES.md, s. 7).
+            # A robot whose readings contradict each other knows its sensor is noisy; it first
+            # asks for two free readings more than occupied ones (a wall read free twice out of
+            # three as it comes into reach was half of the crashes at p = 0.05, session 8).
+            tie = (2 * n_occ >= n_seen) & seen
+            wrong = np.minimum(n_occ, n_seen - n_occ).sum((1, 2))  # readings off the majority
+            noisy = (wrong > NOISY * np.maximum(n_seen.sum((1, 2)), 1))[:, None, None]
+            masks = [tie | (noisy & (2 * n_occ >= n_seen - 1) & seen), tie]
         else:
             belief = belief.clone()
         pos, goal = step.pos[bi, ri], step.goal[bi, ri]
         k = np.arange(bi.size)
         belief[k, pos[:, 0], pos[:, 1]] = 0.0
         belief[k, goal[:, 0], goal[:, 1]] = 0.0
-        return belief, obs
+        return belief, masks
 
     def _cut_off(self, belief: torch.Tensor, pos: np.ndarray, goal: np.ndarray) -> np.ndarray:
         """Robots ``(K,)`` whose goal their belief (walls: ``> 0.5``) leaves unreachable."""
