@@ -24,10 +24,11 @@ Two choices the paper leaves open, both options here (measured in NOTES.md):
   SPL 0.928 / 0.933 / 0.933 / 0.933 (p = 0.05: 0.720 / 0.750 / 0.752 / 0.751), and 0.901 (0.348)
   with the current view alone; the H = 32 default memory at 0.9: 0.860 / 0.909 / 0.912 / 0.913,
   and 0.561 alone. The memory still carries what the buffer does not: the same buffer with no
-  decoded wall scores 0.90 at 16 steps (NOTES.md, session 8). Max-ing the window into the belief instead (so that one
-  missed wall reading cannot erase a remembered wall) was measured and is far worse (SPL 0.08
-  vs 0.48 at p = 0.005, 200 episodes): the memory's phantom walls next to the robot then never
-  clear. Its own cell and its goal are planned as free, as the Oracle does.
+  decoded wall scores 0.90 at 16 steps (NOTES.md, session 8). Max-ing the window into the
+  belief instead (so that one missed wall reading cannot erase a remembered wall) was measured
+  and is far worse (SPL 0.08 vs 0.48 at p = 0.005, 200 episodes): the memory's phantom walls
+  next to the robot then never clear. Its own cell and its goal are planned as free, as the
+  Oracle does.
 
 - ``repair`` (default on): every leg of a scenario is reachable, so a belief that cuts the
   robot off from its goal holds wrong walls; the robot then plans on the more confident decoded
