@@ -287,3 +287,26 @@ def test_a_robot_that_knows_its_sensor_is_noisy_asks_for_a_clearer_free_majority
     monkeypatch.setattr(agent, "_dense_logits", lambda e, r, b, g: logits)
     action = int(agent.act(_one_robot_step())[0, 0])
     assert (action == east) == (not noisy)
+
+
+@pytest.mark.parametrize("wall_p", [0.99, 0.2])
+def test_a_cell_read_once_that_the_memory_calls_a_wall_is_not_entered(mm12, monkeypatch, wall_p):
+    """At the first step every cell has one reading; one read free that the decoded memory
+    calls a wall (above the planning threshold) is not stepped into while another move is left;
+    below the threshold the reading's word stands."""
+    import torch
+
+    from d2m2n.world import ACTIONS
+
+    east = [tuple(a) for a in ACTIONS.tolist()].index((0, 1))
+    agent = D2M2NAgent(memory=mm12, size=12, threshold=0.5)
+    agent.reset(1, 1, (12, 12))
+    agent.seen[0, 0] = 1
+    prob = torch.zeros((1, 1, 12, 12))
+    prob[0, 0, 6, 2] = wall_p  # the cell east of the robot at (6, 1), read free once
+    monkeypatch.setattr(agent, "beliefs", lambda s: prob)
+    logits = torch.zeros((1, 8, 12, 12))
+    logits[:, east] = 10.0  # the planner wants to go east
+    monkeypatch.setattr(agent, "_dense_logits", lambda e, r, b, g: logits)
+    action = int(agent.act(_one_robot_step())[0, 0])
+    assert (action == east) == (wall_p < 0.5)

@@ -288,7 +288,12 @@ class D2M2NAgent:
             tie = (2 * n_occ >= n_seen) & seen
             wrong = np.minimum(n_occ, n_seen - n_occ).sum((1, 2))  # readings off the majority
             noisy = (wrong > NOISY * np.maximum(n_seen.sum((1, 2)), 1))[:, None, None]
-            masks = [tie | (noisy & (2 * n_occ >= n_seen - 1) & seen), tie]
+            cautious = tie | (noisy & (2 * n_occ >= n_seen - 1) & seen)
+            # a cell read once (at the first step: nothing to vote with yet) that the decoded
+            # memory calls a wall: most likely a wall the one reading missed (p = 0.05: 44 of
+            # the 49 crashes left, seed-99 file, 200 episodes; NOTES.md, session 8)
+            once = (n_seen == 1) & (prob > (cut or 0.5)).cpu().numpy()
+            masks = [cautious | once, cautious, tie]
         else:
             belief = belief.clone()
         pos, goal = step.pos[bi, ri], step.goal[bi, ri]
