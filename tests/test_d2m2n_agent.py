@@ -242,7 +242,8 @@ def test_a_wall_read_recently_stays_in_the_plan_after_it_leaves_the_window(mm12,
             agent._record_readings(replace(step, t=t, window=far))
         prob = torch.zeros((1, 12, 12))  # the memory knows no wall
         now = replace(step, t=6, window=far)
-        belief, masks = agent._planning_map(prob, 0.5, now, np.array([0]), np.array([0]))
+        one = (prob, 0.5, now, np.array([0]), np.array([0]))
+        belief, masks = agent._planning_map(*one), agent._move_masks(*one)
         assert all(bool(m[0, 6, 4]) == kept for m in masks), recent
         assert bool(belief[0, 6, 4] == 1) == kept, recent
 

@@ -232,7 +232,7 @@ class D2M2NAgent:
         prob = prob[torch.from_numpy(bi), torch.from_numpy(ri)]  # (K, H, W)
         pos, goal = step.pos[bi, ri], step.goal[bi, ri]
         cut = self.threshold if self.belief_kind == "threshold" else None
-        belief, masks = self._planning_map(prob, cut, step, bi, ri)
+        belief = self._planning_map(prob, cut, step, bi, ri)
         if self.repair and self.belief_kind != "exact":
             # A goal cut off in the belief means wrong walls (every leg is reachable): trust
             # only the more confident decoded walls, rung by rung, until a path opens; the last
@@ -241,7 +241,7 @@ class D2M2NAgent:
             for t in [x for x in REPAIR_THRESHOLDS if x > (cut or 0.5)]:
                 if todo.size == 0:
                     break
-                rb, _ = self._planning_map(prob[todo], t, step, bi[todo], ri[todo])
+                rb = self._planning_map(prob[todo], t, step, bi[todo], ri[todo])
                 belief[todo] = rb
                 todo = todo[self._cut_off(rb, pos[todo], goal[todo])]
         goal_t = torch.from_numpy(goal).to(self.device)
@@ -251,7 +251,7 @@ class D2M2NAgent:
         ]  # (K, 8)
         if self.trust_observation:
             legal = np.zeros((bi.size, 8), bool)
-            for occupied in masks:  # the most cautious mask that leaves a move
+            for occupied in self._move_masks(prob, cut, step, bi, ri):  # most cautious first
                 ok = allowed_moves(occupied, self.corner_cutting)[k, pos[:, 0], pos[:, 1]]
                 free = ~legal.any(1) & ok.any(1)
                 legal[free] = ok[free]
@@ -262,45 +262,53 @@ class D2M2NAgent:
 
     def _planning_map(
         self, prob: torch.Tensor, cut: float | None, step: StepInput, bi: np.ndarray, ri: np.ndarray
-    ) -> tuple[torch.Tensor, list[np.ndarray]]:
+    ) -> torch.Tensor:
         """The VIN's input ``(K, H, W)`` for the robots ``(bi, ri)`` from their decoded beliefs
-        ``prob`` (thresholded at ``cut``; ``None``: the probabilities), and the occupancy maps
-        its move mask reads, the most cautious first (from its own readings of the last
-        ``recent`` steps, or all of them)."""
+        ``prob`` (thresholded at ``cut``; ``None``: the probabilities)."""
         belief = prob if cut is None else (prob > cut).to(prob.dtype)
-        masks = [step.obs[bi, ri]]  # (K, H, W): what it sees now (without trust_observation)
         if self.own_map or self.trust_observation:
             # its own majority vote wherever it has looked in the last `recent` steps (the whole
             # episode for d2m2n-own; the current view alone for recent = 1, exact without noise)
-            e = step.episodes[bi]
-            n_seen, n_occ = self.seen[e, ri], self.occupied[e, ri]
-            seen = n_seen > 0
+            n_seen, n_occ = self._readings(step, bi, ri)
             belief = torch.where(
-                torch.from_numpy(seen).to(self.device),
+                torch.from_numpy(n_seen > 0).to(self.device),
                 torch.from_numpy(2 * n_occ > n_seen).to(belief),
                 belief,
             )
-            # the move mask reads a tie as occupied: under noise a wall read free as often as
-            # occupied is a crash if entered, a free cell a detour if avoided (NOTES.md, s. 7).
-            # A robot whose readings contradict each other knows its sensor is noisy; it first
-            # asks for two free readings more than occupied ones (a wall read free twice out of
-            # three as it comes into reach was half of the crashes at p = 0.05, session 8).
-            tie = (2 * n_occ >= n_seen) & seen
-            wrong = np.minimum(n_occ, n_seen - n_occ).sum((1, 2))  # readings off the majority
-            noisy = (wrong > NOISY * np.maximum(n_seen.sum((1, 2)), 1))[:, None, None]
-            cautious = tie | (noisy & (2 * n_occ >= n_seen - 1) & seen)
-            # a cell read once (at the first step: nothing to vote with yet) that the decoded
-            # memory calls a wall: most likely a wall the one reading missed (p = 0.05: 44 of
-            # the 49 crashes left, seed-99 file, 200 episodes; NOTES.md, session 8)
-            once = (n_seen == 1) & (prob > (cut or 0.5)).cpu().numpy()
-            masks = [cautious | once, cautious, tie]
         else:
             belief = belief.clone()
         pos, goal = step.pos[bi, ri], step.goal[bi, ri]
         k = np.arange(bi.size)
         belief[k, pos[:, 0], pos[:, 1]] = 0.0
         belief[k, goal[:, 0], goal[:, 1]] = 0.0
-        return belief, masks
+        return belief
+
+    def _readings(self, step: StepInput, bi: np.ndarray, ri: np.ndarray):
+        """Own readings ``(K, H, W)`` of each cell, and how many said "occupied"."""
+        e = step.episodes[bi]
+        return self.seen[e, ri], self.occupied[e, ri]
+
+    def _move_masks(
+        self, prob: torch.Tensor, cut: float | None, step: StepInput, bi: np.ndarray, ri: np.ndarray
+    ) -> list[np.ndarray]:
+        """The occupancy maps ``(K, H, W)`` the move mask reads, the most cautious first, from
+        the robots' own readings (``prob``, ``cut``: their decoded beliefs and threshold)."""
+        n_seen, n_occ = self._readings(step, bi, ri)
+        seen = n_seen > 0
+        # the move mask reads a tie as occupied: under noise a wall read free as often as
+        # occupied is a crash if entered, a free cell a detour if avoided (NOTES.md, s. 7).
+        # A robot whose readings contradict each other knows its sensor is noisy; it first
+        # asks for two free readings more than occupied ones (a wall read free twice out of
+        # three as it comes into reach was half of the crashes at p = 0.05, session 8).
+        tie = (2 * n_occ >= n_seen) & seen
+        wrong = np.minimum(n_occ, n_seen - n_occ).sum((1, 2))  # readings off the majority
+        noisy = (wrong > NOISY * np.maximum(n_seen.sum((1, 2)), 1))[:, None, None]
+        cautious = tie | (noisy & (2 * n_occ >= n_seen - 1) & seen)
+        # a cell read once (at the first step: nothing to vote with yet) that the decoded
+        # memory calls a wall: most likely a wall the one reading missed (p = 0.05: 44 of
+        # the 49 crashes left, seed-99 file, 200 episodes; NOTES.md, session 8)
+        once = (n_seen == 1) & (prob > (cut or 0.5)).cpu().numpy()
+        return [cautious | once, cautious, tie]
 
     def _cut_off(self, belief: torch.Tensor, pos: np.ndarray, goal: np.ndarray) -> np.ndarray:
         """Robots ``(K,)`` whose goal their belief (walls: ``> 0.5``) leaves unreachable."""
