@@ -143,3 +143,17 @@ def test_vin_refuses_a_checkpoint_for_another_size():
     other = SHIPPED / "vin-complex-12.safetensors"
     with pytest.raises(D2M2NError, match="12x12"):
         evaluate(sc, "vin", full_observability=True, checkpoint=str(other))
+
+
+def test_vin_agent_logits_in_chunks_equal_one_pass():
+    from d2m2n.agents.vin import VINAgent
+
+    agent = VINAgent("default", "complex", 16, batch=3)
+    grids = make_grids("complex", 8, 16, np.random.default_rng(5)).astype(np.float32)
+    goals = torch.from_numpy(np.argwhere(grids[:, 1:-1, 1:-1] == 0)[:8, 1:] + 1)
+    maps = torch.from_numpy(grids)
+    chunked = agent.logits(maps, goals)  # 3 + 3 + 2 maps
+    whole = agent.model.forward_maps(maps, goals, agent.k).logits
+    assert chunked.shape == whole.shape == (8, 8, 16, 16)
+    assert torch.equal(chunked, whole)
+    assert np.array_equal(agent.plan(grids, goals.numpy()), whole.argmax(1).numpy())

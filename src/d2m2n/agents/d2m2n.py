@@ -321,14 +321,14 @@ class D2M2NAgent:
     ) -> torch.Tensor:
         """VIN logits ``(K, 8, H, W)``, recomputed only for robots whose input changed."""
         if not self.reuse_plans:
-            return self.vin.model.forward_maps(belief, goal, self.vin.k).logits
+            return self.vin.logits(belief, goal)
         et, rt = torch.from_numpy(e).to(self.device), torch.from_numpy(r).to(self.device)
         same = (self.plan_input[et, rt] == belief).flatten(1).all(1) & (
             self.plan_goal[et, rt] == goal
         ).all(1)
         todo = torch.nonzero(~same).flatten()
         if todo.numel():
-            fresh = self.vin.model.forward_maps(belief[todo], goal[todo], self.vin.k).logits
+            fresh = self.vin.logits(belief[todo], goal[todo])
             te, tr = et[todo], rt[todo]
             self.plan_logits[te, tr] = fresh
             self.plan_input[te, tr] = belief[todo]

@@ -57,15 +57,29 @@ class VINAgent:
         self.batch = batch
 
     @torch.no_grad()
+    def logits(self, maps: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
+        """Dense logits ``(B, 8, H, W)`` for maps ``(B, H, W)`` and goals ``(B, 2)``, ``batch``
+        maps at a time: the same numbers as one pass (each map's convolutions do not depend on
+        the others), and on 16×16 maps half the time per map at 800 maps, whose
+        ``(B, l_q, H, W)`` Q-maps no longer fit the cache (``d2m2n bench sim``, NOTES.md)."""
+        if len(maps) <= self.batch:
+            return self.model.forward_maps(maps, goals, self.k).logits
+        return torch.cat(
+            [
+                self.model.forward_maps(
+                    maps[lo : lo + self.batch], goals[lo : lo + self.batch], self.k
+                ).logits
+                for lo in range(0, len(maps), self.batch)
+            ]
+        )
+
     def plan(self, grids: np.ndarray, goals: np.ndarray) -> np.ndarray:
         """Greedy action at every cell, ``(B, H, W)`` int64, for maps and goals ``(B, 2)``."""
-        out = []
-        for lo in range(0, len(grids), self.batch):
-            maps = torch.from_numpy(grids[lo : lo + self.batch]).to(self.device, torch.float32)
-            g = torch.from_numpy(np.asarray(goals[lo : lo + self.batch], np.int64)).to(self.device)
-            logits = self.model.forward_maps(maps, g, self.k).logits  # (B, 8, H, W)
-            out.append(logits.argmax(1).cpu().numpy())
-        return np.concatenate(out) if out else np.zeros((0,) + grids.shape[1:], np.int64)
+        if len(grids) == 0:
+            return np.zeros((0,) + grids.shape[1:], np.int64)
+        maps = torch.from_numpy(np.asarray(grids)).to(self.device, torch.float32)
+        g = torch.from_numpy(np.asarray(goals, np.int64)).to(self.device)
+        return self.logits(maps, g).argmax(1).cpu().numpy()
 
     def act(self, grids: np.ndarray, pos: np.ndarray, goals: np.ndarray) -> np.ndarray:
         """Actions ``(B,)`` at positions ``pos`` ``(B, 2)``."""
