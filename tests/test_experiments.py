@@ -170,8 +170,11 @@ def test_e6_draws_the_qualitative_example(tmp_path):
     assert (tmp_path / "e6.png").stat().st_size > 20_000
 
 
-def test_reproduce_quick_at_test_scale_writes_the_report(tmp_path):
+def test_reproduce_quick_at_test_scale_writes_the_report(tmp_path, monkeypatch):
+    import shutil
+
     from d2m2n.cli import main
+    from d2m2n.experiments.reproduce import run_reproduce
 
     assert main(["reproduce", "--quick", "--episodes", "3", "--out", str(tmp_path)]) == 0
     report = (tmp_path / "report.md").read_text()
@@ -185,6 +188,31 @@ def test_reproduce_quick_at_test_scale_writes_the_report(tmp_path):
     stamp = (tmp_path / "e3" / "e3.json").stat().st_mtime_ns
     assert main(["reproduce", "--quick", "--episodes", "3", "--out", str(tmp_path)]) == 0
     assert (tmp_path / "e3" / "e3.json").stat().st_mtime_ns == stamp  # done parts are skipped
+    # another memory: refused where the default one's results are, named in its own folder
+    again = ["reproduce", "--quick", "--episodes", "3", "--memory", "max128"]
+    assert main([*again, "--out", str(tmp_path)]) == 2
+    assert (tmp_path / "e3" / "e3.json").stat().st_mtime_ns == stamp
+    fresh = tmp_path / "max128"
+    for e in ("e1", "e2", "e6", "e7"):  # done: skipped
+        shutil.copytree(tmp_path / e, fresh / e)
+    seen = {}
+
+    def fake(name):
+        def run(d, episodes, progress, magat_dir, models):
+            seen[name] = models
+            return json.loads((tmp_path / name / f"{name}.json").read_text())
+
+        return run
+
+    for e in ("e3", "e4", "e5"):
+        monkeypatch.setattr(multi, f"run_{e}", fake(e))
+    run_reproduce(fresh, quick=True, episodes=3, progress=False, memory="max128")
+    assert seen == {e: {"vin": "default", "memory": "max128"} for e in ("e3", "e4", "e5")}
+    assert (
+        "| D2M2N (max128, H=128) | D2M2N + own map (max128, H=128) |"
+        in (fresh / "headline.md").read_text()
+    )
+    assert "D2M2N agents on the memory max128, H=128." in (fresh / "report.md").read_text()
 
 
 def test_rerunning_some_agents_keeps_the_others(tmp_path):
@@ -247,6 +275,14 @@ def test_full_reproduction_retrains_e3_to_e5_s_vin_and_memory_as_shipped(tmp_pat
         assert cfg.device == "cuda"
     assert [m for m, _ in calls] == ["vin", "mm"]
     assert train_d2m2n_models(tmp_path, progress=False) == paths and len(calls) == 2  # kept
+    # another memory: retrained with the settings on its own card, into its own folder
+    other = train_d2m2n_models(tmp_path, progress=False, memory="max128")
+    assert other == {**paths, "memory": str(tmp_path / "mm-max128/mm.safetensors")}
+    shipped = read_card(shipped_checkpoint("mm-max128", "complex", 16))["training"]
+    assert [m for m, _ in calls] == ["vin", "mm", "mm"] and shipped["h"] == 128
+    assert {k: getattr(calls[-1][1], k) for k in shipped if k != "device"} == {
+        k: v for k, v in shipped.items() if k != "device"
+    }
 
 
 def test_retrained_models_reach_only_the_memory_agents(monkeypatch):

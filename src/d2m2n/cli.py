@@ -1019,21 +1019,33 @@ def reproduce(
             help="Full run: where models train (cpu or cuda); evaluations run on the CPU."
         ),
     ] = "cpu",
+    memory: Annotated[
+        str,
+        typer.Option(
+            help="The memory of E3-E5's D2M2N agents: 'default' (H=32, the paper's E3 "
+            "setting), 'max', 'max128' (H=128) or a checkpoint path; the full run retrains it "
+            "with the settings on its card. Results of another memory in --out are refused."
+        ),
+    ] = "default",
 ) -> None:
     """Run E1-E7 and write report.md with every number beside the paper's (reruns skip done ones).
 
     The full run (no --quick) trains every model it uses from scratch with the shipped models'
     settings (E1's memories, E2's VIN seeds, every MAGAT, E3-E5's VIN and memory; resumable);
     the summary table (headline.md) is printed at the end."""
+    from d2m2n.agents.d2m2n import load_memory
     from d2m2n.experiments.reproduce import run_reproduce
     from d2m2n.train.common import resolve_device
 
     resolve_device(device)
+    load_memory(memory, 16)  # a wrong --memory fails now, not after E1 and E2
     if episodes is not None and episodes < 1:
         raise D2M2NError(f"--episodes must be >= 1, got {episodes}")
     if e1_budget <= 0:
         raise D2M2NError(f"--e1-budget must be positive, got {e1_budget}")
-    run_reproduce(out, quick=quick, episodes=episodes, e1_budget=e1_budget, device=device)
+    run_reproduce(
+        out, quick=quick, episodes=episodes, e1_budget=e1_budget, device=device, memory=memory
+    )
     typer.echo((out / "headline.md").read_text())
     typer.echo(f"wrote {out / 'report.md'} (E1-E7, figures beside it) and {out / 'headline.md'}")
 

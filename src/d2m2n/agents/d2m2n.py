@@ -93,16 +93,21 @@ NAMED_MEMORIES = {"max": "mm-max", "max128": "mm-max128"}
 at H = 128 (NOTES.md, sessions 4 and 7)."""
 
 
-def load_memory(memory: str | Path, size: int, device: str = "cpu"):
-    """The memory module at ``memory`` (``default``: the shipped COMPLEX one for ``size``;
-    ``max`` / ``max128``: the shipped ones with the max aggregator, H = 32 / 128)."""
+def memory_path(memory: str | Path, size: int) -> Path:
+    """The checkpoint file of the memory ``memory`` (``default``: the shipped COMPLEX one for
+    ``size``; ``max`` / ``max128``: the shipped ones with the max aggregator, H = 32 / 128;
+    otherwise a path)."""
     try:
         if str(memory) in NAMED_MEMORIES:
-            path = shipped_checkpoint(NAMED_MEMORIES[str(memory)], "complex", size)
-        else:
-            path = resolve_checkpoint(memory, "mm", "complex", size)
+            return shipped_checkpoint(NAMED_MEMORIES[str(memory)], "complex", size)
+        return resolve_checkpoint(memory, "mm", "complex", size)
     except D2M2NError as e:  # the shipped-checkpoint message names --checkpoint, here --memory
         raise D2M2NError(str(e).replace("--checkpoint PATH", "--memory PATH")) from None
+
+
+def load_memory(memory: str | Path, size: int, device: str = "cpu"):
+    """The memory module at ``memory`` (see :func:`memory_path`), its card and its path."""
+    path = memory_path(memory, size)
     model, card = load_checkpoint(path, device)
     if card.get("model") != "mm":
         raise D2M2NError(f"{path}: a {card.get('model')} checkpoint, not a memory module")

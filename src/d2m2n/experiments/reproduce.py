@@ -22,24 +22,35 @@ MAGAT_USERS = ("e2", "e3", "e4", "e5")  # the experiments that evaluate MAGAT
 MULTI = ("e3", "e4", "e5")  # the experiments that evaluate D2M2N on a memory
 
 
-def train_d2m2n_models(root: Path, progress: bool = True, device: str = "cpu") -> dict[str, str]:
+def train_d2m2n_models(
+    root: Path, progress: bool = True, device: str = "cpu", memory: str = "default"
+) -> dict[str, str]:
     """Train the VIN and the memory E3–E5's D2M2N uses (COMPLEX 16×16) into ``root/vin`` and
-    ``root/mm`` with the training settings on the shipped checkpoints' cards (done ones, with a
-    complete card, are kept); returns their paths as ``{"vin": ..., "memory": ...}``."""
+    ``root/mm`` (``root/mm-<name>`` for a memory other than the default) with the training
+    settings on the cards of the shipped VIN and of ``memory`` (done ones, with a complete
+    card, are kept); returns their paths as ``{"vin": ..., "memory": ...}``."""
+    from d2m2n.agents.d2m2n import memory_path
     from d2m2n.checkpoints import read_card, shipped_checkpoint, training_done
     from d2m2n.train.memory import TrainMMConfig, train_mm
     from d2m2n.train.vin import TrainVINConfig, train_vin
 
     jobs = (
-        ("vin", "vin", TrainVINConfig, train_vin),
-        ("memory", "mm", TrainMMConfig, train_mm),
+        ("vin", "vin", "vin", shipped_checkpoint("vin", "complex", 16), TrainVINConfig, train_vin),
+        (
+            "memory",
+            "mm",
+            memory_folder(memory),
+            memory_path(memory, 16),
+            TrainMMConfig,
+            train_mm,
+        ),
     )
     paths = {}
-    for key, model, config, train in jobs:
-        d = Path(root) / model
+    for key, model, folder, source, config, train in jobs:
+        d = Path(root) / folder
         ck = d / f"{model}.safetensors"
         if not training_done(d / f"{model}.json"):
-            settings = read_card(shipped_checkpoint(model, "complex", 16))["training"]
+            settings = read_card(source)["training"]
             cfg = config(**{**settings, "device": device})
             train(cfg, out=d, progress=progress, resume=(d / "state.pt").is_file())
         paths[key] = str(ck)
@@ -53,9 +64,11 @@ def run_reproduce(
     e1_budget: float = 300.0,
     progress: bool = True,
     device: str = "cpu",
+    memory: str = "default",
 ) -> dict:
     """Run E1–E7 into ``out`` and write ``out/report.md``; returns the results per experiment.
-    ``device`` is where the full run trains (evaluations run on the CPU)."""
+    ``device`` is where the full run trains (evaluations run on the CPU); ``memory`` is the
+    memory E3–E5's D2M2N agents use (retrained with its card's settings in the full run)."""
     from d2m2n.experiments import multi
     from d2m2n.experiments.e1 import run_e1
     from d2m2n.experiments.e2 import run_e2
@@ -65,9 +78,11 @@ def run_reproduce(
     n = episodes or (100 if quick else 500)
     maps_dir = Path("data/movingai")
     magat_dir = None if quick else out / "magat"  # the full run retrains every MAGAT
-    models = None  # E3-E5's VIN and memory: the shipped ones, retrained in the full run
+    _check_memory(out, memory, quick)
+    # E3-E5's VIN and memory: the shipped ones (or --memory), retrained in the full run
+    models = multi.memory_models(memory) if quick else None
     if not quick and not all((out / e / f"{e}.json").is_file() for e in MULTI):
-        models = train_d2m2n_models(out / "models", progress, device)
+        models = train_d2m2n_models(out / "models", progress, device, memory)
     jobs = {
         "e1": lambda d: run_e1(
             d,
@@ -115,13 +130,49 @@ def run_reproduce(
             results[name] = json.loads(done.read_text())
             continue
         results[name] = job(d)
-    atomic_write_bytes(out / "report.md", report(results, quick, n).encode())
-    atomic_write_bytes(out / "headline.md", headline(results, n).encode())
+    label = memory_label(memory)
+    atomic_write_bytes(out / "report.md", report(results, quick, n, label).encode())
+    atomic_write_bytes(out / "headline.md", headline(results, n, label).encode())
     return results
 
 
-def headline(results: dict, episodes: int) -> str:
-    """The README's headline table: each method's key numbers beside the paper's."""
+def _check_memory(out: Path, memory: str, quick: bool) -> None:
+    """Refuse to mix E3–E5 results made on another memory into this run's report."""
+    from d2m2n.errors import D2M2NError
+
+    # what the memory agents' results record: the name (quick) or the retrained file (full)
+    want = memory if quick else str(out / "models" / memory_folder(memory) / "mm.safetensors")
+    for e in MULTI:
+        f = out / e / f"{e}.json"
+        if f.is_file():
+            used = json.loads(f.read_text()).get("memory", {}).get("d2m2n", "default")
+            if used != want:
+                raise D2M2NError(
+                    f"{f} holds results made with the memory {used!r}, not {want!r}; "
+                    "pass another --out"
+                )
+
+
+def memory_folder(memory: str) -> str:
+    """Where under ``models/`` the full run retrains the memory ``memory``."""
+    return "mm" if memory == "default" else f"mm-{Path(memory).stem}"
+
+
+def memory_label(memory: str) -> str:
+    """How the report names the memory of the D2M2N columns: empty for the default one, else
+    its name and embedding size."""
+    from d2m2n.agents.d2m2n import memory_path
+    from d2m2n.checkpoints import read_card
+
+    if memory == "default":
+        return ""
+    h = read_card(memory_path(memory, 16)).get("config", {}).get("h")
+    return f"{Path(memory).stem if '/' in str(memory) else memory}, H={h}"
+
+
+def headline(results: dict, episodes: int, memory: str = "") -> str:
+    """The README's headline table: each method's key numbers beside the paper's (``memory``:
+    the D2M2N columns' memory, when not the default)."""
 
     def spl(res: dict, agent: str) -> str:
         v = res.get(agent)
@@ -139,8 +190,10 @@ def headline(results: dict, episodes: int) -> str:
     last = lambda agent: (  # noqa: E731 - SPL at the last goal of E5
         f"{e5[agent]['spl_per_goal'][-1]:.2f}" if agent in e5 else "—"
     )
+    tag = f" ({memory})" if memory else ""
     lines = [
-        "| result (held-out) | D2M2N | D2M2N + own map | MAGAT | Oracle | paper D2M2N / MAGAT |",
+        f"| result (held-out) | D2M2N{tag} | D2M2N + own map{tag} | MAGAT | Oracle "
+        "| paper D2M2N / MAGAT |",
         "|---|---|---|---|---|---|",
     ]
     for ds, n in (("simple", 12), ("complex", 16), ("complex", 24)):
@@ -171,7 +224,7 @@ def headline(results: dict, episodes: int) -> str:
     return "\n".join(lines) + "\n"
 
 
-def report(results: dict, quick: bool, episodes: int) -> str:
+def report(results: dict, quick: bool, episodes: int, memory: str = "") -> str:
     """The Markdown report: each experiment's table beside the paper's, and its figures."""
     from d2m2n.experiments.e1 import e1_table
     from d2m2n.experiments.e2 import e2_table
@@ -185,7 +238,8 @@ def report(results: dict, quick: bool, episodes: int) -> str:
         "# d2m2n: reproduction of the paper's experiments",
         "",
         f"Mode: {mode}; "
-        f"{episodes} held-out episodes per multi-robot point. Settings this project fixed where "
+        f"{episodes} held-out episodes per multi-robot point; E3–E5's D2M2N agents on the "
+        f"memory {memory or 'default (H=32)'}. Settings this project fixed where "
         "the paper is silent are listed in README.md; raw numbers in each experiment's JSON.",
         "",
         "## E1 — memory reconstruction (paper Table mm_res)",
