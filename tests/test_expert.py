@@ -10,6 +10,7 @@ from d2m2n.expert import (
     expert_labels_reference,
     expert_labels_scipy,
     optimal_set,
+    reachable,
 )
 from d2m2n.maps.generators import make_grids
 from d2m2n.world import ACTIONS
@@ -46,6 +47,20 @@ def maps_and_goals(draw):
 def test_fast_agrees_with_reference_and_scipy(case):
     grids, goals, cc = case
     _agree(grids, goals, cc)
+
+
+@settings(max_examples=60, deadline=None)
+@given(maps_and_goals(), st.integers(0, 2**32 - 1))
+def test_reachable_agrees_with_the_reference_distances(case, seed):
+    grids, goals, cc = case
+    rng = np.random.default_rng(seed)
+    n, h, w = grids.shape
+    starts = np.stack([rng.integers(0, h, n), rng.integers(0, w, n)], 1)  # obstacles too
+    want = [
+        expert_labels_reference(grids[i], goals[i], cc).dist[tuple(starts[i])] >= 0
+        for i in range(n)
+    ]
+    np.testing.assert_array_equal(reachable(grids, goals, starts, cc), want)
 
 
 @pytest.mark.parametrize("cc", [True, False])

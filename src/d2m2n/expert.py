@@ -107,6 +107,50 @@ def _shift(x: np.ndarray, dr: int, dc: int) -> np.ndarray:
     return out
 
 
+def _allowed(free: np.ndarray, corner_cutting: bool) -> list[np.ndarray]:
+    """``allow[a][s]`` (packed): the move ``s -> s+a`` passes the corner rule (``s+a`` itself is
+    free: it is in the frontier). With corner cutting every move from a free cell is fine."""
+    allow = []
+    for dr, dc in ACTIONS:
+        if not corner_cutting and dr != 0 and dc != 0:
+            allow.append(free & _shift(free, int(dr), 0) & _shift(free, 0, int(dc)))
+        else:
+            allow.append(free)
+    return allow
+
+
+def reachable(
+    grids: np.ndarray, goals: np.ndarray, starts: np.ndarray, corner_cutting: bool = True
+) -> np.ndarray:
+    """``(B,)`` bool: can ``starts[i]`` reach ``goals[i]`` on ``grids[i]``? The flood fill of
+    :func:`expert_labels` without distances or action sets, stopped once every start is
+    reached: the same answer as ``expert_labels(...).dist[start] != UNREACHABLE``, for a
+    fraction of the work (the D2M2N agent asks it of every robot at every step)."""
+    grids, goals = _check(grids, goals)
+    b, h, w = grids.shape
+    words = (w + 63) // 64
+    allow = _allowed(_pack(grids == 0, words), corner_cutting)
+    bits = np.zeros((b, h, w), dtype=bool)
+    bits[np.arange(b), goals[:, 0], goals[:, 1]] = True
+    visited = _pack(bits, words)
+    bits[:] = False
+    bits[np.arange(b), starts[:, 0], starts[:, 1]] = True
+    start = _pack(bits, words)
+    frontier = visited
+    while True:
+        done = ((visited & start) != 0).any((1, 2))
+        if done.all():
+            return done
+        new = np.zeros_like(frontier)
+        for a, (dr, dc) in enumerate(ACTIONS):
+            new |= _shift(frontier, int(dr), int(dc)) & allow[a]
+        new &= ~visited
+        if not new.any():
+            return done
+        visited |= new
+        frontier = new
+
+
 def expert_labels(
     grids: np.ndarray, goals: np.ndarray, corner_cutting: bool = True
 ) -> ExpertLabels:
@@ -123,14 +167,7 @@ def expert_labels(
     b, h, w = grids.shape
     words = (w + 63) // 64
     free = _pack(grids == 0, words)  # (B, H, words)
-    # allow[a][s]: the move s -> s+a passes the corner rule (s+a itself is free: it is in the
-    # frontier). With corner cutting every move from a free cell is fine.
-    allow = []
-    for dr, dc in ACTIONS:
-        if not corner_cutting and dr != 0 and dc != 0:
-            allow.append(free & _shift(free, int(dr), 0) & _shift(free, 0, int(dc)))
-        else:
-            allow.append(free)
+    allow = _allowed(free, corner_cutting)
     goal_bits = np.zeros((b, h, w), dtype=bool)
     goal_bits[np.arange(b), goals[:, 0], goals[:, 1]] = True
     frontier = _pack(goal_bits, words)  # (B, H, words): level 0

@@ -63,7 +63,7 @@ from d2m2n.agents.oracle import share_beliefs
 from d2m2n.agents.vin import resolve_checkpoint
 from d2m2n.checkpoints import load_checkpoint, shipped_checkpoint
 from d2m2n.errors import D2M2NError
-from d2m2n.expert import UNREACHABLE, expert_labels
+from d2m2n.expert import reachable
 from d2m2n.sim import StepInput
 from d2m2n.world import allowed_moves
 
@@ -318,8 +318,7 @@ class D2M2NAgent:
     def _cut_off(self, belief: torch.Tensor, pos: np.ndarray, goal: np.ndarray) -> np.ndarray:
         """Robots ``(K,)`` whose goal their belief (walls: ``> 0.5``) leaves unreachable."""
         walls = (belief > 0.5).cpu().numpy().astype(np.uint8)
-        dist = expert_labels(walls, goal, self.corner_cutting).dist
-        return dist[np.arange(len(pos)), pos[:, 0], pos[:, 1]] == UNREACHABLE
+        return ~reachable(walls, goal, pos, self.corner_cutting)
 
     def _dense_logits(
         self, e: np.ndarray, r: np.ndarray, belief: torch.Tensor, goal: torch.Tensor
