@@ -311,3 +311,54 @@ def test_a_cell_read_once_that_the_memory_calls_a_wall_is_not_entered(mm12, monk
     monkeypatch.setattr(agent, "_dense_logits", lambda e, r, b, g: logits)
     action = int(agent.act(_one_robot_step())[0, 0])
     assert (action == east) == (wall_p < 0.5)
+
+
+def _capture_plan(agent, monkeypatch):
+    """Make ``agent`` see an all-free decoded memory, and keep the belief its VIN plans on."""
+    import torch
+
+    monkeypatch.setattr(agent, "beliefs", lambda s: torch.zeros((1, 1, 12, 12)))
+    seen = {}
+    real = agent._dense_logits
+
+    def capture(e, r, belief, g):
+        seen["belief"] = belief.clone()
+        return real(e, r, belief, g)
+
+    monkeypatch.setattr(agent, "_dense_logits", capture)
+    return seen
+
+
+@pytest.mark.parametrize("noisy", [True, False])
+def test_a_noisy_robot_plans_around_the_cells_its_readings_tie_on(mm12, monkeypatch, noisy):
+    """Read once free and once occupied: a robot whose readings disagree more than ``NOISY``
+    of the time plans around the cell (its move mask would not enter it anyway); one whose
+    readings agree otherwise plans through it (the strict majority, sessions 7-8)."""
+    agent = D2M2NAgent(memory=mm12, size=12)
+    agent.reset(1, 1, (12, 12))
+    agent.seen[0, 0] = 3
+    if noisy:  # one wrong reading in every fifth cell: 1 of 15 readings off the majority
+        agent.occupied[0, 0].reshape(-1)[::5] = 1
+    agent.seen[0, 0, 3, 3], agent.occupied[0, 0, 3, 3] = 2, 1  # the tie
+    seen = _capture_plan(agent, monkeypatch)
+    agent.act(_one_robot_step())
+    assert float(seen["belief"][0, 3, 3]) == float(noisy)
+    assert not seen["belief"][0].reshape(-1)[::5][1:].any()  # 1 of 3 occupied: free
+
+
+@pytest.mark.parametrize("gap", [False, True])
+def test_ties_that_cut_a_noisy_robot_off_give_way_to_the_strict_majority(mm12, monkeypatch, gap):
+    """A column of tied cells between the robot at (6, 1) and its goal at (6, 10): planned as
+    walls it cuts the goal off, so the last repair rung drops the ties (every leg is
+    reachable); with a gap in the column the ties stay in the plan."""
+    agent = D2M2NAgent(memory=mm12, size=12)
+    agent.reset(1, 1, (12, 12))
+    agent.seen[0, 0] = 3
+    agent.occupied[0, 0].reshape(-1)[::5] = 1  # noisy
+    agent.seen[0, 0, :, 7], agent.occupied[0, 0, :, 7] = 2, 1
+    if gap:
+        agent.occupied[0, 0, 11, 7] = 0
+    seen = _capture_plan(agent, monkeypatch)
+    agent.act(_one_robot_step())
+    assert bool(seen["belief"][0, :, 7].any()) == gap
+    assert int(seen["belief"][0, :, 7].sum()) == (11 if gap else 0)

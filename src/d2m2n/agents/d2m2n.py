@@ -14,7 +14,8 @@ Two choices the paper leaves open, both options here (measured in NOTES.md):
 - ``trust_observation`` (default on): the robot also knows what it has *read itself* in the
   last ``recent`` steps (its own sensor, not shared information) — per cell, the strict majority
   of those readings overrides the decoded belief, and moves into cells they call occupied at
-  least half the time are never chosen while another move is left. ``recent = 1`` is the current
+  least half the time are never chosen while another move is left (a robot that knows its
+  sensor is noisy, ``NOISY``, also plans around those ties). ``recent = 1`` is the current
   window alone (sessions 2–7's agent); the default ``RECENT`` = 16 steps is a short rolling
   buffer, like a robot's local costmap, and the long-term map stays in the ``H`` floats: without
   it the robot forgets a wall it saw a few steps ago the moment the wall leaves its window when
@@ -79,7 +80,10 @@ knows its sensor is noisy; its move mask then asks for two free readings more th
 ones before it enters a cell (p = 0.05, seed-99 file, 500 episodes × 4 robots: success 0.87 →
 0.91, SPL 0.748 → 0.751 with ``max128``; p = 0.01 and 0.02 within 0.003; p = 0 unchanged: no
 disagreement; a wall read free twice out of three as it came into reach had been half of the
-crashes; NOTES.md, session 8)."""
+crashes; NOTES.md, session 8), and it plans around the cells its readings tie on, which the
+mask never enters (same file, p = 0.005 / 0.01 / 0.02 / 0.05: H = 32 default memory 0.9005 /
+0.8863 / 0.8535 / 0.7527 → 0.9011 / 0.8886 / 0.8572 / 0.7725, ``max128`` 0.9198 / 0.9043 /
+0.866 / 0.761 → 0.9201 / 0.9059 / 0.8690 / 0.7736; p = 0 unchanged; NOTES.md, session 9)."""
 RECENT = 16
 """Steps of its own readings a D2M2N robot plans on beside its decoded memory (module
 docstring); ``d2m2n-own`` keeps all of them."""
@@ -242,11 +246,14 @@ class D2M2NAgent:
             # A goal cut off in the belief means wrong walls (every leg is reachable): trust
             # only the more confident decoded walls, rung by rung, until a path opens; the last
             # rung keeps only what the robot has seen itself (exact without noise).
+            # A noisy robot that its own tied readings still cut off plans on their strict
+            # majority after that.
             todo = np.flatnonzero(self._cut_off(belief, pos, goal))
-            for t in [x for x in REPAIR_THRESHOLDS if x > (cut or 0.5)]:
+            rungs = [(x, True) for x in REPAIR_THRESHOLDS if x > (cut or 0.5)]
+            for t, ties in rungs + [(float("inf"), False)]:
                 if todo.size == 0:
                     break
-                rb = self._planning_map(prob[todo], t, step, bi[todo], ri[todo])
+                rb = self._planning_map(prob[todo], t, step, bi[todo], ri[todo], ties)
                 belief[todo] = rb
                 todo = todo[self._cut_off(rb, pos[todo], goal[todo])]
         goal_t = torch.from_numpy(goal).to(self.device)
@@ -266,18 +273,28 @@ class D2M2NAgent:
         return out
 
     def _planning_map(
-        self, prob: torch.Tensor, cut: float | None, step: StepInput, bi: np.ndarray, ri: np.ndarray
+        self,
+        prob: torch.Tensor,
+        cut: float | None,
+        step: StepInput,
+        bi: np.ndarray,
+        ri: np.ndarray,
+        ties: bool = True,
     ) -> torch.Tensor:
         """The VIN's input ``(K, H, W)`` for the robots ``(bi, ri)`` from their decoded beliefs
-        ``prob`` (thresholded at ``cut``; ``None``: the probabilities)."""
+        ``prob`` (thresholded at ``cut``; ``None``: the probabilities); ``ties``: a noisy
+        robot plans around the cells its readings tie on, as its move mask does."""
         belief = prob if cut is None else (prob > cut).to(prob.dtype)
         if self.own_map or self.trust_observation:
             # its own majority vote wherever it has looked in the last `recent` steps (the whole
-            # episode for d2m2n-own; the current view alone for recent = 1, exact without noise)
+            # episode for d2m2n-own; the current view alone for recent = 1, exact without noise);
+            # a robot that knows its sensor is noisy reads a tie as a wall (the move mask never
+            # enters one: a plan through it is a plan the robot will not follow)
             n_seen, n_occ = self._readings(step, bi, ri)
+            tie = (self._noisy(n_seen, n_occ) if ties else np.zeros(len(bi), bool))[:, None, None]
             belief = torch.where(
                 torch.from_numpy(n_seen > 0).to(self.device),
-                torch.from_numpy(2 * n_occ > n_seen).to(belief),
+                torch.from_numpy(2 * n_occ + tie > n_seen).to(belief),
                 belief,
             )
         else:
@@ -293,6 +310,13 @@ class D2M2NAgent:
         e = step.episodes[bi]
         return self.seen[e, ri], self.occupied[e, ri]
 
+    @staticmethod
+    def _noisy(n_seen: np.ndarray, n_occ: np.ndarray) -> np.ndarray:
+        """Robots ``(K,)`` whose buffered readings disagree with their cells' majority more
+        often than ``NOISY``: their sensor is noisy (never at p = 0)."""
+        wrong = np.minimum(n_occ, n_seen - n_occ).sum((1, 2))  # readings off the majority
+        return wrong > NOISY * np.maximum(n_seen.sum((1, 2)), 1)
+
     def _move_masks(
         self, prob: torch.Tensor, cut: float | None, step: StepInput, bi: np.ndarray, ri: np.ndarray
     ) -> list[np.ndarray]:
@@ -306,8 +330,7 @@ class D2M2NAgent:
         # asks for two free readings more than occupied ones (a wall read free twice out of
         # three as it comes into reach was half of the crashes at p = 0.05, session 8).
         tie = (2 * n_occ >= n_seen) & seen
-        wrong = np.minimum(n_occ, n_seen - n_occ).sum((1, 2))  # readings off the majority
-        noisy = (wrong > NOISY * np.maximum(n_seen.sum((1, 2)), 1))[:, None, None]
+        noisy = self._noisy(n_seen, n_occ)[:, None, None]
         cautious = tie | (noisy & (2 * n_occ >= n_seen - 1) & seen)
         # a cell read once (at the first step: nothing to vote with yet) that the decoded
         # memory calls a wall: most likely a wall the one reading missed (p = 0.05: 44 of
