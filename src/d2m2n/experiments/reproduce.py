@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from d2m2n.errors import D2M2NError
 from d2m2n.io import atomic_write_bytes
 
 MAGAT_USERS = ("e2", "e3", "e4", "e5")  # the experiments that evaluate MAGAT
@@ -50,7 +51,12 @@ def train_d2m2n_models(
         d = Path(root) / folder
         ck = d / f"{model}.safetensors"
         if not training_done(d / f"{model}.json"):
-            settings = read_card(source)["training"]
+            settings = read_card(source).get("training")
+            if settings is None:
+                raise D2M2NError(
+                    f"{source}: its card records no training settings to retrain it from "
+                    "(run with --quick to evaluate it as it is)"
+                )
             cfg = config(**{**settings, "device": device})
             train(cfg, out=d, progress=progress, resume=(d / "state.pt").is_file())
         paths[key] = str(ck)
@@ -138,8 +144,6 @@ def run_reproduce(
 
 def _check_memory(out: Path, memory: str, quick: bool) -> None:
     """Refuse to mix E3–E5 results made on another memory into this run's report."""
-    from d2m2n.errors import D2M2NError
-
     # what the memory agents' results record: the name (quick) or the retrained file (full)
     want = memory if quick else str(out / "models" / memory_folder(memory) / "mm.safetensors")
     for e in MULTI:
@@ -166,8 +170,10 @@ def memory_label(memory: str) -> str:
 
     if memory == "default":
         return ""
+    from d2m2n.agents.d2m2n import NAMED_MEMORIES
+
     h = read_card(memory_path(memory, 16)).get("config", {}).get("h")
-    return f"{Path(memory).stem if '/' in str(memory) else memory}, H={h}"
+    return f"{memory if memory in NAMED_MEMORIES else Path(memory).stem}, H={h}"
 
 
 def headline(results: dict, episodes: int, memory: str = "") -> str:
