@@ -291,6 +291,33 @@ def test_bench_sim_quick(tmp_path, capsys):
     assert code == 0 and "ratio" in out
     res = json.loads((tmp_path / "s.json").read_text())
     assert res["identical_outcomes"] and res["ratio"] > 0  # a speed, not a timed test: no bound
+    assert res["repeat"] == 1 and res["ratios"] == [res["ratio"]]
+
+
+def test_bench_sim_repeats_report_the_median(capsys, monkeypatch):
+    """Three rounds on a fake clock: the batched loop takes 1, 3, 2 s, the plain one 10 s."""
+    import d2m2n.bench.sim as bs
+
+    clock, fast_times = {"t": 0.0}, iter([1.0, 3.0, 2.0])
+
+    def ticking(fn, seconds):
+        def run_and_tick(*args, **kwargs):
+            out = fn(*args, **kwargs)
+            clock["t"] += seconds()
+            return out
+
+        return run_and_tick
+
+    monkeypatch.setattr(bs.time, "perf_counter", lambda: clock["t"])
+    monkeypatch.setattr(bs, "simulate", ticking(bs.simulate, lambda: next(fast_times)))
+    monkeypatch.setattr(bs, "simulate_reference", ticking(bs.simulate_reference, lambda: 10.0))
+    res = bs.bench_sim(quick=True, repeat=3)
+    steps = res["robot_steps"]
+    assert res["ratios"] == pytest.approx([10.0, 10 / 3, 5.0])
+    assert res["ratio"] == pytest.approx(5.0) and res["ours"] == pytest.approx(steps / 2.0)
+    assert res["identical_outcomes"] and res["repeat"] == 3
+    code, _, err = run(capsys, "bench", "sim", "--quick", "--repeat", "0")
+    assert code == 2 and "repeat must be at least 1" in err
 
 
 def test_train_d2m2n_quick_writes_both_checkpoints(tmp_path, capsys):

@@ -776,15 +776,27 @@ def bench_sim_cmd(
         Path | None, typer.Option("--json", help="Write the result here (JSON).")
     ] = None,
     seed: Annotated[int, typer.Option(help="Seed of scenarios and noise.")] = 0,
+    repeat: Annotated[
+        int,
+        typer.Option(
+            help="Rounds of both loops, run alternately; the medians are reported (a shared "
+            "machine's speed drifts from run to run)."
+        ),
+    ] = 1,
 ) -> None:
     """Batched multi-robot simulator vs the plain per-robot reference loop, same run."""
     from d2m2n.bench.sim import bench_sim
 
-    res = bench_sim(quick=quick, agent=agent, seed=seed)
+    res = bench_sim(quick=quick, agent=agent, seed=seed, repeat=repeat)
     _write_json(json_out, res)
+    spread = (
+        f", {min(res['ratios']):.1f}-{max(res['ratios']):.1f}x over {repeat} rounds"
+        if repeat > 1
+        else ""
+    )
     typer.echo(
         f"bench sim ({agent}): ours {res['ours']:.0f} {res['unit']}, reference "
-        f"{res['reference']:.0f} {res['unit']}, ratio {res['ratio']:.1f}x "
+        f"{res['reference']:.0f} {res['unit']}, ratio {res['ratio']:.1f}x{spread} "
         f"(identical outcomes: {res['identical_outcomes']})"
     )
 

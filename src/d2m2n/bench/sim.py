@@ -12,28 +12,41 @@ import time
 import numpy as np
 
 from d2m2n.agents import SIM_AGENTS, make_agent
+from d2m2n.errors import D2M2NError
 from d2m2n.maps.scenarios import generate_scenarios
 from d2m2n.sim import WorldConfig, simulate, simulate_reference
 
 
-def bench_sim(quick: bool = False, agent: str = "d2m2n", seed: int = 0) -> dict:
-    """Run the benchmark; returns the JSON-ready result."""
+def bench_sim(quick: bool = False, agent: str = "d2m2n", seed: int = 0, repeat: int = 1) -> dict:
+    """Run the benchmark; returns the JSON-ready result. With ``repeat`` > 1 both loops run
+    that many times, alternately, and ``ours``, ``reference`` and ``ratio`` are the medians (a
+    shared machine's speed drifts between runs; the two loops of one round see the same)."""
+    if repeat < 1:
+        raise D2M2NError(f"repeat must be at least 1, got {repeat}")
     n = 40 if quick else 200
     sc = generate_scenarios("complex", 16, n, robots=4, seed=seed + 31)
     cfg = WorldConfig()
     opts = {"grids": sc.grids, "dataset": "complex", "size": 16}
-    t = time.perf_counter()
-    fast = simulate(sc, make_agent(agent, False, **opts), cfg, seed=seed)
-    t_fast = time.perf_counter() - t
-    t = time.perf_counter()
-    ref = simulate_reference(sc, make_agent(agent, False, **opts), cfg, seed=seed)
-    t_ref = time.perf_counter() - t
-    same = bool(np.array_equal(fast.success, ref.success) and np.array_equal(fast.steps, ref.steps))
+    rounds, same = [], True
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fast = simulate(sc, make_agent(agent, False, **opts), cfg, seed=seed)
+        t_fast = time.perf_counter() - t
+        t = time.perf_counter()
+        ref = simulate_reference(sc, make_agent(agent, False, **opts), cfg, seed=seed)
+        t_ref = time.perf_counter() - t
+        same &= bool(
+            np.array_equal(fast.success, ref.success) and np.array_equal(fast.steps, ref.steps)
+        )
+        rounds.append((fast.robot_steps / t_fast, ref.robot_steps / t_ref, t_fast, t_ref))
+    ours, reference, t_fast, t_ref = (float(np.median([r[k] for r in rounds])) for k in range(4))
     return {
         "what": f"multi-robot simulation, {agent}, COMPLEX 16x16, {n} episodes x 4 robots",
-        "ours": fast.robot_steps / t_fast,
-        "reference": ref.robot_steps / t_ref,
-        "ratio": (fast.robot_steps / t_fast) / (ref.robot_steps / t_ref),
+        "ours": ours,
+        "reference": reference,
+        "ratio": float(np.median([r[0] / r[1] for r in rounds])),
+        "ratios": [r[0] / r[1] for r in rounds],
+        "repeat": repeat,
         "unit": "robot-steps/s",
         "robot_steps": fast.robot_steps,
         "ours_seconds": t_fast,
