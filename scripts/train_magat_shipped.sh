@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Train every shipped MAGAT checkpoint with the recipes of d2m2n.train.magat.SHIPPED_RUNS (fixed
+# Train every shipped MAGAT checkpoint with the recipes of d2m2n.experiments.recipes.SHIPPED_RUNS (fixed
 # step counts), two side by side with one thread each, longest first (the same code path as the
 # full `d2m2n reproduce`), then copy them into src/d2m2n/checkpoints/. Runs already finished
 # under runs/magat/ are kept; an interrupted one resumes from its training state.
@@ -12,7 +12,7 @@ import shutil
 from pathlib import Path
 
 from d2m2n.checkpoints import SHIPPED
-from d2m2n.train.magat import SHIPPED_RUNS, train_recipes
+from d2m2n.experiments.recipes import SHIPPED_RUNS, train_recipes
 
 root = Path("runs/magat")
 train_recipes(root, workers=2)

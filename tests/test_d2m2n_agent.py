@@ -103,14 +103,15 @@ def test_reused_plans_give_the_same_episodes(noise):
 
 def _one_robot_step():
     """One robot at (6, 1) of a free 12×12 map, its goal at (6, 10), seeing its 7×7 window."""
-    from d2m2n.sim import StepInput, _windows
+    from d2m2n.sim import StepInput
+    from d2m2n.world import window_masks
 
     pos = np.array([[[6, 1]]])
     return StepInput(
         t=0,
         episodes=np.array([0]),
         obs=np.zeros((1, 1, 12, 12), np.uint8),
-        window=_windows(pos, 12, 12, 3),
+        window=window_masks(pos, (12, 12), 7),
         pos=pos,
         goal=np.array([[[6, 10]]]),
         neighbours=np.zeros((1, 1, 1), bool),
@@ -185,7 +186,8 @@ def test_own_map_move_mask_reads_a_tie_as_occupied(mm12, monkeypatch, readings):
 
 
 def test_thresholds_come_from_the_memory_card_unless_given():
-    from d2m2n.agents.d2m2n import THRESHOLDS, d2m2n_own, load_memory
+    from d2m2n.agents.d2m2n import THRESHOLDS, d2m2n_own
+    from d2m2n.checkpoints import load_memory
 
     _, card, _ = load_memory("max128", 16)
     tuned = card["planning"]

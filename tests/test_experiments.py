@@ -278,7 +278,7 @@ def test_full_reproduction_retrains_e3_to_e5_s_vin_and_memory_as_shipped(tmp_pat
     # another memory: retrained with the settings on its own card, into its own folder
     other = train_d2m2n_models(tmp_path, progress=False, memory="max128")
     assert other == {**paths, "memory": str(tmp_path / "mm-max128/mm.safetensors")}
-    shipped = read_card(shipped_checkpoint("mm-max128", "complex", 16))["training"]
+    shipped = read_card(shipped_checkpoint("mm", "complex", 16, memory="max128"))["training"]
     assert [m for m, _ in calls] == ["vin", "mm", "mm"] and shipped["h"] == 128
     assert {k: getattr(calls[-1][1], k) for k in shipped if k != "device"} == {
         k: v for k, v in shipped.items() if k != "device"

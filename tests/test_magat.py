@@ -176,8 +176,9 @@ def test_shipped_checkpoints_match_their_cards():
         assert card["parameters"] == parameter_count(model)
         assert card["metrics"]["val_success_rate"] is not None
         # what `reproduce` (full) retrains is what was shipped: same recipe, field for field
+        from d2m2n.experiments.recipes import SHIPPED_RUNS, recipe_command
         from d2m2n.train.distributed import plain_config
-        from d2m2n.train.magat import SHIPPED_RUNS, TrainMAGATConfig, recipe_command
+        from d2m2n.train.magat import TrainMAGATConfig
 
         recipe = plain_config(TrainMAGATConfig(**SHIPPED_RUNS[p.stem]))
         assert {k: card["training"][k] for k in recipe} == recipe, p.stem
@@ -185,7 +186,7 @@ def test_shipped_checkpoints_match_their_cards():
 
 
 def test_recipes_train_side_by_side_and_reruns_skip_them(tmp_path):
-    from d2m2n.train.magat import recipe_command, train_recipes
+    from d2m2n.experiments.recipes import recipe_command, train_recipes
 
     tiny = dict(maps=60, episodes_per_round=24, steps=4, dagger_every=2, eval_every=4)
     tiny |= dict(val_episodes=4, batch=8)
@@ -204,13 +205,14 @@ def test_recipes_train_side_by_side_and_reruns_skip_them(tmp_path):
 
 
 def test_a_recipe_trains_on_the_device_asked_for(tmp_path, monkeypatch):
-    import d2m2n.train.magat as tm
+    import d2m2n.experiments.recipes as tm
+    from d2m2n.train.common import TrainResult
 
     seen = {}
 
     def fake_train(cfg, out, progress, resume, command):
         seen.update(device=cfg.device, steps=cfg.steps, command=command)
-        return {"card": {"metrics": {}}}
+        return TrainResult(None, {"metrics": {}}, [])
 
     monkeypatch.setattr(tm, "train_magat", fake_train)
     tm.train_recipe("r", {"fov": 5, "steps": 7}, tmp_path, progress=False, device="cuda")
@@ -232,5 +234,5 @@ def test_sampling_is_seeded(tmp_path):
 def test_training_is_deterministic_on_cpu(tmp_path):
     _, a = _tiny(tmp_path / "a", fov=5)
     _, b = _tiny(tmp_path / "b", fov=5)
-    sa, sb = a["model"].state_dict(), b["model"].state_dict()
+    sa, sb = a.model.state_dict(), b.model.state_dict()
     assert all(torch.equal(sa[k], sb[k]) for k in sa)

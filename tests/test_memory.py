@@ -4,10 +4,12 @@ import torch
 
 from d2m2n.checkpoints import load_checkpoint
 from d2m2n.maps.generators import make_grids
-from d2m2n.maps.views import observations, walks, window_masks
+from d2m2n.maps.views import ViewPool, observations, walks
 from d2m2n.memory_eval import DRIFT_STEPS, evaluate_memory
 from d2m2n.models.memory import MemoryConfig, MemoryModule
-from d2m2n.train.memory import TeamPool, TrainMMConfig, ViewPool, train_mm
+from d2m2n.train.memory import TrainMMConfig, train_mm
+from d2m2n.train.teams import TeamPool
+from d2m2n.world import window_masks
 
 
 @pytest.mark.parametrize("kind, blocks", [("mlp", 0), ("conv", 0), ("conv", 2)])
@@ -106,7 +108,7 @@ def test_quick_training_and_evaluation(tmp_path):
         team_length=16,
     )
     res = train_mm(cfg, out=tmp_path, progress=False)
-    first, last = res["history"][0], res["history"][-1]
+    first, last = res.history[0], res.history[-1]
     assert last["val_accuracy"] > first["val_accuracy"] + 0.05 and last["val_iou"] > 0.4, last
     model, card = load_checkpoint(tmp_path / "mm.safetensors")
     assert card["model"] == "mm" and card["config"]["size"] == 12
@@ -199,7 +201,7 @@ def test_max_aggregator_unrolled_loss_is_the_sequential_one_on_the_drawn_prefixe
 
 
 def test_shipped_memories_load_by_name_and_the_max_one_does_not_drift():
-    from d2m2n.agents.d2m2n import load_memory
+    from d2m2n.checkpoints import load_memory
     from d2m2n.errors import D2M2NError
 
     mlp, card, _ = load_memory("default", 16)

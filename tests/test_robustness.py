@@ -210,8 +210,8 @@ def test_memory_training_is_deterministic_on_cpu():
         hidden=32,
         agg_hidden=16,
     )
-    a = train_mm(cfg, progress=False)["model"].state_dict()
-    b = train_mm(cfg, progress=False)["model"].state_dict()
+    a = train_mm(cfg, progress=False).model.state_dict()
+    b = train_mm(cfg, progress=False).model.state_dict()
     assert all(torch.equal(a[k], b[k]) for k in a)
 
 

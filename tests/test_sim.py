@@ -76,7 +76,7 @@ def test_more_view_and_range_help_the_oracle():
 class Recorder:
     """Records what the simulator shows an agent; always moves east."""
 
-    def reset(self, n, robots, shape):
+    def reset(self, n, robots, shape, world):
         self.steps = []
 
     def message_bytes(self):

@@ -11,6 +11,7 @@ import json
 import os
 import sys
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 from safetensors import SafetensorError
@@ -119,13 +120,131 @@ def load_checkpoint(path: str | os.PathLike, device: str = "cpu") -> tuple[nn.Mo
     return model.to(device).eval(), card
 
 
-def shipped_checkpoint(model: str, dataset: str, size: int) -> Path:
-    """Path of the checkpoint shipped for ``model`` on ``dataset`` maps of side ``size``."""
-    p = SHIPPED / f"{model}-{dataset}-{size}.safetensors"
+NAMED_MEMORIES = {"max": "mm-max", "max128": "mm-max128"}
+"""Shipped memories beside the default, by ``--memory`` name: the max aggregator at H = 32 and
+at H = 128 (docs/memory.md)."""
+
+KINDS = ("vin", "mm", "magat-ego", "magat-full")
+"""What a shipped checkpoint can be: the VIN, a memory, MAGAT on ego windows or on whole maps."""
+
+
+def shipped_name(
+    kind: str, dataset: str = "complex", size: int = 16, fov: int = 7, memory: str = "default"
+) -> str:
+    """The file stem of the checkpoint shipped for ``kind``: ``vin-{dataset}-{size}``,
+    ``mm-complex-{size}`` (``memory``: ``mm-max-…`` / ``mm-max128-…`` for the named ones),
+    ``magat-full-{dataset}-{size}``, or ``magat-ego-f{fov}-complex-16`` (ego windows fit any map
+    size; those models learnt on COMPLEX 16×16)."""
+    if kind == "vin":
+        return f"vin-{dataset}-{size}"
+    if kind == "mm":
+        return f"{NAMED_MEMORIES.get(memory, 'mm')}-complex-{size}"
+    if kind == "magat-full":
+        return f"magat-full-{dataset}-{size}"
+    if kind == "magat-ego":
+        return f"magat-ego-f{fov}-complex-16"
+    raise ValueError(f"unknown checkpoint kind {kind!r}; one of {', '.join(KINDS)}")
+
+
+def shipped_checkpoint(
+    kind: str,
+    dataset: str = "complex",
+    size: int = 16,
+    fov: int = 7,
+    memory: str = "default",
+    option: str = "--checkpoint",
+) -> Path:
+    """Path of the checkpoint shipped for ``kind`` (see :func:`shipped_name`); the error for one
+    that is not shipped names ``option`` as the way to pass a file instead."""
+    name = shipped_name(kind, dataset, size, fov, memory)
+    p = SHIPPED / f"{name}.safetensors"
     if not p.is_file():
-        have = sorted(x.stem for x in SHIPPED.glob(f"{model}-*.safetensors"))
+        label = NAMED_MEMORIES.get(memory, kind) if kind == "mm" else kind
+        have = sorted(x.stem for x in SHIPPED.glob(f"{label}-*.safetensors"))
+        what = f"{dataset} {size}x{size} maps" if kind != "magat-ego" else f"field of view {fov}"
         raise D2M2NError(
-            f"no shipped {model} checkpoint for {dataset} {size}x{size} maps "
-            f"(shipped: {', '.join(have) or 'none'}); pass --checkpoint PATH"
+            f"no shipped {label} checkpoint for {what} "
+            f"(shipped: {', '.join(have) or 'none'}); pass {option} PATH"
         )
     return p
+
+
+def resolve(
+    value: str | os.PathLike,
+    kind: str,
+    dataset: str | None = "complex",
+    size: int = 16,
+    fov: int = 7,
+    option: str = "--checkpoint",
+) -> Path:
+    """The file a ``--checkpoint`` / ``--memory`` value means: ``default`` (or, for a memory, a
+    name of :data:`NAMED_MEMORIES`) is the shipped one for (``dataset``, ``size``); anything
+    else is a path. ``option`` names the option in error messages."""
+    value = str(value)
+    if kind == "mm" and value in NAMED_MEMORIES:
+        return shipped_checkpoint("mm", "complex", size, memory=value, option=option)
+    if value != "default":
+        return Path(value)
+    if dataset not in ("simple", "complex"):
+        raise D2M2NError(
+            f"{option} default needs to know the map generator; pass --dataset simple|complex"
+        )
+    return shipped_checkpoint(kind, dataset, size, fov, option=option)
+
+
+def load_typed(path: Path, model: str, device: str = "cpu") -> tuple[nn.Module, dict]:
+    """:func:`load_checkpoint`, checked to hold a ``model`` (``vin``, ``mm`` or ``magat``)."""
+    net, card = load_checkpoint(path, device)
+    if card.get("model") != model:
+        what = {"vin": "a VIN", "mm": "a memory module", "magat": "MAGAT"}[model]
+        raise D2M2NError(f"{path}: a {card.get('model')} checkpoint, not {what}")
+    return net, card
+
+
+def load_memory(memory: str | os.PathLike, size: int, device: str = "cpu"):
+    """The memory module ``memory`` (``default``, a shipped name or a path) for ``size``×``size``
+    maps: its model, card and path."""
+    path = resolve(memory, "mm", "complex", size, option="--memory")
+    model, card = load_typed(path, "mm", device)
+    if int(card["config"]["size"]) != size:
+        raise D2M2NError(
+            f"{path}: memory for {card['config']['size']}x{card['config']['size']} maps, "
+            f"scenarios are {size}x{size}"
+        )
+    return model, card, path
+
+
+@dataclass(frozen=True)
+class MemoryChoice:
+    """A ``--memory`` value read once: ``default``, a shipped name or a path, and its file."""
+
+    value: str
+    """As the user gave it (what results files record)."""
+    path: Path
+    """The checkpoint it resolves to."""
+    embedding: int
+    """Its embedding size (floats per message)."""
+
+    @property
+    def is_default(self) -> bool:
+        return self.value == "default"
+
+    @property
+    def name(self) -> str:
+        """``default``, the shipped name, or the file's stem."""
+        shipped = self.is_default or self.value in NAMED_MEMORIES
+        return self.value if shipped else Path(self.value).stem
+
+    @property
+    def label(self) -> str:
+        """How reports name it: empty for the default, else its name and embedding size."""
+        return "" if self.is_default else f"{self.name}, H={self.embedding}"
+
+
+def choose_memory(value: str | os.PathLike | MemoryChoice, size: int = 16) -> MemoryChoice:
+    """Resolve and load a ``--memory`` value once (a wrong one fails now, before any work); a
+    :class:`MemoryChoice` is returned as it is."""
+    if isinstance(value, MemoryChoice):
+        return value
+    _, card, path = load_memory(value, size)
+    return MemoryChoice(str(value), path, int(card["config"]["h"]))

@@ -521,9 +521,9 @@ def train_mm_cmd(
         device=device,
     )
     res = train_mm(cfg, out=out, resume=resume)
-    if not res["card"]:  # not rank 0 of a torchrun job
+    if not res.card:  # not rank 0 of a torchrun job
         return
-    m = res["card"]["metrics"]
+    m = res.card["metrics"]
     typer.echo(
         f"wrote {out / 'mm.safetensors'}: held-out pair accuracy {m['val_accuracy']:.4f}, "
         f"obstacle IoU {m['val_iou']:.3f} ({m['train_seconds']:.0f}s training)"
@@ -603,7 +603,8 @@ def train_d2m2n_cmd(
     res = train_d2m2n(cfg, out=out)
     typer.echo(
         f"wrote {out / 'vin.safetensors'} and {out / 'mm.safetensors'}: validation SPL "
-        f"{res['start_spl']:.4f} (separate) -> {res['best_spl']:.4f} (end to end)"
+        f"{res.card['metrics']['start_spl']:.4f} (separate) -> "
+        f"{res.card['metrics']['best_spl']:.4f} (end to end)"
     )
 
 
@@ -688,9 +689,9 @@ def train_magat_cmd(
         raise D2M2NError(f"unknown MAGAT variant {variant!r}; choose one of {', '.join(VARIANTS)}")
     cfg.check()
     res = train_magat(cfg, out=out, resume=resume)
-    if not res["card"]:  # not rank 0 of a torchrun job
+    if not res.card:  # not rank 0 of a torchrun job
         return
-    m = res["card"]["metrics"]
+    m = res.card["metrics"]
     typer.echo(
         f"wrote {out / 'magat.safetensors'} ({cfg.variant}, {m['parameters']} parameters): "
         f"validation success {m['val_success_rate']:.3f}, SPL {m['val_spl']:.3f} "
@@ -715,7 +716,7 @@ def evaluate_memory_cmd(
     ] = None,
 ) -> None:
     """Reconstruction of OR-ed views (accuracy, obstacle IoU) and the drift curve over 100 steps."""
-    from d2m2n.agents.d2m2n import load_memory
+    from d2m2n.checkpoints import load_memory
     from d2m2n.maps.scenarios import load_scenarios
     from d2m2n.memory_eval import evaluate_memory
     from d2m2n.sim import WorldConfig
@@ -924,12 +925,12 @@ AGENTS_OPTION = typer.Option(
 def _multi_cmd(
     name: str, out: Path, episodes: int, agents: str | None = None, memory: str = "default"
 ) -> None:
-    from d2m2n.agents.d2m2n import load_memory
+    from d2m2n.checkpoints import choose_memory
     from d2m2n.experiments import multi
 
     if episodes < 1:
         raise D2M2NError(f"--episodes must be >= 1, got {episodes}")
-    load_memory(memory, 16)  # a wrong --memory fails now, not after the first point's runs
+    memory = choose_memory(memory)  # a wrong --memory fails now, not after the first point
     chosen = [a.strip() for a in agents.split(",") if a.strip()] if agents else None
     run = getattr(multi, f"run_{name}")
     res = run(out, episodes=episodes, agents=chosen, models=multi.memory_models(memory))
@@ -1045,12 +1046,12 @@ def reproduce(
     The full run (no --quick) trains every model it uses from scratch with the shipped models'
     settings (E1's memories, E2's VIN seeds, every MAGAT, E3-E5's VIN and memory; resumable);
     the summary table (headline.md) is printed at the end."""
-    from d2m2n.agents.d2m2n import load_memory
+    from d2m2n.checkpoints import choose_memory
     from d2m2n.experiments.reproduce import run_reproduce
     from d2m2n.train.common import resolve_device
 
     resolve_device(device)
-    load_memory(memory, 16)  # a wrong --memory fails now, not after E1 and E2
+    memory = choose_memory(memory)  # a wrong --memory fails now, not after E1 and E2
     if episodes is not None and episodes < 1:
         raise D2M2NError(f"--episodes must be >= 1, got {episodes}")
     if e1_budget <= 0:

@@ -131,9 +131,9 @@ def _run_recording_beliefs(sc: Scenarios, agent, world: WorldConfig, seed: int):
     from d2m2n.agents.oracle import OracleAgent
 
     w = World(sc, world, seed, record_paths=True)
-    agent.reset(w.n, w.r, (w.h, w.w))
+    agent.reset(w.n, w.r, (w.h, w.w), world)
     shadow = OracleAgent()
-    shadow.reset(w.n, w.r, (w.h, w.w))
+    shadow.reset(w.n, w.r, (w.h, w.w), world)
     beliefs, exact = [], []
     while w.running:
         inp = w.observe()

@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from d2m2n.maps.views import ViewPool
 from d2m2n.metrics import cell_accuracy, obstacle_iou
 from d2m2n.models.memory import MemoryModule
 
@@ -30,8 +31,6 @@ def evaluate_memory(
     max_walk: int = 60,
 ) -> dict:
     """Pair reconstruction and drift curve of ``model`` on ``grids`` ``(N, S, S)``."""
-    from d2m2n.train.memory import ViewPool
-
     model.eval()
     rng = np.random.default_rng(seed)
     pool = ViewPool(grids, max(max_walk, max(DRIFT_STEPS)), rng, fov)

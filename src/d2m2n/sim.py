@@ -31,7 +31,7 @@ import numpy as np
 from d2m2n.errors import D2M2NError
 from d2m2n.expert import expert_labels
 from d2m2n.maps.scenarios import Scenarios, leg_lengths
-from d2m2n.world import ACTIONS, allowed_moves, move_allowed
+from d2m2n.world import ACTIONS, allowed_moves, check_fov, move_allowed, window_masks
 
 ACTIVE, FINISHED, FAILED = 0, 1, 2
 
@@ -52,8 +52,7 @@ class WorldConfig:
     """Diagonal moves between two occupied orthogonal cells (see d2m2n.world)."""
 
     def check(self) -> None:
-        if self.fov < 1 or self.fov % 2 == 0:
-            raise D2M2NError(f"field of view must be a positive odd number (2Z+1), got {self.fov}")
+        check_fov(self.fov)
         if self.comm_range < 0:
             raise D2M2NError(f"communication range must be >= 0, got {self.comm_range}")
         if not (0.0 <= self.noise <= 1.0) or not np.isfinite(self.noise):
@@ -80,8 +79,9 @@ class StepInput:
 class Agent(Protocol):
     """The protocol every multi-robot agent implements."""
 
-    def reset(self, n: int, robots: int, shape: tuple[int, int]) -> None:
-        """Start ``n`` episodes of ``robots`` robots on maps of ``shape``."""
+    def reset(self, n: int, robots: int, shape: tuple[int, int], world: WorldConfig) -> None:
+        """Start ``n`` episodes of ``robots`` robots on maps of ``shape`` under the rules
+        ``world`` (its field of view, range, noise: agents read them here, not re-derive them)."""
         ...
 
     def act(self, step: StepInput) -> np.ndarray:
@@ -109,14 +109,6 @@ class SimResult:
 def episode_generators(seed: int, n: int) -> list[np.random.Generator]:
     """One noise Generator per episode, independent of the batching."""
     return [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(n)]
-
-
-def _windows(pos: np.ndarray, h: int, w: int, z: int) -> np.ndarray:
-    rows = np.arange(h)[None, None, :, None]
-    cols = np.arange(w)[None, None, None, :]
-    return (np.abs(rows - pos[..., 0, None, None]) <= z) & (
-        np.abs(cols - pos[..., 1, None, None]) <= z
-    )  # (B, R, H, W)
 
 
 def _noise_flips(rngs, episodes, pos, h, w, fov, p) -> np.ndarray:
@@ -181,7 +173,7 @@ class World:
         p = self.pos[e]
         acting = self.status[e] == ACTIVE
         alive = self.status[e] != FAILED
-        window = _windows(p, self.h, self.w, cfg.fov // 2) & alive[..., None, None]
+        window = window_masks(p, (self.h, self.w), cfg.fov) & alive[..., None, None]  # (B,R,H,W)
         obs = self.sc.grids[e][:, None].astype(bool) & window
         if cfg.noise > 0:
             obs ^= _noise_flips(self.rngs, e, p, self.h, self.w, cfg.fov, cfg.noise) & window
@@ -265,7 +257,7 @@ def simulate(
 ) -> SimResult:
     """Run every episode of ``sc`` with ``agent``, all episodes in one batch."""
     world = World(sc, cfg, seed, record_paths)
-    agent.reset(world.n, world.r, (world.h, world.w))
+    agent.reset(world.n, world.r, (world.h, world.w), cfg)
     while world.running:
         world.step(agent.act(world.observe()))
     return world.result()
@@ -306,7 +298,7 @@ def simulate_reference(
     steps = np.zeros((n, r, g), np.int64)
     correct: list[bool] = []
     neighbour_sum = robot_steps = 0
-    agent.reset(n, r, (h, w))  # agent state is indexed by episode, as in the batched run
+    agent.reset(n, r, (h, w), cfg)  # agent state is indexed by episode, as in the batched run
     traces = []
     for ep in range(n):
         grid = sc.grids[ep]

@@ -10,11 +10,16 @@ Corner cutting: by default a diagonal move into a free cell is allowed even betw
 orthogonal neighbours (as in the authors' code). With ``corner_cutting=False`` a diagonal move is
 allowed only when *both* orthogonal cells it passes are free (the MovingAI convention); such a move
 counts as moving into an obstacle. The expert, every agent and the rollout checker use this one rule.
+
+A robot sees the ``F × F`` window around itself (``F = 2Z + 1`` odd, :func:`window_masks`); the
+exact belief of a team is the OR of what each robot saw and heard (:func:`share_beliefs`).
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from d2m2n.errors import D2M2NError
 
 ACTIONS = np.array(
     [(-1, 0), (1, 0), (0, 1), (0, -1), (-1, 1), (-1, -1), (1, 1), (1, -1)], dtype=np.int64
@@ -62,3 +67,26 @@ def allowed_moves(grids: np.ndarray, corner_cutting: bool = True) -> np.ndarray:
             ok = ok & shifted(dr, 0) & shifted(0, dc)
         out[..., a] = ok
     return out
+
+
+def check_fov(fov: int) -> None:
+    """A field of view is a positive odd side ``F = 2Z + 1``; a clear error otherwise."""
+    if fov < 1 or fov % 2 == 0:
+        raise D2M2NError(f"field of view must be a positive odd number (2Z+1), got {fov}")
+
+
+def window_masks(pos: np.ndarray, shape: tuple[int, int], fov: int | np.ndarray) -> np.ndarray:
+    """``(..., H, W)`` bool: the ``fov × fov`` window around each position ``(..., 2)`` (``fov``
+    one side for all, or an array broadcastable to ``pos[..., 0]``), clipped to the map."""
+    h, w = shape
+    z = np.asarray(fov)[..., None] // 2
+    inr = np.abs(np.arange(h) - pos[..., 0, None]) <= z  # (..., H)
+    inc = np.abs(np.arange(w) - pos[..., 1, None]) <= z  # (..., W)
+    return inr[..., :, None] & inc[..., None, :]
+
+
+def share_beliefs(prev: np.ndarray, obs: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
+    """The exact belief update: ``prev`` ``(B, R, H, W)`` OR the observations OR what each robot
+    hears (``neighbours[b, i, j]``: ``i`` hears ``j``'s belief after the previous step)."""
+    received = (neighbours[..., None, None] & prev[:, None]).any(2)  # (B, R, H, W)
+    return prev | obs.astype(bool) | received

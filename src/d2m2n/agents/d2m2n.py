@@ -60,13 +60,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from d2m2n.agents.oracle import share_beliefs
-from d2m2n.agents.vin import resolve_checkpoint
-from d2m2n.checkpoints import load_checkpoint, shipped_checkpoint
+from d2m2n.checkpoints import load_memory
 from d2m2n.errors import D2M2NError
 from d2m2n.expert import reachable
-from d2m2n.sim import StepInput
-from d2m2n.world import allowed_moves
+from d2m2n.sim import StepInput, WorldConfig
+from d2m2n.world import allowed_moves, share_beliefs
 
 BELIEFS = ("prob", "threshold", "exact")
 THRESHOLDS = {"threshold": 0.95, "own_threshold": 0.95}
@@ -90,37 +88,6 @@ docstring); ``d2m2n-own`` keeps all of them."""
 REPAIR_THRESHOLDS = (0.9, 0.97, 0.99, 0.999, float("inf"))
 """``repair``: the thresholds tried in turn on a robot whose belief cuts its goal off; ``inf``
 keeps no decoded wall (only the robot's own readings)."""
-
-
-NAMED_MEMORIES = {"max": "mm-max", "max128": "mm-max128"}
-"""Shipped memories beside the default, by ``--memory`` name: the max aggregator at H = 32 and
-at H = 128 (NOTES.md, sessions 4 and 7)."""
-
-
-def memory_path(memory: str | Path, size: int) -> Path:
-    """The checkpoint file of the memory ``memory`` (``default``: the shipped COMPLEX one for
-    ``size``; ``max`` / ``max128``: the shipped ones with the max aggregator, H = 32 / 128;
-    otherwise a path)."""
-    try:
-        if str(memory) in NAMED_MEMORIES:
-            return shipped_checkpoint(NAMED_MEMORIES[str(memory)], "complex", size)
-        return resolve_checkpoint(memory, "mm", "complex", size)
-    except D2M2NError as e:  # the shipped-checkpoint message names --checkpoint, here --memory
-        raise D2M2NError(str(e).replace("--checkpoint PATH", "--memory PATH")) from None
-
-
-def load_memory(memory: str | Path, size: int, device: str = "cpu"):
-    """The memory module at ``memory`` (see :func:`memory_path`), its card and its path."""
-    path = memory_path(memory, size)
-    model, card = load_checkpoint(path, device)
-    if card.get("model") != "mm":
-        raise D2M2NError(f"{path}: a {card.get('model')} checkpoint, not a memory module")
-    if int(card["config"]["size"]) != size:
-        raise D2M2NError(
-            f"{path}: memory for {card['config']['size']}x{card['config']['size']} maps, "
-            f"scenarios are {size}x{size}"
-        )
-    return model, card, path
 
 
 class D2M2NAgent:
@@ -172,7 +139,9 @@ class D2M2NAgent:
         self.memory: torch.Tensor | None = None
         self.last_belief: np.ndarray | None = None  # (N, R, H, W) float32, for pictures
 
-    def reset(self, n: int, robots: int, shape: tuple[int, int]) -> None:
+    def reset(
+        self, n: int, robots: int, shape: tuple[int, int], world: WorldConfig | None = None
+    ) -> None:
         size = self.mm.cfg.size
         if tuple(shape) != (size, size):
             raise D2M2NError(f"memory module is for {size}x{size} maps, got {shape}")

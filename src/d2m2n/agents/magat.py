@@ -21,10 +21,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from d2m2n.agents.vin import resolve_checkpoint
-from d2m2n.checkpoints import load_checkpoint
+from d2m2n.checkpoints import load_typed, resolve
 from d2m2n.errors import D2M2NError
-from d2m2n.sim import StepInput
+from d2m2n.sim import StepInput, WorldConfig
 
 
 def ego_observations(
@@ -83,9 +82,9 @@ def observation_window(mode: str, fov: int, size: int) -> int:
 class MAGATAgent:
     """A trained MAGAT for both protocols: the simulator (ego) and full observability (full).
 
-    ``checkpoint="default"`` picks the shipped ``magat-ego-f{F}-complex-16`` for the simulator
-    (``fov``: the world's field of view; ego windows fit any map size) or ``magat-full-{dataset}-{size}`` for full
-    observability. ``sample=True`` draws actions from the softmax instead of the argmax.
+    ``checkpoint="default"`` picks the shipped ego model for the world's field of view (given
+    by :meth:`reset`; ego windows fit any map size), or the whole-map model for (``dataset``,
+    ``size``) under full observability. ``sample=True`` draws actions from the softmax instead of the argmax.
     """
 
     def __init__(
@@ -94,7 +93,6 @@ class MAGATAgent:
         dataset: str | None = None,
         size: int | None = None,
         device: str = "cpu",
-        fov: int = 7,
         sample: bool = False,
         seed: int = 0,
         model: torch.nn.Module | None = None,
@@ -107,7 +105,7 @@ class MAGATAgent:
         self.model = model
         self.card: dict = {}
         self.path: Path | None = None
-        self.fov = fov
+        self.fov = WorldConfig().fov  # the world's, from reset
 
     # -- loading -----------------------------------------------------------------------------
 
@@ -117,12 +115,10 @@ class MAGATAgent:
         if mode == "full":
             if self.size is None:
                 raise D2M2NError("MAGAT with full observability needs square maps")
-            path = resolve_checkpoint(self.checkpoint, "magat-full", self.dataset, self.size)
-        else:  # ego windows do not depend on the map: the shipped ones learnt on COMPLEX 16x16
-            path = resolve_checkpoint(self.checkpoint, f"magat-ego-f{fov}", "complex", 16)
-        model, card = load_checkpoint(path, str(self.device))
-        if card.get("model") != "magat":
-            raise D2M2NError(f"{path}: a {card.get('model')} checkpoint, not MAGAT")
+            path = resolve(self.checkpoint, "magat-full", self.dataset, self.size)
+        else:  # ego windows do not depend on the map size
+            path = resolve(self.checkpoint, "magat-ego", fov=fov)
+        model, card = load_typed(path, "magat", str(self.device))
         cfg = card["config"]
         if cfg["mode"] != mode:
             raise D2M2NError(
@@ -139,7 +135,9 @@ class MAGATAgent:
         self.model, self.card, self.path = model, card, path
 
     @torch.no_grad()
-    def _actions(self, obs: np.ndarray, adj: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    def actions(self, obs: np.ndarray, adj: np.ndarray, valid: np.ndarray) -> np.ndarray:
+        """Actions ``(B, R)`` for MAGAT observations ``(B, R, 3, S, S)``, the communication
+        graph ``(B, R, R)`` and the robots present ``(B, R)``."""
         self.model.eval()
         x = torch.from_numpy(obs).to(self.device, torch.float32)
         logits = self.model(
@@ -154,7 +152,10 @@ class MAGATAgent:
 
     # -- the simulator's protocol --------------------------------------------------------------
 
-    def reset(self, n: int, robots: int, shape: tuple[int, int]) -> None:
+    def reset(
+        self, n: int, robots: int, shape: tuple[int, int], world: WorldConfig | None = None
+    ) -> None:
+        self.fov = (world or WorldConfig()).fov
         self._load("ego", self.fov)
 
     def message_bytes(self) -> int:
@@ -165,7 +166,7 @@ class MAGATAgent:
         if not isinstance(step, StepInput):  # full observability: act(grids, pos, goals)
             return self.act_full(step, pos, goals)
         obs = ego_observations(step.obs, step.pos, step.goal, step.alive, self.fov)
-        return self._actions(obs, step.neighbours, step.alive)
+        return self.actions(obs, step.neighbours, step.alive)
 
     # -- full observability ------------------------------------------------------------------
 
@@ -173,4 +174,4 @@ class MAGATAgent:
         self._load("full", None)
         obs = full_observations(grids, pos, goals)[:, None]  # (B, 1, 3, S, S)
         b = len(grids)
-        return self._actions(obs, np.zeros((b, 1, 1), bool), np.ones((b, 1), bool))[:, 0]
+        return self.actions(obs, np.zeros((b, 1, 1), bool), np.ones((b, 1), bool))[:, 0]

@@ -15,15 +15,8 @@ from __future__ import annotations
 import numpy as np
 
 from d2m2n.expert import FIRST_OPTIMAL, expert_labels
-from d2m2n.sim import StepInput
-from d2m2n.world import ACTIONS, allowed_moves
-
-
-def share_beliefs(prev: np.ndarray, obs: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
-    """The exact belief update: ``prev`` ``(B, R, H, W)`` OR the observations OR what each robot
-    hears (``neighbours[b, i, j]``: ``i`` hears ``j``'s belief after the previous step)."""
-    received = (neighbours[..., None, None] & prev[:, None]).any(2)  # (B, R, H, W)
-    return prev | obs.astype(bool) | received
+from d2m2n.sim import StepInput, WorldConfig
+from d2m2n.world import ACTIONS, allowed_moves, share_beliefs
 
 
 def plan_on_beliefs(
@@ -58,7 +51,9 @@ class OracleAgent:
         self.corner_cutting = corner_cutting
         self.belief: np.ndarray | None = None
 
-    def reset(self, n: int, robots: int, shape: tuple[int, int]) -> None:
+    def reset(
+        self, n: int, robots: int, shape: tuple[int, int], world: WorldConfig | None = None
+    ) -> None:
         self.belief = np.zeros((n, robots) + tuple(shape), bool)  # (N, R, H, W)
         self.shape = shape
 
@@ -86,7 +81,9 @@ class SimExpertAgent:
         self.grids = grids
         self.corner_cutting = corner_cutting
 
-    def reset(self, n: int, robots: int, shape: tuple[int, int]) -> None:
+    def reset(
+        self, n: int, robots: int, shape: tuple[int, int], world: WorldConfig | None = None
+    ) -> None:
         pass
 
     def message_bytes(self) -> int:

@@ -7,19 +7,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from d2m2n.checkpoints import load_checkpoint, shipped_checkpoint
+from d2m2n.checkpoints import load_typed, resolve
 from d2m2n.errors import D2M2NError
-
-
-def resolve_checkpoint(checkpoint: str | Path, model: str, dataset: str | None, size: int) -> Path:
-    """``default`` → the shipped checkpoint for (dataset, size); otherwise the path given."""
-    if str(checkpoint) != "default":
-        return Path(checkpoint)
-    if dataset not in ("simple", "complex"):
-        raise D2M2NError(
-            "--checkpoint default needs to know the map generator; pass --dataset simple|complex"
-        )
-    return shipped_checkpoint(model, dataset, size)
 
 
 class VINAgent:
@@ -41,10 +30,8 @@ class VINAgent:
     ) -> None:
         if size is None:
             raise D2M2NError("the VIN agent needs the map size")
-        path = resolve_checkpoint(checkpoint, "vin", dataset, size)
-        self.model, self.card = load_checkpoint(path, device)
-        if self.card.get("model") != "vin":
-            raise D2M2NError(f"{path}: a {self.card.get('model')} checkpoint, not a VIN")
+        path = resolve(checkpoint, "vin", dataset, size)
+        self.model, self.card = load_typed(path, "vin", device)
         trained = self.card.get("size")
         if trained is not None and int(trained) != size:
             raise D2M2NError(

@@ -16,11 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
-from d2m2n.checkpoints import load_checkpoint, shipped_checkpoint, training_done
+from d2m2n.checkpoints import load_checkpoint, shipped_checkpoint, shipped_name, training_done
 from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import evaluate
 from d2m2n.io import atomic_write_bytes, atomic_write_json
-from d2m2n.maps.labels import LabelSet, make_labels, map_hashes
+from d2m2n.maps.labels import LabelSet, make_labels, map_hashes, unseen
 from d2m2n.maps.scenarios import Scenarios, generate_scenarios
 
 # Paper Table "vin_res": (D2M2N ASA %, SPL, MAGAT ASA %, SPL)
@@ -54,7 +54,7 @@ def training_hashes(card: dict) -> set[str]:
 
 
 def _drop_seen(sc: Scenarios, seen: set[str]) -> tuple[Scenarios, int]:
-    keep = np.array([h not in seen for h in map_hashes(sc.grids)])
+    keep = unseen(sc.grids, seen)
     return Scenarios(sc.grids[keep], sc.starts[keep], sc.goals[keep], sc.meta), int((~keep).sum())
 
 
@@ -99,7 +99,7 @@ def evaluate_checkpoint(path: Path, dataset: str, size: int, episodes: int, stat
     held = [x for x in (a, b)]
     asa_sum = n_sum = 0
     for ls in held:
-        keep = np.array([h not in seen for h in map_hashes(ls.grids)])
+        keep = unseen(ls.grids, seen)
         sel = np.flatnonzero(keep[ls.map_index])
         sub = LabelSet(ls.grids, ls.map_index[sel], ls.goals[sel], ls.dist[sel], ls.optimal[sel])
         asa, n = dataset_asa(model, sub, limit=states // 2)
@@ -151,9 +151,11 @@ def run_e2(
         r = evaluate_checkpoint(
             shipped_checkpoint("vin", dataset, size), dataset, size, episodes, states
         )
-        from d2m2n.train.magat import magat_checkpoint
+        from d2m2n.experiments.recipes import magat_checkpoint
 
-        ck = magat_checkpoint(f"magat-full-{dataset}-{size}", magat_dir, progress, device)
+        ck = magat_checkpoint(
+            shipped_name("magat-full", dataset, size), magat_dir, progress, device
+        )
         if ck == "default":
             ck = shipped_checkpoint("magat-full", dataset, size)
         m = evaluate_checkpoint(Path(ck), dataset, size, episodes, states)
@@ -166,7 +168,7 @@ def run_e2(
                 continue
             base = load_checkpoint(shipped_checkpoint("vin", "complex", row["size"]))[1]
             for seed in seeds:
-                d = out / "seeds" / f"vin-complex-{row['size']}-s{seed}"
+                d = out / "seeds" / f"{shipped_name('vin', 'complex', row['size'])}-s{seed}"
                 if not training_done(d / "vin.json"):
                     cfg = TrainVINConfig(
                         dataset="complex",
@@ -272,7 +274,7 @@ def _crops(maps_dir: Path, episodes: int) -> list[dict]:
                         "map": m.name,
                         "size": size,
                         "rule": rule,
-                        "checkpoint": f"vin-complex-{size}",
+                        "checkpoint": shipped_name("vin", "complex", size),
                         "asa": r["asa"],
                         "spl": r["spl"],
                         "success_rate": r["success_rate"],

@@ -28,8 +28,8 @@ def _record(seed: int):
     world = World(sc, WorldConfig(), seed=seed)
     agent = D2M2NAgent(dataset="complex", size=16)
     shadow = OracleAgent()
-    agent.reset(1, 4, (16, 16))
-    shadow.reset(1, 4, (16, 16))
+    agent.reset(1, 4, (16, 16), world.cfg)
+    shadow.reset(1, 4, (16, 16), world.cfg)
     steps = []
     while world.running:
         inp = world.observe()

@@ -19,6 +19,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from d2m2n.agents import SIM_AGENTS
+from d2m2n.checkpoints import MemoryChoice, choose_memory
 from d2m2n.evaluation import evaluate
 from d2m2n.io import atomic_write_json
 from d2m2n.maps.scenarios import generate_scenarios
@@ -41,10 +42,11 @@ PAPER = {
 }
 
 
-def memory_models(memory: str) -> dict[str, str] | None:
+def memory_models(memory: str | MemoryChoice) -> dict[str, str] | None:
     """``models`` for the memory agents on the memory ``memory`` with the shipped VIN (``None``:
     the shipped default memory too)."""
-    return None if memory == "default" else {"vin": "default", "memory": memory}
+    memory = choose_memory(memory)
+    return None if memory.is_default else {"vin": "default", "memory": memory.value}
 
 
 def agents_to_run() -> list[str]:
@@ -101,10 +103,10 @@ def _point(
         if models is not None and a in MEMORY_AGENTS:  # --memory, or the full run's retrained ones
             ck, mem = models["vin"], models["memory"]
         if a == "magat":
-            from d2m2n.checkpoints import SHIPPED
-            from d2m2n.train.magat import magat_checkpoint
+            from d2m2n.checkpoints import SHIPPED, shipped_name
+            from d2m2n.experiments.recipes import magat_checkpoint
 
-            name = f"magat-ego-f{world['fov']}-complex-16"
+            name = shipped_name("magat-ego", fov=world["fov"])
             if magat_dir is None and not (SHIPPED / f"{name}.safetensors").is_file():
                 continue  # not shipped (the full reproduction trains it); the point lacks MAGAT
             ck = magat_checkpoint(name, magat_dir)

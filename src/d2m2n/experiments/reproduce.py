@@ -5,7 +5,7 @@ example), E7 (dataset samples); the report sets each number beside the paper's, 
 counts and seeds, and links the figures. ``--quick`` uses the shipped checkpoints and small
 samples. The full run evaluates at the experiments' full sizes and trains every model it uses
 from scratch: E1's 18 memories at ``e1_budget`` seconds each, E2's extra training seeds and
-ablation, every MAGAT with the shipped recipes ``d2m2n.train.magat.SHIPPED_RUNS`` (two at a time
+ablation, every MAGAT with the shipped recipes ``d2m2n.experiments.recipes.SHIPPED_RUNS`` (two at a time
 with one thread each), and E3–E5's VIN and memory with the shipped checkpoints' training
 settings (:func:`train_d2m2n_models`), each before the experiments that use it; a rerun skips
 experiments whose results file is already there and trainings whose card is complete.
@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from d2m2n.checkpoints import MemoryChoice, choose_memory
 from d2m2n.errors import D2M2NError
 from d2m2n.io import atomic_write_bytes
 
@@ -24,24 +25,24 @@ MULTI = ("e3", "e4", "e5")  # the experiments that evaluate D2M2N on a memory
 
 
 def train_d2m2n_models(
-    root: Path, progress: bool = True, device: str = "cpu", memory: str = "default"
+    root: Path, progress: bool = True, device: str = "cpu", memory: str | MemoryChoice = "default"
 ) -> dict[str, str]:
     """Train the VIN and the memory E3–E5's D2M2N uses (COMPLEX 16×16) into ``root/vin`` and
     ``root/mm`` (``root/mm-<name>`` for a memory other than the default) with the training
     settings on the cards of the shipped VIN and of ``memory`` (done ones, with a complete
     card, are kept); returns their paths as ``{"vin": ..., "memory": ...}``."""
-    from d2m2n.agents.d2m2n import memory_path
     from d2m2n.checkpoints import read_card, shipped_checkpoint, training_done
     from d2m2n.train.memory import TrainMMConfig, train_mm
     from d2m2n.train.vin import TrainVINConfig, train_vin
 
+    memory = choose_memory(memory)
     jobs = (
         ("vin", "vin", "vin", shipped_checkpoint("vin", "complex", 16), TrainVINConfig, train_vin),
         (
             "memory",
             "mm",
             memory_folder(memory),
-            memory_path(memory, 16),
+            memory.path,
             TrainMMConfig,
             train_mm,
         ),
@@ -70,7 +71,7 @@ def run_reproduce(
     e1_budget: float = 300.0,
     progress: bool = True,
     device: str = "cpu",
-    memory: str = "default",
+    memory: str | MemoryChoice = "default",
 ) -> dict:
     """Run E1–E7 into ``out`` and write ``out/report.md``; returns the results per experiment.
     ``device`` is where the full run trains (evaluations run on the CPU); ``memory`` is the
@@ -81,6 +82,7 @@ def run_reproduce(
     from d2m2n.experiments.e6 import run_e6
     from d2m2n.experiments.e7 import run_e7
 
+    memory = choose_memory(memory)
     n = episodes or (100 if quick else 500)
     maps_dir = Path("data/movingai")
     magat_dir = None if quick else out / "magat"  # the full run retrains every MAGAT
@@ -123,7 +125,7 @@ def run_reproduce(
         "e7": lambda d: run_e7(d),
     }
     if magat_dir is not None and not all((out / e / f"{e}.json").is_file() for e in MAGAT_USERS):
-        from d2m2n.train.magat import train_recipes
+        from d2m2n.experiments.recipes import train_recipes
 
         train_recipes(
             magat_dir, progress=progress, device=device
@@ -136,16 +138,16 @@ def run_reproduce(
             results[name] = json.loads(done.read_text())
             continue
         results[name] = job(d)
-    label = memory_label(memory)
+    label = memory.label
     atomic_write_bytes(out / "report.md", report(results, quick, n, label).encode())
     atomic_write_bytes(out / "headline.md", headline(results, n, label).encode())
     return results
 
 
-def _check_memory(out: Path, memory: str, quick: bool) -> None:
+def _check_memory(out: Path, memory: MemoryChoice, quick: bool) -> None:
     """Refuse to mix E3–E5 results made on another memory into this run's report."""
     # what the memory agents' results record: the name (quick) or the retrained file (full)
-    want = memory if quick else str(out / "models" / memory_folder(memory) / "mm.safetensors")
+    want = memory.value if quick else str(out / "models" / memory_folder(memory) / "mm.safetensors")
     for e in MULTI:
         f = out / e / f"{e}.json"
         if f.is_file():
@@ -157,23 +159,9 @@ def _check_memory(out: Path, memory: str, quick: bool) -> None:
                 )
 
 
-def memory_folder(memory: str) -> str:
+def memory_folder(memory: MemoryChoice) -> str:
     """Where under ``models/`` the full run retrains the memory ``memory``."""
-    return "mm" if memory == "default" else f"mm-{Path(memory).stem}"
-
-
-def memory_label(memory: str) -> str:
-    """How the report names the memory of the D2M2N columns: empty for the default one, else
-    its name and embedding size."""
-    from d2m2n.agents.d2m2n import memory_path
-    from d2m2n.checkpoints import read_card
-
-    if memory == "default":
-        return ""
-    from d2m2n.agents.d2m2n import NAMED_MEMORIES
-
-    h = read_card(memory_path(memory, 16)).get("config", {}).get("h")
-    return f"{memory if memory in NAMED_MEMORIES else Path(memory).stem}, H={h}"
+    return "mm" if memory.is_default else f"mm-{memory.name}"
 
 
 def headline(results: dict, episodes: int, memory: str = "") -> str:

@@ -4,6 +4,7 @@ Robots walk along plausible paths — mostly towards a goal (a random optimal ac
 expert), sometimes a random legal move, a new goal when one is reached — and see ``F × F`` windows
 around themselves. A view is ``grid & union of the windows seen``: observed obstacles are 1,
 everything else (free or never seen) is 0, exactly what an OR of observations gives.
+:class:`ViewPool` keeps such walks for the memory's training and evaluation.
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from d2m2n.expert import expert_labels, optimal_set
-from d2m2n.world import ACTIONS, allowed_moves
+from d2m2n.world import ACTIONS, allowed_moves, window_masks
 
 
 def _random_free(grids: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -58,17 +59,6 @@ def walks(
     return np.stack(out, 1)
 
 
-def window_masks(pos: np.ndarray, shape: tuple[int, int], fov: int) -> np.ndarray:
-    """``(..., H, W)`` bool windows of side ``fov`` around positions ``(..., 2)``."""
-    h, w = shape
-    z = fov // 2
-    rows = np.arange(h)
-    cols = np.arange(w)
-    inr = np.abs(rows - pos[..., 0, None]) <= z  # (..., H)
-    inc = np.abs(cols - pos[..., 1, None]) <= z  # (..., W)
-    return inr[..., :, None] & inc[..., None, :]
-
-
 def observations(grids: np.ndarray, path: np.ndarray, fov: int) -> tuple[np.ndarray, np.ndarray]:
     """Per-step observations and their running OR along paths ``(N, T, 2)``.
 
@@ -78,3 +68,52 @@ def observations(grids: np.ndarray, path: np.ndarray, fov: int) -> tuple[np.ndar
     win = window_masks(path, grids.shape[1:], fov)  # (N, T, H, W)
     obs = win & (grids[:, None] == 1)
     return obs, np.logical_or.accumulate(obs, axis=1)
+
+
+class ViewPool:
+    """Maps with two goal-directed walks each, generated once; views are cut from them.
+
+    The running OR of the ``fov`` windows along each walk is precomputed (bit-packed), so a batch
+    of pairs is an index and an unpack.
+    """
+
+    def __init__(
+        self, grids: np.ndarray, length: int, rng: np.random.Generator, fov: int = 7
+    ) -> None:
+        self.grids = grids
+        self.fov = fov
+        self.paths = np.stack([walks(grids, length, rng) for _ in range(2)], 1)  # (N, 2, T+1, 2)
+        n, s = len(grids), grids.shape[1] * grids.shape[2]
+        chunks = []
+        for lo in range(0, n, 1024):  # bounded memory while packing
+            g, p = grids[lo : lo + 1024], self.paths[lo : lo + 1024]
+            seen = np.stack([observations(g, p[:, k], fov)[1] for k in (0, 1)], 1)
+            chunks.append(np.packbits(seen.reshape(len(g), 2, length + 1, s), axis=-1))
+        self._seen = np.concatenate(chunks)  # (N, 2, T+1, ceil(S*S/8)) uint8
+
+    def views(self, idx: np.ndarray, walk: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """What walk ``walk`` of map ``idx`` has seen after ``t`` steps, bool ``(n, S, S)``."""
+        h, w = self.grids.shape[1:]
+        bits = self._seen[idx, walk, t]
+        return np.unpackbits(bits, axis=-1, count=h * w).reshape(len(idx), h, w).astype(bool)
+
+    def pairs(self, n: int, max_walk: int, rng: np.random.Generator):
+        """``n`` (M1, M2, M1 OR M2) triples, float32 ``(n, S, S)`` each."""
+        idx = rng.integers(len(self.grids), size=n)
+        m1, m2 = (
+            self.views(idx, np.full(n, k), rng.integers(0, max_walk + 1, size=n)) for k in (0, 1)
+        )
+        return m1.astype(np.float32), m2.astype(np.float32), (m1 | m2).astype(np.float32)
+
+    def sequences(self, n: int, length: int, rng: np.random.Generator, looked: bool = False):
+        """``n`` observation sequences and their running OR, ``(n, length, S, S)`` each; with
+        ``looked`` also the running OR of the windows (every cell looked at so far)."""
+        idx = rng.integers(len(self.grids), size=n)
+        start = rng.integers(0, self.paths.shape[2] - length + 1, size=n)
+        steps = start[:, None] + np.arange(length)  # (n, length)
+        path = self.paths[idx[:, None], 0, steps]  # (n, length, 2)
+        obs, seen = observations(self.grids[idx], path, self.fov)
+        if not looked:
+            return obs, seen
+        win = window_masks(path, self.grids.shape[1:], self.fov)
+        return obs, seen, np.logical_or.accumulate(win, axis=1)

@@ -1,12 +1,16 @@
-"""Pieces every trainer shares: seeding, devices, the NaN guard."""
+"""Pieces every trainer shares: seeding, devices, the NaN guard, the set-valued loss, the
+result type."""
 
 from __future__ import annotations
 
 import math
 import random
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from d2m2n.errors import D2M2NError
 
@@ -40,3 +44,29 @@ def check_finite(loss: torch.Tensor | float, step: int) -> float:
             f"loss became {value} at step {step}; stopped, the last good checkpoint is kept"
         )
     return value
+
+
+@dataclass
+class TrainResult:
+    """What every trainer returns: the trained model (best weights), its card (``{}`` on the
+    ranks of a ``torchrun`` job that do not write) and the validation history."""
+
+    model: Any
+    card: dict
+    history: list[dict] = field(default_factory=list)
+
+
+def optimal_mask(optimal: torch.Tensor) -> torch.Tensor:
+    """``(B, 8, H, W)`` bool from the expert's bit-packed optimal sets ``(B, H, W)``."""
+    bits = torch.arange(8, device=optimal.device, dtype=torch.uint8).view(1, 8, 1, 1)
+    return ((optimal.unsqueeze(1) >> bits) & 1).bool()
+
+
+def set_valued_loss(
+    logits: torch.Tensor, optimal: torch.Tensor, dist: torch.Tensor
+) -> torch.Tensor:
+    """``-log Σ_{a∈optimal(s)} π(a|s)`` averaged over labelled cells (``dist > 0``)."""
+    logp = F.log_softmax(logits, 1)  # (B, 8, H, W)
+    opt = optimal_mask(optimal)
+    set_logp = torch.logsumexp(logp.masked_fill(~opt, float("-inf")), 1)  # (B, H, W)
+    return -set_logp[dist > 0].mean()

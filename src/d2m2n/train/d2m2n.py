@@ -1,7 +1,7 @@
 """``d2m2n train d2m2n``: fine-tune the memory and the VIN jointly, end to end (SPEC §5).
 
 The paper trains the two modules apart; its title says *differentiable*. Starting from the
-separately trained checkpoints, simulated teams (:class:`d2m2n.train.memory.TeamPool`: COMPLEX
+separately trained checkpoints, simulated teams (:class:`d2m2n.train.teams.TeamPool`: COMPLEX
 maps, goal-directed walks, the experiments' fields of view, ranges, team sizes and noise) run the
 memory step by step; at each step every robot's decoded belief — its own window written over it,
 as the agent does — goes through the VIN with the robot's goal, and the set-valued loss of the
@@ -28,12 +28,18 @@ from d2m2n.checkpoints import save_checkpoint
 from d2m2n.expert import expert_labels
 from d2m2n.io import atomic_write_json
 from d2m2n.maps.generators import make_grids
-from d2m2n.maps.labels import map_hashes
+from d2m2n.maps.labels import unseen
 from d2m2n.maps.scenarios import generate_scenarios
 from d2m2n.sim import WorldConfig, simulate
-from d2m2n.train.common import NonFiniteLoss, check_finite, resolve_device, seed_everything
-from d2m2n.train.memory import TeamPool
-from d2m2n.train.vin import set_valued_loss
+from d2m2n.train.common import (
+    NonFiniteLoss,
+    TrainResult,
+    check_finite,
+    resolve_device,
+    seed_everything,
+    set_valued_loss,
+)
+from d2m2n.train.teams import TeamPool
 
 VAL_SEED = 4_000_037  # validation scenarios (E3 uses other seeds)
 
@@ -91,8 +97,12 @@ def _validate(agent: D2M2NAgent, sc) -> float:
     return spl(res.success, res.shortest, res.steps)
 
 
-def train_d2m2n(cfg: TrainD2M2NConfig, out: Path | None = None, progress: bool = True) -> dict:
-    """Fine-tune; writes ``out/vin.safetensors`` and ``out/mm.safetensors`` (+ cards)."""
+def train_d2m2n(
+    cfg: TrainD2M2NConfig, out: Path | None = None, progress: bool = True
+) -> TrainResult:
+    """Fine-tune; writes ``out/vin.safetensors`` and ``out/mm.safetensors`` (+ cards). The
+    result's model is the D2M2N agent holding both; its card's metrics the validation SPL before
+    and after."""
     from d2m2n import __version__
 
     device = resolve_device(cfg.device)
@@ -102,8 +112,7 @@ def train_d2m2n(cfg: TrainD2M2NConfig, out: Path | None = None, progress: bool =
     vin, mm = agent.vin.model, agent.mm
     val = generate_scenarios("complex", cfg.size, cfg.val_episodes, robots=4, seed=VAL_SEED)
     grids = make_grids("complex", cfg.maps, cfg.size, rng)
-    held_out = set(map_hashes(val.grids))
-    grids = grids[np.array([h not in held_out for h in map_hashes(grids)])]
+    grids = grids[unseen(grids, val.grids)]
     pool = TeamPool(grids, cfg.teams, cfg.robots, cfg.team_length, rng)
     params = list(vin.parameters()) + list(mm.parameters())
     groups = [{"params": list(mm.parameters()), "lr": cfg.lr}]
@@ -179,7 +188,8 @@ def train_d2m2n(cfg: TrainD2M2NConfig, out: Path | None = None, progress: bool =
     mm.load_state_dict(best[2])
     vin.eval()
     mm.eval()
-    return {"start_spl": start_spl, "best_spl": best[0], "history": history, "agent": agent}
+    metrics = {"start_spl": start_spl, "best_spl": best[0], "val_episodes": cfg.val_episodes}
+    return TrainResult(agent, {"model": "d2m2n", "metrics": metrics}, history)
 
 
 def _save(out: Path, agent: D2M2NAgent, best, cfg, history, version) -> None:

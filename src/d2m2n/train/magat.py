@@ -39,13 +39,19 @@ from d2m2n.evaluation import summarize
 from d2m2n.expert import FIRST_OPTIMAL
 from d2m2n.io import atomic_write_json
 from d2m2n.maps.generators import DATASET_RULE, make_grids, sample_tasks
-from d2m2n.maps.labels import map_hashes
+from d2m2n.maps.labels import unseen
 from d2m2n.maps.scenarios import Scenarios, generate_scenarios
 from d2m2n.models.magat import MAGAT, MAGATConfig, parameter_count
 from d2m2n.rollout import rollout_full_observability
 from d2m2n.sim import World, WorldConfig, simulate
 from d2m2n.symmetry import d4, permute_action_bits
-from d2m2n.train.common import NonFiniteLoss, check_finite, seed_everything
+from d2m2n.train.common import (
+    NonFiniteLoss,
+    TrainResult,
+    check_finite,
+    seed_everything,
+    set_valued_loss,
+)
 from d2m2n.train.distributed import (
     plain_config,
     resume_from,
@@ -53,7 +59,7 @@ from d2m2n.train.distributed import (
     setup,
     training_state_path,
 )
-from d2m2n.train.vin import set_valued_loss
+from d2m2n.world import check_fov
 
 SETTINGS = ("multi", "full")
 VAL_SEED = 4_100_043  # validation tasks; the experiments use other seeds
@@ -107,8 +113,7 @@ class TrainMAGATConfig:
     def check(self) -> None:
         if self.setting not in SETTINGS:
             raise D2M2NError(f"unknown setting {self.setting!r}; choose multi or full")
-        if self.fov < 1 or self.fov % 2 == 0:
-            raise D2M2NError(f"field of view must be a positive odd number, got {self.fov}")
+        check_fov(self.fov)
         if self.robots < 1 or self.steps < 1 or self.batch < 1 or self.maps < 1:
             raise D2M2NError("robots, steps, batch and maps must all be at least 1")
         lo, hi = self.comm_ranges
@@ -180,7 +185,7 @@ def collect(
     Returns ``(obs, adj, alive, acting, optimal)`` stacked over every (episode, step).
     """
     w = World(sc, world, seed)
-    agent = MAGATAgent(model=model, fov=world.fov, device=str(device)) if model else None
+    agent = MAGATAgent(model=model, device=str(device)) if model else None
     out: list[list[np.ndarray]] = [[], [], [], [], []]
     while w.running:
         step = w.observe()
@@ -200,7 +205,7 @@ def collect(
         if agent is None:
             actions = expert
         else:
-            actions = agent._actions(obs, step.neighbours, step.alive)
+            actions = agent.actions(obs, step.neighbours, step.alive)
             legal = w.moves[e[:, None], step.pos[..., 0], step.pos[..., 1], actions]
             actions = np.where(legal, actions, expert)  # the shield: the robot lives on
         for lst, x in zip(
@@ -238,7 +243,7 @@ def _round_tasks(cfg: TrainMAGATConfig, grids: np.ndarray, rng: np.random.Genera
 
 def validate(model: MAGAT, cfg: TrainMAGATConfig, val: Scenarios, device) -> dict:
     """Success rate and SPL of the model on the validation tasks."""
-    agent = MAGATAgent(model=model, fov=cfg.fov, device=str(device), size=cfg.size)
+    agent = MAGATAgent(model=model, device=str(device), size=cfg.size)
     if cfg.setting == "full":
         res = rollout_full_observability(val, agent)
     else:
@@ -266,7 +271,7 @@ def train_magat(
     progress: bool = True,
     resume: bool = False,
     command: str | None = None,
-) -> dict:
+) -> TrainResult:
     """Train MAGAT; writes ``out/magat.safetensors`` (+ card) and ``out/history.json`` if given.
 
     The training state goes to ``out/state.pt`` at every validation; ``resume=True`` continues
@@ -286,8 +291,7 @@ def train_magat(
     rng = np.random.default_rng([cfg.seed, dctx.rank])
     grids = training_grids(cfg)
     val = validation_tasks(cfg)
-    held = set(map_hashes(val.grids))
-    grids = grids[np.array([h not in held for h in map_hashes(grids)])]
+    grids = grids[unseen(grids, val.grids)]
     window = observation_window(cfg.mode, cfg.fov, cfg.size)
     model = MAGAT(MAGATConfig.of_variant(cfg.variant, window=window, mode=cfg.mode)).to(device)
     net = dctx.wrap(model)
@@ -414,7 +418,7 @@ def train_magat(
             break
     dctx.close()
     if not dctx.main:
-        return {"model": model, "card": {}, "history": history}
+        return TrainResult(model, {}, history)
     if best[1] is not None:
         model.load_state_dict(best[1])
     model.eval()
@@ -433,7 +437,7 @@ def train_magat(
     }
     if out is not None:
         _save(out, model, cfg, history, metrics, __version__, command)
-    return {"model": model, "card": _card(model, cfg, metrics, __version__), "history": history}
+    return TrainResult(model, _card(model, cfg, metrics, __version__), history)
 
 
 def _card(model: MAGAT, cfg: TrainMAGATConfig, metrics: dict, version: str) -> dict:
@@ -458,122 +462,3 @@ def _save(out: Path, model, cfg, history, metrics, version, command: str | None 
         card = {"command": command, **card}
     save_checkpoint(out / "magat.safetensors", model, card)
     atomic_write_json(out / "history.json", history)
-
-
-# The shipped checkpoints and how each was trained (scripts/train_magat_shipped.sh and
-# `d2m2n reproduce` (full) run these recipes through `train_recipes`). Fixed step counts, not time
-# budgets, so a recipe gives the same weights on any machine. The counts are not equal: each
-# model got the steps its validation curve needed on this 2-core CPU (curves in the cards and
-# NOTES.md). Ego models: F = 5 and 7 (every E3-E5 default) 9000 steps; larger fields learn
-# sooner and get 4000 (F = 11: validation success 0.19 / 0.43 / 0.54 / 0.54 at 1k-4k steps;
-# F = 7 0.11 / 0.17 / 0.19 / 0.25, 0.32 at 9000).
-# Whole-map models: 3000 steps where that already beat the paper's MAGAT, more where the curve
-# was still rising or had not started (COMPLEX 16 0.015 validation success at 3000 steps, 0.72
-# at 10 000; COMPLEX 20 0.00 until 5000 steps, 0.575 at 12 000).
-_FULL_STEPS = {
-    ("simple", 12): 10_000,
-    ("simple", 16): 3000,
-    ("simple", 20): 3000,
-    ("simple", 24): 5000,
-    ("complex", 12): 3000,
-    ("complex", 16): 10_000,
-    ("complex", 20): 12_000,
-    ("complex", 24): 14_000,
-}
-_EGO_STEPS = {5: 9000, 7: 9000, 9: 4000, 11: 4000, 13: 4000, 15: 4000}
-SHIPPED_RUNS: dict[str, dict] = {
-    **{f"magat-ego-f{f}-complex-16": {"fov": f, "steps": n} for f, n in _EGO_STEPS.items()},
-    **{
-        f"magat-full-{ds}-{size}": {"setting": "full", "dataset": ds, "size": size, "steps": n}
-        for (ds, size), n in _FULL_STEPS.items()
-    },
-}
-
-
-def recipe_command(name: str, recipe: dict, root: Path = Path("runs/magat")) -> str:
-    """The ``d2m2n train magat`` command line that trains ``recipe`` into ``root/name``."""
-    opts = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in recipe.items())
-    return f"d2m2n train magat --out {Path(root) / name} {opts}"
-
-
-def _recipe_cost(recipe: dict) -> int:
-    """Rough CPU cost of a recipe: steps x CNN inputs per snapshot x window area."""
-    cfg = TrainMAGATConfig(**recipe)
-    side = observation_window(cfg.mode, cfg.fov, cfg.size)
-    return cfg.steps * (1 if cfg.setting == "full" else cfg.robots) * side * side
-
-
-def train_recipe(
-    name: str, recipe: dict, root: Path, progress: bool = True, device: str = "cpu"
-) -> dict:
-    """Train ``recipe`` into ``root/name`` on ``device`` (resumed if a training state is there);
-    the card records the equivalent ``d2m2n train magat`` command. Returns the card's metrics."""
-    d = Path(root) / name
-    command = recipe_command(name, recipe, Path(root))
-    res = train_magat(
-        TrainMAGATConfig(**recipe, device=device),
-        out=d,
-        progress=progress,
-        resume=(d / "state.pt").is_file(),
-        command=command if device == "cpu" else f"{command} --device {device}",
-    )
-    return res["card"].get("metrics", {})
-
-
-def _train_recipe(job: tuple[str, dict, str, str]) -> tuple[str, dict]:
-    """One worker process's job: :func:`train_recipe` with one thread."""
-    name, recipe, root, device = job
-    torch.set_num_threads(1)
-    return name, train_recipe(name, recipe, Path(root), progress=False, device=device)
-
-
-def train_recipes(
-    root: Path,
-    recipes: dict[str, dict] | None = None,
-    workers: int = 2,
-    progress: bool = True,
-    device: str = "cpu",
-) -> list[str]:
-    """Train every recipe (default :data:`SHIPPED_RUNS`) not finished under ``root``,
-    ``workers`` runs side by side with one thread each (sharing the GPU with ``device="cuda"``),
-    longest first; returns the names trained. Interrupted runs resume from their training state.
-    """
-    import concurrent.futures as cf
-    import multiprocessing
-
-    recipes = SHIPPED_RUNS if recipes is None else recipes
-    todo = [n for n in recipes if not (Path(root) / n / "magat.json").is_file()]
-    todo.sort(key=lambda n: -_recipe_cost(recipes[n]))
-    if not todo:
-        return []
-    jobs = [(n, recipes[n], str(root), device) for n in todo]
-    bar = tqdm(
-        total=len(jobs),
-        desc=f"train {len(jobs)} MAGATs ({workers} at a time)",
-        disable=not progress,
-    )
-    ctx = multiprocessing.get_context("spawn")
-    with cf.ProcessPoolExecutor(max(1, workers), mp_context=ctx) as pool:
-        for fut in cf.as_completed([pool.submit(_train_recipe, j) for j in jobs]):
-            name, m = fut.result()
-            bar.update()
-            bar.write(f"{name}: validation success {m.get('val_success_rate', float('nan')):.3f}")
-    bar.close()
-    return todo
-
-
-def magat_checkpoint(
-    name: str, root: Path | None, progress: bool = True, device: str = "cpu"
-) -> str:
-    """``default`` (the shipped ``name``) without ``root``; else ``root/name``'s checkpoint,
-    trained from scratch (on ``device``) with the shipped settings first if it is not there
-    (resumed if a training state is)."""
-    if root is None:
-        return "default"
-    if name not in SHIPPED_RUNS:
-        raise D2M2NError(f"no training recipe for {name}; known: {', '.join(SHIPPED_RUNS)}")
-    d = Path(root) / name
-    ck = d / "magat.safetensors"
-    if not (d / "magat.json").is_file():
-        train_recipe(name, SHIPPED_RUNS[name], Path(root), progress, device)
-    return str(ck)

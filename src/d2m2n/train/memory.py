@@ -17,7 +17,6 @@ from __future__ import annotations
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -25,15 +24,14 @@ import torch.nn.functional as F
 from torch import nn
 from tqdm import tqdm
 
-from d2m2n.agents.oracle import share_beliefs
 from d2m2n.checkpoints import save_checkpoint
 from d2m2n.io import atomic_write_json
 from d2m2n.maps.generators import make_grids
-from d2m2n.maps.labels import map_hashes
-from d2m2n.maps.views import observations, walks, window_masks
+from d2m2n.maps.labels import unseen
+from d2m2n.maps.views import ViewPool
 from d2m2n.metrics import cell_accuracy, obstacle_iou
 from d2m2n.models.memory import MemoryConfig, MemoryModule
-from d2m2n.train.common import NonFiniteLoss, check_finite, seed_everything
+from d2m2n.train.common import NonFiniteLoss, TrainResult, check_finite, seed_everything
 from d2m2n.train.distributed import (
     plain_config,
     resume_from,
@@ -43,6 +41,7 @@ from d2m2n.train.distributed import (
     setup,
     training_state_path,
 )
+from d2m2n.train.teams import TeamPool
 
 
 @dataclass(frozen=True)
@@ -101,194 +100,6 @@ class TrainMMConfig:
     """cpu or cuda."""
 
 
-class ViewPool:
-    """Maps with two goal-directed walks each, generated once; views are cut from them.
-
-    The running OR of the ``fov`` windows along each walk is precomputed (bit-packed), so a batch
-    of pairs is an index and an unpack.
-    """
-
-    def __init__(
-        self, grids: np.ndarray, length: int, rng: np.random.Generator, fov: int = 7
-    ) -> None:
-        self.grids = grids
-        self.fov = fov
-        self.paths = np.stack([walks(grids, length, rng) for _ in range(2)], 1)  # (N, 2, T+1, 2)
-        n, s = len(grids), grids.shape[1] * grids.shape[2]
-        chunks = []
-        for lo in range(0, n, 1024):  # bounded memory while packing
-            g, p = grids[lo : lo + 1024], self.paths[lo : lo + 1024]
-            seen = np.stack([observations(g, p[:, k], fov)[1] for k in (0, 1)], 1)
-            chunks.append(np.packbits(seen.reshape(len(g), 2, length + 1, s), axis=-1))
-        self._seen = np.concatenate(chunks)  # (N, 2, T+1, ceil(S*S/8)) uint8
-
-    def views(self, idx: np.ndarray, walk: np.ndarray, t: np.ndarray) -> np.ndarray:
-        """What walk ``walk`` of map ``idx`` has seen after ``t`` steps, bool ``(n, S, S)``."""
-        h, w = self.grids.shape[1:]
-        bits = self._seen[idx, walk, t]
-        return np.unpackbits(bits, axis=-1, count=h * w).reshape(len(idx), h, w).astype(bool)
-
-    def pairs(self, n: int, max_walk: int, rng: np.random.Generator):
-        """``n`` (M1, M2, M1 OR M2) triples, float32 ``(n, S, S)`` each."""
-        idx = rng.integers(len(self.grids), size=n)
-        m1, m2 = (
-            self.views(idx, np.full(n, k), rng.integers(0, max_walk + 1, size=n)) for k in (0, 1)
-        )
-        return m1.astype(np.float32), m2.astype(np.float32), (m1 | m2).astype(np.float32)
-
-    def sequences(self, n: int, length: int, rng: np.random.Generator, looked: bool = False):
-        """``n`` observation sequences and their running OR, ``(n, length, S, S)`` each; with
-        ``looked`` also the running OR of the windows (every cell looked at so far)."""
-        idx = rng.integers(len(self.grids), size=n)
-        start = rng.integers(0, self.paths.shape[2] - length + 1, size=n)
-        steps = start[:, None] + np.arange(length)  # (n, length)
-        path = self.paths[idx[:, None], 0, steps]  # (n, length, 2)
-        obs, seen = observations(self.grids[idx], path, self.fov)
-        if not looked:
-            return obs, seen
-        win = window_masks(path, self.grids.shape[1:], self.fov)
-        return obs, seen, np.logical_or.accumulate(win, axis=1)
-
-
-class TeamStep(NamedTuple):
-    """One step of a :class:`TeamPool`; per-robot arrays list the present robots only."""
-
-    loss: torch.Tensor  # mean BCE of the decoded beliefs against the exact beliefs
-    logits: torch.Tensor  # (K, S, S) decoded belief logits
-    slot: np.ndarray  # (B,) map index of each team
-    present: np.ndarray  # (B, R) bool, robots that exist in their team
-    pos: np.ndarray  # (B, R, 2)
-    goal: np.ndarray  # (B, R, 2) the goal each robot is heading for
-    obs: np.ndarray  # (K, S, S) the (noisy) observations
-    window: np.ndarray  # (K, S, S) their windows
-    belief: np.ndarray  # (K, S, S) bool, the exact shared beliefs (the targets)
-
-
-class TeamPool:
-    """Persistent simulated teams: the memory is trained on the embeddings it really reaches.
-
-    Each slot is a team of up to ``robots`` robots walking goal-directed paths on one map, with
-    its own field of view, communication range, team size and sensor noise drawn from the ranges
-    of the experiments (mostly the defaults). A training step advances every team by one step of
-    SPEC §4 — observation first, then the neighbours' previous embeddings in ascending id — and
-    supervises each robot's decoded belief against its exact belief: the true map on every cell
-    it has seen itself or heard of (the Oracle's belief, without the noise). Memories are kept
-    (detached) between steps and a team restarts from ``m⁰ = E(empty)`` when its lifetime ends,
-    so after a warm-up the slots cover every depth from 1 to ``length`` aggregations (the
-    sample-pool trick of neural cellular automata).
-    """
-
-    FOVS = (5, 7, 9, 11, 13, 15)
-    NOISES = (0.005, 0.01, 0.02, 0.05)
-
-    def __init__(
-        self,
-        grids: np.ndarray,
-        teams: int,
-        robots: int,
-        length: int,
-        rng: np.random.Generator,
-        noise: bool = True,
-    ) -> None:
-        self.grids = grids.astype(bool)
-        self.teams, self.robots, self.length = teams, robots, length
-        self.noise_on = noise
-        self.rng = rng
-        per_robot = [walks(grids, length, rng, return_goals=True) for _ in range(robots)]
-        self.paths = np.stack([w[0] for w in per_robot], 1)  # (N, R, L+1, 2)
-        self.goals = np.stack([w[1] for w in per_robot], 1)  # (N, R, L+1, 2) heading for
-        size = grids.shape[1:]
-        self.slot = np.zeros(teams, np.int64)
-        self.t = np.zeros(teams, np.int64)
-        self.life = np.zeros(teams, np.int64)
-        self.fov = np.zeros(teams, np.int64)
-        self.comm = np.zeros(teams, np.int64)
-        self.count = np.zeros(teams, np.int64)
-        self.noise = np.zeros(teams)
-        self.belief = np.zeros((teams, robots, *size), bool)
-        self.memory: torch.Tensor | None = None
-        self.eye = np.eye(robots, dtype=bool)
-        self._restart(np.arange(teams))
-        # spread the first lifetimes so the depths are mixed from the start
-        self.life = self.rng.integers(1, length + 1, size=teams)
-
-    DYNAMIC = ("slot", "t", "life", "fov", "comm", "count", "noise", "belief")
-
-    def state(self) -> dict:
-        """The pool's changing state (the walks are rebuilt from the seed), as tensors."""
-        st = {k: torch.from_numpy(getattr(self, k).copy()) for k in self.DYNAMIC}
-        if self.memory is not None:
-            st["memory"] = self.memory.detach().cpu()
-        return st
-
-    def load_state(self, st: dict, device: torch.device) -> None:
-        for k in self.DYNAMIC:
-            setattr(self, k, st[k].numpy().copy())
-        self.memory = st["memory"].to(device) if "memory" in st else None
-
-    def _restart(self, which: np.ndarray) -> None:
-        k, rng = len(which), self.rng
-        self.slot[which] = rng.integers(len(self.grids), size=k)
-        self.t[which] = 0
-        self.life[which] = rng.integers(self.length // 4, self.length + 1, size=k)
-        self.fov[which] = np.where(rng.random(k) < 0.5, 7, rng.choice(self.FOVS, size=k))
-        self.comm[which] = np.where(rng.random(k) < 0.5, 8, rng.integers(0, 15, size=k))
-        self.count[which] = np.where(
-            rng.random(k) < 0.4, min(4, self.robots), rng.integers(1, self.robots + 1, size=k)
-        )
-        noisy = self.noise_on & (rng.random(k) < 0.4)
-        self.noise[which] = np.where(noisy, rng.choice(self.NOISES, size=k), 0.0)
-        self.belief[which] = False
-
-    def step(self, model: MemoryModule, device: torch.device) -> TeamStep:
-        """Advance every team one step; the decoded beliefs and their mean BCE (with gradient)."""
-        b, r = self.teams, self.robots
-        h, w = self.grids.shape[1:]
-        fresh = torch.from_numpy(self.t == 0).to(device)[:, None, None]
-        m0 = model.initial(1, device).view(1, 1, -1).expand(b, r, -1)  # E(empty) for every robot
-        memory = m0 if self.memory is None else torch.where(fresh, m0, self.memory)
-        at = (self.slot[:, None], np.arange(r), self.t[:, None])
-        pos, goal = self.paths[at], self.goals[at]  # (B, R, 2)
-        present = np.arange(r) < self.count[:, None]  # (B, R)
-        z = (self.fov // 2)[:, None, None]
-        inr = np.abs(np.arange(h) - pos[..., 0, None]) <= z  # (B, R, H)
-        inc = np.abs(np.arange(w) - pos[..., 1, None]) <= z  # (B, R, W)
-        window = inr[..., :, None] & inc[..., None, :] & present[..., None, None]
-        clean = self.grids[self.slot][:, None] & window
-        obs = clean ^ (window & (self.rng.random(window.shape) < self.noise[:, None, None, None]))
-        manh = np.abs(pos[:, :, None] - pos[:, None]).sum(-1)  # (B, R, R)
-        adj = (manh <= self.comm[:, None, None]) & ~self.eye
-        adj &= present[:, :, None] & present[:, None, :]
-        self.belief = share_beliefs(self.belief, clean, adj)
-        new = model.step(
-            memory,
-            torch.from_numpy(obs).to(device, torch.float32),
-            memory,
-            torch.from_numpy(adj).to(device),
-        )
-        keep = torch.from_numpy(present).to(device)
-        logits = model.decode(new[keep])  # (K, H, W), the present robots in (team, id) order
-        target = torch.from_numpy(self.belief[present]).to(device, torch.float32)
-        loss = F.binary_cross_entropy_with_logits(logits, target)
-        out = TeamStep(
-            loss,
-            logits,
-            self.slot.copy(),
-            present,
-            pos,
-            goal,
-            obs[present],
-            window[present],
-            self.belief[present],
-        )
-        self.memory = new.detach()
-        self.t += 1
-        done = np.flatnonzero(self.t >= self.life)
-        if done.size:
-            self._restart(done)
-        return out
-
-
 UNROLL_DECODES = 12
 """Max aggregator: prefixes decoded per sequence and step (all of them take T decodes)."""
 
@@ -341,7 +152,7 @@ class _Loss(nn.Module):
 
 def train_mm(
     cfg: TrainMMConfig, out: Path | None = None, progress: bool = True, resume: bool = False
-) -> dict:
+) -> TrainResult:
     """Train the memory module; writes ``out/mm.safetensors`` (+ card) and ``history.json``.
 
     The full training state (model, optimizer, schedule, RNGs, the team pool's state, history)
@@ -358,9 +169,7 @@ def train_mm(
     rng = np.random.default_rng(cfg.seed)
     grids = make_grids("complex", cfg.maps, cfg.size, rng)
     test = make_grids("complex", 500, cfg.size, np.random.default_rng(cfg.seed + 10_007))
-    seen_hashes = set(map_hashes(test))
-    keep = np.array([h not in seen_hashes for h in map_hashes(grids)])
-    grids = grids[keep]
+    grids = grids[unseen(grids, test)]
     if dctx.rank:  # the same maps on every rank, each rank its own views and teams
         rng = np.random.default_rng([cfg.seed, dctx.rank])
     share = lambda n: len(dctx.shard(np.arange(n)))  # noqa: E731 - this rank's share of n
@@ -475,7 +284,7 @@ def train_mm(
             break
     dctx.close()
     if not dctx.main:
-        return {"model": model, "card": {}, "history": history}
+        return TrainResult(model, {}, history)
     if best[1] is not None:
         model.load_state_dict(best[1])
     acc, iou = pair_metrics(model, val, device)
@@ -489,7 +298,7 @@ def train_mm(
     card = _card(model, cfg, metrics, __version__)
     if out is not None:
         _save(out, model, cfg, history, metrics, __version__)
-    return {"model": model, "card": card, "history": history}
+    return TrainResult(model, card, history)
 
 
 @torch.no_grad()

@@ -33,7 +33,14 @@ from d2m2n.io import atomic_write_json
 from d2m2n.maps.labels import LabelSet, concat_labels, make_labels
 from d2m2n.models.vin import VIN, VINConfig
 from d2m2n.symmetry import d4, d4_bitmask
-from d2m2n.train.common import NonFiniteLoss, check_finite, seed_everything
+from d2m2n.train.common import (
+    NonFiniteLoss,
+    TrainResult,
+    check_finite,
+    optimal_mask,
+    seed_everything,
+    set_valued_loss,
+)
 from d2m2n.train.distributed import (
     plain_config,
     resume_from,
@@ -103,13 +110,6 @@ class TrainVINConfig:
         return replace(self, **{k: base[k] for k in base if getattr(self, k) is None})
 
 
-@dataclass
-class TrainResult:
-    model: VIN
-    card: dict
-    history: list[dict]
-
-
 def choose_k(train: LabelSet, margin: int = 4) -> tuple[int, dict]:
     """``K`` covering the longest BFS distance of the training labels, and that distribution."""
     far = train.dist.reshape(len(train), -1).max(1).astype(float)
@@ -143,22 +143,6 @@ def _transform(maps, goals, optimal, dist, t: int):
     flat = d4(goal_map, t).reshape(b, -1).argmax(1)
     goals = torch.stack([flat // w, flat % w], 1)
     return d4(maps, t), goals, d4_bitmask(optimal, t), d4(dist, t)
-
-
-def optimal_mask(optimal: torch.Tensor) -> torch.Tensor:
-    """uint8 bitmasks ``(B, H, W)`` → bool ``(B, 8, H, W)``."""
-    bits = torch.arange(8, device=optimal.device, dtype=torch.uint8).view(1, 8, 1, 1)
-    return ((optimal.unsqueeze(1) >> bits) & 1).bool()
-
-
-def set_valued_loss(
-    logits: torch.Tensor, optimal: torch.Tensor, dist: torch.Tensor
-) -> torch.Tensor:
-    """``-log Σ_{a∈optimal(s)} π(a|s)`` averaged over labelled cells (``dist > 0``)."""
-    logp = F.log_softmax(logits, 1)  # (B, 8, H, W)
-    opt = optimal_mask(optimal)
-    set_logp = torch.logsumexp(logp.masked_fill(~opt, float("-inf")), 1)  # (B, H, W)
-    return -set_logp[dist > 0].mean()
 
 
 @torch.no_grad()
