@@ -354,3 +354,28 @@ def _multi(tmp_path):
     f = tmp_path / "multi.npz"
     save_scenarios(f, generate_scenarios("complex", 16, 6, robots=3, seed=4))
     return f
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["generate", "complex", "--episodes", "5", "--out", "{afile}/x.npz"],
+        ["evaluate", "--scenarios", "{scen}", "--json", "{afile}/x.json"],
+        ["demo", "--out", "{afile}"],
+        ["experiment", "e7", "--out", "/proc/e7"],
+        ["train", "vin", "--quick", "--out", "/proc/vin"],
+        ["labels", "complex", "--states", "2000", "--out", "{afile}/labels"],
+        ["bench", "expert", "--quick", "--json", "{afile}/b.json"],
+    ],
+)
+def test_a_bad_output_path_is_refused_before_any_work(tmp_path, capsys, scen, args):
+    afile = tmp_path / "afile"
+    afile.write_text("a file, not a folder")
+    args = [a.format(scen=scen, afile=afile) for a in args]
+    code, out, err = run(capsys, *args)
+    assert code == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("d2m2n: error:"), err
+    assert "cannot write" in lines[0] or "not a folder" in lines[0]
+    assert out == ""  # nothing ran: no result line, no progress, nothing written
+    assert afile.read_text() == "a file, not a folder"

@@ -335,7 +335,7 @@ def _capture_plan(agent, monkeypatch):
 def test_a_noisy_robot_plans_around_the_cells_its_readings_tie_on(mm12, monkeypatch, noisy):
     """Read once free and once occupied: a robot whose readings disagree more than ``NOISY``
     of the time plans around the cell (its move mask would not enter it anyway); one whose
-    readings agree otherwise plans through it (the strict majority, sessions 7-8)."""
+    readings agree otherwise plans through it (the strict majority, 2026-12-16)."""
     agent = D2M2NAgent(memory=mm12, size=12)
     agent.reset(1, 1, (12, 12))
     agent.seen[0, 0] = 3

@@ -206,7 +206,7 @@ def test_reproduce_quick_at_test_scale_writes_the_report(tmp_path, monkeypatch):
 
     for e in ("e3", "e4", "e5"):
         monkeypatch.setattr(multi, f"run_{e}", fake(e))
-    run_reproduce(fresh, quick=True, episodes=3, progress=False, memory="max128")
+    run_reproduce(fresh, quick=True, episodes=3, progress=False, memory="max128", workers=1)
     assert seen == {e: {"vin": "default", "memory": "max128"} for e in ("e3", "e4", "e5")}
     assert (
         "| D2M2N (max128, H=128) | D2M2N + own map (max128, H=128) |"

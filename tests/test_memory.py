@@ -220,7 +220,7 @@ def test_shipped_memories_load_by_name_and_the_max_one_does_not_drift():
     ev = evaluate_memory(big, grids, seed=1, pairs=256, walks_n=48)
     acc = {d["aggregations"]: d["accuracy"] for d in ev["drift"]}
     iou = {d["aggregations"]: d["iou"] for d in ev["drift"]}
-    # measured 0.990 / IoU 0.98 after 100, pairs 0.992 (500 maps, 500 walks; NOTES.md, session 7)
+    # measured 0.990 / IoU 0.98 after 100, pairs 0.992 (500 maps, 500 walks; NOTES.md, 2026-12-16)
     assert acc[100] >= 0.975 and iou[100] >= 0.93 and ev["accuracy"] >= 0.98, (acc, iou)
 
 

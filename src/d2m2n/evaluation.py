@@ -127,3 +127,12 @@ def evaluate(
         }
     )
     return out
+
+
+def summary_line(res: dict) -> str:
+    """What ``d2m2n evaluate`` prints for :func:`evaluate`'s result."""
+    return (
+        f"{res['agent']}: asa {res['asa']:.4f}  spl {res['spl']:.4f}  "
+        f"success {res['success_rate']:.4f}  ({res['episodes']} episodes x {res['robots']} "
+        f"robots, {res['decisions']} decisions, {res['wall_seconds']:.2f}s)"
+    )

@@ -10,6 +10,33 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
 
+from d2m2n.errors import D2M2NError
+
+
+def check_output(path: str | os.PathLike, folder: bool = False) -> Path:
+    """Make sure ``path`` can be written before any work starts: a file to write (its folder is
+    created), or with ``folder`` a folder to write into (created). A probe file is written there
+    and removed. One clear :class:`D2M2NError` line for a parent that is a file, a folder that
+    cannot be created, or one that cannot be written."""
+    path = Path(path)
+    where = path if folder else path.parent
+    if folder and path.exists() and not path.is_dir():
+        raise D2M2NError(f"{path}: a file is there, not a folder")
+    if not folder and path.is_dir():
+        raise D2M2NError(f"{path}: is a folder; give a file name")
+    for p in (where, *where.parents):
+        if p.exists():
+            if not p.is_dir():
+                raise D2M2NError(f"{path}: cannot write there, {p} is a file")
+            break
+    try:
+        where.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=where):
+            pass
+    except OSError as e:
+        raise D2M2NError(f"{path}: cannot write there ({e.strerror or e})") from None
+    return path
+
 
 @contextmanager
 def atomic_open(path: str | os.PathLike, mode: str = "wb") -> Iterator[IO[Any]]:

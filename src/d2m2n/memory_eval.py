@@ -73,3 +73,24 @@ def evaluate_memory(
     out["seed"] = seed
     out["fov"] = fov
     return out
+
+
+def summary_lines(res: dict) -> str:
+    """What ``d2m2n evaluate-memory`` prints for :func:`evaluate_memory`'s result."""
+    lines: list[str] = []
+    drift = ", ".join(
+        f"{d['aggregations']}: {d['accuracy']:.3f}/{d['iou']:.2f}" for d in res["drift"]
+    )
+    lines.append(
+        f"memory: pair accuracy {res['accuracy']:.4f}, IoU {res['iou']:.3f} "
+        f"({res['pairs']} pairs; all-free guess {res['all_free_accuracy']:.3f}); "
+        f"drift acc/IoU after n aggregations: {drift}"
+    )
+    last = res["drift"][-1]
+    lines.append(
+        f"after {last['aggregations']} aggregations, per walk: {last['obstacles_seen']:.1f} "
+        f"obstacles seen, {last['missed_obstacles']:.1f} of them lost, "
+        f"{last['phantoms_looked']:.1f} phantom obstacles on cells looked at, "
+        f"{last['phantoms_unlooked']:.1f} on cells never looked at"
+    )
+    return "\n".join(lines)

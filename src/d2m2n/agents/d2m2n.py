@@ -1,56 +1,26 @@
 """The D2M2N agent (paper §IV, SPEC §4): Memory Maintenance + VIN, fully decentralized.
 
-Every robot keeps an ``H``-dimensional memory. Each step it encodes its own observation, folds it
+Every robot keeps a memory of ``C`` floats (the paper's ``H``; ``h`` in the memory's config). Each step it encodes its own observation, folds it
 into its memory, then folds in the memories its neighbours held after the previous step (their
 messages, ascending id), decodes its belief ``b = sigmoid(D(m))`` and plans with the VIN on it.
-Nothing else is shared: a message is ``H`` float32 numbers.
+Nothing else is shared: a message is ``C`` float32 numbers. Choices beyond the paper, each an
+option (the measurements behind every default: docs/memory.md):
 
-Two choices the paper leaves open, both options here (measured in NOTES.md):
+- ``belief``: the VIN reads the belief thresholded at ``threshold`` (default) or the
+  probabilities (``prob``); ``exact`` is a diagnostic: the Oracle's exact shared belief.
+- ``trust_observation`` (default on): the robot also plans on what it has read itself in the
+  last ``recent`` steps (a rolling buffer, like a local costmap): per cell, the strict majority
+  of those readings overrides the decoded belief, and its move mask never enters a cell they
+  call occupied at least half the time while another move is left. A robot that finds its
+  readings noisy (``NOISY``) asks for a clearer free majority and plans around ties.
+- ``repair`` (default on): every leg is reachable, so a belief that cuts the robot off from its
+  goal holds wrong walls; it then plans on the more confident decoded walls only, rung by rung
+  (``REPAIR_THRESHOLDS``), until a path opens.
 
-- ``belief``: the VIN reads the probabilities (``prob``) or the belief thresholded at
-  ``threshold`` (``threshold``, default: SPL 0.509 vs 0.476 with ``prob`` at the E3 defaults,
-  500 episodes, NOTES.md); ``exact`` is a diagnostic, not a decentralized agent: the VIN reads the
-  Oracle's exact shared belief, which separates planning errors from memory errors;
-- ``trust_observation`` (default on): the robot also knows what it has *read itself* in the
-  last ``recent`` steps (its own sensor, not shared information) — per cell, the strict majority
-  of those readings overrides the decoded belief, and moves into cells they call occupied at
-  least half the time are never chosen while another move is left (a robot that knows its
-  sensor is noisy, ``NOISY``, also plans around those ties). ``recent = 1`` is the current
-  window alone (sessions 2–7's agent); the default ``RECENT`` = 16 steps is a short rolling
-  buffer, like a robot's local costmap, and the long-term map stays in the ``H`` floats: without
-  it the robot forgets a wall it saw a few steps ago the moment the wall leaves its window when
-  the memory dropped it, turns back into it, and loops (session 7's failure analysis); under
-  noise one wrong reading of the wall next to it was a crash. Tuned on the seed-99 file (500
-  episodes × 4 robots, not E3's seeds), ``max128`` at threshold 0.5: 8 / 16 / 24 / 40 steps →
-  SPL 0.928 / 0.933 / 0.933 / 0.933 (p = 0.05: 0.720 / 0.750 / 0.752 / 0.751), and 0.901 (0.348)
-  with the current view alone; the H = 32 default memory at 0.9: 0.860 / 0.909 / 0.912 / 0.913,
-  and 0.561 alone. The memory still carries what the buffer does not: the same buffer with no
-  decoded wall scores 0.90 at 16 steps (NOTES.md, session 8). Max-ing the window into the
-  belief instead (so that one missed wall reading cannot erase a remembered wall) was measured
-  and is far worse (SPL 0.08 vs 0.48 at p = 0.005, 200 episodes): the memory's phantom walls
-  next to the robot then never clear. Its own cell and its goal are planned as free, as the
-  Oracle does.
-
-- ``repair`` (default on): every leg of a scenario is reachable, so a belief that cuts the
-  robot off from its goal holds wrong walls; the robot then plans on the more confident decoded
-  walls only, raising the threshold rung by rung (``REPAIR_THRESHOLDS``) until a path opens, the
-  last rung keeping no decoded wall (only its own readings). Without it a cut-off
-  robot's VIN has no value gradient to follow and it wanders until its horizon (session 6's
-  H = 128 memory, threshold 0.7, 100 episodes: 47% of a failed robot's steps were cut off). At
-  the E3 defaults (500 episodes × 4 robots) repair lifts D2M2N from 0.512 to 0.561 with the
-  default memory and from 0.868 to 0.892 with ``max128`` at 0.5 (``d2m2n-own``: 0.912 → 0.913,
-  0.929 → 0.930; NOTES.md, session 7).
-
-**``d2m2n-own``** (beyond the paper, a separate agent name): each robot also keeps its own map of
-what it has seen itself — per cell, the majority of its own readings, exact without noise —
-and plans on that wherever it has looked; the decoded memory fills in only the cells it knows of
-through messages, thresholded high (``P ≥ 0.95`` for the shipped H = 32 memory, the card's
-``planning`` calibration for another) because a phantom wall there costs a detour. The
-messages are the same ``H`` floats; only the robot's private planning input changes. Its move
-mask reads a tie of its own readings as occupied (planning keeps the strict majority): under
-noise a wall read free as often as occupied is a crash if entered and a free cell only a detour
-if avoided — at p = 0.05 (100 episodes at the E3 defaults) 103 of 400 robots crashed with the
-strict majority, and SPL rises 0.639 → 0.734 (p = 0.01: 0.863 → 0.879; p = 0 unchanged).
+``d2m2n-own`` (a separate agent name) also keeps each robot's own map of everything it has seen
+(the majority of its readings) and plans on that wherever it has looked; the decoded memory
+fills in only the cells it knows of through messages, thresholded high. The messages are the
+same ``C`` floats.
 """
 
 from __future__ import annotations
@@ -68,20 +38,12 @@ from d2m2n.world import allowed_moves, share_beliefs
 
 BELIEFS = ("prob", "threshold", "exact")
 THRESHOLDS = {"threshold": 0.95, "own_threshold": 0.95}
-"""Thresholds on the decoded belief when the memory's card has no ``planning`` entry: D2M2N's
-(with ``RECENT`` steps of own readings; 0.5 was best with the current view alone), and
-``d2m2n-own``'s on cells it knows only through messages (both best for the shipped H = 32
-memory, NOTES.md). A card's ``planning`` entry holds the ones measured best for that memory."""
+"""Thresholds on the decoded belief when the memory's card has no ``planning`` entry (the ones
+measured best for the shipped H = 32 memory); a card's ``planning`` entry holds its own."""
 NOISY = 0.025
 """A robot whose buffered readings disagree with their cells' majority more often than this
-knows its sensor is noisy; its move mask then asks for two free readings more than occupied
-ones before it enters a cell (p = 0.05, seed-99 file, 500 episodes × 4 robots: success 0.87 →
-0.91, SPL 0.748 → 0.751 with ``max128``; p = 0.01 and 0.02 within 0.003; p = 0 unchanged: no
-disagreement; a wall read free twice out of three as it came into reach had been half of the
-crashes; NOTES.md, session 8), and it plans around the cells its readings tie on, which the
-mask never enters (same file, p = 0.005 / 0.01 / 0.02 / 0.05: H = 32 default memory 0.9005 /
-0.8863 / 0.8535 / 0.7527 → 0.9011 / 0.8886 / 0.8572 / 0.7725, ``max128`` 0.9198 / 0.9043 /
-0.866 / 0.761 → 0.9201 / 0.9059 / 0.8690 / 0.7736; p = 0 unchanged; NOTES.md, session 9)."""
+knows its sensor is noisy (never at p = 0): its move mask asks for two free readings more than
+occupied ones before it enters a cell, and it plans around the cells its readings tie on."""
 RECENT = 16
 """Steps of its own readings a D2M2N robot plans on beside its decoded memory (module
 docstring); ``d2m2n-own`` keeps all of them."""
@@ -146,7 +108,7 @@ class D2M2NAgent:
         if tuple(shape) != (size, size):
             raise D2M2NError(f"memory module is for {size}x{size} maps, got {shape}")
         with torch.no_grad():
-            m0 = self.mm.initial(1, self.device)  # (1, H)
+            m0 = self.mm.initial(1, self.device)  # (1, C)
         self.memory = m0.expand(n * robots, -1).reshape(n, robots, -1).clone()
         self.last_belief = np.zeros((n, robots, *shape), np.float32)
         self.exact = np.zeros((n, robots, *shape), bool)
@@ -176,7 +138,7 @@ class D2M2NAgent:
             )
             return torch.from_numpy(self.exact[step.episodes]).to(self.device, torch.float32)
         e = torch.from_numpy(step.episodes).to(self.device)
-        prev = self.memory[e]  # (B, R, H): also the messages neighbours receive now
+        prev = self.memory[e]  # (B, R, C): also the messages neighbours receive now
         obs = torch.from_numpy(step.obs).to(self.device, torch.float32)
         adj = torch.from_numpy(step.neighbours).to(self.device)
         new = self.mm.step(prev, obs, prev, adj)
@@ -293,17 +255,14 @@ class D2M2NAgent:
         the robots' own readings (``prob``, ``cut``: their decoded beliefs and threshold)."""
         n_seen, n_occ = self._readings(step, bi, ri)
         seen = n_seen > 0
-        # the move mask reads a tie as occupied: under noise a wall read free as often as
-        # occupied is a crash if entered, a free cell a detour if avoided (NOTES.md, s. 7).
-        # A robot whose readings contradict each other knows its sensor is noisy; it first
-        # asks for two free readings more than occupied ones (a wall read free twice out of
-        # three as it comes into reach was half of the crashes at p = 0.05, session 8).
+        # a tie reads as occupied: under noise a wall read free as often as occupied is a
+        # crash if entered, a free cell only a detour if avoided. A robot that knows its sensor
+        # is noisy first asks for two free readings more than occupied ones (docs/memory.md).
         tie = (2 * n_occ >= n_seen) & seen
         noisy = self._noisy(n_seen, n_occ)[:, None, None]
         cautious = tie | (noisy & (2 * n_occ >= n_seen - 1) & seen)
-        # a cell read once (at the first step: nothing to vote with yet) that the decoded
-        # memory calls a wall: most likely a wall the one reading missed (p = 0.05: 44 of
-        # the 49 crashes left, seed-99 file, 200 episodes; NOTES.md, session 8)
+        # a cell read once (the first step: nothing to vote with yet) that the decoded memory
+        # calls a wall: most likely a wall the one reading missed
         once = (n_seen == 1) & (prob > (cut or 0.5)).cpu().numpy()
         return [cautious | once, cautious, tie]
 

@@ -54,3 +54,12 @@ def bench_expert(quick: bool = False, seed: int = 0, size: int = 16, progress: b
         "agree": agree,
         "seed": seed,
     }
+
+
+def summary(res: dict) -> str:
+    """The one line ``d2m2n bench expert`` prints."""
+    return (
+        f"bench expert: ours {res['ours'] / 1e6:.2f} M {res['unit']}, reference "
+        f"{res['reference'] / 1e6:.3f} M {res['unit']}, ratio {res['ratio']:.1f}x "
+        f"({res['pairs']} pairs, outputs agree: {res['agree']})"
+    )

@@ -56,3 +56,18 @@ def bench_sim(quick: bool = False, agent: str = "d2m2n", seed: int = 0, repeat: 
         "agents_available": [a for a in SIM_AGENTS],
         "seed": seed,
     }
+
+
+def summary(res: dict) -> str:
+    """The one line ``d2m2n bench sim`` prints."""
+    agent = res["agent"]
+    spread = (
+        f", {min(res['ratios']):.1f}-{max(res['ratios']):.1f}x over {len(res['ratios'])} rounds"
+        if len(res["ratios"]) > 1
+        else ""
+    )
+    return (
+        f"bench sim ({agent}): ours {res['ours']:.0f} {res['unit']}, reference "
+        f"{res['reference']:.0f} {res['unit']}, ratio {res['ratio']:.1f}x{spread} "
+        f"(identical outcomes: {res['identical_outcomes']})"
+    )

@@ -68,3 +68,17 @@ def bench_train(
         "curves": curves,
         "seed": seed,
     }
+
+
+def summary(res: dict) -> str:
+    """The one line ``d2m2n bench train`` prints."""
+    t93 = {
+        k: (f"{v:.0f}s" if v is not None else "not within budget")
+        for k, v in res["time_to_paper_93"].items()
+    }
+    reached = "reached it at" if res["project_reached_it"] else "did not reach it; credited"
+    return (
+        f"bench train: paper recipe best held-out ASA {res['paper_recipe_best_asa']:.4f} at "
+        f"{res['reference']:.0f}s; project recipe {reached} {res['ours']:.0f}s; "
+        f"ratio {res['ratio']:.1f}x; time to 93%: project {t93['project']}, paper {t93['paper']}"
+    )

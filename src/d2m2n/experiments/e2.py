@@ -359,3 +359,9 @@ def e2_table(result: dict) -> str:
         "Ranges are min–max over training seeds.",
     ]
     return "\n".join(lines) + "\n"
+
+
+def missed(res: dict) -> str:
+    """The cells of an E2 result below the project's target (``none`` when every one meets it)."""
+    below = [f"{r['dataset']} {r['size']}" for r in res["rows"] if not r["meets_target"]]
+    return ", ".join(below) or "none"

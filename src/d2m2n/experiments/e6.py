@@ -145,3 +145,13 @@ def _plot(path: Path, panels, pos, i, j, goal, t) -> None:
     fig.tight_layout()
     atomic_save(path, lambda f: fig.savefig(f, format="png"))
     plt.close(fig)
+
+
+def summary(res: dict, out: Path) -> str:
+    """What ``d2m2n experiment e6`` prints for :func:`run_e6`'s result."""
+    return (
+        f"wrote {out / 'e6.png'} ({res['panels']} panels: robot {res['robot']} at t={res['t']} "
+        f"hearing robot {res['neighbour']}, {res['false_negatives']} FN / "
+        f"{res['false_positives']} FP of {res['known_obstacles']} known obstacles) and "
+        f"{out / 'e6.json'}"
+    )

@@ -64,45 +64,35 @@ def train_d2m2n_models(
     return paths
 
 
-def run_reproduce(
-    out: Path,
-    quick: bool = False,
-    episodes: int | None = None,
-    e1_budget: float = 300.0,
-    progress: bool = True,
-    device: str = "cpu",
-    memory: str | MemoryChoice = "default",
-) -> dict:
-    """Run E1–E7 into ``out`` and write ``out/report.md``; returns the results per experiment.
-    ``device`` is where the full run trains (evaluations run on the CPU); ``memory`` is the
-    memory E3–E5's D2M2N agents use (retrained with its card's settings in the full run)."""
+ORDER = ("e2", "e3", "e4", "e5", "e1", "e6", "e7")
+"""Experiments, the longest first (the quick run's order when they run side by side)."""
+
+
+def run_experiment(name: str, d: Path, settings: dict) -> dict:
+    """Run the experiment ``name`` into ``d`` with the reproduction's ``settings`` (one task of
+    :func:`run_reproduce`; picklable, so a worker process can run it)."""
     from d2m2n.experiments import multi
     from d2m2n.experiments.e1 import run_e1
     from d2m2n.experiments.e2 import run_e2
     from d2m2n.experiments.e6 import run_e6
     from d2m2n.experiments.e7 import run_e7
 
-    memory = choose_memory(memory)
-    n = episodes or (100 if quick else 500)
-    maps_dir = Path("data/movingai")
-    magat_dir = None if quick else out / "magat"  # the full run retrains every MAGAT
-    _check_memory(out, memory, quick)
-    # E3-E5's VIN and memory: the shipped ones (or --memory), retrained in the full run
-    models = multi.memory_models(memory) if quick else None
-    if not quick and not all((out / e / f"{e}.json").is_file() for e in MULTI):
-        models = train_d2m2n_models(out / "models", progress, device, memory)
-    jobs = {
-        "e1": lambda d: run_e1(
+    quick, n, progress = settings["quick"], settings["episodes"], settings["progress"]
+    magat_dir, device = settings["magat_dir"], settings["device"]
+    if name == "e1":
+        return run_e1(
             d,
             quick=quick,
-            budget=e1_budget,
+            budget=settings["e1_budget"],
             maps=min(500, 5 * n),
             pairs=min(2000, 20 * n),
             walks=min(500, 5 * n),
             progress=progress,
             device=device,
-        ),
-        "e2": lambda d: run_e2(
+        )
+    if name == "e2":
+        maps_dir = Path("data/movingai")
+        return run_e2(
             d,
             quick=quick,
             maps_dir=maps_dir if maps_dir.is_dir() and not quick else None,
@@ -111,33 +101,91 @@ def run_reproduce(
             progress=progress,
             magat_dir=magat_dir,
             device=device,
-        ),
-        "e3": lambda d: multi.run_e3(
-            d, episodes=n, progress=progress, magat_dir=magat_dir, models=models
-        ),
-        "e4": lambda d: multi.run_e4(
-            d, episodes=n, progress=progress, magat_dir=magat_dir, models=models
-        ),
-        "e5": lambda d: multi.run_e5(
-            d, episodes=n, progress=progress, magat_dir=magat_dir, models=models
-        ),
-        "e6": lambda d: run_e6(d),
-        "e7": lambda d: run_e7(d),
-    }
+        )
+    if name in MULTI:
+        run = getattr(multi, f"run_{name}")
+        return run(d, episodes=n, progress=progress, magat_dir=magat_dir, models=settings["models"])
+    return run_e6(d) if name == "e6" else run_e7(d)
+
+
+def _worker_task(job: tuple[str, Path, dict, int]) -> tuple[str, dict]:
+    """One worker process's task: :func:`run_experiment` on ``threads`` threads."""
+    import torch
+
+    name, d, settings, threads = job
+    torch.set_num_threads(threads)
+    return name, run_experiment(name, d, settings)
+
+
+def run_reproduce(
+    out: Path,
+    quick: bool = False,
+    episodes: int | None = None,
+    e1_budget: float = 300.0,
+    progress: bool = True,
+    device: str = "cpu",
+    memory: str | MemoryChoice = "default",
+    workers: int | None = None,
+) -> dict:
+    """Run E1–E7 into ``out`` and write ``out/report.md``; returns the results per experiment.
+    ``device`` is where the full run trains (evaluations run on the CPU); ``memory`` is the
+    memory E3–E5's D2M2N agents use (retrained with its card's settings in the full run).
+
+    The experiments are independent tasks: ``workers`` processes (default: the machine's cores)
+    run them side by side, the longest first, each on its share of the cores; every task's seeds
+    are fixed, so the report is the same figure for figure as with ``workers=1``."""
+    import concurrent.futures as cf
+    import multiprocessing
+    import os
+
+    from tqdm import tqdm
+
+    from d2m2n.experiments import multi
+
+    memory = choose_memory(memory)
+    n = episodes or (100 if quick else 500)
+    magat_dir = None if quick else out / "magat"  # the full run retrains every MAGAT
+    _check_memory(out, memory, quick)
+    # E3-E5's VIN and memory: the shipped ones (or --memory), retrained in the full run
+    models = multi.memory_models(memory) if quick else None
+    if not quick and not all((out / e / f"{e}.json").is_file() for e in MULTI):
+        models = train_d2m2n_models(out / "models", progress, device, memory)
     if magat_dir is not None and not all((out / e / f"{e}.json").is_file() for e in MAGAT_USERS):
         from d2m2n.experiments.recipes import train_recipes
 
-        train_recipes(
-            magat_dir, progress=progress, device=device
-        )  # every recipe first, two at a time
+        train_recipes(magat_dir, progress=progress, device=device)  # two at a time
     results = {}
-    for name, job in jobs.items():
-        d = out / name
-        done = d / f"{name}.json"
+    for name in ORDER:  # a rerun skips every experiment whose results file is there
+        done = out / name / f"{name}.json"
         if done.is_file():
             results[name] = json.loads(done.read_text())
-            continue
-        results[name] = job(d)
+    todo = [name for name in ORDER if name not in results]
+    cores = os.cpu_count() or 1
+    workers = max(1, min(workers or cores, len(todo) or 1))
+    settings = {
+        "quick": quick,
+        "episodes": n,
+        "e1_budget": e1_budget,
+        "progress": progress and workers == 1,
+        "device": device,
+        "magat_dir": magat_dir,
+        "models": models,
+    }
+    if workers == 1:
+        for name in todo:
+            results[name] = run_experiment(name, out / name, settings)
+    else:
+        threads = max(1, cores // workers)
+        jobs = [(name, out / name, settings, threads) for name in todo]
+        bar = tqdm(total=len(jobs), desc=f"reproduce ({workers} at a time)", disable=not progress)
+        ctx = multiprocessing.get_context("spawn")
+        with cf.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+            for fut in cf.as_completed([pool.submit(_worker_task, j) for j in jobs]):
+                name, res = fut.result()
+                results[name] = res
+                bar.update()
+                bar.set_postfix_str(f"{name} done")
+        bar.close()
     label = memory.label
     atomic_write_bytes(out / "report.md", report(results, quick, n, label).encode())
     atomic_write_bytes(out / "headline.md", headline(results, n, label).encode())

@@ -165,3 +165,26 @@ def scen_scenarios(grid: np.ndarray, entries: list[ScenEntry], source: str = "")
     grids = np.broadcast_to(grid, (len(entries),) + grid.shape)
     meta = {"generator": "movingai-scen", "source": source, "version": __version__}
     return Scenarios(grids, starts, goals, meta)
+
+
+def load_any_scenarios(
+    path: Path,
+    crop: int | None = None,
+    episodes: int = 200,
+    seed: int = 0,
+    scen: Path | None = None,
+) -> Scenarios:
+    """A scenario .npz, or a MovingAI .map (cropped into windows, or whole with a .scen)."""
+    from d2m2n.maps.scenarios import load_scenarios, validate
+
+    if path.suffix.lower() != ".map":
+        return load_scenarios(path)
+    grid = read_map(path)
+    if crop is not None:
+        return crop_scenarios(grid, crop, episodes, seed=seed, source=path.name)
+    scen = scen if scen is not None else path.with_suffix(path.suffix + ".scen")
+    if not scen.is_file():
+        raise D2M2NError(f"{path}: give --crop N, or a .scen file (looked for {scen})")
+    sc = scen_scenarios(grid, read_scen(scen), source=path.name)
+    validate(sc, str(scen))
+    return sc

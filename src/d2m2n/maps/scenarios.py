@@ -273,3 +273,25 @@ def scenario_stats(sc: Scenarios, corner_cutting: bool = True) -> dict:
         "largest_distance_to_goal": dist(far),
         "rules_checked": {k: bool(v(lengths, manh).all()) for k, v in RULES.items()},
     }
+
+
+def _fmt_dist(d: dict) -> str:
+    """A distribution's summary on one line."""
+    keys = ("mean", "min", "p50", "p90", "p99", "max")
+    return "  ".join(f"{k} {d[k]:.3f}" for k in keys)
+
+
+def format_stats(st: dict) -> str:
+    """The lines ``d2m2n generate --stats`` prints for :func:`scenario_stats`."""
+    border = "" if st["occupancy_counts_border"] else " (interior)"
+    far = _fmt_dist(st["largest_distance_to_goal"])
+    return "\n".join(
+        [
+            f"episodes {st['episodes']}, legs {st['legs']}",
+            f"  occupancy{border}: {_fmt_dist(st['occupancy'])}",
+            f"  leg BFS length:        {_fmt_dist(st['leg_length'])}",
+            f"  detour ratio L/manh:   {_fmt_dist(st['detour_ratio'])}",
+            f"  largest distance to a goal (VIN K must cover it): {far}",
+            f"  rules satisfied by every leg: {st['rules_checked']}",
+        ]
+    )

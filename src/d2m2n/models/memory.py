@@ -1,6 +1,7 @@
 """Memory Maintenance module (paper §IV-B, SPEC §4): encoder, decoder, aggregator, memory.
 
-A robot's belief of the whole ``S × S`` map is an ``H``-dimensional embedding. Each step::
+A robot's belief of the whole ``S × S`` map is an embedding of ``C`` floats (the paper's ``H``,
+``h`` here). Each step::
 
     ĥ = E(o_i^t)                      # encode the observation (full map, 0 outside the view)
     h* = A_obs(m_i^{t-1}, ĥ)          # fold it into the memory
@@ -97,7 +98,7 @@ class ConvEncoder(nn.Module):
         s4 = (cfg.size + 3) // 4
         self.fc = nn.Linear(2 * c * s4 * s4, cfg.h)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:  # (B, S, S) -> (B, H)
+    def forward(self, x: torch.Tensor) -> torch.Tensor:  # (B, S, S) -> (B, C)
         return self.fc(self.net(x[:, None]).flatten(1))
 
 
@@ -133,7 +134,7 @@ class ConvDecoder(nn.Module):
                 nn.Conv2d(c, 1, 3, padding=1),
             )
 
-    def forward(self, m: torch.Tensor) -> torch.Tensor:  # (B, H) -> (B, S, S) logits
+    def forward(self, m: torch.Tensor) -> torch.Tensor:  # (B, C) -> (B, S, S) logits
         x = self.fc(m).view(-1, 2 * self.c, self.s4, self.s4)
         return self.net(x)[:, 0, : self.size, : self.size]
 
@@ -145,7 +146,7 @@ class Aggregator(nn.Module):
         super().__init__()
         self.mlp = _mlp([2 * cfg.h, cfg.agg_hidden, cfg.agg_hidden, cfg.h])
 
-    def forward(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:  # (B, H) x2 -> (B, H)
+    def forward(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:  # (B, C) x2 -> (B, C)
         return 0.5 * (a + b) + self.mlp(torch.cat([a, b], -1))
 
 
@@ -189,15 +190,15 @@ class MemoryModule(nn.Module):
         return self.agg_msg_own if own else self.agg_obs
 
     def encode(self, x: torch.Tensor) -> torch.Tensor:
-        """Maps ``(B, S, S)`` in [0, 1] → embeddings ``(B, H)``."""
+        """Maps ``(B, S, S)`` in [0, 1] → embeddings ``(B, C)``."""
         return self.enc(x)
 
     def decode(self, m: torch.Tensor) -> torch.Tensor:
-        """Embeddings ``(B, H)`` → occupancy logits ``(B, S, S)``."""
+        """Embeddings ``(B, C)`` → occupancy logits ``(B, S, S)``."""
         return self.dec(m).reshape(-1, self.cfg.size, self.cfg.size)
 
     def initial(self, batch: int, device: torch.device | str = "cpu") -> torch.Tensor:
-        """``m^0 = E(empty map)`` for ``batch`` robots, ``(B, H)``."""
+        """``m^0 = E(empty map)`` for ``batch`` robots, ``(B, C)``."""
         return self.encode(torch.zeros(batch, self.cfg.size, self.cfg.size, device=device))
 
     def step(
@@ -210,16 +211,16 @@ class MemoryModule(nn.Module):
         """One update of SPEC §4 for a team, batched over episodes.
 
         Args:
-            memory: ``(B, R, H)`` each robot's ``m^{t-1}`` (also what it sends now).
+            memory: ``(B, R, C)`` each robot's ``m^{t-1}`` (also what it sends now).
             obs: ``(B, R, S, S)`` observations.
-            messages: ``(B, R, H)`` what each robot sends (normally ``memory``).
+            messages: ``(B, R, C)`` what each robot sends (normally ``memory``).
             neighbours: ``(B, R, R)`` bool, ``[b, i, j]``: ``i`` hears ``j``.
         Returns:
-            ``(B, R, H)`` the new memories ``m^t``.
+            ``(B, R, C)`` the new memories ``m^t``.
         """
         b, r, h = memory.shape
         enc = self.encode(obs.reshape(b * r, *obs.shape[2:])).view(b, r, h)
-        out = self.agg_obs(memory, enc)  # (B, R, H)
+        out = self.agg_obs(memory, enc)  # (B, R, C)
         for j in range(r):  # neighbours in ascending id
             hear = neighbours[:, :, j, None]  # (B, R, 1)
             if bool(hear.any()):

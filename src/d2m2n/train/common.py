@@ -55,6 +55,29 @@ class TrainResult:
     card: dict
     history: list[dict] = field(default_factory=list)
 
+    @property
+    def summary(self) -> str:
+        """The run's held-out figures in one line (what ``d2m2n train …`` prints)."""
+        m, kind = self.card["metrics"], self.card["model"]
+        if kind == "vin":
+            return (
+                f"val ASA {m['val_asa']:.4f}, test ASA {m['test_asa']:.4f} on "
+                f"{m['test_states']} held-out states ({m['train_seconds']:.0f}s training, "
+                f"K={self.card['config']['k']})"
+            )
+        if kind == "mm":
+            return (
+                f"held-out pair accuracy {m['val_accuracy']:.4f}, obstacle IoU "
+                f"{m['val_iou']:.3f} ({m['train_seconds']:.0f}s training)"
+            )
+        if kind == "magat":
+            return (
+                f"{self.card['variant']}, {m['parameters']} parameters: validation success "
+                f"{m['val_success_rate']:.3f}, SPL {m['val_spl']:.3f} ({m['train_seconds']:.0f}s, "
+                f"{m['steps']} steps, {m['snapshots_seen']} snapshots)"
+            )
+        return f"validation SPL {m['start_spl']:.4f} (separate) -> {m['best_spl']:.4f} (end to end)"
+
 
 def optimal_mask(optimal: torch.Tensor) -> torch.Tensor:
     """``(B, 8, H, W)`` bool from the expert's bit-packed optimal sets ``(B, H, W)``."""

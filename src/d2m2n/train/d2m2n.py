@@ -18,6 +18,7 @@ import copy
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import torch
@@ -25,6 +26,7 @@ from tqdm import tqdm
 
 from d2m2n.agents.d2m2n import D2M2NAgent
 from d2m2n.checkpoints import save_checkpoint
+from d2m2n.errors import D2M2NError
 from d2m2n.expert import expert_labels
 from d2m2n.io import atomic_write_json
 from d2m2n.maps.generators import make_grids
@@ -84,6 +86,30 @@ class TrainD2M2NConfig:
     """Stop after this many training seconds."""
     device: str = "cpu"
     """cpu or cuda."""
+
+    QUICK: ClassVar[dict] = {
+        "steps": 20,
+        "maps": 300,
+        "teams": 8,
+        "val_episodes": 10,
+        "eval_every": 10,
+    }
+    """``--quick``: a tiny run that checks the pipeline."""
+
+    def check(self) -> None:
+        if self.labels not in ("true", "belief"):
+            raise D2M2NError(f"--labels must be true or belief, got {self.labels!r}")
+        if (
+            self.steps < 1
+            or self.lr <= 0
+            or self.eval_every < 1
+            or self.vin_lr_scale < 0
+            or self.memory_weight < 0
+        ):
+            raise D2M2NError(
+                "--steps and --eval-every must be >= 1, --lr positive, --vin-lr-scale and "
+                "--memory-weight >= 0"
+            )
 
 
 def _validate(agent: D2M2NAgent, sc) -> float:

@@ -27,6 +27,7 @@ import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import torch
@@ -110,7 +111,23 @@ class TrainMAGATConfig:
     """Stop after this many seconds (training and collection; validation not counted)."""
     device: str = "cpu"
 
+    QUICK: ClassVar[dict] = {
+        "steps": 60,
+        "dagger_every": 30,
+        "eval_every": 30,
+        "val_episodes": 20,
+        "episodes_per_round": 60,
+        "maps": 300,
+    }
+    """``--quick``: a tiny run that checks the pipeline."""
+
     def check(self) -> None:
+        from d2m2n.models.magat import VARIANTS
+
+        if self.variant not in VARIANTS:
+            raise D2M2NError(
+                f"unknown MAGAT variant {self.variant!r}; choose one of {', '.join(VARIANTS)}"
+            )
         if self.setting not in SETTINGS:
             raise D2M2NError(f"unknown setting {self.setting!r}; choose multi or full")
         check_fov(self.fov)

@@ -17,6 +17,7 @@ from __future__ import annotations
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import torch
@@ -25,6 +26,7 @@ from torch import nn
 from tqdm import tqdm
 
 from d2m2n.checkpoints import save_checkpoint
+from d2m2n.errors import D2M2NError
 from d2m2n.io import atomic_write_json
 from d2m2n.maps.generators import make_grids
 from d2m2n.maps.labels import unseen
@@ -99,6 +101,25 @@ class TrainMMConfig:
     device: str = "cpu"
     """cpu or cuda."""
 
+    QUICK: ClassVar[dict] = {"steps": 40, "maps": 500}
+    """``--quick``: a tiny run that checks the pipeline."""
+
+    def check(self) -> None:
+        from d2m2n.models.memory import AGGREGATORS, KINDS
+
+        if self.kind not in KINDS:
+            raise D2M2NError(f"unknown memory kind {self.kind!r}; choose one of {', '.join(KINDS)}")
+        if self.aggregator not in AGGREGATORS:
+            raise D2M2NError(
+                f"unknown aggregator {self.aggregator!r}; choose one of {', '.join(AGGREGATORS)}"
+            )
+        if self.blocks < 0 or (self.blocks and self.kind != "conv"):
+            raise D2M2NError(
+                f"--blocks must be >= 0 and needs --kind conv, got {self.blocks} ({self.kind})"
+            )
+        if self.batch < 1 or self.steps < 1:
+            raise D2M2NError(f"--batch and --steps must be >= 1, got {self.batch}, {self.steps}")
+
 
 UNROLL_DECODES = 12
 """Max aggregator: prefixes decoded per sequence and step (all of them take T decodes)."""
@@ -115,7 +136,7 @@ def unrolled_loss(model: MemoryModule, obs: torch.Tensor, seen: torch.Tensor) ->
     m = model.initial(b, obs.device)
     if model.cfg.aggregator == "max":
         e = model.encode(obs.flatten(0, 1)).view(b, t, -1)
-        prefix = torch.maximum(torch.cummax(e, 1).values, m[:, None])  # (B, T, H)
+        prefix = torch.maximum(torch.cummax(e, 1).values, m[:, None])  # (B, T, C)
         k = torch.randint(0, t, (b, min(t, UNROLL_DECODES)), device=obs.device)
         rows = torch.arange(b, device=obs.device)[:, None]
         logits = model.decode(prefix[rows, k].flatten(0, 1))

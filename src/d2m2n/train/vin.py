@@ -20,6 +20,7 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import torch
@@ -101,6 +102,15 @@ class TrainVINConfig:
     """Also validate every this many training seconds (for learning curves)."""
     device: str = "cpu"
     """cpu or cuda."""
+
+    QUICK: ClassVar[dict] = {"states": 60_000, "epochs": 2}
+    """``--quick``: a tiny run that checks the pipeline."""
+
+    def check(self) -> None:
+        if self.preset not in PRESETS:
+            raise D2M2NError(f"unknown preset {self.preset!r}; choose one of {', '.join(PRESETS)}")
+        if self.states < 1 or (self.epochs is not None and self.epochs < 1):
+            raise D2M2NError("--states and --epochs must be at least 1")
 
     def resolved(self) -> TrainVINConfig:
         """Fill the unset fields with the preset's recipe."""

@@ -1,0 +1,28 @@
+"""The docs stay a front page and a set of subject pages, and label figures by dates or versions."""
+
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _texts():
+    for p in [ROOT / "README.md", *(ROOT / "docs").glob("*.md"), *(ROOT / "src").rglob("*.py")]:
+        yield p, p.read_text()
+    for p in (ROOT / "src" / "d2m2n" / "checkpoints").glob("*.json"):
+        yield p, p.read_text()
+
+
+def test_no_figure_is_labelled_by_a_stretch_of_work_history():
+    pattern = re.compile(r"\bsessions?\s+\d", re.IGNORECASE)
+    found = [
+        f"{p.relative_to(ROOT)}: {m.group(0)}" for p, t in _texts() for m in pattern.finditer(t)
+    ]
+    assert not found, found
+
+
+def test_the_readme_is_a_front_page_and_links_every_subject_page():
+    readme = (ROOT / "README.md").read_text()
+    assert len(readme.splitlines()) <= 200
+    for page in ("world", "planner", "memory", "baselines", "results", "robustness"):
+        assert f"docs/{page}.md" in readme and (ROOT / "docs" / f"{page}.md").is_file()
