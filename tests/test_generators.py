@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 import scipy.ndimage
 
+from d2m2n.errors import D2M2NError
 from d2m2n.expert import expert_labels
 from d2m2n.maps.generators import PIECES, make_grids, sample_tasks
 from d2m2n.maps.scenarios import generate_scenarios, leg_lengths, scenario_stats
@@ -70,3 +71,29 @@ def test_sample_tasks_reports_impossible_maps():
     assert ok.all()
     d = expert_labels(g, gl[:, 0, 0]).dist
     assert (d[np.arange(2), s[:, 0, 0], s[:, 0, 1]] > 0).all()
+
+
+def test_authors_floorplans_are_trees_of_rooms_at_their_measured_occupancy():
+    from d2m2n.maps.generators import complex_grids
+
+    for size, occupancy in ((16, 0.475), (24, 0.45)):
+        grids = complex_grids(200, size, np.random.default_rng(size), style="authors")
+        assert abs(grids.mean() - occupancy) < 0.01, grids.mean()
+        for g in grids:
+            assert g[0].all() and g[-1].all() and g[:, 0].all() and g[:, -1].all()
+            free = g == 0
+            assert scipy.ndimage.label(free)[1] == 1  # every free cell reachable
+            p = np.pad(g, 1, constant_values=1)
+            walled_lr = (p[1:-1, :-2] == 1) & (p[1:-1, 2:] == 1)
+            walled_ud = (p[:-2, 1:-1] == 1) & (p[2:, 1:-1] == 1)
+            doors = free & (walled_lr | walled_ud)  # rooms are at least 2 cells wide
+            rooms = scipy.ndimage.label(free & ~doors)[1]
+            assert doors.sum() == rooms - 1  # one door per edge of a spanning tree
+
+
+def test_a_style_is_recorded_and_only_for_floorplans():
+    sc = generate_scenarios("complex", 16, 5, seed=1, style="authors")
+    assert sc.meta["style"] == "authors"
+    assert "style" not in generate_scenarios("complex", 16, 5, seed=1).meta
+    with pytest.raises(D2M2NError, match="style"):
+        generate_scenarios("simple", 16, 5, seed=1, style="authors")

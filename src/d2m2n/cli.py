@@ -110,6 +110,7 @@ JsonOut = Annotated[
 NoCornerCutting = Annotated[bool, Opt("--no-corner-cutting", help="Diagonals need free sides.")]
 Memory = Annotated[str, Opt(help=MEMORY_HELP)]
 Agents = Annotated[str | None, Opt(help=AGENTS_HELP)]
+Style = Annotated[Literal["project", "authors"], Opt(help="complex: whose floorplans.")]
 
 
 def _config(cls, quick: bool, given: dict, skip: tuple[str, ...] = ()):
@@ -169,6 +170,7 @@ def generate(
     map_file: Annotated[Path | None, Opt("--map", help="MovingAI .map (movingai).")] = None,
     rule: Annotated[Literal["simple", "complex", "any"], Opt(help="movingai's pair rule.")] = "any",
     no_corner_cutting: NoCornerCutting = False,
+    style: Style = "project",
 ) -> None:
     """Generate a scenario file: maps, starts and goal chains obeying the dataset's rule."""
     from d2m2n.maps import scenarios as files
@@ -181,7 +183,7 @@ def generate(
         grid = read_map(map_file)
         sc = crop_scenarios(grid, size, episodes, seed, robots, goals, rule, source=map_file.name)
     else:
-        sc = files.generate_scenarios(dataset, size, episodes, robots, goals, seed, cc)
+        sc = files.generate_scenarios(dataset, size, episodes, robots, goals, seed, cc, style)
     files.save_scenarios(out, sc)
     typer.echo(
         f"wrote {out}: {sc.episodes} episodes, {sc.robots} robot(s), "
@@ -200,12 +202,13 @@ def labels(
     seed: Seed = 0,
     goals_per_map: Annotated[int, Opt(help="Goals labelled per map.")] = 2,
     test_fraction: Annotated[float, Opt(help="Share of maps held out (5:1 = 1/6).")] = (1 / 6),
+    style: Style = "project",
 ) -> None:
     """Dense expert-label dataset: every free cell of each (map, goal), train/test split by map."""
     from d2m2n.maps.labels import make_labels, save_labels
 
     train, test = make_labels(
-        dataset, size, states, seed, test_fraction, goals_per_map, progress=True
+        dataset, size, states, seed, test_fraction, goals_per_map, progress=True, style=style
     )
     save_labels(out / "train.npz", train)
     save_labels(out / "test.npz", test)
@@ -350,6 +353,7 @@ def train_vin_cmd(
     no_vi_init: Annotated[bool, Opt("--no-vi-init", help="Random initialisation.")] = False,
     no_augment: Annotated[bool, Opt("--no-augment", help="No D4 augmentation.")] = False,
     mix_simple: Annotated[float | None, VIN("mix_simple")] = None,
+    mix_authors: Annotated[float | None, VIN("mix_authors")] = None,
     seed: Seed = 0,
     time_budget: Budget = None,
     device: Device = "cpu",

@@ -12,6 +12,7 @@ COMPLEX 16 at an equal time budget, and crops of MovingAI maps found under ``--m
 
 from __future__ import annotations
 
+from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
@@ -48,9 +49,11 @@ def training_hashes(card: dict) -> set[str]:
         t = card["training"]
         cfg = TrainMAGATConfig(**{**t, "comm_ranges": tuple(t["comm_ranges"])})
         return set(map_hashes(training_grids(cfg)))
-    d = card["data"]
-    train, test = make_labels(d["dataset"], d["size"], card["training"]["states"], d["seed"])
-    return set(map_hashes(train.grids))
+    from d2m2n.train.vin import TrainVINConfig, training_data
+
+    known = {f.name for f in fields(TrainVINConfig)}
+    cfg = TrainVINConfig(**{k: v for k, v in card["training"].items() if k in known})
+    return set(map_hashes(training_data(cfg)[0].grids))
 
 
 def _drop_seen(sc: Scenarios, seen: set[str]) -> tuple[Scenarios, int]:

@@ -8,6 +8,9 @@
   split at a random size so that about 35% of the interior ends up occupied. Doors are then cut
   along a random spanning tree of the room-adjacency graph (so every room is reachable), plus a
   second door between some other adjacent rooms. Pairs: BFS length ``≥ 2 ×`` Manhattan distance.
+  ``style="authors"``: the floorplans of the authors' public generator instead (straight walls
+  running wall to wall, no filled rooms, doors on a depth-first spanning tree only: the room
+  graph is a tree, so paths are long; about 31% of the interior occupied). Same pair rule.
 
 Everything is seeded through the ``numpy.random.Generator`` passed in.
 """
@@ -178,24 +181,101 @@ def _door_candidates(g: np.ndarray, rooms: np.ndarray):
             yield int(x), int(y), (int(r), int(c))
 
 
-def complex_grids(n: int, size: int, rng: np.random.Generator) -> np.ndarray:
-    """``n`` COMPLEX floorplans ``(n, size, size)`` uint8."""
+def _authors_floorplan(size: int, rng: np.random.Generator) -> np.ndarray:
+    """One floorplan in the style of the authors' public generator ``(size, size)`` uint8.
+
+    Recursive division with straight one-cell walls running wall to wall (a region is left alone
+    when both sides are at most 3, otherwise its longer side is cut, a coin flip when square, at
+    an offset leaving at least 2 cells each side; a side shorter than 5 is not cut), no filled
+    rooms, and doors only along a depth-first spanning tree of the rooms: the room graph is a
+    tree. Between rooms above and below each other the first door candidate of a row-major scan
+    is kept and each later one replaces it with probability 1/3; between rooms left and right the
+    last one is kept.
+    """
+    g = np.zeros((size, size), dtype=np.uint8)
+    g[0, :] = g[-1, :] = g[:, 0] = g[:, -1] = 1
+    stack = [(1, 1, size - 2, size - 2)]  # free rectangles, inclusive corners
+    while stack:
+        r0, c0, r1, c1 = stack.pop()
+        h, w = r1 - r0 + 1, c1 - c0 + 1
+        if h <= 3 and w <= 3:
+            continue
+        horizontal = h > w or (h == w and rng.random() < 0.5)  # a row wall cuts the height
+        side = h if horizontal else w
+        if side < 5:
+            continue
+        if horizontal:
+            wr = int(rng.integers(r0 + 2, r1 - 1))  # >= 2 free rows on each side
+            g[wr, c0 : c1 + 1] = 1
+            stack += [(r0, c0, wr - 1, c1), (wr + 1, c0, r1, c1)]
+        else:
+            wc = int(rng.integers(c0 + 2, c1 - 1))
+            g[r0 : r1 + 1, wc] = 1
+            stack += [(r0, c0, r1, wc - 1), (r0, wc + 1, r1, c1)]
+    rooms, n = scipy.ndimage.label(g == 0)  # 4-connected rooms, labels 1..n in scan order
+    doors: dict[tuple[int, int], tuple[int, int]] = {}
+    for r in range(1, size - 1):
+        for c in range(1, size - 1):
+            if not g[r, c]:
+                continue
+            a, b = int(rooms[r - 1, c]), int(rooms[r + 1, c])  # above and below
+            if a and b and a != b:
+                key = (min(a, b), max(a, b))
+                if key not in doors or rng.random() < 1 / 3:
+                    doors[key] = (r, c)
+            a, b = int(rooms[r, c - 1]), int(rooms[r, c + 1])  # left and right: the last one
+            if a and b and a != b:
+                doors[(min(a, b), max(a, b))] = (r, c)
+    adj: dict[int, list[int]] = {v: [] for v in range(1, n + 1)}
+    for a, b in doors:
+        adj[a].append(b)
+        adj[b].append(a)
+    start = int(rng.integers(1, n + 1))
+    seen, todo = {start}, [(start, iter(rng.permutation(adj[start]).tolist()))]
+    while todo:  # depth-first, shuffled neighbour order: one door per tree edge
+        room, nbrs = todo[-1]
+        nxt = next((v for v in nbrs if v not in seen), None)
+        if nxt is None:
+            todo.pop()
+            continue
+        seen.add(nxt)
+        g[doors[(min(room, nxt), max(room, nxt))]] = 0
+        todo.append((nxt, iter(rng.permutation(adj[nxt]).tolist())))
+    return g
+
+
+STYLES = ("project", "authors")
+"""COMPLEX floorplan styles: this project's generator, or the authors' (module docstring)."""
+
+
+def complex_grids(
+    n: int, size: int, rng: np.random.Generator, style: str = "project"
+) -> np.ndarray:
+    """``n`` COMPLEX floorplans ``(n, size, size)`` uint8 of ``style``."""
     if size < 5:
         raise D2M2NError(f"COMPLEX maps need size >= 5, got {size}")
+    if style not in STYLES:
+        raise D2M2NError(f"unknown floorplan style {style!r}; choose one of {', '.join(STYLES)}")
+    one = _floorplan if style == "project" else _authors_floorplan
     return (
-        np.stack([_floorplan(size, rng) for _ in range(n)])
-        if n
-        else np.zeros((0, size, size), np.uint8)
+        np.stack([one(size, rng) for _ in range(n)]) if n else np.zeros((0, size, size), np.uint8)
     )
 
 
-def make_grids(dataset: str, n: int, size: int, rng: np.random.Generator) -> np.ndarray:
-    """``n`` maps of ``dataset`` ('simple' or 'complex'), ``(n, size, size)`` uint8."""
+def make_grids(
+    dataset: str, n: int, size: int, rng: np.random.Generator, style: str = "project"
+) -> np.ndarray:
+    """``n`` maps of ``dataset`` ('simple' or 'complex', the latter of ``style``),
+    ``(n, size, size)`` uint8."""
     if dataset not in DATASETS:
         raise D2M2NError(f"unknown dataset {dataset!r}; choose one of {', '.join(DATASETS)}")
     if size < 4 or size > 256:
         raise D2M2NError(f"map size must be between 4 and 256, got {size}")
-    return simple_grids(n, size, rng) if dataset == "simple" else complex_grids(n, size, rng)
+    if dataset == "simple":
+        if style != "project":
+            raise D2M2NError("--style is for complex maps (floorplans)")
+        return simple_grids(n, size, rng)
+    return complex_grids(n, size, rng, style)
 
 
 # --- (source, goal) rules -------------------------------------------------------------------------

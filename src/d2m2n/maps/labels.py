@@ -70,10 +70,12 @@ def make_labels(
     goals_per_map: int = 2,
     corner_cutting: bool = True,
     progress: bool = False,
+    style: str = "project",
 ) -> tuple[LabelSet, LabelSet]:
     """Generate at least ``states`` labelled states, split by map into (train, test).
 
-    Maps are deduplicated by hash before the split, so no map is in both sets.
+    Maps are deduplicated by hash before the split, so no map is in both sets; ``style``: the
+    COMPLEX floorplan style (:data:`d2m2n.maps.generators.STYLES`).
     """
     from d2m2n import __version__
 
@@ -92,7 +94,7 @@ def make_labels(
     pairs: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
     n_maps = 0
     while total < states:
-        g = make_grids(dataset, chunk, size, rng)
+        g = make_grids(dataset, chunk, size, rng, style)
         keep = []
         for i, hsh in enumerate(map_hashes(g)):
             if hsh not in seen:

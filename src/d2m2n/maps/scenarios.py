@@ -64,15 +64,17 @@ def generate_scenarios(
     goals: int = 1,
     seed: int = 0,
     corner_cutting: bool = True,
+    style: str = "project",
 ) -> Scenarios:
-    """Generate ``episodes`` maps of ``dataset`` with starts and goal chains obeying its rule."""
+    """Generate ``episodes`` maps of ``dataset`` with starts and goal chains obeying its rule
+    (``style``: the COMPLEX floorplan style, recorded in ``meta`` when not the project's)."""
     if episodes < 1 or robots < 1 or goals < 1:
         raise D2M2NError("episodes, robots and goals must all be at least 1")
     rng = np.random.default_rng(seed)
     rule = DATASET_RULE[dataset] if dataset in DATASET_RULE else dataset
 
     def draw(need: int):
-        g = make_grids(dataset, need, size, rng)
+        g = make_grids(dataset, need, size, rng, style)
         return (g, *sample_tasks(g, robots, goals, rule, rng, corner_cutting))
 
     meta = {
@@ -84,6 +86,8 @@ def generate_scenarios(
         "rule": rule,
         "corner_cutting": corner_cutting,
     }
+    if style != "project":
+        meta["style"] = style
     return collect_scenarios(
         draw,
         episodes,

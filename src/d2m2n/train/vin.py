@@ -96,6 +96,10 @@ class TrainVINConfig:
     mix_simple: float = 0.0
     """Extra SIMPLE-map training states, as a share of ``states`` (COMPLEX runs): scattered
     obstacles with diagonal gaps, which floorplans rarely have. Test metrics stay on ``dataset``."""
+    mix_authors: float = 0.0
+    """Extra floorplans of the authors' style, as a share of ``states`` (COMPLEX runs): trees of
+    rooms, whose paths are longer than this project's floorplans'. Test metrics stay on
+    ``dataset``."""
     time_budget: float | None = None
     """Stop after this many seconds of training (evaluation time not counted)."""
     eval_every: float | None = None
@@ -118,6 +122,21 @@ class TrainVINConfig:
             raise D2M2NError(f"unknown preset {self.preset!r}; choose one of {', '.join(PRESETS)}")
         base = PRESET_DEFAULTS[self.preset]
         return replace(self, **{k: base[k] for k in base if getattr(self, k) is None})
+
+
+def training_data(cfg: TrainVINConfig, progress: bool = False) -> tuple[LabelSet, LabelSet]:
+    """The (train, test) labels of ``cfg``: ``dataset``'s, the training part with the SIMPLE and
+    authors'-style mixes added (regenerated from a card to check that evaluation maps are held
+    out)."""
+    train, test = make_labels(cfg.dataset, cfg.size, cfg.states, cfg.seed, progress=progress)
+    if cfg.mix_simple > 0:
+        extra, _ = make_labels("simple", cfg.size, int(cfg.mix_simple * cfg.states), cfg.seed + 1)
+        train = concat_labels(train, extra)
+    if cfg.mix_authors > 0:
+        n = int(cfg.mix_authors * cfg.states)
+        extra, _ = make_labels("complex", cfg.size, n, cfg.seed + 2, style="authors")
+        train = concat_labels(train, extra)
+    return train, test
 
 
 def choose_k(train: LabelSet, margin: int = 4) -> tuple[int, dict]:
@@ -198,12 +217,7 @@ def train_vin(
     gen = seed_everything(cfg.seed)
     rng = np.random.default_rng(cfg.seed + 1)
     t_data = time.perf_counter()
-    train, test = data or make_labels(
-        cfg.dataset, cfg.size, cfg.states, cfg.seed, progress=progress
-    )
-    if cfg.mix_simple > 0 and data is None:
-        extra, _ = make_labels("simple", cfg.size, int(cfg.mix_simple * cfg.states), cfg.seed + 1)
-        train = concat_labels(train, extra)
+    train, test = data or training_data(cfg, progress)
     data_seconds = time.perf_counter() - t_data
     tr_idx, val_idx = split_val(train, cfg.val_fraction, rng)
     k_auto, k_stats = choose_k(train)
