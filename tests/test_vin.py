@@ -157,3 +157,35 @@ def test_vin_agent_logits_in_chunks_equal_one_pass():
     assert chunked.shape == whole.shape == (8, 8, 16, 16)
     assert torch.equal(chunked, whole)
     assert np.array_equal(agent.plan(grids, goals.numpy()), whole.argmax(1).numpy())
+
+
+def test_k_auto_sizes_value_iteration_per_map(tmp_path):
+    """An exact VIN whose K is too small for long maps plans them right with k="auto": each map
+    runs its own farthest distance + K_MARGIN steps (at least the checkpoint's K)."""
+    from d2m2n.agents.vin import VINAgent
+    from d2m2n.models.vin import K_MARGIN
+
+    g = make_grids("complex", 12, 16, np.random.default_rng(3), style="authors")
+    goals = np.array([np.argwhere(x == 0)[0] for x in g])
+    lab = expert_labels(g, goals)
+    model = VIN(VINConfig(k=12))
+    _exact_reward(model)
+    path = tmp_path / "v.safetensors"
+    save_checkpoint(path, model, {"model": "vin", "config": model.cfg.to_dict(), "size": 16})
+    fixed, auto = VINAgent(str(path), size=16), VINAgent(str(path), size=16, k="auto")
+    maps, gt = torch.tensor(g, dtype=torch.float32), torch.tensor(goals)
+    need = auto.steps_needed(maps, gt)
+    far = lab.dist.reshape(len(g), -1).max(1)
+    assert (need == np.maximum(far + K_MARGIN, 12)).all() and need.max() > 12
+    mask = lab.dist > 0
+
+    def asa(agent):
+        best = agent.plan(g, goals)
+        return ((lab.optimal >> best.astype(np.uint8)) & 1)[mask].mean()
+
+    assert asa(auto) == 1.0 and asa(fixed) < 0.95  # K = 12 cannot reach the far cells
+    with torch.no_grad():
+        one = model.forward_maps(maps[:1], gt[:1], int(need[0])).logits
+    assert torch.equal(auto.logits(maps, gt)[:1], one)
+    with pytest.raises(D2M2NError, match="auto"):
+        VINAgent(str(path), size=16, k="sometimes")

@@ -9,13 +9,17 @@ import torch
 
 from d2m2n.checkpoints import load_typed, resolve
 from d2m2n.errors import D2M2NError
+from d2m2n.expert import expert_labels
+from d2m2n.models.vin import K_MARGIN
 
 
 class VINAgent:
     """Plans on the true map with a trained VIN; argmax of the logits at the robot's cell.
 
     The map and goal do not change during a leg, so :meth:`plan` computes the action of every
-    cell in one forward pass and the rollout reads it off.
+    cell in one forward pass and the rollout reads it off. ``k``: value-iteration steps (default:
+    the checkpoint's); ``"auto"`` sizes them per map at run time, to its farthest cell from the
+    goal (walls: planning input > 0.5) plus ``K_MARGIN``, never fewer than the checkpoint's.
     """
 
     def __init__(
@@ -24,7 +28,7 @@ class VINAgent:
         dataset: str | None = None,
         size: int | None = None,
         device: str = "cpu",
-        k: int | None = None,
+        k: int | str | None = None,
         batch: int = 256,
         **_: object,
     ) -> None:
@@ -40,6 +44,8 @@ class VINAgent:
             )
         self.path = path
         self.device = torch.device(device)
+        if k is not None and k != "auto" and (not isinstance(k, int) or k < 1):
+            raise D2M2NError(f"k must be a positive number of steps or 'auto', got {k!r}")
         self.k = k
         self.batch = batch
 
@@ -49,6 +55,8 @@ class VINAgent:
         maps at a time: the same numbers as one pass (each map's convolutions do not depend on
         the others), and on 16×16 maps half the time per map at 800 maps, whose
         ``(B, l_q, H, W)`` Q-maps no longer fit the cache (``d2m2n bench sim``, NOTES.md)."""
+        if self.k == "auto":
+            return self._logits_sized(maps, goals)
         if len(maps) <= self.batch:
             return self.model.forward_maps(maps, goals, self.k).logits
         return torch.cat(
@@ -59,6 +67,24 @@ class VINAgent:
                 for lo in range(0, len(maps), self.batch)
             ]
         )
+
+    def steps_needed(self, maps: torch.Tensor, goals: torch.Tensor) -> np.ndarray:
+        """Per map ``(B,)``: value-iteration steps that carry the goal's value to its farthest
+        reachable cell (plus ``K_MARGIN``), at least the checkpoint's ``K``."""
+        walls = (maps > 0.5).cpu().numpy().astype(np.uint8)
+        far = expert_labels(walls, goals.cpu().numpy()).dist.reshape(len(walls), -1).max(1)
+        return np.maximum(far.astype(np.int64) + K_MARGIN, self.model.cfg.k)
+
+    def _logits_sized(self, maps: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
+        """:meth:`logits` with ``K`` per map: maps needing the same ``K`` run together."""
+        k = self.steps_needed(maps, goals)
+        out = torch.empty((len(maps), 8, *maps.shape[1:]), device=maps.device)
+        for kk in np.unique(k):
+            idx = torch.from_numpy(np.flatnonzero(k == kk)).to(maps.device)
+            for lo in range(0, len(idx), self.batch):
+                sel = idx[lo : lo + self.batch]
+                out[sel] = self.model.forward_maps(maps[sel], goals[sel], int(kk)).logits
+        return out
 
     def plan(self, grids: np.ndarray, goals: np.ndarray) -> np.ndarray:
         """Greedy action at every cell, ``(B, H, W)`` int64, for maps and goals ``(B, 2)``."""

@@ -12,6 +12,8 @@ COMPLEX 16 at an equal time budget, and crops of MovingAI maps found under ``--m
 
 from __future__ import annotations
 
+import functools
+import json
 from dataclasses import fields
 from pathlib import Path
 
@@ -39,10 +41,25 @@ PAPER = {
 TARGET = {("complex", 20): (0.99, 0.98), ("complex", 24): (0.99, 0.98)}
 DEFAULT_TARGET = (0.995, 0.99)
 EVAL_SEED = 7_000_003  # scenario and label seeds of the evaluation, far from training seeds
+AUTHORS_SEED_OFFSET = 500  # the authors'-style held-out maps: seeds of their own
+AUTHORS_TARGET = {12: (0.995, 0.99), 16: (0.995, 0.99), 20: (0.99, 0.98), 24: (0.99, 0.98)}
+"""ASA and SPL targets of the VIN on the authors' floorplans (the paper's numbers were measured
+on them)."""
 
 
-def training_hashes(card: dict) -> set[str]:
-    """Hashes of the maps a checkpoint (VIN or MAGAT) was trained on, regenerated from its card."""
+def training_hashes(card: dict) -> frozenset[str]:
+    """Hashes of the maps a checkpoint (VIN or MAGAT) was trained on, regenerated from its card
+    (once per card and process: both floorplan styles are checked against the same maps)."""
+    return _training_hashes(json.dumps(card["training"], sort_keys=True), card["model"])
+
+
+@functools.cache
+def _training_hashes(training: str, model: str) -> frozenset[str]:
+    card = {"training": json.loads(training), "model": model}
+    return frozenset(_regenerated_hashes(card))
+
+
+def _regenerated_hashes(card: dict) -> set[str]:
     if card["model"] == "magat":
         from d2m2n.train.magat import TrainMAGATConfig, training_grids
 
@@ -91,14 +108,18 @@ def dataset_asa(
     return hits / max(len(pair), 1), len(pair)
 
 
-def evaluate_checkpoint(path: Path, dataset: str, size: int, episodes: int, states: int) -> dict:
-    """Rollout and dataset-level metrics of one checkpoint on held-out maps."""
+def evaluate_checkpoint(
+    path: Path, dataset: str, size: int, episodes: int, states: int, style: str = "project"
+) -> dict:
+    """Rollout and dataset-level metrics of one checkpoint on held-out maps (``style``: the
+    floorplan style of the COMPLEX maps)."""
     model, card = load_checkpoint(path)
     seen = training_hashes(card)
-    sc = generate_scenarios(dataset, size, episodes, seed=EVAL_SEED + size)
+    seed = EVAL_SEED + size + (0 if style == "project" else AUTHORS_SEED_OFFSET)
+    sc = generate_scenarios(dataset, size, episodes, seed=seed, style=style)
     sc, dropped = _drop_seen(sc, seen)
     roll = evaluate(sc, card["model"], full_observability=True, checkpoint=str(path))
-    a, b = make_labels(dataset, size, states, seed=EVAL_SEED + 1 + size)
+    a, b = make_labels(dataset, size, states, seed=seed + 1, style=style)
     held = [x for x in (a, b)]
     asa_sum = n_sum = 0
     for ls in held:
@@ -208,6 +229,16 @@ def run_e2(
             row["dataset_asa"]["min"] >= row["target"]["asa"]
             and row["spl"]["min"] >= row["target"]["spl"]
         )
+    authors = []
+    for size in tqdm((12, 16, 20, 24), desc="E2 (authors' floorplans)", disable=not progress):
+        ck = shipped_checkpoint("vin", "complex", size)
+        r = evaluate_checkpoint(ck, "complex", size, episodes, states, style="authors")
+        asa, spl = AUTHORS_TARGET[size]
+        r |= {"size": size, "paper": {"asa": PAPER[("complex", size)][0] / 100}}
+        r["paper"]["spl"] = PAPER[("complex", size)][1]
+        r["target"] = {"asa": asa, "spl": spl}
+        r["meets_target"] = bool(r["dataset_asa"] >= asa and r["spl"] >= spl)
+        authors.append(r)
     crops = _crops(maps_dir, episodes) if maps_dir is not None else []
     ablation = (
         []
@@ -219,6 +250,7 @@ def run_e2(
         "quick": quick,
         "eval_seed": EVAL_SEED,
         "rows": rows,
+        "authors_rows": authors,
         "movingai_crops": crops,
         "ablation": ablation,
     }
@@ -322,6 +354,21 @@ def e2_table(result: dict) -> str:
             f"{' ✓' if r['meets_target'] else ' ✗'} | {len(r['runs'])} × {n['episodes']} |"
             + _magat_cells(r)
         )
+    if result.get("authors_rows"):
+        lines += [
+            "",
+            "| COMPLEX, the authors' floorplans (the shipped VIN) | size | K | ASA % (states) | "
+            "SPL | success | paper ASA / SPL | target | episodes |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        for r in result["authors_rows"]:
+            p, t = r["paper"], r["target"]
+            lines.append(
+                f"| held out | {r['size']} | {r['k']} | {100 * r['dataset_asa']:.2f} "
+                f"({r['dataset_states']}) | {r['spl']:.3f} | {r['success_rate']:.3f} "
+                f"| {100 * p['asa']:.0f} / {p['spl']:.2f} | {100 * t['asa']:.1f} / {t['spl']:.2f}"
+                f"{' ✓' if r['meets_target'] else ' ✗'} | {r['episodes']} |"
+            )
     if result.get("movingai_crops"):
         lines += [
             "",

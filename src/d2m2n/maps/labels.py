@@ -53,10 +53,10 @@ def map_hashes(grids: np.ndarray) -> list[str]:
     ]
 
 
-def unseen(grids: np.ndarray, seen: set[str] | np.ndarray) -> np.ndarray:
+def unseen(grids: np.ndarray, seen: set[str] | frozenset[str] | np.ndarray) -> np.ndarray:
     """Mask ``(N,)`` of the maps of ``grids`` not among ``seen`` (map hashes, or maps to hash):
     the one held-out filter between training and evaluation maps."""
-    if not isinstance(seen, set):
+    if not isinstance(seen, set | frozenset):
         seen = set(map_hashes(seen))
     return np.array([h not in seen for h in map_hashes(grids)], bool)
 

@@ -29,6 +29,10 @@ from torch import nn
 
 from d2m2n.world import ACTIONS, NUM_ACTIONS
 
+K_MARGIN = 4
+"""Value-iteration steps beyond the longest BFS distance a VIN must cover (SPEC §4): the
+trainer's choice of K, and the per-map K of ``VINAgent(k="auto")``."""
+
 
 @dataclass(frozen=True)
 class VINConfig:

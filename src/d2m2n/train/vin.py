@@ -32,7 +32,7 @@ from d2m2n.errors import D2M2NError
 from d2m2n.expert import FIRST_OPTIMAL
 from d2m2n.io import atomic_write_json
 from d2m2n.maps.labels import LabelSet, concat_labels, make_labels
-from d2m2n.models.vin import VIN, VINConfig
+from d2m2n.models.vin import K_MARGIN, VIN, VINConfig
 from d2m2n.symmetry import d4, d4_bitmask
 from d2m2n.train.common import (
     NonFiniteLoss,
@@ -139,7 +139,7 @@ def training_data(cfg: TrainVINConfig, progress: bool = False) -> tuple[LabelSet
     return train, test
 
 
-def choose_k(train: LabelSet, margin: int = 4) -> tuple[int, dict]:
+def choose_k(train: LabelSet, margin: int = K_MARGIN) -> tuple[int, dict]:
     """``K`` covering the longest BFS distance of the training labels, and that distribution."""
     far = train.dist.reshape(len(train), -1).max(1).astype(float)
     q = np.percentile(far, [50, 90, 99, 100])
