@@ -1,6 +1,7 @@
 import json
 
 import numpy as np
+import pytest
 
 from d2m2n.experiments import multi
 from d2m2n.experiments.e2 import e2_table
@@ -326,3 +327,28 @@ def test_experiment_refuses_an_unknown_memory_before_running(tmp_path):
 
     assert main(["experiment", "e4", "--memory", "nope", "--out", str(tmp_path)]) == 2
     assert not any(tmp_path.iterdir())
+
+
+def test_multi_robot_experiments_on_the_authors_floorplans_keep_their_own_files(
+    tmp_path, monkeypatch
+):
+    from d2m2n.errors import D2M2NError
+
+    made = []
+    real = multi.generate_scenarios
+    monkeypatch.setattr(
+        multi, "generate_scenarios", lambda *a, **kw: made.append(kw) or real(*a, **kw)
+    )
+    ours = multi.run_e5(tmp_path, episodes=2, goals=2, progress=False, agents=["oracle"])
+    theirs = multi.run_e5(
+        tmp_path, episodes=2, goals=2, progress=False, agents=["oracle"], style="authors"
+    )
+    assert [m["style"] for m in made] == ["project", "authors"]
+    assert made[1]["seed"] != made[0]["seed"]  # held-out maps of their own
+    assert (ours["style"], theirs["style"]) == ("project", "authors")
+    saved = json.loads((tmp_path / "e5-authors.json").read_text())
+    assert saved["style"] == "authors" and saved["results"] == theirs["results"]
+    assert json.loads((tmp_path / "e5.json").read_text())["results"] == ours["results"]
+    assert (tmp_path / "e5-authors.png").stat().st_size > 10_000
+    with pytest.raises(D2M2NError, match="style"):
+        multi.result_name("e3", "mine")

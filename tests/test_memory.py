@@ -3,6 +3,7 @@ import pytest
 import torch
 
 from d2m2n.checkpoints import load_checkpoint
+from d2m2n.errors import D2M2NError
 from d2m2n.maps.generators import make_grids
 from d2m2n.maps.views import ViewPool, observations, walks
 from d2m2n.memory_eval import DRIFT_STEPS, evaluate_memory
@@ -238,3 +239,23 @@ def test_evaluate_memory_cli_named_checkpoint_and_wrong_size(tmp_path, capsys):
     capsys.readouterr()
     assert main(["evaluate-memory", "--maps", str(g), "--checkpoint", "max"]) == 2
     assert "d2m2n: error" in capsys.readouterr().err
+
+
+def test_memory_training_maps_mix_the_authors_style_in_its_share():
+    from d2m2n.maps.generators import complex_grids
+    from d2m2n.train.memory import training_maps
+
+    plain, plain_val = training_maps(TrainMMConfig(maps=40), np.random.default_rng(0))
+    assert plain.shape == (40, 16, 16) and plain_val.shape == (500, 16, 16)
+    mixed, mixed_val = training_maps(
+        TrainMMConfig(maps=40, mix_authors=0.25), np.random.default_rng(0)
+    )
+    assert mixed.shape == (40, 16, 16) and mixed_val.shape == (500, 16, 16)
+    assert (mixed[:30] == plain[:30]).all()  # this project's share: the same first maps
+    # the rest: the authors' floorplans, drawn after this project's from the same generator
+    rng = np.random.default_rng(0)
+    complex_grids(30, 16, rng)
+    assert (mixed[30:] == complex_grids(10, 16, rng, style="authors")).all()
+    assert (mixed_val[:375] == plain_val[:375]).all()
+    with pytest.raises(D2M2NError, match="mix-authors"):
+        TrainMMConfig(mix_authors=1.5).check()

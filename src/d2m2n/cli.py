@@ -389,6 +389,7 @@ def train_mm_cmd(
         False
     ),
     aggregator: Annotated[str | None, MM("aggregator")] = None,
+    mix_authors: Annotated[float | None, MM("mix_authors")] = None,
     seed: Seed = 0,
     time_budget: Budget = None,
     device: Device = "cpu",
@@ -572,6 +573,7 @@ def _register_multi(name: str, doc: str) -> None:
         episodes: Annotated[int, Opt(help="Held-out episodes per point.", min=1)] = 500,
         agents: Agents = None,
         memory: Memory = "default",
+        style: Style = "project",
     ) -> None:
         from d2m2n.checkpoints import choose_memory
         from d2m2n.experiments import multi
@@ -579,11 +581,10 @@ def _register_multi(name: str, doc: str) -> None:
         chosen = choose_memory(memory)  # a wrong --memory fails now, not after the first point
         picked = [a.strip() for a in agents.split(",") if a.strip()] if agents else None
         run = getattr(multi, f"run_{name}")
-        res = run(out, episodes=episodes, agents=picked, models=multi.memory_models(chosen))
-        typer.echo(
-            f"wrote {out / (name + '.json')} and {out / (name + '.png')} "
-            f"(agents: {', '.join(res['agents'])})"
-        )
+        models = multi.memory_models(chosen)
+        res = run(out, episodes=episodes, agents=picked, models=models, style=style)
+        stem = out / multi.result_name(name, style)
+        typer.echo(f"wrote {stem}.json and {stem}.png (agents: {', '.join(res['agents'])})")
 
     command.__doc__ = doc
     experiment_app.command(name)(command)

@@ -85,6 +85,7 @@ def plot_multi(path: str | os.PathLike, result: dict) -> None:
     """E3 (three panels), E4 or E5 from their results dicts; lines per agent, paper dashed."""
     exp = result["experiment"]
     mem = result.get("memory", {})
+    maps = "the authors' floorplans" if result.get("style") == "authors" else "COMPLEX"
     if exp == "E3":
         fig, axes = plt.subplots(1, 3, figsize=(13, 4.4), dpi=110, sharey=True)
         for ax, (name, points) in zip(axes, result["sweeps"].items(), strict=True):
@@ -113,7 +114,7 @@ def plot_multi(path: str | os.PathLike, result: dict) -> None:
         # one legend under the panels, where it covers no line
         handles, labels = axes[-1].get_legend_handles_labels()
         fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=8, frameon=False)
-        fig.suptitle(f"E3: COMPLEX 16x16, {result['episodes_per_point']} episodes per point")
+        fig.suptitle(f"E3: {maps} 16x16, {result['episodes_per_point']} episodes per point")
         rect = (0, 0.13, 1, 1)
     else:
         rect = (0, 0, 1, 1)
@@ -124,7 +125,7 @@ def plot_multi(path: str | os.PathLike, result: dict) -> None:
                 ys = [p["agents"][agent]["spl"] for p in result["points"]]
                 _line(ax, xs, ys, agent, memory=mem.get(agent))
             ax.set_xlabel("sensor noise p (flip probability per cell and step)")
-            title = f"E4: noise, {result['episodes_per_point']} episodes per point"
+            title = f"E4: noise, {maps}, {result['episodes_per_point']} episodes per point"
         else:
             xs = list(range(1, result["goals"] + 1))
             for agent in result["agents"]:
@@ -132,7 +133,7 @@ def plot_multi(path: str | os.PathLike, result: dict) -> None:
                 _line(ax, xs, ys, agent, memory=mem.get(agent))
             ax.set_xlabel("goal index")
             ax.set_xticks(xs)
-            title = f"E5: multiple goals, {result['episodes']} episodes"
+            title = f"E5: multiple goals, {maps}, {result['episodes']} episodes"
         for agent, ys in result.get("paper", {}).items():
             n = min(len(xs), len(ys))  # E5 with fewer goals than the paper's five
             _line(ax, xs[:n], ys[:n], agent, paper=True)

@@ -194,13 +194,8 @@ def run_e2(
             for seed in seeds:
                 d = out / "seeds" / f"{shipped_name('vin', 'complex', row['size'])}-s{seed}"
                 if not training_done(d / "vin.json"):
-                    cfg = TrainVINConfig(
-                        dataset="complex",
-                        size=row["size"],
-                        seed=seed,
-                        states=base["training"]["states"],
-                        device=device,
-                    )
+                    # the shipped card's settings (its data mixture too), another seed
+                    cfg = TrainVINConfig(**{**base["training"], "seed": seed, "device": device})
                     train_vin(cfg, out=d, progress=progress)
                 row["runs"].append(
                     evaluate_checkpoint(

@@ -9,7 +9,8 @@ Every point runs on its own freshly generated held-out scenario file (``--episod
 500 by default) with every multi-robot agent but the true-map expert: D2M2N, D2M2N with its own
 map, MAGAT (argmax; at the E3 defaults also sampling from its softmax, once; a field of view
 without a shipped MAGAT model is left out of MAGAT's curve unless the models are trained) and the
-Oracle.
+Oracle. ``style`` picks whose floorplans the held-out maps are: this project's (``e3.json``, …)
+or the authors' (``e3-authors.json``, …, on scenario seeds of their own).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ SWEEPS = {
 }
 NOISE = [0.0, 0.005, 0.01, 0.02, 0.05]
 SEED = 9_000_017  # scenario seeds, far from any training seed
+STYLE_SEED = {"project": 0, "authors": 50_000}  # added to every point's seed: maps of their own
 MEMORY_AGENTS = ("d2m2n", "d2m2n-own")  # the agents that plan with a VIN on a memory
 # Paper numbers (D2M2N, MAGAT); E3's figure gives no table, only D2M2N ≈ 0.66, MAGAT ≈ 0.13 and
 # Oracle ≈ D2M2N + 0.2 at the defaults.
@@ -52,6 +54,15 @@ def memory_models(memory: str | MemoryChoice) -> dict[str, str] | None:
 def agents_to_run() -> list[str]:
     """Every multi-robot agent but the true-map expert (it scores 1.0 by construction)."""
     return [a for a in SIM_AGENTS if a != "expert"]
+
+
+def result_name(experiment: str, style: str = "project") -> str:
+    """The file stem of ``experiment``'s results on ``style``'s floorplans (``e3``, ``e3-authors``)."""
+    if style not in STYLE_SEED:
+        from d2m2n.errors import D2M2NError
+
+        raise D2M2NError(f"unknown style {style!r}; choose one of {', '.join(STYLE_SEED)}")
+    return experiment if style == "project" else f"{experiment}-{style}"
 
 
 def _choose(agents: list[str] | None, out: Path, name: str, episodes: int):
@@ -91,9 +102,13 @@ def _point(
     sampled_magat: bool = False,
     magat_dir: Path | None = None,
     models: dict[str, str] | None = None,
+    style: str = "project",
     **world,
 ) -> dict:
-    sc = generate_scenarios("complex", 16, episodes, robots=robots, goals=goals, seed=seed)
+    seed += STYLE_SEED[style]
+    sc = generate_scenarios(
+        "complex", 16, episodes, robots=robots, goals=goals, seed=seed, style=style
+    )
     out = {}
     runs = [(a, a, False) for a in agents]
     if sampled_magat and "magat" in agents:  # reported once: MAGAT sampling from its softmax
@@ -152,10 +167,12 @@ def run_e3(
     magat_dir: Path | None = None,
     agents: list[str] | None = None,
     models: dict[str, str] | None = None,
+    style: str = "project",
 ) -> dict:
     """E3: the three sweeps; writes ``e3.json`` and ``e3.png`` (``agents``: only those, keeping
     the others' results already in ``out``)."""
-    agents, prev = _choose(agents, out, "e3", episodes)
+    name = result_name("e3", style)
+    agents, prev = _choose(agents, out, name, episodes)
     sweeps = {}
     total = sum(len(v) for v in SWEEPS.values())
     bar = tqdm(total=total, desc="E3", disable=not progress)
@@ -172,6 +189,7 @@ def run_e3(
                 sampled_magat=si == 0 and cfg == DEFAULTS,
                 magat_dir=magat_dir,
                 models=models,
+                style=style,
                 fov=cfg["fov"],
                 comm_range=cfg["comm_range"],
                 noise=0.0,
@@ -183,6 +201,7 @@ def run_e3(
     bar.close()
     result = {
         "experiment": "E3",
+        "style": style,
         "episodes_per_point": episodes,
         "defaults": DEFAULTS,
         "agents": _order({a for pts in sweeps.values() for p in pts for a in p["agents"]}),
@@ -190,7 +209,7 @@ def run_e3(
         "memory": _memories(p["agents"] for pts in sweeps.values() for p in pts),
         "paper": PAPER["E3_defaults"],
     }
-    _save(out, "e3", result)
+    _save(out, name, result)
     return result
 
 
@@ -201,9 +220,11 @@ def run_e4(
     magat_dir: Path | None = None,
     agents: list[str] | None = None,
     models: dict[str, str] | None = None,
+    style: str = "project",
 ) -> dict:
     """E4: sensor noise; writes ``e4.json`` and ``e4.png``."""
-    agents, prev = _choose(agents, out, "e4", episodes)
+    name = result_name("e4", style)
+    agents, prev = _choose(agents, out, name, episodes)
     points = []
     for i, p in enumerate(tqdm(NOISE, desc="E4", disable=not progress)):
         res = _point(
@@ -214,6 +235,7 @@ def run_e4(
             agents,
             magat_dir=magat_dir,
             models=models,
+            style=style,
             fov=DEFAULTS["fov"],
             comm_range=DEFAULTS["comm_range"],
             noise=p,
@@ -222,6 +244,7 @@ def run_e4(
         points.append({"value": p, "agents": _merged(res, old)})
     result = {
         "experiment": "E4",
+        "style": style,
         "episodes_per_point": episodes,
         "defaults": DEFAULTS,
         "agents": _order({a for p in points for a in p["agents"]}),
@@ -229,7 +252,7 @@ def run_e4(
         "memory": _memories(p["agents"] for p in points),
         "paper": PAPER["E4"],
     }
-    _save(out, "e4", result)
+    _save(out, name, result)
     return result
 
 
@@ -241,9 +264,11 @@ def run_e5(
     magat_dir: Path | None = None,
     agents: list[str] | None = None,
     models: dict[str, str] | None = None,
+    style: str = "project",
 ) -> dict:
     """E5: five goals per robot, SPL per goal index; writes ``e5.json`` and ``e5.png``."""
-    agents, prev = _choose(agents, out, "e5", episodes)
+    name = result_name("e5", style)
+    agents, prev = _choose(agents, out, name, episodes)
     res = _point(
         DEFAULTS["robots"],
         goals,
@@ -252,12 +277,14 @@ def run_e5(
         agents,
         magat_dir=magat_dir,
         models=models,
+        style=style,
         fov=DEFAULTS["fov"],
         comm_range=DEFAULTS["comm_range"],
         noise=0.0,
     )
     result = {
         "experiment": "E5",
+        "style": style,
         "episodes": episodes,
         "goals": goals,
         "defaults": DEFAULTS,
@@ -266,7 +293,7 @@ def run_e5(
         "memory": _memories([_merged(res, prev and prev["results"])]),
         "paper": PAPER["E5"],
     }
-    _save(out, "e5", result)
+    _save(out, name, result)
     return result
 
 

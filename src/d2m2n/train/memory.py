@@ -60,6 +60,8 @@ class TrainMMConfig:
     """Field of view of the robots whose views are learned."""
     maps: int = 20_000
     """Training maps (test maps are generated apart and never overlap)."""
+    mix_authors: float = 0.0
+    """Fraction of the training (and validation) maps drawn in the authors' floorplan style."""
     steps: int = 6_000
     """Optimizer steps."""
     batch: int = 128
@@ -117,6 +119,8 @@ class TrainMMConfig:
             raise D2M2NError(
                 f"--blocks must be >= 0 and needs --kind conv, got {self.blocks} ({self.kind})"
             )
+        if not 0.0 <= self.mix_authors <= 1.0:
+            raise D2M2NError(f"--mix-authors must be in [0, 1], got {self.mix_authors}")
         if self.batch < 1 or self.steps < 1:
             raise D2M2NError(f"--batch and --steps must be >= 1, got {self.batch}, {self.steps}")
 
@@ -146,6 +150,20 @@ def unrolled_loss(model: MemoryModule, obs: torch.Tensor, seen: torch.Tensor) ->
         m = model.agg_obs(m, model.encode(obs[:, k]))
         losses.append(F.binary_cross_entropy_with_logits(model.decode(m), seen[:, k]))
     return torch.stack(losses).mean()
+
+
+def training_maps(cfg: TrainMMConfig, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """(train, validation) COMPLEX maps of ``cfg``: this project's floorplans with a
+    ``mix_authors`` share in the authors' style (validation: 500 maps, the same share)."""
+    n = int(round(cfg.mix_authors * cfg.maps))
+    n_val = int(round(cfg.mix_authors * 500))
+    val_rng = np.random.default_rng(cfg.seed + 10_007)
+    grids = make_grids("complex", cfg.maps - n, cfg.size, rng)
+    test = make_grids("complex", 500 - n_val, cfg.size, val_rng)
+    if n:
+        grids = np.concatenate([grids, make_grids("complex", n, cfg.size, rng, style="authors")])
+        test = np.concatenate([test, make_grids("complex", n_val, cfg.size, val_rng, "authors")])
+    return grids, test
 
 
 class _Loss(nn.Module):
@@ -188,8 +206,7 @@ def train_mm(
     progress = progress and dctx.main
     seed_everything(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
-    grids = make_grids("complex", cfg.maps, cfg.size, rng)
-    test = make_grids("complex", 500, cfg.size, np.random.default_rng(cfg.seed + 10_007))
+    grids, test = training_maps(cfg, rng)
     grids = grids[unseen(grids, test)]
     if dctx.rank:  # the same maps on every rank, each rank its own views and teams
         rng = np.random.default_rng([cfg.seed, dctx.rank])
