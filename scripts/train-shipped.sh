@@ -13,9 +13,12 @@ for t in "${targets[@]}"; do
   states=1500000
   if [ "$size" -ge 20 ]; then states=3000000; fi
   extra=()
-  # COMPLEX 24: half as many SIMPLE states again, so the planner also knows scattered obstacles
-  # (real-map crops: SPL 0.89 -> 1.00 on random-32-32-20, see NOTES.md)
-  if [ "$ds-$size" = "complex-24" ]; then extra=(--mix-simple 0.5); out="runs/vin-complex-24-mix"; fi
+  # COMPLEX 16 and 24: half as many SIMPLE states again, so the planner also knows scattered
+  # obstacles (real-map crops: SPL 0.89 -> 1.00 on random-32-32-20), and half as many again on
+  # the authors' floorplans, so it plans their long paths (see NOTES.md, 2026-12-13 and -16)
+  if [ "$ds-$size" = "complex-16" ] || [ "$ds-$size" = "complex-24" ]; then
+    extra=(--mix-simple 0.5 --mix-authors 0.5)
+  fi
   out="${out:-runs/ship/vin-$ds-$size}"
   .venv/bin/d2m2n train vin --dataset "$ds" --size "$size" --states "$states" "${extra[@]}" --out "$out"
   cp "$out/vin.safetensors" "src/d2m2n/checkpoints/vin-$ds-$size.safetensors"

@@ -183,9 +183,15 @@ def test_reproduce_quick_at_test_scale_writes_the_report(tmp_path, monkeypatch):
         assert f"## {exp} " in report
     assert "MAGAT (F-128" in report and "| magat |" in report and "paper magat" in report
     head = (tmp_path / "headline.md").read_text()
-    assert "| E3 SPL, 4 robots" in head and "| E2 SPL" in head and head.count("\n|") >= 7
-    for fig in ("e1/e1-drift.png", "e3/e3.png", "e4/e4.png", "e5/e5.png", "e6/e6.png", "e7/e7.png"):
+    assert "| E3 SPL, 4 robots" in head and "| E2 SPL" in head and head.count("\n|") >= 8
+    assert "| E3 SPL, the same on the authors' floorplans" in head
+    figs = ("e1/e1-drift.png", "e3/e3.png", "e4/e4.png", "e5/e5.png", "e6/e6.png", "e7/e7.png")
+    for fig in (*figs, "e3-authors/e3-authors.png"):
         assert f"]({fig})" in report and (tmp_path / fig).stat().st_size > 10_000
+    # the quick run: the authors' floorplans at E3's defaults only
+    assert "## E3–E5 on the authors' floorplans" in report and "e4-authors" not in report
+    authors = json.loads((tmp_path / "e3-authors" / "e3-authors.json").read_text())
+    assert authors["style"] == "authors" and list(authors["sweeps"]) == ["robots"]
     stamp = (tmp_path / "e3" / "e3.json").stat().st_mtime_ns
     assert main(["reproduce", "--quick", "--episodes", "3", "--out", str(tmp_path)]) == 0
     assert (tmp_path / "e3" / "e3.json").stat().st_mtime_ns == stamp  # done parts are skipped
@@ -199,16 +205,18 @@ def test_reproduce_quick_at_test_scale_writes_the_report(tmp_path, monkeypatch):
     seen = {}
 
     def fake(name):
-        def run(d, episodes, progress, magat_dir, models):
-            seen[name] = models
-            return json.loads((tmp_path / name / f"{name}.json").read_text())
+        def run(d, episodes, progress, magat_dir, models, style, **kw):
+            key = multi.result_name(name, style)
+            seen[key] = models
+            return json.loads((tmp_path / key / f"{key}.json").read_text())
 
         return run
 
     for e in ("e3", "e4", "e5"):
         monkeypatch.setattr(multi, f"run_{e}", fake(e))
     run_reproduce(fresh, quick=True, episodes=3, progress=False, memory="max128", workers=1)
-    assert seen == {e: {"vin": "default", "memory": "max128"} for e in ("e3", "e4", "e5")}
+    ran = ("e3", "e4", "e5", "e3-authors")
+    assert seen == {e: {"vin": "default", "memory": "max128"} for e in ran}
     assert (
         "| D2M2N (max128, H=128) | D2M2N + own map (max128, H=128) |"
         in (fresh / "headline.md").read_text()
@@ -352,3 +360,12 @@ def test_multi_robot_experiments_on_the_authors_floorplans_keep_their_own_files(
     assert (tmp_path / "e5-authors.png").stat().st_size > 10_000
     with pytest.raises(D2M2NError, match="style"):
         multi.result_name("e3", "mine")
+
+
+def test_e3_at_its_defaults_only_is_the_full_sweeps_point(tmp_path):
+    full = multi.run_e3(tmp_path / "full", episodes=2, progress=False, agents=["oracle"])
+    one = multi.run_e3(tmp_path, episodes=2, progress=False, agents=["oracle"], defaults_only=True)
+    assert list(one["sweeps"]) == ["robots"] and len(one["sweeps"]["robots"]) == 1
+    point = one["sweeps"]["robots"][0]
+    assert point == next(p for p in full["sweeps"]["robots"] if p["value"] == 4)
+    assert (tmp_path / "e3.json").is_file() and (tmp_path / "e3.png").stat().st_size > 10_000

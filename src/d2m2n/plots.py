@@ -87,7 +87,11 @@ def plot_multi(path: str | os.PathLike, result: dict) -> None:
     mem = result.get("memory", {})
     maps = "the authors' floorplans" if result.get("style") == "authors" else "COMPLEX"
     if exp == "E3":
-        fig, axes = plt.subplots(1, 3, figsize=(13, 4.4), dpi=110, sharey=True)
+        n = len(result["sweeps"])  # three sweeps, or the defaults point alone
+        fig, axes = plt.subplots(
+            1, n, figsize=(4.3 * n + 0.1, 4.4 + 0.6 * (n == 1)), dpi=110, sharey=True, squeeze=False
+        )
+        axes = axes[0]
         for ax, (name, points) in zip(axes, result["sweeps"].items(), strict=True):
             xs = [p["value"] for p in points]
             for agent in result["agents"]:

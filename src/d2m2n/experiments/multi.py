@@ -65,6 +65,10 @@ def result_name(experiment: str, style: str = "project") -> str:
     return experiment if style == "project" else f"{experiment}-{style}"
 
 
+TASKS = {result_name(e, s): (e, s) for s in STYLE_SEED for e in ("e3", "e4", "e5")}
+"""Every multi-robot result by name (``e3`` … ``e5-authors``): its experiment and style."""
+
+
 def _choose(agents: list[str] | None, out: Path, name: str, episodes: int):
     """The agents to run now and the earlier results to keep: with ``agents`` given, the other
     agents' numbers already in ``out/name.json`` (same episodes per point) are kept."""
@@ -168,37 +172,41 @@ def run_e3(
     agents: list[str] | None = None,
     models: dict[str, str] | None = None,
     style: str = "project",
+    defaults_only: bool = False,
 ) -> dict:
     """E3: the three sweeps; writes ``e3.json`` and ``e3.png`` (``agents``: only those, keeping
-    the others' results already in ``out``)."""
+    the others' results already in ``out``; ``defaults_only``: only the point at the defaults, the
+    same numbers as in the full sweep)."""
     name = result_name("e3", style)
     agents, prev = _choose(agents, out, name, episodes)
-    sweeps = {}
-    total = sum(len(v) for v in SWEEPS.values())
-    bar = tqdm(total=total, desc="E3", disable=not progress)
-    for si, (name, values) in enumerate(SWEEPS.items()):
-        points = []
-        for i, v in enumerate(values):
-            cfg = {**DEFAULTS, name: v}
-            res = _point(
-                cfg["robots"],
-                1,
-                episodes,
-                SEED + 1_000 * si + 100 * i,  # fixed per point (str hash is salted)
-                agents,
-                sampled_magat=si == 0 and cfg == DEFAULTS,
-                magat_dir=magat_dir,
-                models=models,
-                style=style,
-                fov=cfg["fov"],
-                comm_range=cfg["comm_range"],
-                noise=0.0,
-            )
-            old = prev["sweeps"][name][i]["agents"] if prev else None
-            points.append({"value": v, "agents": _merged(res, old)})
-            bar.update(1)
-        sweeps[name] = points
-    bar.close()
+    todo = [
+        (si, sweep, i, v)
+        for si, (sweep, values) in enumerate(SWEEPS.items())
+        for i, v in enumerate(values)
+        if not defaults_only or (si == 0 and v == DEFAULTS[sweep])
+    ]
+    sweeps: dict[str, list] = {}
+    for si, sweep, i, v in tqdm(todo, desc="E3", disable=not progress):
+        cfg = {**DEFAULTS, sweep: v}
+        res = _point(
+            cfg["robots"],
+            1,
+            episodes,
+            SEED + 1_000 * si + 100 * i,  # fixed per point (str hash is salted)
+            agents,
+            sampled_magat=si == 0 and cfg == DEFAULTS,
+            magat_dir=magat_dir,
+            models=models,
+            style=style,
+            fov=cfg["fov"],
+            comm_range=cfg["comm_range"],
+            noise=0.0,
+        )
+        old = next(
+            (p["agents"] for p in (prev or {}).get("sweeps", {}).get(sweep, []) if p["value"] == v),
+            None,
+        )
+        sweeps.setdefault(sweep, []).append({"value": v, "agents": _merged(res, old)})
     result = {
         "experiment": "E3",
         "style": style,

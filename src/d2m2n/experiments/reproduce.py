@@ -20,8 +20,11 @@ from d2m2n.checkpoints import MemoryChoice, choose_memory
 from d2m2n.errors import D2M2NError
 from d2m2n.io import atomic_write_bytes
 
-MAGAT_USERS = ("e2", "e3", "e4", "e5")  # the experiments that evaluate MAGAT
-MULTI = ("e3", "e4", "e5")  # the experiments that evaluate D2M2N on a memory
+MULTI = ("e3", "e4", "e5", "e3-authors", "e4-authors", "e5-authors")
+"""The experiments that evaluate D2M2N on a memory: E3–E5 on both floorplan styles."""
+MAGAT_USERS = ("e2", *MULTI)  # the experiments that evaluate MAGAT
+QUICK_LEAVES_OUT = ("e4-authors", "e5-authors")
+"""``--quick`` runs the authors' floorplans at E3's defaults only (it must stay short)."""
 
 
 def train_d2m2n_models(
@@ -64,8 +67,13 @@ def train_d2m2n_models(
     return paths
 
 
-ORDER = ("e2", "e3", "e4", "e5", "e1", "e6", "e7")
+ORDER = ("e2", "e3", "e4", "e5", "e3-authors", "e4-authors", "e5-authors", "e1", "e6", "e7")
 """Experiments, the longest first (the quick run's order when they run side by side)."""
+
+
+def experiments(quick: bool) -> tuple[str, ...]:
+    """The experiments a run makes, in :data:`ORDER`."""
+    return tuple(e for e in ORDER if not (quick and e in QUICK_LEAVES_OUT))
 
 
 def run_experiment(name: str, d: Path, settings: dict) -> dict:
@@ -103,8 +111,18 @@ def run_experiment(name: str, d: Path, settings: dict) -> dict:
             device=device,
         )
     if name in MULTI:
-        run = getattr(multi, f"run_{name}")
-        return run(d, episodes=n, progress=progress, magat_dir=magat_dir, models=settings["models"])
+        experiment, style = multi.TASKS[name]
+        kw = {"defaults_only": True} if quick and experiment == "e3" and style != "project" else {}
+        run = getattr(multi, f"run_{experiment}")
+        return run(
+            d,
+            episodes=n,
+            progress=progress,
+            magat_dir=magat_dir,
+            models=settings["models"],
+            style=style,
+            **kw,
+        )
     return run_e6(d) if name == "e6" else run_e7(d)
 
 
@@ -155,11 +173,11 @@ def run_reproduce(
 
         train_recipes(magat_dir, progress=progress, device=device)  # two at a time
     results = {}
-    for name in ORDER:  # a rerun skips every experiment whose results file is there
+    for name in experiments(quick):  # a rerun skips every experiment whose results are there
         done = out / name / f"{name}.json"
         if done.is_file():
             results[name] = json.loads(done.read_text())
-    todo = [name for name in ORDER if name not in results]
+    todo = [name for name in experiments(quick) if name not in results]
     cores = os.cpu_count() or 1
     workers = max(1, min(workers or cores, len(todo) or 1))
     settings = {
@@ -196,7 +214,9 @@ def _check_memory(out: Path, memory: MemoryChoice, quick: bool) -> None:
     """Refuse to mix E3–E5 results made on another memory into this run's report."""
     # what the memory agents' results record: the name (quick) or the retrained file (full)
     want = memory.value if quick else str(out / "models" / memory_folder(memory) / "mm.safetensors")
-    for e in MULTI:
+    for e in experiments(quick):
+        if e not in MULTI:
+            continue
         f = out / e / f"{e}.json"
         if f.is_file():
             used = json.loads(f.read_text()).get("memory", {}).get("d2m2n", "default")
@@ -212,6 +232,13 @@ def memory_folder(memory: MemoryChoice) -> str:
     return "mm" if memory.is_default else f"mm-{memory.name}"
 
 
+def _at_defaults(e3: dict) -> dict:
+    """E3's agents at its defaults (the robots sweep's point at the default team)."""
+    return next(
+        p["agents"] for p in e3["sweeps"]["robots"] if p["value"] == e3["defaults"]["robots"]
+    )
+
+
 def headline(results: dict, episodes: int, memory: str = "") -> str:
     """The README's headline table: each method's key numbers beside the paper's (``memory``:
     the D2M2N columns' memory, when not the default)."""
@@ -225,7 +252,7 @@ def headline(results: dict, episodes: int, memory: str = "") -> str:
         results["e1"]["rows"][0],
     )
     e2 = {(r["dataset"], r["size"]): r for r in results["e2"]["rows"]}
-    e3 = next(p["agents"] for p in results["e3"]["sweeps"]["robots"] if p["value"] == 4)
+    e3, e3a = (_at_defaults(results[e]) if e in results else None for e in ("e3", "e3-authors"))
     e4 = results["e4"]["points"][-1]
     e5 = results["e5"]["results"]
     pe3, pe4, pe5 = results["e3"]["paper"], results["e4"]["paper"], results["e5"]["paper"]
@@ -251,6 +278,15 @@ def headline(results: dict, episodes: int, memory: str = "") -> str:
     lines += [
         f"| E3 SPL, 4 robots, range 8, 7×7 view | {spl(e3, 'd2m2n')} | {spl(e3, 'd2m2n-own')} "
         f"| {spl(e3, 'magat')} | {spl(e3, 'oracle')} | {pe3['d2m2n']} / {pe3['magat']} |",
+        *(
+            [
+                f"| E3 SPL, the same on the authors' floorplans | {spl(e3a, 'd2m2n')} "
+                f"| {spl(e3a, 'd2m2n-own')} | {spl(e3a, 'magat')} | {spl(e3a, 'oracle')} "
+                f"| {pe3['d2m2n']} / {pe3['magat']} |"
+            ]
+            if e3a
+            else []
+        ),
         f"| E4 SPL, sensor noise p = {e4['value']} | {spl(e4['agents'], 'd2m2n')} "
         f"| {spl(e4['agents'], 'd2m2n-own')} | {spl(e4['agents'], 'magat')} "
         f"| {spl(e4['agents'], 'oracle')} | {pe4['d2m2n'][-1]} / {pe4['magat'][-1]} |",
@@ -271,10 +307,6 @@ def report(results: dict, quick: bool, episodes: int, memory: str = "") -> str:
     from d2m2n.experiments.e1 import e1_table
     from d2m2n.experiments.e2 import e2_table
 
-    def spl(point: dict, agent: str) -> str:
-        v = point.get(agent)
-        return "—" if v is None else f"{v['spl']:.3f}"
-
     mode = "quick (shipped checkpoints, small samples)" if quick else "full (every model retrained)"
     lines = [
         "# d2m2n: reproduction of the paper's experiments",
@@ -294,10 +326,49 @@ def report(results: dict, quick: bool, episodes: int, memory: str = "") -> str:
         e2_table(results["e2"]),
         "",
     ]
-    e3, e4, e5 = results["e3"], results["e4"], results["e5"]
+    lines += ["## E3–E5 — the multi-robot task on this project's floorplans", ""]
+    lines += _multi_lines(results, "")
+    if "e3-authors" in results:
+        lines += [
+            "## E3–E5 on the authors' floorplans",
+            "",
+            "The same experiments on held-out floorplans of the authors' style (docs/world.md), "
+            "most likely the maps behind the paper's numbers, on scenario seeds of their own"
+            + (" (the quick run: E3 at its defaults only)." if quick else "."),
+            "",
+        ]
+        lines += _multi_lines(results, "-authors")
+    e6 = results["e6"]
+    lines += [
+        "## E6 — qualitative example (paper fig_example)",
+        "",
+        f"Robot {e6['robot']} at step {e6['t']} hearing robot {e6['neighbour']} (scenario seed "
+        f"{e6['seed']}): {e6['false_negatives']} missed and {e6['false_positives']} phantom "
+        f"obstacles of {e6['known_obstacles']} it knows of.",
+        "",
+        "![E6](e6/e6.png)",
+        "",
+        "## E7 — dataset samples (paper fig_2dataset)",
+        "",
+        "![E7](e7/e7.png)",
+        "",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def _spl3(point: dict, agent: str) -> str:
+    v = point.get(agent)
+    return "—" if v is None else f"{v['spl']:.3f}"
+
+
+def _multi_lines(results: dict, suffix: str) -> list[str]:
+    """The report's E3, E4 and E5 tables and figures of one floorplan style (``suffix``: ``""``
+    or ``"-authors"``); an experiment the run left out is skipped."""
+    lines: list[str] = []
+    e3, e4, e5 = (results.get(e + suffix) for e in ("e3", "e4", "e5"))
     agents = e3["agents"]
     lines += [
-        "## E3 — multi-robot SPL vs robots, range, field of view (paper fig_3exp)",
+        "### E3 — multi-robot SPL vs robots, range, field of view (paper fig_3exp)",
         "",
         f"Paper at the defaults: D2M2N ≈ {e3['paper']['d2m2n']}, Oracle ≈ {e3['paper']['oracle']},"
         f" MAGAT ≈ {e3['paper']['magat']}. {e3['episodes_per_point']} episodes per point.",
@@ -309,7 +380,7 @@ def report(results: dict, quick: bool, episodes: int, memory: str = "") -> str:
         for p in points:
             lines.append(
                 f"| {name} | {p['value']} | "
-                + " | ".join(spl(p["agents"], a) for a in agents)
+                + " | ".join(_spl3(p["agents"], a) for a in agents)
                 + " |"
             )
     sampled = next(
@@ -328,44 +399,30 @@ def report(results: dict, quick: bool, episodes: int, memory: str = "") -> str:
             f"argmax; sampling from its softmax at the defaults gives SPL {ms['spl']:.3f} "
             f"(success {ms['success_rate']:.3f}) against {m['spl']:.3f} ({m['success_rate']:.3f}).",
         ]
-    lines += ["", "![E3](e3/e3.png)", "", "## E4 — sensor noise", ""]
-    lines += [
-        "| p | " + " | ".join(agents) + " | paper D2M2N | paper MAGAT |",
-        "|---|" + "---|" * (len(agents) + 2),
-    ]
-    for k, p in enumerate(e4["points"]):
-        lines.append(
-            f"| {p['value']} | "
-            + " | ".join(spl(p["agents"], a) for a in agents)
-            + f" | {e4['paper']['d2m2n'][k]} | {e4['paper']['magat'][k]} |"
-        )
-    lines += ["", "![E4](e4/e4.png)", "", "## E5 — multiple goals (SPL per goal index)", ""]
-    lines += [
-        "| agent | " + " | ".join(str(g + 1) for g in range(e5["goals"])) + " |",
-        "|---|" + "---|" * e5["goals"],
-    ]
-    for a in agents:
-        lines.append(
-            f"| {a} | " + " | ".join(f"{x:.3f}" for x in e5["results"][a]["spl_per_goal"]) + " |"
-        )
-    for a, ys in e5["paper"].items():
-        lines.append(f"| paper {a} | " + " | ".join(str(x) for x in ys) + " |")
-    e6 = results["e6"]
-    lines += [
-        "",
-        "![E5](e5/e5.png)",
-        "",
-        "## E6 — qualitative example (paper fig_example)",
-        "",
-        f"Robot {e6['robot']} at step {e6['t']} hearing robot {e6['neighbour']} (scenario seed "
-        f"{e6['seed']}): {e6['false_negatives']} missed and {e6['false_positives']} phantom "
-        f"obstacles of {e6['known_obstacles']} it knows of.",
-        "",
-        "![E6](e6/e6.png)",
-        "",
-        "## E7 — dataset samples (paper fig_2dataset)",
-        "",
-        "![E7](e7/e7.png)",
-        "",
-    ]
-    return "\n".join(lines) + "\n"
+    lines += ["", f"![E3](e3{suffix}/e3{suffix}.png)", ""]
+    if e4 is not None:
+        lines += ["### E4 — sensor noise", ""]
+        lines += [
+            "| p | " + " | ".join(agents) + " | paper D2M2N | paper MAGAT |",
+            "|---|" + "---|" * (len(agents) + 2),
+        ]
+        for k, p in enumerate(e4["points"]):
+            lines.append(
+                f"| {p['value']} | "
+                + " | ".join(_spl3(p["agents"], a) for a in agents)
+                + f" | {e4['paper']['d2m2n'][k]} | {e4['paper']['magat'][k]} |"
+            )
+        lines += ["", f"![E4](e4{suffix}/e4{suffix}.png)", ""]
+    if e5 is not None:
+        lines += ["### E5 — multiple goals (SPL per goal index)", ""]
+        lines += [
+            "| agent | " + " | ".join(str(g + 1) for g in range(e5["goals"])) + " |",
+            "|---|" + "---|" * e5["goals"],
+        ]
+        for a in agents:
+            spls = e5["results"][a]["spl_per_goal"]
+            lines.append(f"| {a} | " + " | ".join(f"{x:.3f}" for x in spls) + " |")
+        for a, ys in e5["paper"].items():
+            lines.append(f"| paper {a} | " + " | ".join(str(x) for x in ys) + " |")
+        lines += ["", f"![E5](e5{suffix}/e5{suffix}.png)", ""]
+    return lines
