@@ -287,7 +287,9 @@ def test_bench_train_tiny_budget():
 
 
 def test_bench_sim_quick(tmp_path, capsys):
-    code, out, _ = run(capsys, "bench", "sim", "--quick", "--json", str(tmp_path / "s.json"))
+    # the Oracle: the CLI's path, fast (D2M2N's loops agree in test_d2m2n_agent.py)
+    json_out = str(tmp_path / "s.json")
+    code, out, _ = run(capsys, "bench", "sim", "--quick", "--agent", "oracle", "--json", json_out)
     assert code == 0 and "ratio" in out
     res = json.loads((tmp_path / "s.json").read_text())
     assert res["identical_outcomes"] and res["ratio"] > 0  # a speed, not a timed test: no bound
@@ -311,7 +313,7 @@ def test_bench_sim_repeats_report_the_median(capsys, monkeypatch):
     monkeypatch.setattr(bs.time, "perf_counter", lambda: clock["t"])
     monkeypatch.setattr(bs, "simulate", ticking(bs.simulate, lambda: next(fast_times)))
     monkeypatch.setattr(bs, "simulate_reference", ticking(bs.simulate_reference, lambda: 10.0))
-    res = bs.bench_sim(quick=True, repeat=3)
+    res = bs.bench_sim(quick=True, repeat=3, agent="oracle")
     steps = res["robot_steps"]
     assert res["ratios"] == pytest.approx([10.0, 10 / 3, 5.0])
     assert res["ratio"] == pytest.approx(5.0) and res["ours"] == pytest.approx(steps / 2.0)
