@@ -89,7 +89,12 @@ def plot_multi(path: str | os.PathLike, result: dict) -> None:
     if exp == "E3":
         n = len(result["sweeps"])  # three sweeps, or the defaults point alone
         fig, axes = plt.subplots(
-            1, n, figsize=(4.3 * n + 0.1, 4.4 + 0.6 * (n == 1)), dpi=110, sharey=True, squeeze=False
+            1,
+            n,
+            figsize=(max(4.3 * n + 0.1, 7.5), 4.4 + (n == 1)),
+            dpi=110,
+            sharey=True,
+            squeeze=False,
         )
         axes = axes[0]
         for ax, (name, points) in zip(axes, result["sweeps"].items(), strict=True):
@@ -117,9 +122,11 @@ def plot_multi(path: str | os.PathLike, result: dict) -> None:
         axes[0].set_ylabel("SPL")
         # one legend under the panels, where it covers no line
         handles, labels = axes[-1].get_legend_handles_labels()
-        fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=8, frameon=False)
+        fig.legend(
+            handles, labels, loc="lower center", ncol=4 if n > 1 else 3, fontsize=8, frameon=False
+        )
         fig.suptitle(f"E3: {maps} 16x16, {result['episodes_per_point']} episodes per point")
-        rect = (0, 0.13, 1, 1)
+        rect = (0, 0.13 if n > 1 else 0.2, 1, 1)
     else:
         rect = (0, 0, 1, 1)
         fig, ax = plt.subplots(figsize=(5.5, 4), dpi=110)
