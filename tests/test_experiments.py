@@ -9,16 +9,20 @@ from d2m2n.plots import plot_multi
 
 
 def test_e3_e4_e5_tiny(tmp_path):
-    r3 = multi.run_e3(tmp_path, episodes=4, progress=False)
+    every = multi.agents_to_run()
+    assert "oracle" in every and "magat" in every and "d2m2n" in every and "expert" not in every
+    # the memory agents run every point in the reproduce test; here the sweeps' structure
+    agents = ["oracle", "magat"]
+    r3 = multi.run_e3(tmp_path, episodes=4, progress=False, agents=agents)
     assert [p["value"] for p in r3["sweeps"]["fov"]] == [5, 7, 9, 11, 13, 15]
-    assert "oracle" in r3["agents"] and "magat" in r3["agents"] and "expert" not in r3["agents"]
+    assert r3["agents"] == ["magat", "oracle"]  # in the agents' order
     sampled = [p for p in r3["sweeps"]["robots"] if "magat-sampled" in p["agents"]]
     assert [p["value"] for p in sampled] == [4]  # sampling reported once, at the defaults
     assert all("magat-sampled" not in p["agents"] for p in r3["sweeps"]["fov"])
     assert r3["sweeps"]["fov"][0]["agents"]["magat"]["parameters"] > 100_000
-    r4 = multi.run_e4(tmp_path, episodes=4, progress=False)
+    r4 = multi.run_e4(tmp_path, episodes=4, progress=False, agents=agents)
     assert len(r4["points"]) == 5
-    r5 = multi.run_e5(tmp_path, episodes=4, progress=False)
+    r5 = multi.run_e5(tmp_path, episodes=4, progress=False, agents=agents)
     assert len(r5["results"]["oracle"]["spl_per_goal"]) == 5
     for name in ("e3", "e4", "e5"):
         assert (tmp_path / f"{name}.png").stat().st_size > 10_000
