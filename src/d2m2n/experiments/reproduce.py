@@ -214,9 +214,7 @@ def _check_memory(out: Path, memory: MemoryChoice, quick: bool) -> None:
     """Refuse to mix E3–E5 results made on another memory into this run's report."""
     # what the memory agents' results record: the name (quick) or the retrained file (full)
     want = memory.value if quick else str(out / "models" / memory_folder(memory) / "mm.safetensors")
-    for e in experiments(quick):
-        if e not in MULTI:
-            continue
+    for e in MULTI:  # the ones a run left out have no file
         f = out / e / f"{e}.json"
         if f.is_file():
             used = json.loads(f.read_text()).get("memory", {}).get("d2m2n", "default")
