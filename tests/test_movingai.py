@@ -66,3 +66,63 @@ def test_crops_of_a_large_map():
     np.testing.assert_array_equal(sc.grids, again.grids)
     with pytest.raises(D2M2NError, match="does not fit"):
         crop_scenarios(big, 100, 5)
+
+
+def _scen(rows):
+    return "version 1\n" + "".join(
+        f"0\tm.map\t6\t4\t{sx}\t{sy}\t{gx}\t{gy}\t1.0\n" for sx, sy, gx, gy in rows
+    )
+
+
+def test_mapf_convention_first_k_tasks_length_zero_skipped(tmp_path):
+    """One k-robot episode per .scen from its first k tasks; a task with start = goal is
+    skipped (and counted), later tasks are never read."""
+    from d2m2n.maps.movingai import load_any_scenarios
+
+    (tmp_path / "m.map").write_text(MAP)
+    a = tmp_path / "a.scen"
+    a.write_text(_scen([(0, 0, 5, 3), (4, 1, 4, 1), (4, 1, 0, 3), (5, 0, 1, 0), (0, 1, 5, 1)]))
+    b = tmp_path / "b.scen"
+    b.write_text(_scen([(5, 3, 0, 0), (0, 3, 4, 1), (2, 3, 2, 3), (3, 3, 3, 3)]))
+    sc = load_any_scenarios(tmp_path / "m.map", scen=[a, b], robots=2)
+    assert sc.episodes == 2 and sc.robots == 2
+    assert sc.starts[0].tolist() == [[0, 0], [1, 4]] and sc.goals[0, :, 0].tolist() == [
+        [3, 5],
+        [3, 0],
+    ]
+    assert sc.starts[1].tolist() == [[3, 5], [3, 0]]
+    assert sc.meta["skipped_zero_length"] == [1, 0] and sc.meta["scen"] == ["a.scen", "b.scen"]
+    with pytest.raises(D2M2NError, match="fewer than --robots 3"):
+        load_any_scenarios(tmp_path / "m.map", scen=[b], robots=3)  # two of four are length 0
+    assert load_any_scenarios(tmp_path / "m.map", scen=[a], robots=4).robots == 4
+    one = load_any_scenarios(tmp_path / "m.map", scen=a)  # without --robots: a task an episode
+    assert one.episodes == 4 and one.robots == 1 and one.meta["skipped_zero_length"] == 1
+
+
+def test_mapf_tasks_on_walls_or_shared_starts_are_refused(tmp_path):
+    from d2m2n.maps.movingai import load_any_scenarios
+
+    (tmp_path / "m.map").write_text(MAP)
+    bad = tmp_path / "bad.scen"
+    bad.write_text(_scen([(0, 0, 5, 3), (2, 0, 0, 3)]))  # (x=2, y=0) is a wall
+    with pytest.raises(D2M2NError, match="task 2: start"):
+        load_any_scenarios(tmp_path / "m.map", scen=[bad], robots=2)
+    same = tmp_path / "same.scen"
+    same.write_text(_scen([(0, 0, 5, 3), (0, 0, 0, 3)]))
+    with pytest.raises(D2M2NError, match="share their starts"):
+        load_any_scenarios(tmp_path / "m.map", scen=[same], robots=2)
+
+
+def test_shipped_benchmark_files_make_a_32_robot_episode():
+    from pathlib import Path
+
+    from d2m2n.maps.movingai import load_any_scenarios
+
+    data = Path(__file__).resolve().parents[1] / "data" / "movingai"
+    sc = load_any_scenarios(
+        data / "random-32-32-20.map", scen=[data / "random-32-32-20-random-1.scen"], robots=32
+    )
+    assert sc.grids.shape == (1, 32, 32) and sc.robots == 32
+    res = evaluate(sc, "expert", full_observability=False)
+    assert res["success_rate"] == 1.0
+    assert read_map(data / "room-64-64-8.map").shape == (64, 64)

@@ -138,11 +138,23 @@ def test_shipped_checkpoints_plan_on_fresh_maps(dataset, size):
     assert res["spl"] >= 0.97 and res["asa"] >= 0.98, res
 
 
-def test_vin_refuses_a_checkpoint_for_another_size():
-    sc = generate_scenarios("complex", 16, 2, seed=3)
-    other = SHIPPED / "vin-complex-12.safetensors"
-    with pytest.raises(D2M2NError, match="12x12"):
-        evaluate(sc, "vin", full_observability=True, checkpoint=str(other))
+def test_vin_plans_maps_of_a_size_it_was_not_trained_on():
+    """The fully convolutional VIN serves other sizes with per-map K: the default for 32x32 is
+    the 24x24 checkpoint, which plans held-out COMPLEX 32x32 maps as the expert does."""
+    from d2m2n.agents.vin import VINAgent
+    from d2m2n.checkpoints import resolve
+
+    assert resolve("default", "vin", "complex", 32).name == "vin-complex-24.safetensors"
+    assert resolve("default", "vin", "simple", 64).name == "vin-simple-24.safetensors"
+    assert resolve("default", "vin", "complex", 8).name == "vin-complex-12.safetensors"
+    agent = VINAgent("default", "complex", 32)
+    assert agent.k == "auto"
+    sc = generate_scenarios("complex", 32, 12, seed=321)
+    res = evaluate(sc, "vin", full_observability=True)
+    assert res["checkpoint"].endswith("vin-complex-24.safetensors")
+    assert res["spl"] == 1.0 and res["asa"] > 0.995
+    fixed = VINAgent(str(SHIPPED / "vin-complex-12.safetensors"), "complex", 16, k=20)
+    assert fixed.k == 20  # an explicit K is kept
 
 
 def test_vin_agent_logits_in_chunks_equal_one_pass():
@@ -161,9 +173,9 @@ def test_vin_agent_logits_in_chunks_equal_one_pass():
 
 def test_k_auto_sizes_value_iteration_per_map(tmp_path):
     """An exact VIN whose K is too small for long maps plans them right with k="auto": each map
-    runs its own farthest distance + K_MARGIN steps (at least the checkpoint's K)."""
+    runs K_FACTOR x its own farthest distance + K_MARGIN steps (at least the checkpoint's K)."""
     from d2m2n.agents.vin import VINAgent
-    from d2m2n.models.vin import K_MARGIN
+    from d2m2n.models.vin import K_FACTOR, K_MARGIN
 
     g = make_grids("complex", 12, 16, np.random.default_rng(3), style="authors")
     goals = np.array([np.argwhere(x == 0)[0] for x in g])
@@ -176,7 +188,7 @@ def test_k_auto_sizes_value_iteration_per_map(tmp_path):
     maps, gt = torch.tensor(g, dtype=torch.float32), torch.tensor(goals)
     need = auto.steps_needed(maps, gt)
     far = lab.dist.reshape(len(g), -1).max(1)
-    assert (need == np.maximum(far + K_MARGIN, 12)).all() and need.max() > 12
+    assert (need == np.maximum(np.ceil(K_FACTOR * far) + K_MARGIN, 12)).all() and need.max() > 12
     mask = lab.dist > 0
 
     def asa(agent):

@@ -136,7 +136,7 @@ def shipped_name(
     ``magat-full-{dataset}-{size}``, or ``magat-ego-f{fov}-complex-16`` (ego windows fit any map
     size; those models learnt on COMPLEX 16×16)."""
     if kind == "vin":
-        return f"vin-{dataset}-{size}"
+        return f"vin-{dataset}-{vin_size(dataset, size)}"
     if kind == "mm":
         return f"{NAMED_MEMORIES.get(memory, 'mm')}-complex-{size}"
     if kind == "magat-full":
@@ -144,6 +144,19 @@ def shipped_name(
     if kind == "magat-ego":
         return f"magat-ego-f{fov}-complex-16"
     raise ValueError(f"unknown checkpoint kind {kind!r}; one of {', '.join(KINDS)}")
+
+
+def vin_size(dataset: str, size: int) -> int:
+    """The map side of the VIN shipped for ``size``: ``size`` itself where one is shipped, else
+    the largest shipped side below it (the smallest if none is below). The VIN is fully
+    convolutional and plans with per-map K on maps of another size (docs/planner.md)."""
+    have = sorted(
+        int(p.stem.rsplit("-", 1)[1]) for p in SHIPPED.glob(f"vin-{dataset}-*.safetensors")
+    )
+    if not have or size in have:
+        return size
+    below = [s for s in have if s < size]
+    return below[-1] if below else have[0]
 
 
 def shipped_checkpoint(

@@ -154,12 +154,23 @@ def _write_json(path: Path | None, obj: dict) -> None:
 
 # -- data ------------------------------------------------------------------------------------
 
-GEN_HELP = "simple (tetrominoes), complex (floorplans) or movingai (crops of --map)."
+GEN_HELP = (
+    "simple (tetrominoes), complex (floorplans), movingai (crops of --map) or mapf (the whole "
+    "--map: one --robots episode per --scen file, its first tasks, as the MAPF benchmark does; "
+    "without --scen, --episodes episodes of random tasks)."
+)
+SCEN_HELP = (
+    "MovingAI .scen file(s) of the .map (repeat the option for several); with --robots K each "
+    "gives one K-robot episode from its first K tasks of nonzero length, else every task is a "
+    "single-robot episode."
+)
 
 
 @app.command()
 def generate(
-    dataset: Annotated[Literal["simple", "complex", "movingai"], typer.Argument(help=GEN_HELP)],
+    dataset: Annotated[
+        Literal["simple", "complex", "movingai", "mapf"], typer.Argument(help=GEN_HELP)
+    ],
     out: Annotated[Path, Opt(help="Scenario file to write (.npz).", callback=_file_target)],
     size: Annotated[int, Opt(help="Map side length (12, 16, 20, 24 in the paper).")] = 16,
     episodes: Annotated[int, Opt(help="Number of episodes (maps).")] = 1000,
@@ -167,21 +178,36 @@ def generate(
     goals: Annotated[int, Opt(help="Goals per robot, visited in order.")] = 1,
     seed: Seed = 0,
     stats: Annotated[bool, Opt("--stats", help="Print occupancy and path spreads.")] = False,
-    map_file: Annotated[Path | None, Opt("--map", help="MovingAI .map (movingai).")] = None,
-    rule: Annotated[Literal["simple", "complex", "any"], Opt(help="movingai's pair rule.")] = "any",
+    map_file: Annotated[Path | None, Opt("--map", help="MovingAI .map (movingai, mapf).")] = None,
+    scen: Annotated[list[Path] | None, Opt(help=SCEN_HELP)] = None,
+    rule: Annotated[
+        Literal["simple", "complex", "any"], Opt(help="movingai's and mapf's pair rule.")
+    ] = "any",
     no_corner_cutting: NoCornerCutting = False,
     style: Style = "project",
 ) -> None:
     """Generate a scenario file: maps, starts and goal chains obeying the dataset's rule."""
     from d2m2n.maps import scenarios as files
-    from d2m2n.maps.movingai import crop_scenarios, read_map
+    from d2m2n.maps.movingai import crop_scenarios, mapf_scenarios, read_map, read_scen
 
     cc = not no_corner_cutting
-    if dataset == "movingai":
+    if scen and dataset != "mapf":
+        raise D2M2NError("--scen is for mapf")
+    if dataset in ("movingai", "mapf"):
         if map_file is None:
-            raise D2M2NError("movingai needs --map FILE.map")
+            raise D2M2NError(f"{dataset} needs --map FILE.map")
         grid = read_map(map_file)
-        sc = crop_scenarios(grid, size, episodes, seed, robots, goals, rule, source=map_file.name)
+        if dataset == "mapf" and scen:
+            sc = mapf_scenarios(grid, [(f.name, read_scen(f)) for f in scen], robots, map_file.name)
+        else:
+            if dataset == "mapf":
+                if grid.shape[0] != grid.shape[1]:
+                    raise D2M2NError(f"{map_file}: random tasks need a square map; give --scen")
+                size = grid.shape[0]
+            sc = crop_scenarios(
+                grid, size, episodes, seed, robots, goals, rule, source=map_file.name
+            )
+        size = sc.grids.shape[1]
     else:
         sc = files.generate_scenarios(dataset, size, episodes, robots, goals, seed, cc, style)
     files.save_scenarios(out, sc)
@@ -269,7 +295,10 @@ def evaluate(
     json_out: JsonOut = None,
     crop: Annotated[int | None, Opt(help="A .map: cut random windows of this side.")] = None,
     episodes: Annotated[int, Opt(help="A .map with --crop: how many windows.")] = 200,
-    scen: Annotated[Path | None, Opt(help="A .map without --crop: its .scen file.")] = None,
+    scen: Annotated[list[Path] | None, Opt(help="A .map without --crop: " + SCEN_HELP)] = None,
+    robots: Annotated[
+        int | None, Opt(help="A .map: robots per episode (with --scen: the first K tasks).")
+    ] = None,
     no_corner_cutting: NoCornerCutting = False,
     dataset: Annotated[Dataset | None, Opt(help=DATASET_HELP)] = None,
     device: Device = "cpu",
@@ -287,7 +316,7 @@ def evaluate(
     WorldConfig(fov, comm_range, noise, collisions).check()  # before reading a large file
     if belief not in (None, *BELIEFS):
         raise D2M2NError(f"unknown belief {belief!r}; choose prob, threshold or exact")
-    sc = load_any_scenarios(scenarios, crop, episodes, seed, scen)
+    sc = load_any_scenarios(scenarios, crop, episodes, seed, scen, robots)
     res = run(
         sc,
         agent=agent,

@@ -10,7 +10,7 @@ import torch
 from d2m2n.checkpoints import load_typed, resolve
 from d2m2n.errors import D2M2NError
 from d2m2n.expert import expert_labels
-from d2m2n.models.vin import K_MARGIN
+from d2m2n.models.vin import K_FACTOR, K_MARGIN
 
 
 class VINAgent:
@@ -18,8 +18,11 @@ class VINAgent:
 
     The map and goal do not change during a leg, so :meth:`plan` computes the action of every
     cell in one forward pass and the rollout reads it off. ``k``: value-iteration steps (default:
-    the checkpoint's); ``"auto"`` sizes them per map at run time, to its farthest cell from the
-    goal (walls: planning input > 0.5) plus ``K_MARGIN``, never fewer than the checkpoint's.
+    the checkpoint's); ``"auto"`` sizes them per map at run time, to ``K_FACTOR ×`` its farthest
+    cell from the goal (walls: planning input > 0.5) plus ``K_MARGIN``, never fewer than the
+    checkpoint's.
+    A checkpoint trained on maps of another size plans with ``"auto"`` unless ``k`` is given
+    (the network is fully convolutional; K is what depends on the map).
     """
 
     def __init__(
@@ -37,11 +40,8 @@ class VINAgent:
         path = resolve(checkpoint, "vin", dataset, size)
         self.model, self.card = load_typed(path, "vin", device)
         trained = self.card.get("size")
-        if trained is not None and int(trained) != size:
-            raise D2M2NError(
-                f"{path}: checkpoint trained on {trained}x{trained} maps, scenarios are "
-                f"{size}x{size}; pass a checkpoint for this size"
-            )
+        if k is None and trained is not None and int(trained) != size:
+            k = "auto"
         self.path = path
         self.device = torch.device(device)
         if k is not None and k != "auto" and (not isinstance(k, int) or k < 1):
@@ -70,10 +70,12 @@ class VINAgent:
 
     def steps_needed(self, maps: torch.Tensor, goals: torch.Tensor) -> np.ndarray:
         """Per map ``(B,)``: value-iteration steps that carry the goal's value to its farthest
-        reachable cell (plus ``K_MARGIN``), at least the checkpoint's ``K``."""
+        reachable cell (``K_FACTOR ×`` its distance ``+ K_MARGIN``), at least the checkpoint's
+        ``K``."""
         walls = (maps > 0.5).cpu().numpy().astype(np.uint8)
         far = expert_labels(walls, goals.cpu().numpy()).dist.reshape(len(walls), -1).max(1)
-        return np.maximum(far.astype(np.int64) + K_MARGIN, self.model.cfg.k)
+        k = np.ceil(K_FACTOR * far.astype(np.int64)).astype(np.int64) + K_MARGIN
+        return np.maximum(k, self.model.cfg.k)
 
     def _logits_sized(self, maps: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
         """:meth:`logits` with ``K`` per map: maps needing the same ``K`` run together."""

@@ -5,8 +5,15 @@ characters. Passable: ``.`` ``G`` ``S``; everything else (``@`` ``O`` ``T`` ``W`
 ``.scen``: ``version 1`` then tab-separated rows ``bucket map width height start_x start_y goal_x
 goal_y optimal_length`` with x = column, y = row. Both LF and CRLF line endings are read.
 
-Real benchmark maps are hundreds of cells wide; :func:`crop_scenarios` cuts ``size × size``
-windows out of them (cells outside the window count as occupied) so they can be used at 12–24.
+Three ways to make episodes of a map:
+
+- :func:`crop_scenarios` cuts ``size × size`` windows out of it (cells outside the window count
+  as occupied), so that maps hundreds of cells wide can be used at 12–24; with ``size`` equal to
+  the map's side it draws random tasks on the whole map;
+- :func:`scen_scenarios`: every ``.scen`` task its own single-robot episode;
+- :func:`mapf_scenarios`: the MAPF benchmark's convention (Stern et al. 2019) — one ``k``-robot
+  episode per ``.scen`` file, from its first ``k`` tasks. Tasks of length 0 (start = goal) are
+  skipped (a robot already at its goal has no leg to plan), and counted in the metadata.
 """
 
 from __future__ import annotations
@@ -155,16 +162,84 @@ def crop_scenarios(
 
 
 def scen_scenarios(grid: np.ndarray, entries: list[ScenEntry], source: str = "") -> Scenarios:
-    """The ``.scen`` pairs on the whole map, one single-robot episode per entry."""
+    """The ``.scen`` pairs on the whole map, one single-robot episode per entry (entries of
+    length 0, start = goal, skipped and counted)."""
     from d2m2n import __version__
 
+    kept = [e for e in entries if e.start != e.goal]
+    skipped, entries = len(entries) - len(kept), kept
     if not entries:
-        raise D2M2NError(f"{source or 'scen'}: no scenario entries")
+        raise D2M2NError(f"{source or 'scen'}: no scenario entries of nonzero length")
     starts = np.array([e.start for e in entries], dtype=np.int64)[:, None]  # (N, 1, 2)
     goals = np.array([e.goal for e in entries], dtype=np.int64)[:, None, None]  # (N, 1, 1, 2)
     grids = np.broadcast_to(grid, (len(entries),) + grid.shape)
-    meta = {"generator": "movingai-scen", "source": source, "version": __version__}
+    meta = {
+        "generator": "movingai-scen",
+        "source": source,
+        "skipped_zero_length": skipped,
+        "version": __version__,
+    }
     return Scenarios(grids, starts, goals, meta)
+
+
+def _entry_grid_check(grid: np.ndarray, e: ScenEntry, name: str, k: int) -> None:
+    h, w = grid.shape
+    if (e.height, e.width) != (h, w):
+        raise D2M2NError(f"{name}: task {k + 1} is for a {e.width}x{e.height} map, not {w}x{h}")
+    for what, (r, c) in (("start", e.start), ("goal", e.goal)):
+        if not (0 <= r < h and 0 <= c < w) or grid[r, c]:
+            raise D2M2NError(f"{name}: task {k + 1}: {what} (x={c}, y={r}) is not a free cell")
+
+
+def mapf_scenarios(
+    grid: np.ndarray, scens: list[tuple[str, list[ScenEntry]]], robots: int, source: str = ""
+) -> Scenarios:
+    """One ``robots``-robot episode per ``(name, entries)`` of ``scens``: its first ``robots``
+    tasks of nonzero length, in file order (the MAPF benchmark's convention)."""
+    from d2m2n import __version__
+
+    if robots < 1:
+        raise D2M2NError(f"--robots must be >= 1, got {robots}")
+    if not scens:
+        raise D2M2NError("give at least one .scen file")
+    starts, goals, skipped = [], [], []
+    for name, entries in scens:
+        tasks, zero = [], 0
+        for k, e in enumerate(entries):
+            if len(tasks) == robots:
+                break
+            _entry_grid_check(grid, e, name, k)
+            if e.start == e.goal:
+                zero += 1
+                continue
+            tasks.append(e)
+        if len(tasks) < robots:
+            raise D2M2NError(
+                f"{name}: {len(tasks)} tasks of nonzero length, fewer than --robots {robots}"
+            )
+        for what, cells in (
+            ("starts", [t.start for t in tasks]),
+            ("goals", [t.goal for t in tasks]),
+        ):
+            if len(set(cells)) < robots:
+                raise D2M2NError(f"{name}: two of the first {robots} tasks share their {what}")
+        starts.append([t.start for t in tasks])
+        goals.append([[t.goal] for t in tasks])
+        skipped.append(zero)
+    n = len(scens)
+    meta = {
+        "generator": "mapf",
+        "source": source,
+        "scen": [name for name, _ in scens],
+        "robots": robots,
+        "skipped_zero_length": skipped,
+        "corner_cutting": True,
+        "version": __version__,
+    }
+    grids = np.broadcast_to(grid, (n,) + grid.shape)
+    return Scenarios(
+        np.ascontiguousarray(grids), np.array(starts, np.int64), np.array(goals, np.int64), meta
+    )
 
 
 def load_any_scenarios(
@@ -172,19 +247,31 @@ def load_any_scenarios(
     crop: int | None = None,
     episodes: int = 200,
     seed: int = 0,
-    scen: Path | None = None,
+    scen: Path | list[Path] | None = None,
+    robots: int | None = None,
 ) -> Scenarios:
-    """A scenario .npz, or a MovingAI .map (cropped into windows, or whole with a .scen)."""
+    """A scenario .npz, or a MovingAI .map: cropped into windows (``crop``), or whole with
+    ``.scen`` files — one single-robot episode per task, or with ``robots`` one ``robots``-robot
+    episode per file (:func:`mapf_scenarios`)."""
     from d2m2n.maps.scenarios import load_scenarios, validate
 
     if path.suffix.lower() != ".map":
+        if scen or robots is not None:
+            raise D2M2NError(f"{path}: --scen and --robots are for a MovingAI .map")
         return load_scenarios(path)
     grid = read_map(path)
     if crop is not None:
-        return crop_scenarios(grid, crop, episodes, seed=seed, source=path.name)
-    scen = scen if scen is not None else path.with_suffix(path.suffix + ".scen")
-    if not scen.is_file():
-        raise D2M2NError(f"{path}: give --crop N, or a .scen file (looked for {scen})")
-    sc = scen_scenarios(grid, read_scen(scen), source=path.name)
-    validate(sc, str(scen))
+        return crop_scenarios(grid, crop, episodes, seed=seed, robots=robots or 1, source=path.name)
+    files = [scen] if isinstance(scen, Path) else list(scen or [])
+    if not files:
+        files = [path.with_suffix(path.suffix + ".scen")]
+        if not files[0].is_file():
+            raise D2M2NError(f"{path}: give --crop N, or a .scen file (looked for {files[0]})")
+    if robots is None:
+        if len(files) > 1:
+            raise D2M2NError("several .scen files need --robots K (one K-robot episode each)")
+        sc = scen_scenarios(grid, read_scen(files[0]), source=path.name)
+    else:
+        sc = mapf_scenarios(grid, [(f.name, read_scen(f)) for f in files], robots, path.name)
+    validate(sc, str(files[0]))
     return sc
