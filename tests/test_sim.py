@@ -20,6 +20,7 @@ def _same(a, b):
     np.testing.assert_array_equal(a.paths, b.paths)
     assert len(a.correct) == len(b.correct) and a.correct.sum() == b.correct.sum()
     assert a.neighbours == pytest.approx(b.neighbours) and a.robot_steps == b.robot_steps
+    assert a.blocked == b.blocked
 
 
 @pytest.mark.parametrize(
@@ -128,3 +129,69 @@ def test_bad_world_options():
         evaluate(sc, "vin")
     with pytest.raises(D2M2NError, match="only without"):
         evaluate(sc, "oracle", full_observability=True)
+
+
+class Scripted:
+    """Plays a fixed action per robot, every step."""
+
+    def __init__(self, actions):
+        self.actions = np.array(actions)
+
+    def reset(self, n, robots, shape, world):
+        pass
+
+    def message_bytes(self):
+        return 0
+
+    def act(self, step: StepInput):
+        return np.broadcast_to(self.actions, step.acting.shape).copy()
+
+
+@pytest.mark.parametrize("sim", [simulate, simulate_reference])
+def test_blocking_stops_swaps_and_shared_cells_and_counts_the_waits(sim):
+    """Blocked: two robots never swap cells or move into one cell; each wait is counted; with
+    collisions ignored they pass through each other."""
+    g = np.zeros((1, 3, 6), np.uint8)
+    east, west = 2, 3
+    # swap: robots at (1, 2) and (1, 3) head for each other's cell
+    swap = Scenarios(g, np.array([[[1, 2], [1, 3]]]), np.array([[[[1, 5]], [[1, 0]]]]))
+    res = sim(swap, Scripted([east, west]), WorldConfig(collisions="block"), record_paths=True)
+    assert (res.paths[0, :, -1] == [[1, 2], [1, 3]]).all()  # neither ever moved
+    assert not res.success.any() and res.blocked == res.correct.size == 2 * 3 * 3
+    free = sim(swap, Scripted([east, west]), WorldConfig(), record_paths=True)
+    assert free.success.all() and free.blocked == 0
+    # vertex conflict: both step into (1, 2); robot 0 moves first, robot 1 waits
+    meet = Scenarios(g, np.array([[[1, 1], [1, 3]]]), np.array([[[[1, 2]], [[1, 0]]]]))
+    res = sim(meet, Scripted([east, west]), WorldConfig(collisions="block"), record_paths=True)
+    assert res.paths[0, :, 1].tolist() == [[1, 2], [1, 3]]
+    assert res.success[0, 0, 0] and res.blocked >= 1
+
+
+def test_oracle_avoiding_robots_plans_around_an_adjacent_one():
+    """With avoid_robots the robot next to it is an obstacle of that step's plan: robot 0 steps
+    around robot 1 (NE, the lowest optimal action) instead of east into it; a robot two cells
+    away is not avoided, and no robot ever enters the belief."""
+
+    def step(other):
+        return StepInput(
+            0,
+            np.array([0]),
+            np.zeros((1, 2, 3, 6), np.uint8),
+            np.ones((1, 2, 3, 6), bool),
+            np.array([[[1, 0], other]]),
+            np.array([[[1, 5], [0, 0]]]),
+            np.zeros((1, 2, 2), bool),
+            np.array([[True, False]]),
+            np.array([[True, True]]),
+        )
+
+    for avoid, other, want in ((True, [1, 1], 4), (False, [1, 1], 2), (True, [1, 2], 2)):
+        agent = OracleAgent(avoid_robots=avoid)
+        agent.reset(1, 2, (3, 6), WorldConfig(collisions="block"))
+        assert agent.act(step(other))[0, 0] == want
+        assert not agent.belief.any()
+    default = OracleAgent()
+    default.reset(1, 2, (3, 6), WorldConfig(collisions="block"))
+    assert default.avoiding
+    default.reset(1, 2, (3, 6), WorldConfig())
+    assert not default.avoiding

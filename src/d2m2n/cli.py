@@ -268,6 +268,10 @@ REPRODUCE_MEMORY_HELP = (
     "E3-E5's D2M2N memory: 'default' (H=32), 'max', 'max128' (H=128) or a path; the full run "
     "retrains it with its card's settings. Another memory's results in --out are refused."
 )
+AVOID_HELP = (
+    "oracle: plan around the robots in view (default: when --collisions block); "
+    "--ignore-robots plans through them."
+)
 DATASET_HELP = (
     "Which shipped checkpoint 'default' means where the file does not say (MovingAI maps, your "
     "own files)."
@@ -291,6 +295,9 @@ def evaluate(
     repair: Annotated[bool, Opt(help=REPAIR_HELP)] = True,
     recent: Annotated[int | None, Opt(help=RECENT_HELP, min=1)] = None,
     sample: Annotated[bool, Opt("--sample", help="magat: sample its softmax.")] = False,
+    avoid_robots: Annotated[
+        bool | None, Opt("--avoid-robots/--ignore-robots", help=AVOID_HELP)
+    ] = None,
     seed: Seed = 0,
     json_out: JsonOut = None,
     crop: Annotated[int | None, Opt(help="A .map: cut random windows of this side.")] = None,
@@ -335,6 +342,7 @@ def evaluate(
         sample=sample,
         repair=repair,
         recent=recent,
+        avoid_robots=avoid_robots,
     )
     res["scenarios"] = str(scenarios)
     _write_json(json_out, res)

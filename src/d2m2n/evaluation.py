@@ -52,6 +52,7 @@ def evaluate(
     sample: bool = False,
     repair: bool = True,
     recent: int | None = None,
+    avoid_robots: bool | None = None,
 ) -> dict:
     """Evaluate ``agent`` on ``sc``; returns the JSON-ready metrics dict.
 
@@ -85,6 +86,7 @@ def evaluate(
         sample=sample,
         seed=seed,
         repair=repair,
+        avoid_robots=avoid_robots,
         **extra_opts,
     )
     t0 = time.perf_counter()
@@ -100,6 +102,8 @@ def evaluate(
             "bytes_received_per_robot_step": res.neighbours * msg,
             "robot_steps": res.robot_steps,
             "collisions": collisions,
+            "blocked_moves": res.blocked,
+            "blocked_per_robot_step": res.blocked / max(res.correct.size, 1),
         }
     out = summarize(sc, res)
     out.update(extra)
@@ -123,6 +127,7 @@ def evaluate(
             "variant": getattr(policy, "card", {}).get("variant"),
             "parameters": getattr(policy, "card", {}).get("parameters"),
             "sample": sample if agent == "magat" else None,
+            "avoid_robots": getattr(policy, "avoiding", None),
             "version": __version__,
         }
     )
@@ -131,8 +136,10 @@ def evaluate(
 
 def summary_line(res: dict) -> str:
     """What ``d2m2n evaluate`` prints for :func:`evaluate`'s result."""
+    blocked = res.get("blocked_per_robot_step") if res.get("collisions") == "block" else None
     return (
         f"{res['agent']}: asa {res['asa']:.4f}  spl {res['spl']:.4f}  "
         f"success {res['success_rate']:.4f}  ({res['episodes']} episodes x {res['robots']} "
         f"robots, {res['decisions']} decisions, {res['wall_seconds']:.2f}s)"
+        + (f"  blocked {blocked:.4f}/robot-step" if blocked is not None else "")
     )

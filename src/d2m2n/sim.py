@@ -17,8 +17,11 @@ Each step ``t``, for every robot ``i`` that is still in its episode:
 Robots that have reached their last goal stay where they are and keep observing and
 communicating; robots that failed drop out (no more messages). Inter-robot collisions are ignored
 (as in the paper); ``collisions="block"`` makes a robot wait when its target cell holds another
-robot (robots move in ascending id). Noise is drawn from one ``numpy`` Generator per episode
-(spawned from the seed), so results do not depend on how episodes are batched.
+robot that has not failed (robots move one after another in ascending id, so two robots never
+share a cell — a vertex conflict — and never swap cells: each would find the other still in
+place). A blocked move counts as a step of the leg and is counted (``blocked``). Noise is drawn
+from one ``numpy`` Generator per episode (spawned from the seed), so results do not depend on how
+episodes are batched.
 """
 
 from __future__ import annotations
@@ -104,6 +107,7 @@ class SimResult:
     neighbours: float  # mean number of neighbours of an alive robot per step
     robot_steps: int  # alive robot-steps simulated
     paths: np.ndarray | None = None  # (N, R, T+1, 2) positions per step, if recorded
+    blocked: int = 0  # legal moves that waited for another robot (collisions="block")
 
 
 def episode_generators(seed: int, n: int) -> list[np.random.Generator]:
@@ -158,6 +162,7 @@ class World:
         self.trace = [self.pos.copy()] if record_paths else None
         self.neighbour_sum = 0
         self.robot_steps = 0
+        self.blocked = 0
         self.t = 0
         self._last: StepInput | None = None
 
@@ -213,6 +218,7 @@ class World:
         target = p[bi, ri] + ACTIONS[ai]
         if self.cfg.collisions == "block":
             legal_move = _block(p, bi, ri, target, legal, alive)
+            self.blocked += int((legal & ~legal_move).sum())
         else:
             legal_move = legal
         newp = np.where(legal_move[:, None], target, p[bi, ri])
@@ -245,6 +251,7 @@ class World:
             self.neighbour_sum / max(self.robot_steps, 1),
             self.robot_steps,
             np.stack(self.trace, 2) if self.trace is not None else None,
+            self.blocked,
         )
 
 
@@ -264,19 +271,20 @@ def simulate(
 
 
 def _block(p, bi, ri, target, legal, alive) -> np.ndarray:
-    """With blocking: robots move in ascending id; a target cell held by another robot waits."""
+    """With blocking: robots move in ascending id; a target cell held by another robot that has
+    not failed waits. One pass per robot id, batched over the episodes (a robot appears once per
+    episode, so this is the one-robot-at-a-time rule of :func:`simulate_reference`)."""
     ok = legal.copy()
-    cur = p.copy()  # positions as they are updated, robot by robot
-    for k in np.argsort(ri, kind="stable"):
-        b, i = bi[k], ri[k]
-        if not ok[k]:
-            continue  # an illegal move fails the robot; it does not move
-        others = np.delete(np.arange(cur.shape[1]), i)
-        taken = (cur[b, others] == target[k]).all(1) & alive[b, others]
-        if taken.any():
-            ok[k] = False
-        else:
-            cur[b, i] = target[k]
+    cur = p.copy()  # (B, R, 2) positions as they are updated, robot by robot
+    for i in np.unique(ri):  # ascending
+        k = np.flatnonzero((ri == i) & ok)  # robot i's legal moves, one per episode
+        b = bi[k]
+        hit = (cur[b] == target[k][:, None, :]).all(-1) & alive[b]  # (m, R)
+        hit[:, i] = False
+        wait = hit.any(1)
+        ok[k[wait]] = False
+        go = k[~wait]
+        cur[bi[go], i] = target[go]
     return ok
 
 
@@ -297,7 +305,7 @@ def simulate_reference(
     success = np.zeros((n, r, g), bool)
     steps = np.zeros((n, r, g), np.int64)
     correct: list[bool] = []
-    neighbour_sum = robot_steps = 0
+    neighbour_sum = robot_steps = blocked = 0
     agent.reset(n, r, (h, w), cfg)  # agent state is indexed by episode, as in the batched run
     traces = []
     for ep in range(n):
@@ -357,6 +365,7 @@ def simulate_reference(
                 moved = legal
                 if legal and cfg.collisions == "block":
                     moved = not any(pos[j] == target and alive_now[j] for j in range(r) if j != i)
+                    blocked += not moved
                 if moved:
                     pos[i] = target
                 steps[ep, i, k] += 1
@@ -384,4 +393,5 @@ def simulate_reference(
         neighbour_sum / max(robot_steps, 1),
         robot_steps,
         paths,
+        blocked,
     )

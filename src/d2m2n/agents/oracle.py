@@ -5,7 +5,11 @@ has observed and every belief a neighbour has sent it (a message sent at step ``
 sender's belief after ``t - 1``) — shares it whole, and replans every step with BFS on its belief,
 unknown cells taken as free, ties to the lowest action index. Its own cell and its goal are taken
 as free while planning (noise can mark them occupied). Without a path in its belief it takes the
-free-in-belief move that most reduces the Chebyshev distance to the goal.
+free-in-belief move that most reduces the Chebyshev distance to the goal. With
+``avoid_robots`` (default: when collisions block) the robots on the 8 cells around it are
+obstacles of that step's plan (never of its belief), its goal excepted. Measured on COMPLEX 32×32,
+16 robots, collisions blocked (NOTES.md, 2026-12-17): SPL 0.37 planning through robots, 0.56
+avoiding every robot in the 7×7 window, 0.65 avoiding the adjacent ones only.
 
 **Expert** (an upper bound): BFS on the true map; it is given the true maps.
 """
@@ -47,8 +51,11 @@ def plan_on_beliefs(
 class OracleAgent:
     """Exact shared beliefs + BFS with unknown = free, replanned every step."""
 
-    def __init__(self, corner_cutting: bool = True, **_: object) -> None:
+    def __init__(
+        self, corner_cutting: bool = True, avoid_robots: bool | None = None, **_: object
+    ) -> None:
         self.corner_cutting = corner_cutting
+        self.avoid_robots = avoid_robots
         self.belief: np.ndarray | None = None
 
     def reset(
@@ -56,6 +63,10 @@ class OracleAgent:
     ) -> None:
         self.belief = np.zeros((n, robots) + tuple(shape), bool)  # (N, R, H, W)
         self.shape = shape
+        world = world or WorldConfig()
+        self.avoiding = (
+            world.collisions == "block" if self.avoid_robots is None else self.avoid_robots
+        )
 
     def message_bytes(self) -> int:
         h, w = self.shape
@@ -68,10 +79,30 @@ class OracleAgent:
         self.belief[e] = belief
         out = np.zeros(step.acting.shape, np.int64)
         bi, ri = np.nonzero(step.acting)
+        maps = belief[bi, ri]
+        if self.avoiding:
+            maps = maps | robots_nearby(step, bi, ri)
         out[bi, ri] = plan_on_beliefs(
-            belief[bi, ri], step.pos[bi, ri], step.goal[bi, ri], self.corner_cutting
+            maps, step.pos[bi, ri], step.goal[bi, ri], self.corner_cutting
         )
         return out
+
+
+def robots_nearby(step: StepInput, bi: np.ndarray, ri: np.ndarray, radius: int = 1) -> np.ndarray:
+    """``(K, H, W)`` bool: for each robot ``(bi, ri)``, the cells of the other robots that have
+    not failed and stand within Chebyshev distance ``radius`` (its goal cell stays free)."""
+    h, w = step.obs.shape[2:]
+    k = len(bi)
+    out = np.zeros((k, h, w), bool)
+    pos = step.pos[bi]  # (K, R, 2) every robot of the episode
+    me = step.pos[bi, ri]  # (K, 2)
+    seen = (np.abs(pos - me[:, None]).max(-1) <= radius) & step.alive[bi]  # (K, R)
+    seen[np.arange(k), ri] = False
+    kk, jj = np.nonzero(seen)
+    out[kk, pos[kk, jj, 0], pos[kk, jj, 1]] = True
+    goal = step.goal[bi, ri]
+    out[np.arange(k), goal[:, 0], goal[:, 1]] = False
+    return out
 
 
 class SimExpertAgent:
