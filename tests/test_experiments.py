@@ -3,6 +3,7 @@ import json
 import numpy as np
 import pytest
 
+from d2m2n.errors import D2M2NError
 from d2m2n.experiments import multi
 from d2m2n.experiments.e2 import e2_table
 from d2m2n.plots import plot_multi
@@ -181,7 +182,8 @@ def test_reproduce_quick_at_test_scale_writes_the_report(tmp_path, monkeypatch):
     from d2m2n.cli import main
     from d2m2n.experiments.reproduce import run_reproduce
 
-    assert main(["reproduce", "--quick", "--episodes", "3", "--out", str(tmp_path)]) == 0
+    quick = ["reproduce", "--quick", "--episodes", "3", "--skip-e8"]  # E8: test_e8_tiny…
+    assert main([*quick, "--out", str(tmp_path)]) == 0
     report = (tmp_path / "report.md").read_text()
     for exp in ("E1", "E2", "E3", "E4", "E5", "E6", "E7"):
         assert f"## {exp} " in report
@@ -196,11 +198,12 @@ def test_reproduce_quick_at_test_scale_writes_the_report(tmp_path, monkeypatch):
     assert "## E3–E5 on the authors' floorplans" in report and "e4-authors" not in report
     authors = json.loads((tmp_path / "e3-authors" / "e3-authors.json").read_text())
     assert authors["style"] == "authors" and list(authors["sweeps"]) == ["robots"]
+    assert "## E8" not in report
     stamp = (tmp_path / "e3" / "e3.json").stat().st_mtime_ns
-    assert main(["reproduce", "--quick", "--episodes", "3", "--out", str(tmp_path)]) == 0
+    assert main([*quick, "--out", str(tmp_path)]) == 0
     assert (tmp_path / "e3" / "e3.json").stat().st_mtime_ns == stamp  # done parts are skipped
     # another memory: refused where the default one's results are, named in its own folder
-    again = ["reproduce", "--quick", "--episodes", "3", "--memory", "max128"]
+    again = [*quick, "--memory", "max128"]
     assert main([*again, "--out", str(tmp_path)]) == 2
     assert (tmp_path / "e3" / "e3.json").stat().st_mtime_ns == stamp
     fresh = tmp_path / "max128"
@@ -218,7 +221,9 @@ def test_reproduce_quick_at_test_scale_writes_the_report(tmp_path, monkeypatch):
 
     for e in ("e3", "e4", "e5"):
         monkeypatch.setattr(multi, f"run_{e}", fake(e))
-    run_reproduce(fresh, quick=True, episodes=3, progress=False, memory="max128", workers=1)
+    run_reproduce(
+        fresh, quick=True, episodes=3, progress=False, memory="max128", workers=1, skip_e8=True
+    )
     ran = ("e3", "e4", "e5", "e3-authors")
     assert seen == {e: {"vin": "default", "memory": "max128"} for e in ran}
     assert (
@@ -373,3 +378,36 @@ def test_e3_at_its_defaults_only_is_the_full_sweeps_point(tmp_path):
     point = one["sweeps"]["robots"][0]
     assert point == next(p for p in full["sweeps"]["robots"] if p["value"] == 4)
     assert (tmp_path / "e3.json").is_file() and (tmp_path / "e3.png").stat().st_size > 10_000
+
+
+def test_e8_tiny_resumes_and_is_in_the_report(tmp_path, monkeypatch):
+    """E8 at two sizes and both map families: every agent on both collision modes, message
+    bytes against the bit-packed map, D2M2N only at 16x16; a rerun skips the done points; the
+    reproduction report and headline show it."""
+    from d2m2n.experiments import e8
+    from d2m2n.experiments.reproduce import _e8_headline, _e8_lines
+
+    res = e8.run_e8(tmp_path, episodes=2, sizes=(16, 32), teams=(2,), progress=False)
+    assert res["complete"] and len(res["points"]) == 2 * 3  # complex 16, 32; mapf 32
+    by = {(p["family"], p["size"], p["collisions"]): p for p in res["points"]}
+    assert set(by[("complex", 16, "ignore")]["agents"]) == set(e8.AGENTS)
+    assert "d2m2n" not in by[("mapf", 32, "block")]["agents"]
+    p = by[("mapf", 32, "block")]
+    assert p["bitmap_bytes"] == 128 and p["agents"]["oracle"]["message_bytes"] == 128
+    assert p["agents"]["oracle-own"]["message_bytes"] == 0
+    assert "blocked_per_robot_step" in p["agents"]["oracle"]
+    assert p["agents"]["expert"]["spl"] <= 1.0
+    assert (tmp_path / "e8.png").stat().st_size > 10_000
+    assert "| mapf | 32 | 2 | block |" in (tmp_path / "e8.md").read_text()
+    monkeypatch.setattr(e8, "run_point", lambda *a, **k: pytest.fail("a done point reran"))
+    again = e8.run_e8(tmp_path, episodes=2, sizes=(16, 32), teams=(2,), progress=False)
+    assert again["points"] == res["points"]
+    with pytest.raises(D2M2NError, match="unknown map families"):
+        e8.run_e8(tmp_path, families=("mazes",))
+    assert not _e8_headline(res)  # no 32x32/8-robot point in this tiny run
+    rows = _e8_headline({"points": [{**by[("complex", 32, "ignore")], "robots": 8}]})
+    assert rows[0].startswith("| E8 SPL, COMPLEX 32×32, 8 robots")
+    section = "\n".join(_e8_lines(res))
+    assert (
+        "## E8" in section and "![E8](e8/e8.png)" in section and "| complex | 16 | 2 |" in section
+    )

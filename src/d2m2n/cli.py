@@ -543,13 +543,13 @@ def bench_train_cmd(
 # -- experiments -----------------------------------------------------------------------------
 
 
-def _ints(text: str, what: str) -> tuple[int, ...]:
+def _ints(text: str, what: str, least: int = 4) -> tuple[int, ...]:
     try:
         vals = tuple(int(x) for x in text.split(",") if x.strip())
     except ValueError:
         raise D2M2NError(f"{what} must be comma-separated integers, got {text!r}") from None
-    if not vals or min(vals) < 4:
-        raise D2M2NError(f"{what} must be integers >= 4, got {text!r}")
+    if not vals or min(vals) < least:
+        raise D2M2NError(f"{what} must be integers >= {least}, got {text!r}")
     return vals
 
 
@@ -654,6 +654,32 @@ def experiment_e7(
     typer.echo(f"wrote {out / 'e7.png'} ({res['panels']} panels) and {out / 'e7.json'}")
 
 
+@experiment_app.command("e8")
+def experiment_e8(
+    out: OutDir = Path("runs/e8"),
+    quick: Annotated[
+        bool, Opt("--quick", help="Teams 4, 8, 16 and 10 episodes a point (under 15 minutes).")
+    ] = False,
+    episodes: Annotated[int | None, Opt(help="Episodes per point (10 quick, 100).", min=1)] = None,
+    sizes: Annotated[str, Opt(help="Map sides, comma-separated.")] = "16,32,64",
+    teams: Annotated[str | None, Opt(help="Team sizes, comma-separated (4,8,16,32).")] = None,
+    families: Annotated[str, Opt(help="complex and/or mapf, comma-separated.")] = "complex,mapf",
+    maps: Annotated[Path, Opt(help="Folder of the MAPF-benchmark .map files.")] = Path(
+        "data/movingai"
+    ),
+) -> None:
+    """E8 (beyond the paper): SPL vs map size and team size, collisions ignored and blocked."""
+    from d2m2n.experiments import e8
+
+    size_list = _ints(sizes, "--sizes")
+    team_list = _ints(teams, "--teams", 1) if teams else (e8.QUICK["teams"] if quick else e8.TEAMS)
+    fams = tuple(x.strip() for x in families.split(",") if x.strip())
+    n = episodes or (e8.QUICK["episodes"] if quick else e8.EPISODES)
+    res = e8.run_e8(out, n, size_list, team_list, fams, maps_dir=maps)
+    typer.echo(f"wrote {out / 'e8.json'}, {out / 'e8.md'} and {out / 'e8.png'}")
+    typer.echo(e8.table(res))
+
+
 @app.command()
 def reproduce(
     out: OutDir = Path("runs/reproduce"),
@@ -665,8 +691,11 @@ def reproduce(
     workers: Annotated[
         int | None, Opt(help="Processes side by side (default: cores).", min=1)
     ] = None,
+    skip_e8: Annotated[
+        bool, Opt("--skip-e8", help="Leave out E8 (scale), the longest part of the quick run.")
+    ] = False,
 ) -> None:
-    """Run E1-E7 and write report.md with every number beside the paper's (reruns skip done ones).
+    """Run E1-E8 and write report.md with every number beside the paper's (reruns skip done ones).
 
     The full run (no --quick) trains every model it uses from scratch with the shipped models'
     settings (E1's memories, E2's VIN seeds, every MAGAT, E3-E5's VIN and memory; resumable);
@@ -685,9 +714,10 @@ def reproduce(
         device=device,
         memory=chosen,
         workers=workers,
+        skip_e8=skip_e8,
     )
     typer.echo((out / "headline.md").read_text())
-    typer.echo(f"wrote {out / 'report.md'} (E1-E7, figures beside it) and {out / 'headline.md'}")
+    typer.echo(f"wrote {out / 'report.md'} (E1-E8, figures beside it) and {out / 'headline.md'}")
 
 
 @app.command()

@@ -61,6 +61,7 @@ AGENT_STYLE = {
     "oracle": ("#2ca02c", "s", "Oracle"),
     "magat": ("#d62728", "^", "MAGAT"),
     "expert": ("#7f7f7f", "x", "expert (true map)"),
+    "oracle-own": ("#8c564b", "v", "Oracle, no comm."),
 }
 AXIS_LABEL = {
     "robots": "number of robots",
@@ -312,3 +313,66 @@ def plot_dataset_samples(path: str | os.PathLike, samples: dict[str, list]) -> i
     atomic_save(path, lambda f: fig.savefig(f, format="png"))
     plt.close(fig)
     return panels
+
+
+def plot_e8(path: str | os.PathLike, result: dict) -> None:
+    """E8: SPL against the team size, one panel per (map family, size); collisions ignored
+    solid, blocked dashed; the message bytes of the Oracle's map in each panel's title."""
+    panels = sorted({(p["family"], p["size"]) for p in result["points"]})
+    n = len(panels)
+    cols = min(n, 3)
+    rows = -(-n // cols)
+    fig, axes = plt.subplots(
+        rows, cols, figsize=(4.2 * cols, 3.6 * rows + 0.8), dpi=110, sharey=True, squeeze=False
+    )
+    names = {"complex": "COMPLEX floorplans", "mapf": "MAPF-benchmark maps"}
+    for ax, (fam, size) in zip(axes.flat, panels, strict=False):
+        pts = [p for p in result["points"] if p["family"] == fam and p["size"] == size]
+        for agent in result["agents"]:
+            for col, ls in (("ignore", "-"), ("block", "--")):
+                have = sorted(
+                    (p["robots"], p["agents"][agent]["spl"])
+                    for p in pts
+                    if p["collisions"] == col and agent in p["agents"]
+                )
+                if not have:
+                    continue
+                c, marker, label = AGENT_STYLE.get(agent, ("#333333", ".", agent))
+                ax.plot(
+                    [x for x, _ in have],
+                    [y for _, y in have],
+                    ls,
+                    color=c,
+                    marker=marker,
+                    label=f"{label}, collisions {col}",
+                )
+        ax.set_xscale("log", base=2)
+        teams = sorted({p["robots"] for p in pts})
+        ax.set_xticks(teams, [str(t) for t in teams])
+        ax.set_title(f"{names.get(fam, fam)} {size}x{size} (map {pts[0]['bitmap_bytes']} B)")
+        ax.set_xlabel("robots")
+        ax.set_ylim(0, 1.02)
+        ax.grid(alpha=0.3)
+    for ax in axes.flat[n:]:
+        ax.axis("off")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("SPL")
+    handles: dict = {}
+    for ax in axes.flat[:n]:
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            handles.setdefault(lab, h)
+    spare = n < axes.size  # an empty panel holds the legend, else it goes under the panels
+    where = axes.flat[-1] if spare else fig
+    where.legend(
+        list(handles.values()),
+        list(handles),
+        loc="center" if spare else "lower center",
+        ncol=1 if spare else 3,
+        fontsize=8,
+    )
+    fig.suptitle(
+        f"E8: scale, {result['episodes_per_point']} held-out episodes per point, 7x7 view, range 8"
+    )
+    fig.tight_layout(rect=(0, 0 if spare else 0.06 + 0.03 * (len(handles) // 3), 1, 1))
+    atomic_save(path, lambda f: fig.savefig(f, format="png"))
+    plt.close(fig)

@@ -1,7 +1,8 @@
 """``d2m2n reproduce``: every experiment of the paper into one folder and one ``report.md``.
 
 E1 (memory table and drift), E2 (VIN table), E3–E5 (multi-robot curves), E6 (qualitative
-example), E7 (dataset samples); the report sets each number beside the paper's, with sample
+example), E7 (dataset samples), and beyond the paper E8 (scale: map and team size, collisions;
+``skip_e8`` leaves it out); the report sets each number beside the paper's, with sample
 counts and seeds, and links the figures. ``--quick`` uses the shipped checkpoints and small
 samples. The full run evaluates at the experiments' full sizes and trains every model it uses
 from scratch: E1's 18 memories at ``e1_budget`` seconds each, E2's extra training seeds and
@@ -67,13 +68,27 @@ def train_d2m2n_models(
     return paths
 
 
-ORDER = ("e2", "e3", "e4", "e5", "e3-authors", "e4-authors", "e5-authors", "e1", "e6", "e7")
+ORDER = (
+    "e8",
+    "e2",
+    "e3",
+    "e4",
+    "e5",
+    "e3-authors",
+    "e4-authors",
+    "e5-authors",
+    "e1",
+    "e6",
+    "e7",
+)
 """Experiments, the longest first (the quick run's order when they run side by side)."""
 
 
-def experiments(quick: bool) -> tuple[str, ...]:
+def experiments(quick: bool, skip_e8: bool = False) -> tuple[str, ...]:
     """The experiments a run makes, in :data:`ORDER`."""
-    return tuple(e for e in ORDER if not (quick and e in QUICK_LEAVES_OUT))
+    return tuple(
+        e for e in ORDER if not (quick and e in QUICK_LEAVES_OUT) and not (skip_e8 and e == "e8")
+    )
 
 
 def run_experiment(name: str, d: Path, settings: dict) -> dict:
@@ -123,6 +138,19 @@ def run_experiment(name: str, d: Path, settings: dict) -> dict:
             style=style,
             **kw,
         )
+    if name == "e8":
+        from d2m2n.experiments import e8
+
+        maps_dir = Path("data/movingai")  # the benchmark maps, from the project checkout
+        return e8.run_e8(
+            d,
+            min(n, e8.QUICK["episodes"] if quick else e8.EPISODES),
+            e8.SIZES,
+            e8.QUICK["teams"] if quick else e8.TEAMS,
+            e8.FAMILIES if (maps_dir / "room-64-64-8.map").is_file() else ("complex",),
+            progress,
+            maps_dir,
+        )
     return run_e6(d) if name == "e6" else run_e7(d)
 
 
@@ -144,8 +172,9 @@ def run_reproduce(
     device: str = "cpu",
     memory: str | MemoryChoice = "default",
     workers: int | None = None,
+    skip_e8: bool = False,
 ) -> dict:
-    """Run E1–E7 into ``out`` and write ``out/report.md``; returns the results per experiment.
+    """Run E1–E8 into ``out`` and write ``out/report.md``; returns the results per experiment.
     ``device`` is where the full run trains (evaluations run on the CPU); ``memory`` is the
     memory E3–E5's D2M2N agents use (retrained with its card's settings in the full run).
 
@@ -173,11 +202,12 @@ def run_reproduce(
 
         train_recipes(magat_dir, progress=progress, device=device)  # two at a time
     results = {}
-    for name in experiments(quick):  # a rerun skips every experiment whose results are there
+    names = experiments(quick, skip_e8)
+    for name in names:  # a rerun skips every experiment whose results are there
         done = out / name / f"{name}.json"
-        if done.is_file():
+        if done.is_file() and json.loads(done.read_text()).get("complete", True):
             results[name] = json.loads(done.read_text())
-    todo = [name for name in experiments(quick) if name not in results]
+    todo = [name for name in names if name not in results]
     cores = os.cpu_count() or 1
     workers = max(1, min(workers or cores, len(todo) or 1))
     settings = {
@@ -293,11 +323,39 @@ def headline(results: dict, episodes: int, memory: str = "") -> str:
         f"| {pe5['d2m2n'][-1]} / {pe5['magat'][-1]} |",
         f"| E1 memory, 16×16 H=32: pair accuracy (IoU) | {100 * e1['accuracy']:.1f}% "
         f"({e1['iou']:.2f}) | | | | {e1.get('paper_accuracy')}% |",
+        *_e8_headline(results.get("e8")),
         "",
         f"{episodes} held-out episodes per multi-robot point; `d2m2n reproduce` writes this table "
         "(`headline.md`) and the E3 figure (`e3/e3.png`).",
     ]
     return "\n".join(lines) + "\n"
+
+
+def _e8_headline(e8: dict | None) -> list[str]:
+    """E8's headline rows: COMPLEX 32x32 with 8 robots and 64x64 MAPF maps with 16, collisions
+    ignored (the D2M2N columns wait for a memory of those sizes)."""
+    rows = []
+    for fam, size, k, what in (
+        ("complex", 32, 8, "COMPLEX 32×32, 8 robots"),
+        ("mapf", 64, 16, "MAPF-benchmark 64×64, 16 robots"),
+    ):
+        p = next(
+            (
+                p
+                for p in (e8 or {}).get("points", [])
+                if (p["family"], p["size"], p["robots"], p["collisions"])
+                == (fam, size, k, "ignore")
+            ),
+            None,
+        )
+        if p is None:
+            continue
+        a = p["agents"]
+        rows.append(
+            f"| E8 SPL, {what} (no comm.: {a['oracle-own']['spl']:.2f}) | — | — "
+            f"| {a['magat']['spl']:.2f} | {a['oracle']['spl']:.2f} | — |"
+        )
+    return rows
 
 
 def report(results: dict, quick: bool, episodes: int, memory: str = "") -> str:
@@ -351,7 +409,25 @@ def report(results: dict, quick: bool, episodes: int, memory: str = "") -> str:
         "![E7](e7/e7.png)",
         "",
     ]
+    if "e8" in results:
+        lines += _e8_lines(results["e8"])
     return "\n".join(lines) + "\n"
+
+
+def _e8_lines(e8: dict) -> list[str]:
+    """The report's E8 section: its table and figure."""
+    from d2m2n.experiments.e8 import table
+
+    return [
+        "## E8 — scale (beyond the paper): map size, team size, collisions",
+        "",
+        "COMPLEX floorplans and whole MAPF-benchmark maps with random tasks; D2M2N runs where "
+        "its shipped memory applies (16×16). Oracle, no comm.: communication range 0.",
+        "",
+        table(e8),
+        "![E8](e8/e8.png)",
+        "",
+    ]
 
 
 def _spl3(point: dict, agent: str) -> str:

@@ -1,0 +1,247 @@
+"""E8 (beyond the paper): scale. SPL and success against the map size (16, 32, 64) and the team
+size (4, 8, 16, 32), on COMPLEX floorplans and on whole MAPF-benchmark maps, with inter-robot
+collisions ignored (the paper's rule) and blocked, and each agent's message bytes per robot-step
+beside the bit-packed map's size.
+
+- Maps: COMPLEX floorplans of every size (held-out scenario seeds of their own); the MAPF
+  benchmark's 32×32 (maze, random, rooms) and 64×64 (rooms, random) maps shipped in
+  ``data/movingai``, whole, with random tasks (rule ``any``, distinct starts; episodes spread
+  evenly over the maps). The benchmark's own ``.scen`` convention gives one episode per file
+  (``d2m2n generate mapf --scen``); too few files ship to fill a point, so E8 draws tasks.
+- Agents: the Oracle (exact shared map), the Oracle without communication (range 0: each robot
+  its own exact map; what messages add is the difference), MAGAT (ego windows; the shipped
+  16×16 model on every size), the true-map expert (an upper bound) and, at 16×16 only, D2M2N
+  with the shipped 16×16 memory (its decoder is for 16×16 maps).
+- Both collision modes run on the same scenario file; with ``block`` the Oracles plan around
+  adjacent robots (their default then) and the blocked moves per robot-step are reported.
+
+Results go to ``e8.json`` after every point (a rerun skips the points already there with the
+same episodes), then ``e8.md`` and ``e8.png``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from d2m2n.errors import D2M2NError
+from d2m2n.evaluation import evaluate
+from d2m2n.io import atomic_write_bytes, atomic_write_json
+from d2m2n.maps.scenarios import Scenarios, generate_scenarios
+
+SIZES = (16, 32, 64)
+TEAMS = (4, 8, 16, 32)
+FAMILIES = ("complex", "mapf")
+COLLISIONS = ("ignore", "block")
+MAPF_MAPS = {
+    32: ("maze-32-32-4", "random-32-32-20", "room-32-32-4"),
+    64: ("room-64-64-8", "random-64-64-10"),
+}
+AGENTS = ("oracle", "oracle-own", "magat", "d2m2n", "expert")
+D2M2N_SIZES = (16,)  # the shipped memory decodes 16x16 maps
+SEED = 8_000_029
+EPISODES = 100  # per point; the 64x64 points with 32 robots take minutes each
+QUICK = {"teams": (4, 8, 16), "episodes": 10}
+MAPS_DIR = Path("data/movingai")  # the shipped benchmark maps, from the project checkout
+
+
+def bitmap_bytes(size: int) -> int:
+    """The whole map, one bit a cell: what an exact map message costs."""
+    return (size * size + 7) // 8
+
+
+def point_seed(family: str, size: int, robots: int) -> int:
+    return SEED + 100_000 * FAMILIES.index(family) + 1_000 * size + robots
+
+
+def scenarios(
+    family: str, size: int, robots: int, episodes: int, maps_dir: Path = MAPS_DIR
+) -> Scenarios:
+    """The held-out episodes of one point (both collision modes use them)."""
+    seed = point_seed(family, size, robots)
+    if family == "complex":
+        return generate_scenarios("complex", size, episodes, robots=robots, seed=seed)
+    from d2m2n.maps.movingai import crop_scenarios, read_map
+
+    names = MAPF_MAPS.get(size)
+    if not names:
+        raise D2M2NError(f"no MAPF-benchmark maps of size {size} ship (have {sorted(MAPF_MAPS)})")
+    per = -(-episodes // len(names))
+    parts = [
+        crop_scenarios(read_map(maps_dir / f"{m}.map"), size, per, seed + i, robots, source=m)
+        for i, m in enumerate(names)
+    ]
+    take = lambda f: np.concatenate([getattr(p, f) for p in parts])[:episodes]  # noqa: E731
+    meta = {"generator": "mapf-random-tasks", "maps": list(names), "seed": seed, "rule": "any"}
+    return Scenarios(take("grids"), take("starts"), take("goals"), meta)
+
+
+def _agent_runs(size: int) -> list[tuple[str, str, dict]]:
+    """(result key, agent, options) of every agent at ``size``."""
+    runs = [
+        ("oracle", "oracle", {}),
+        ("oracle-own", "oracle", {"comm_range": 0}),
+        ("magat", "magat", {"checkpoint": _magat_checkpoint()}),
+        ("expert", "expert", {}),
+    ]
+    if size in D2M2N_SIZES:
+        runs.insert(0, ("d2m2n", "d2m2n", {}))
+    return runs
+
+
+def _magat_checkpoint() -> str:
+    from d2m2n.checkpoints import SHIPPED, shipped_name
+
+    return str(SHIPPED / f"{shipped_name('magat-ego', fov=7)}.safetensors")
+
+
+def run_point(sc: Scenarios, size: int, collisions: str, seed: int) -> dict:
+    keep = (
+        "spl",
+        "success_rate",
+        "asa",
+        "message_bytes",
+        "bytes_received_per_robot_step",
+        "blocked_per_robot_step",
+        "neighbours_per_step",
+    )
+    out = {}
+    for key, agent, opts in _agent_runs(size):
+        world = {"fov": 7, "comm_range": 8, **opts}
+        ck = world.pop("checkpoint", "default")
+        r = evaluate(sc, agent, seed=seed, collisions=collisions, checkpoint=ck, **world)
+        out[key] = {k: r[k] for k in keep if r.get(k) is not None}
+        if key == "oracle-own":
+            out[key]["message_bytes"] = 0  # no one in range: it sends nothing
+    return out
+
+
+def run_e8(
+    out: Path,
+    episodes: int = EPISODES,
+    sizes: tuple[int, ...] = SIZES,
+    teams: tuple[int, ...] = TEAMS,
+    families: tuple[str, ...] = FAMILIES,
+    progress: bool = True,
+    maps_dir: Path = MAPS_DIR,
+) -> dict:
+    """Every point of the grid; resumable (see the module docstring)."""
+    bad = [x for x in families if x not in FAMILIES] + [x for x in sizes if x < 4]
+    if bad:
+        raise D2M2NError(f"E8: unknown map families or sizes {bad}; families {FAMILIES}")
+    if "mapf" in families and not all(
+        (maps_dir / f"{m}.map").is_file() for s in sizes for m in MAPF_MAPS.get(s, ())
+    ):
+        raise D2M2NError(f"E8: the MAPF-benchmark maps are not in {maps_dir} (give --maps DIR)")
+    out.mkdir(parents=True, exist_ok=True)
+    f = out / "e8.json"
+    prev = json.loads(f.read_text()) if f.is_file() else {}
+    done = {
+        _key(p): p for p in prev.get("points", []) if p.get("episodes") == episodes
+    }  # earlier points with the same sample size
+    grid = [
+        (fam, s, k)
+        for fam in families
+        for s in sizes
+        for k in teams
+        if fam == "complex" or s in MAPF_MAPS
+    ]
+    points = []
+    bar = tqdm(total=len(grid) * len(COLLISIONS), desc="E8", disable=not progress)
+    for fam, s, k in grid:
+        sc = None
+        for col in COLLISIONS:
+            key = (fam, s, k, col)
+            if key in done:
+                points.append(done[key])
+                bar.update()
+                continue
+            if sc is None:
+                sc = scenarios(fam, s, k, episodes, maps_dir)
+            res = run_point(sc, s, col, point_seed(fam, s, k))
+            points.append(
+                {
+                    "family": fam,
+                    "size": s,
+                    "robots": k,
+                    "collisions": col,
+                    "episodes": sc.episodes,
+                    "bitmap_bytes": bitmap_bytes(s),
+                    "agents": res,
+                }
+            )
+            atomic_write_json(f, _result(points, episodes, complete=False))
+            bar.update()
+    bar.close()
+    result = _result(points, episodes, complete=True)
+    atomic_write_json(f, result)
+    atomic_write_bytes(out / "e8.md", table(result).encode())
+    from d2m2n.plots import plot_e8
+
+    plot_e8(out / "e8.png", result)
+    return result
+
+
+def _key(p: dict) -> tuple:
+    return (p["family"], p["size"], p["robots"], p["collisions"])
+
+
+def _result(points: list[dict], episodes: int, complete: bool) -> dict:
+    return {
+        "experiment": "E8",
+        "episodes_per_point": episodes,
+        "fov": 7,
+        "comm_range": 8,
+        "agents": [a for a in AGENTS if any(a in p["agents"] for p in points)],
+        "mapf_maps": {str(k): list(v) for k, v in MAPF_MAPS.items()},
+        "d2m2n_memory": "shipped 16x16 (H=32); other sizes wait for a memory of their size",
+        "complete": complete,
+        "points": points,
+    }
+
+
+NAMES = {
+    "d2m2n": "D2M2N",
+    "oracle": "Oracle",
+    "oracle-own": "Oracle, no comm.",
+    "magat": "MAGAT",
+    "expert": "expert",
+}
+
+
+def table(result: dict) -> str:
+    """Markdown: one row per point, SPL (success) per agent, messages, blocked moves."""
+    agents = result["agents"]
+    head = (
+        "| maps | size | robots | collisions | "
+        + " | ".join(f"{NAMES[a]} SPL (succ.)" for a in agents)
+        + " | Oracle blocked / robot-step | message bytes: "
+        + ", ".join(NAMES[a] for a in agents if a not in ("expert", "oracle-own"))
+        + " | bit-packed map |"
+    )
+    lines = [
+        f"E8: {result['episodes_per_point']} held-out episodes per point, 7x7 view, range 8.",
+        "",
+        head,
+        "|" + "---|" * (head.count("|") - 1),
+    ]
+    for p in result["points"]:
+        ag = p["agents"]
+        cells = [
+            f"{ag[a]['spl']:.3f} ({ag[a]['success_rate']:.2f})" if a in ag else "—" for a in agents
+        ]
+        blocked = ag["oracle"].get("blocked_per_robot_step") if p["collisions"] == "block" else None
+        msgs = ", ".join(
+            str(ag[a]["message_bytes"]) if a in ag else "—"
+            for a in agents
+            if a not in ("expert", "oracle-own")
+        )
+        lines.append(
+            f"| {p['family']} | {p['size']} | {p['robots']} | {p['collisions']} | "
+            + " | ".join(cells)
+            + f" | {'—' if blocked is None else f'{blocked:.3f}'} | {msgs} | {p['bitmap_bytes']} |"
+        )
+    return "\n".join(lines) + "\n"
