@@ -296,6 +296,27 @@ def test_bench_sim_quick(tmp_path, capsys):
     assert res["repeat"] == 1 and res["ratios"] == [res["ratio"]]
 
 
+def test_bench_sim_at_scale_and_bench_vin(tmp_path, capsys, monkeypatch):
+    """bench sim on 32x32 maps with 8 robots (the Oracle; D2M2N's memory is 16x16 only), and
+    bench vin's FLOP count and JSON (a speed, so no bound on the ratio)."""
+    from d2m2n.bench import vin as bv
+    from d2m2n.models.vin import VINConfig
+
+    code, out, _ = run(
+        capsys, "bench", "sim", "--quick", "--agent", "oracle", "--size", "32", "--robots", "8"
+    )
+    assert code == 0 and "ratio" in out
+    code, _, err = run(capsys, "bench", "sim", "--quick", "--size", "32")
+    assert code == 2 and "16x16" in err
+    cfg = VINConfig(l_h=150, l_q=10)
+    assert bv.vin_flops(cfg, 16, 16, 3) == 2 * 18 * 18 * (2 * 150 * 9 + 150 + 90 + 2 * 90)
+    monkeypatch.setattr(bv, "SIZES", (16, 32))
+    res = bv.bench_vin(quick=True, repeat=1)
+    assert set(res["sizes"]) == {"16", "32"} and res["ratio"] == res["sizes"]["32"]["ratio"] > 0
+    assert res["sizes"]["32"]["checkpoint"] == "vin-complex-24.safetensors"
+    assert res["sizes"]["32"]["k"] >= 116 and "GFLOP/s" in bv.summary(res)
+
+
 def test_bench_sim_repeats_report_the_median(capsys, monkeypatch):
     """Three rounds on a fake clock: the batched loop takes 1, 3, 2 s, the plain one 10 s."""
     import d2m2n.bench.sim as bs

@@ -516,11 +516,28 @@ def bench_sim_cmd(
     json_out: JsonOut = None,
     seed: Seed = 0,
     repeat: Annotated[int, Opt(help="Rounds of both loops, alternately; medians.")] = 1,
+    size: Annotated[int, Opt(help="Map side (COMPLEX); d2m2n needs 16.", min=5)] = 16,
+    robots: Annotated[int, Opt(help="Robots per episode.", min=1)] = 4,
 ) -> None:
     """Batched multi-robot simulator vs the plain per-robot reference loop, same run."""
     from d2m2n.bench.sim import bench_sim, summary
 
-    res = bench_sim(quick=quick, agent=agent, seed=seed, repeat=repeat)
+    res = bench_sim(quick=quick, agent=agent, seed=seed, repeat=repeat, size=size, robots=robots)
+    _write_json(json_out, res)
+    typer.echo(summary(res))
+
+
+@bench_app.command("vin")
+def bench_vin_cmd(
+    quick: Annotated[bool, Opt("--quick", help="A quarter of the maps per size.")] = False,
+    json_out: JsonOut = None,
+    seed: Seed = 0,
+    repeat: Annotated[int, Opt(help="Timed passes per size (the best counts).", min=1)] = 3,
+) -> None:
+    """VIN inference FLOP rate at 16/32/64 against the measured dense-matmul peak, same run."""
+    from d2m2n.bench.vin import bench_vin, summary
+
+    res = bench_vin(quick=quick, seed=seed, repeat=repeat)
     _write_json(json_out, res)
     typer.echo(summary(res))
 

@@ -1,8 +1,9 @@
 """``d2m2n bench sim``: the batched simulator against the plain per-robot reference loop.
 
-Same scenarios (COMPLEX 16×16, 4 robots, the E3 defaults), same agent, same run; the unit is
-robot-steps per second, and the two runs must give identical outcomes. The agent is D2M2N on the
-shipped checkpoints by default (SPEC §8); the Oracle and the expert can be timed too.
+Same scenarios (COMPLEX 16×16, 4 robots, the E3 defaults; ``size`` and ``robots`` for other
+scales), same agent, same run; the unit is robot-steps per second, and the two runs must give
+identical outcomes. The agent is D2M2N on the shipped checkpoints by default (SPEC §8; its memory
+decodes 16×16 maps); the Oracle and the expert can be timed too, at any size.
 """
 
 from __future__ import annotations
@@ -17,16 +18,25 @@ from d2m2n.maps.scenarios import generate_scenarios
 from d2m2n.sim import WorldConfig, simulate, simulate_reference
 
 
-def bench_sim(quick: bool = False, agent: str = "d2m2n", seed: int = 0, repeat: int = 1) -> dict:
+def bench_sim(
+    quick: bool = False,
+    agent: str = "d2m2n",
+    seed: int = 0,
+    repeat: int = 1,
+    size: int = 16,
+    robots: int = 4,
+) -> dict:
     """Run the benchmark; returns the JSON-ready result. With ``repeat`` > 1 both loops run
     that many times, alternately, and ``ours``, ``reference`` and ``ratio`` are the medians (a
     shared machine's speed drifts between runs; the two loops of one round see the same)."""
     if repeat < 1:
         raise D2M2NError(f"repeat must be at least 1, got {repeat}")
-    n = 40 if quick else 200
-    sc = generate_scenarios("complex", 16, n, robots=4, seed=seed + 31)
+    if agent in ("d2m2n", "d2m2n-own") and size != 16:
+        raise D2M2NError(f"{agent}'s shipped memory decodes 16x16 maps; use --agent oracle")
+    n = (40 if quick else 200) if size == 16 else (8 if quick else 40)
+    sc = generate_scenarios("complex", size, n, robots=robots, seed=seed + 31)
     cfg = WorldConfig()
-    opts = {"grids": sc.grids, "dataset": "complex", "size": 16}
+    opts = {"grids": sc.grids, "dataset": "complex", "size": size}
     rounds, same = [], True
     for _ in range(repeat):
         t = time.perf_counter()
@@ -41,7 +51,8 @@ def bench_sim(quick: bool = False, agent: str = "d2m2n", seed: int = 0, repeat: 
         rounds.append((fast.robot_steps / t_fast, ref.robot_steps / t_ref, t_fast, t_ref))
     ours, reference, t_fast, t_ref = (float(np.median([r[k] for r in rounds])) for k in range(4))
     return {
-        "what": f"multi-robot simulation, {agent}, COMPLEX 16x16, {n} episodes x 4 robots",
+        "what": f"multi-robot simulation, {agent}, COMPLEX {size}x{size}, {n} episodes x "
+        f"{robots} robots",
         "ours": ours,
         "reference": reference,
         "ratio": float(np.median([r[0] / r[1] for r in rounds])),
@@ -53,6 +64,8 @@ def bench_sim(quick: bool = False, agent: str = "d2m2n", seed: int = 0, repeat: 
         "reference_seconds": t_ref,
         "identical_outcomes": same,
         "agent": agent,
+        "size": size,
+        "robots": robots,
         "agents_available": [a for a in SIM_AGENTS],
         "seed": seed,
     }
