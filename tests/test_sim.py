@@ -195,3 +195,15 @@ def test_oracle_avoiding_robots_plans_around_an_adjacent_one():
     assert default.avoiding
     default.reset(1, 2, (3, 6), WorldConfig())
     assert not default.avoiding
+
+
+@pytest.mark.parametrize(
+    "cfg", [WorldConfig(noise=0.03), WorldConfig(collisions="block", comm_range=4)]
+)
+def test_reused_plans_give_the_same_episodes(sc, cfg):
+    """The expert's plan cache recomputes BFS only where a goal changed: the outcomes and every
+    decision's correctness are those of planning afresh every step."""
+    a = simulate(sc, SimExpertAgent(sc.grids), cfg, seed=3, record_paths=True)
+    b = simulate(sc, SimExpertAgent(sc.grids, reuse_plans=False), cfg, seed=3, record_paths=True)
+    _same(a, b)
+    assert np.array_equal(a.correct, b.correct)

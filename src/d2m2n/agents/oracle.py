@@ -23,6 +23,32 @@ from d2m2n.sim import StepInput, WorldConfig
 from d2m2n.world import ACTIONS, allowed_moves, share_beliefs
 
 
+class PlanCache:
+    """The BFS optimal-action sets of every (episode, robot), recomputed only where its planning
+    map or goal changed since it was last planned: the same BFS on the same map, so the same
+    actions. The expert's map never changes (7x faster on COMPLEX 32x32, 8 robots); the Oracle's
+    belief changes on most steps while it explores, and reusing its plans gained nothing there
+    (NOTES.md, 2026-12-17), so it plans afresh."""
+
+    def __init__(self, n: int, robots: int, shape: tuple[int, int]) -> None:
+        self.maps = np.zeros((n, robots, *shape), np.uint8)
+        self.goals = np.full((n, robots, 2), -1, np.int64)
+        self.optimal = np.zeros((n, robots, *shape), np.uint8)
+
+    def lookup(
+        self, who: tuple[np.ndarray, np.ndarray], maps: np.ndarray, goals: np.ndarray, cc: bool
+    ) -> np.ndarray:
+        """Optimal sets ``(K, H, W)`` of the robots ``who`` = (episodes, robots) on ``maps``."""
+        e, r = who
+        stale = (self.goals[e, r] != goals).any(1) | (self.maps[e, r] != maps).any((1, 2))
+        i = np.flatnonzero(stale)
+        if i.size:
+            self.optimal[e[i], r[i]] = expert_labels(maps[i], goals[i], cc).optimal
+            self.maps[e[i], r[i]] = maps[i]
+            self.goals[e[i], r[i]] = goals[i]
+        return self.optimal[e, r]
+
+
 def plan_on_beliefs(
     beliefs: np.ndarray, pos: np.ndarray, goals: np.ndarray, corner_cutting: bool = True
 ) -> np.ndarray:
@@ -33,8 +59,8 @@ def plan_on_beliefs(
     maps = beliefs.astype(np.uint8).copy()
     maps[np.arange(k), goals[:, 0], goals[:, 1]] = 0
     maps[np.arange(k), pos[:, 0], pos[:, 1]] = 0
-    lab = expert_labels(maps, goals, corner_cutting)
-    a = FIRST_OPTIMAL[lab.optimal[np.arange(k), pos[:, 0], pos[:, 1]]]
+    optimal = expert_labels(maps, goals, corner_cutting).optimal
+    a = FIRST_OPTIMAL[optimal[np.arange(k), pos[:, 0], pos[:, 1]]]
     stuck = np.flatnonzero(a < 0)
     if stuck.size:
         # no path in the belief: the believed-free move closest to the goal (Chebyshev)
@@ -108,14 +134,17 @@ def robots_nearby(step: StepInput, bi: np.ndarray, ri: np.ndarray, radius: int =
 class SimExpertAgent:
     """True-map BFS for every robot (needs the true maps: an upper bound, not a fair agent)."""
 
-    def __init__(self, grids: np.ndarray, corner_cutting: bool = True, **_: object) -> None:
+    def __init__(
+        self, grids: np.ndarray, corner_cutting: bool = True, reuse_plans: bool = True, **_: object
+    ) -> None:
         self.grids = grids
         self.corner_cutting = corner_cutting
+        self.reuse_plans = reuse_plans
 
     def reset(
         self, n: int, robots: int, shape: tuple[int, int], world: WorldConfig | None = None
     ) -> None:
-        pass
+        self.cache = PlanCache(n, robots, shape) if self.reuse_plans else None
 
     def message_bytes(self) -> int:
         return 0
@@ -124,9 +153,13 @@ class SimExpertAgent:
         out = np.zeros(step.acting.shape, np.int64)
         bi, ri = np.nonzero(step.acting)
         if bi.size:
-            maps = self.grids[step.episodes[bi]]
-            lab = expert_labels(maps, step.goal[bi, ri], self.corner_cutting)
+            e = step.episodes[bi]
+            maps, goals = self.grids[e], step.goal[bi, ri]
+            if self.cache is None:
+                optimal = expert_labels(maps, goals, self.corner_cutting).optimal
+            else:
+                optimal = self.cache.lookup((e, ri), maps, goals, self.corner_cutting)
             out[bi, ri] = FIRST_OPTIMAL[
-                lab.optimal[np.arange(bi.size), step.pos[bi, ri, 0], step.pos[bi, ri, 1]]
+                optimal[np.arange(bi.size), step.pos[bi, ri, 0], step.pos[bi, ri, 1]]
             ]
         return out
