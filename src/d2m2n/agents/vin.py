@@ -12,6 +12,11 @@ from d2m2n.errors import D2M2NError
 from d2m2n.expert import expert_labels
 from d2m2n.models.vin import K_FACTOR, K_MARGIN
 
+CHUNK_CELLS = 32_768
+"""Padded cells per forward pass when K is sized per map (other map sizes than the checkpoint's):
+past that the ``(B, l_q, H+2, W+2)`` Q-maps leave the cache (one thread, 2026-12-17: 64×64 maps
+6–8 GFLOP/s at 1–8 maps a pass, 2.7 at 16; 32×32 about 7 at 16–32, 3.1 at 64; NOTES.md)."""
+
 
 class VINAgent:
     """Plans on the true map with a trained VIN; argmax of the logits at the robot's cell.
@@ -77,14 +82,20 @@ class VINAgent:
         k = np.ceil(K_FACTOR * far.astype(np.int64)).astype(np.int64) + K_MARGIN
         return np.maximum(k, self.model.cfg.k)
 
+    def chunk(self, h: int, w: int) -> int:
+        """Maps per forward pass of :meth:`logits` with ``K`` sized per map (``CHUNK_CELLS``)."""
+        return min(self.batch, max(1, CHUNK_CELLS // ((h + 2) * (w + 2))))
+
     def _logits_sized(self, maps: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
-        """:meth:`logits` with ``K`` per map: maps needing the same ``K`` run together."""
+        """:meth:`logits` with ``K`` per map: maps needing the same ``K`` run together,
+        :meth:`chunk` maps a pass."""
         k = self.steps_needed(maps, goals)
         out = torch.empty((len(maps), 8, *maps.shape[1:]), device=maps.device)
+        step = self.chunk(*maps.shape[1:])
         for kk in np.unique(k):
             idx = torch.from_numpy(np.flatnonzero(k == kk)).to(maps.device)
-            for lo in range(0, len(idx), self.batch):
-                sel = idx[lo : lo + self.batch]
+            for lo in range(0, len(idx), step):
+                sel = idx[lo : lo + step]
                 out[sel] = self.model.forward_maps(maps[sel], goals[sel], int(kk)).logits
         return out
 

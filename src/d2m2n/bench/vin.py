@@ -8,7 +8,8 @@ iteration is ``q``'s output itself). The implementation folds ``h`` and ``r`` in
 convolution (``VIN.reward``), which does less work than counted; at the K of real maps the
 feedback convolutions are over 90% of the count. The reference is the best ``torch.mm`` rate of
 2048×2048 float32 matrices on the same threads. Maps are held-out COMPLEX floorplans, K is the
-per-map K of ``VINAgent(k="auto")`` (the largest of the batch, so one pass serves all).
+per-map K of ``VINAgent(k="auto")`` (the largest of the batch, so one pass serves all), in the
+agent's chunks (``VINAgent.chunk``).
 """
 
 from __future__ import annotations
@@ -67,16 +68,15 @@ def bench_vin(quick: bool = False, seed: int = 0, repeat: int = 3) -> dict:
         k = int(agent.steps_needed(maps, goals).max())
         with torch.no_grad():
 
-            def run(agent=agent, maps=maps, goals=goals, k=k):
-                for lo in range(0, len(maps), agent.batch):
-                    agent.model.forward_maps(
-                        maps[lo : lo + agent.batch], goals[lo : lo + agent.batch], k
-                    )
+            def run(agent=agent, maps=maps, goals=goals, k=k, step=agent.chunk(size, size)):
+                for lo in range(0, len(maps), step):
+                    agent.model.forward_maps(maps[lo : lo + step], goals[lo : lo + step], k)
 
             seconds = _time(run, repeat)
         flops = n * vin_flops(agent.model.cfg, size, size, k)
         sizes[str(size)] = {
             "maps": n,
+            "maps_per_pass": agent.chunk(size, size),
             "k": k,
             "checkpoint": agent.path.name,
             "flops": flops,
