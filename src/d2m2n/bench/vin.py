@@ -66,9 +66,10 @@ def bench_vin(quick: bool = False, seed: int = 0, repeat: int = 3) -> dict:
         maps = torch.from_numpy(sc.grids).float()
         goals = torch.from_numpy(sc.goals[:, 0, 0].copy())
         k = int(agent.steps_needed(maps, goals).max())
+        step = agent.chunk(size, size)
         with torch.no_grad():
 
-            def run(agent=agent, maps=maps, goals=goals, k=k, step=agent.chunk(size, size)):
+            def run(agent=agent, maps=maps, goals=goals, k=k, step=step):
                 for lo in range(0, len(maps), step):
                     agent.model.forward_maps(maps[lo : lo + step], goals[lo : lo + step], k)
 
