@@ -402,12 +402,20 @@ def test_e8_tiny_resumes_and_is_in_the_report(tmp_path, monkeypatch):
     monkeypatch.setattr(e8, "run_point", lambda *a, **k: pytest.fail("a done point reran"))
     again = e8.run_e8(tmp_path, episodes=2, sizes=(16, 32), teams=(2,), progress=False)
     assert again["points"] == res["points"]
+    monkeypatch.undo()
     with pytest.raises(D2M2NError, match="unknown map families"):
         e8.run_e8(tmp_path, families=("mazes",))
     assert not _e8_headline(res)  # no 32x32/8-robot point in this tiny run
     rows = _e8_headline({"points": [{**by[("complex", 32, "ignore")], "robots": 8}]})
     assert rows[0].startswith("| E8 SPL, COMPLEX 32×32, 8 robots")
     section = "\n".join(_e8_lines(res))
+    assert "## E8" in section
+    # two worker processes: the same points, in the same order
+    small = {"sizes": (16,), "teams": (2,), "families": ("complex",), "progress": False}
+    one = e8.run_e8(tmp_path / "w1", episodes=2, **small)
+    two = e8.run_e8(tmp_path / "w2", episodes=2, workers=2, **{**small, "teams": (2, 3)})
+    assert [p for p in two["points"] if p["robots"] == 2] == one["points"]
+    assert [p["robots"] for p in two["points"]] == [2, 2, 3, 3]
     assert (
         "## E8" in section and "![E8](e8/e8.png)" in section and "| complex | 16 | 2 |" in section
     )

@@ -684,15 +684,22 @@ def experiment_e8(
     maps: Annotated[Path, Opt(help="Folder of the MAPF-benchmark .map files.")] = Path(
         "data/movingai"
     ),
+    workers: Annotated[
+        int | None, Opt(help="Points side by side in processes (default: cores).", min=1)
+    ] = None,
 ) -> None:
     """E8 (beyond the paper): SPL vs map size and team size, collisions ignored and blocked."""
+    import os
+
     from d2m2n.experiments import e8
 
     size_list = _ints(sizes, "--sizes")
     team_list = _ints(teams, "--teams", 1) if teams else (e8.QUICK["teams"] if quick else e8.TEAMS)
     fams = tuple(x.strip() for x in families.split(",") if x.strip())
     n = episodes or (e8.QUICK["episodes"] if quick else e8.EPISODES)
-    res = e8.run_e8(out, n, size_list, team_list, fams, maps_dir=maps)
+    res = e8.run_e8(
+        out, n, size_list, team_list, fams, maps_dir=maps, workers=workers or os.cpu_count() or 1
+    )
     typer.echo(f"wrote {out / 'e8.json'}, {out / 'e8.md'} and {out / 'e8.png'}")
     typer.echo(e8.table(res))
 

@@ -127,8 +127,11 @@ def run_e8(
     families: tuple[str, ...] = FAMILIES,
     progress: bool = True,
     maps_dir: Path = MAPS_DIR,
+    workers: int = 1,
 ) -> dict:
-    """Every point of the grid; resumable (see the module docstring)."""
+    """Every point of the grid; resumable (see the module docstring). ``workers`` processes run
+    the points side by side (each (maps, size, team) with both collision modes is one task, on
+    its share of the cores); seeds are fixed per point, so the results do not depend on it."""
     bad = [x for x in families if x not in FAMILIES] + [x for x in sizes if x < 4]
     if bad:
         raise D2M2NError(f"E8: unknown map families or sizes {bad}; families {FAMILIES}")
@@ -149,32 +152,37 @@ def run_e8(
         for k in teams
         if fam == "complex" or s in MAPF_MAPS
     ]
-    points = []
-    bar = tqdm(total=len(grid) * len(COLLISIONS), desc="E8", disable=not progress)
-    for fam, s, k in grid:
-        sc = None
-        for col in COLLISIONS:
-            key = (fam, s, k, col)
-            if key in done:
-                points.append(done[key])
-                bar.update()
-                continue
-            if sc is None:
-                sc = scenarios(fam, s, k, episodes, maps_dir)
-            res = run_point(sc, s, col, point_seed(fam, s, k))
-            points.append(
-                {
-                    "family": fam,
-                    "size": s,
-                    "robots": k,
-                    "collisions": col,
-                    "episodes": sc.episodes,
-                    "bitmap_bytes": bitmap_bytes(s),
-                    "agents": res,
-                }
-            )
-            atomic_write_json(f, _result(points, episodes, complete=False))
-            bar.update()
+    order = {key: i for i, key in enumerate((*g, c) for g in grid for c in COLLISIONS)}
+    points = [done[key] for key in order if key in done]
+    todo = [
+        (g, tuple(c for c in COLLISIONS if (*g, c) not in done))
+        for g in grid
+        if any((*g, c) not in done for c in COLLISIONS)
+    ]
+    bar = tqdm(total=len(order), initial=len(points), desc="E8", disable=not progress)
+
+    def add(new: list[dict]) -> None:
+        points.extend(new)
+        points.sort(key=lambda p: order[_key(p)])
+        atomic_write_json(f, _result(points, episodes, complete=False))
+        bar.update(len(new))
+
+    jobs = [(g, cols, episodes, maps_dir) for g, cols in todo]
+    workers = max(1, min(workers, len(jobs) or 1))
+    if workers == 1:
+        for job in jobs:
+            add(_group(job))
+    else:
+        import concurrent.futures as cf
+        import multiprocessing
+        import os
+
+        threads = max(1, (os.cpu_count() or 1) // workers)
+        ctx = multiprocessing.get_context("spawn")
+        with cf.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+            futures = [pool.submit(_group, job, threads) for job in jobs]
+            for fut in cf.as_completed(futures):
+                add(fut.result())
     bar.close()
     result = _result(points, episodes, complete=True)
     atomic_write_json(f, result)
@@ -183,6 +191,29 @@ def run_e8(
 
     plot_e8(out / "e8.png", result)
     return result
+
+
+def _group(job: tuple, threads: int | None = None) -> list[dict]:
+    """One task: the points of one (family, size, team) for the collision modes ``cols``, on one
+    scenario file (``threads``: torch threads, in a worker process)."""
+    (fam, s, k), cols, episodes, maps_dir = job
+    if threads is not None:
+        import torch
+
+        torch.set_num_threads(threads)
+    sc = scenarios(fam, s, k, episodes, maps_dir)
+    return [
+        {
+            "family": fam,
+            "size": s,
+            "robots": k,
+            "collisions": col,
+            "episodes": sc.episodes,
+            "bitmap_bytes": bitmap_bytes(s),
+            "agents": run_point(sc, s, col, point_seed(fam, s, k)),
+        }
+        for col in cols
+    ]
 
 
 def _key(p: dict) -> tuple:
