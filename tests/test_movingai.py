@@ -107,6 +107,9 @@ def test_mapf_tasks_on_walls_or_shared_starts_are_refused(tmp_path):
     bad.write_text(_scen([(0, 0, 5, 3), (2, 0, 0, 3)]))  # (x=2, y=0) is a wall
     with pytest.raises(D2M2NError, match="task 2: start"):
         load_any_scenarios(tmp_path / "m.map", scen=[bad], robots=2)
+    with pytest.raises(D2M2NError, match="is for m.map, not other.map"):
+        (tmp_path / "other.map").write_text(MAP)
+        load_any_scenarios(tmp_path / "other.map", scen=[bad], robots=1)
     same = tmp_path / "same.scen"
     same.write_text(_scen([(0, 0, 5, 3), (0, 0, 0, 3)]))
     with pytest.raises(D2M2NError, match="share their starts"):

@@ -204,6 +204,9 @@ def mapf_scenarios(
         raise D2M2NError("give at least one .scen file")
     starts, goals, skipped = [], [], []
     for name, entries in scens:
+        for_map = {Path(e.map_name).name for e in entries[:robots]}
+        if source and for_map and for_map != {source}:
+            raise D2M2NError(f"{name} is for {', '.join(sorted(for_map))}, not {source}")
         tasks, zero = [], 0
         for k, e in enumerate(entries):
             if len(tasks) == robots:
