@@ -24,27 +24,24 @@ from d2m2n.world import ACTIONS, allowed_moves, share_beliefs
 
 
 class PlanCache:
-    """The BFS optimal-action sets of every (episode, robot), recomputed only where its planning
-    map or goal changed since it was last planned: the same BFS on the same map, so the same
-    actions. The expert's map never changes (7x faster on COMPLEX 32x32, 8 robots); the Oracle's
-    belief changes on most steps while it explores, and reusing its plans gained nothing there
-    (NOTES.md, 2026-12-17), so it plans afresh."""
+    """The true-map expert's BFS optimal-action sets of every (episode, robot), recomputed only
+    when its goal changes (the true map never does): the same BFS, so the same actions; 7x faster
+    on COMPLEX 32x32 with 8 robots. The Oracle's belief changes on most steps while it explores,
+    and reusing its plans gained nothing there (NOTES.md, 2026-12-17), so it plans afresh."""
 
     def __init__(self, n: int, robots: int, shape: tuple[int, int]) -> None:
-        self.maps = np.zeros((n, robots, *shape), np.uint8)
         self.goals = np.full((n, robots, 2), -1, np.int64)
         self.optimal = np.zeros((n, robots, *shape), np.uint8)
 
     def lookup(
-        self, who: tuple[np.ndarray, np.ndarray], maps: np.ndarray, goals: np.ndarray, cc: bool
+        self, who: tuple[np.ndarray, np.ndarray], grids: np.ndarray, goals: np.ndarray, cc: bool
     ) -> np.ndarray:
-        """Optimal sets ``(K, H, W)`` of the robots ``who`` = (episodes, robots) on ``maps``."""
+        """Optimal sets ``(K, H, W)`` of the robots ``who`` = (episodes, robots) on the true
+        maps ``grids`` ``(N, H, W)`` of their episodes."""
         e, r = who
-        stale = (self.goals[e, r] != goals).any(1) | (self.maps[e, r] != maps).any((1, 2))
-        i = np.flatnonzero(stale)
+        i = np.flatnonzero((self.goals[e, r] != goals).any(1))
         if i.size:
-            self.optimal[e[i], r[i]] = expert_labels(maps[i], goals[i], cc).optimal
-            self.maps[e[i], r[i]] = maps[i]
+            self.optimal[e[i], r[i]] = expert_labels(grids[e[i]], goals[i], cc).optimal
             self.goals[e[i], r[i]] = goals[i]
         return self.optimal[e, r]
 
@@ -153,12 +150,11 @@ class SimExpertAgent:
         out = np.zeros(step.acting.shape, np.int64)
         bi, ri = np.nonzero(step.acting)
         if bi.size:
-            e = step.episodes[bi]
-            maps, goals = self.grids[e], step.goal[bi, ri]
+            e, goals = step.episodes[bi], step.goal[bi, ri]
             if self.cache is None:
-                optimal = expert_labels(maps, goals, self.corner_cutting).optimal
+                optimal = expert_labels(self.grids[e], goals, self.corner_cutting).optimal
             else:
-                optimal = self.cache.lookup((e, ri), maps, goals, self.corner_cutting)
+                optimal = self.cache.lookup((e, ri), self.grids, goals, self.corner_cutting)
             out[bi, ri] = FIRST_OPTIMAL[
                 optimal[np.arange(bi.size), step.pos[bi, ri, 0], step.pos[bi, ri, 1]]
             ]
