@@ -1,3 +1,4 @@
+import importlib.util
 import json
 
 import numpy as np
@@ -388,7 +389,7 @@ def test_e8_tiny_resumes_and_is_in_the_report(tmp_path, monkeypatch):
     from d2m2n.experiments.reproduce import _e8_headline, _e8_lines
 
     res = e8.run_e8(tmp_path, episodes=2, sizes=(16, 32), teams=(2,), progress=False)
-    assert res["complete"] and len(res["points"]) == 2 * 3  # complex 16, 32; mapf 32
+    assert len(res["points"]) == 2 * 3  # complex 16, 32; mapf 32
     by = {(p["family"], p["size"], p["collisions"]): p for p in res["points"]}
     assert set(by[("complex", 16, "ignore")]["agents"]) == set(e8.AGENTS)
     assert "d2m2n" not in by[("mapf", 32, "block")]["agents"]
@@ -416,6 +417,9 @@ def test_e8_tiny_resumes_and_is_in_the_report(tmp_path, monkeypatch):
     two = e8.run_e8(tmp_path / "w2", episodes=2, workers=2, **{**small, "teams": (2, 3)})
     assert [p for p in two["points"] if p["robots"] == 2] == one["points"]
     assert [p["robots"] for p in two["points"]] == [2, 2, 3, 3]
+    if importlib.util.find_spec("ray"):  # the same sweep on a 2-CPU embedded Ray cluster
+        three = e8.run_e8(tmp_path / "ray", episodes=2, ray="local", workers=2, **small)
+        assert three["points"] == one["points"]
     assert (
         "## E8" in section and "![E8](e8/e8.png)" in section and "| complex | 16 | 2 |" in section
     )

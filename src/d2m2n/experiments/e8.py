@@ -15,22 +15,21 @@ beside the bit-packed map's size.
 - Both collision modes run on the same scenario file; with ``block`` the Oracles plan around
   adjacent robots (their default then) and the blocked moves per robot-step are reported.
 
-Results go to ``e8.json`` after every point (a rerun skips the points already there with the
-same episodes), then ``e8.md`` and ``e8.png``.
+Each (maps, size, team) is one task of a sweep (:mod:`d2m2n.sweep`), its points kept in
+``out/tasks`` as they finish (a rerun skips them); then ``e8.json``, ``e8.md`` and ``e8.png``.
 """
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import evaluate
 from d2m2n.io import atomic_write_bytes, atomic_write_json
 from d2m2n.maps.scenarios import Scenarios, generate_scenarios
+from d2m2n.sweep import Plan, Task, run_plan
 
 SIZES = (16, 32, 64)
 TEAMS = (4, 8, 16, 32)
@@ -119,6 +118,61 @@ def run_point(sc: Scenarios, size: int, collisions: str, seed: int) -> dict:
     return out
 
 
+def plan_e8(
+    out: Path,
+    episodes: int = EPISODES,
+    sizes: tuple[int, ...] = SIZES,
+    teams: tuple[int, ...] = TEAMS,
+    families: tuple[str, ...] = FAMILIES,
+    maps_dir: Path = MAPS_DIR,
+) -> Plan:
+    """E8 as a sweep: one task per (maps, size, team), both collision modes on its scenario file,
+    kept in ``out/tasks``; finishing writes ``e8.json``, ``e8.md`` and ``e8.png``."""
+    bad = [x for x in families if x not in FAMILIES] + [x for x in sizes if x < 4]
+    if bad:
+        raise D2M2NError(f"E8: unknown map families or sizes {bad}; families {FAMILIES}")
+    if "mapf" in families and not all(
+        (maps_dir / f"{m}.map").is_file() for s in sizes for m in MAPF_MAPS.get(s, ())
+    ):
+        raise D2M2NError(f"E8: the MAPF-benchmark maps are not in {maps_dir} (give --maps DIR)")
+    grid = [
+        (fam, s, k)
+        for fam in families
+        for s in sizes
+        for k in teams
+        if fam == "complex" or s in MAPF_MAPS
+    ]
+    command = (
+        f"d2m2n experiment e8 --out {out} --episodes {episodes} --sizes "
+        f"{','.join(map(str, sizes))} --teams {','.join(map(str, teams))} "
+        f"--families {','.join(families)} --maps {maps_dir}"
+    )
+    tasks = [
+        Task(
+            f"e8/{fam}-{s}-{k}",
+            _group,
+            {"family": fam, "size": s, "robots": k, "episodes": episodes, "maps_dir": maps_dir},
+            command=command,
+            result=out / "tasks" / f"{fam}-{s}-{k}.json",
+            cost=s * s * k,  # the big maps and teams first
+        )
+        for fam, s, k in grid
+    ]
+
+    def finish(results: dict) -> dict:
+        points = [p for t in tasks for p in results[t.key]]
+        result = _result(points, episodes)
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_json(out / "e8.json", result)
+        atomic_write_bytes(out / "e8.md", table(result).encode())
+        from d2m2n.plots import plot_e8
+
+        plot_e8(out / "e8.png", result)
+        return result
+
+    return Plan("E8", tasks, finish)
+
+
 def run_e8(
     out: Path,
     episodes: int = EPISODES,
@@ -128,99 +182,33 @@ def run_e8(
     progress: bool = True,
     maps_dir: Path = MAPS_DIR,
     workers: int = 1,
+    ray: str | None = None,
 ) -> dict:
-    """Every point of the grid; resumable (see the module docstring). ``workers`` processes run
-    the points side by side (each (maps, size, team) with both collision modes is one task, on
-    its share of the cores); seeds are fixed per point, so the results do not depend on it."""
-    bad = [x for x in families if x not in FAMILIES] + [x for x in sizes if x < 4]
-    if bad:
-        raise D2M2NError(f"E8: unknown map families or sizes {bad}; families {FAMILIES}")
-    if "mapf" in families and not all(
-        (maps_dir / f"{m}.map").is_file() for s in sizes for m in MAPF_MAPS.get(s, ())
-    ):
-        raise D2M2NError(f"E8: the MAPF-benchmark maps are not in {maps_dir} (give --maps DIR)")
-    out.mkdir(parents=True, exist_ok=True)
-    f = out / "e8.json"
-    prev = json.loads(f.read_text()) if f.is_file() else {}
-    done = {
-        _key(p): p for p in prev.get("points", []) if p.get("episodes") == episodes
-    }  # earlier points with the same sample size
-    grid = [
-        (fam, s, k)
-        for fam in families
-        for s in sizes
-        for k in teams
-        if fam == "complex" or s in MAPF_MAPS
-    ]
-    order = {key: i for i, key in enumerate((*g, c) for g in grid for c in COLLISIONS)}
-    points = [done[key] for key in order if key in done]
-    todo = [
-        (g, tuple(c for c in COLLISIONS if (*g, c) not in done))
-        for g in grid
-        if any((*g, c) not in done for c in COLLISIONS)
-    ]
-    bar = tqdm(total=len(order), initial=len(points), desc="E8", disable=not progress)
-
-    def add(new: list[dict]) -> None:
-        points.extend(new)
-        points.sort(key=lambda p: order[_key(p)])
-        atomic_write_json(f, _result(points, episodes, complete=False))
-        bar.update(len(new))
-
-    jobs = [(g, cols, episodes, maps_dir) for g, cols in todo]
-    workers = max(1, min(workers, len(jobs) or 1))
-    if workers == 1:
-        for job in jobs:
-            add(_group(job))
-    else:
-        import concurrent.futures as cf
-        import multiprocessing
-        import os
-
-        threads = max(1, (os.cpu_count() or 1) // workers)
-        ctx = multiprocessing.get_context("spawn")
-        with cf.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-            futures = [pool.submit(_group, job, threads) for job in jobs]
-            for fut in cf.as_completed(futures):
-                add(fut.result())
-    bar.close()
-    result = _result(points, episodes, complete=True)
-    atomic_write_json(f, result)
-    atomic_write_bytes(out / "e8.md", table(result).encode())
-    from d2m2n.plots import plot_e8
-
-    plot_e8(out / "e8.png", result)
-    return result
+    """Every point of the grid (see :func:`plan_e8`; ``workers`` / ``ray``: see
+    :mod:`d2m2n.sweep`); seeds are fixed per point, so the results do not depend on them."""
+    plan = plan_e8(out, episodes, sizes, teams, families, maps_dir)
+    return run_plan(plan, workers, ray, progress)
 
 
-def _group(job: tuple, threads: int | None = None) -> list[dict]:
-    """One task: the points of one (family, size, team) for the collision modes ``cols``, on one
-    scenario file (``threads``: torch threads, in a worker process)."""
-    (fam, s, k), cols, episodes, maps_dir = job
-    if threads is not None:
-        import torch
-
-        torch.set_num_threads(threads)
-    sc = scenarios(fam, s, k, episodes, maps_dir)
+def _group(family: str, size: int, robots: int, episodes: int, maps_dir: Path) -> list[dict]:
+    """One task: the points of one (family, size, team), every collision mode, on one scenario
+    file."""
+    sc = scenarios(family, size, robots, episodes, Path(maps_dir))
     return [
         {
-            "family": fam,
-            "size": s,
-            "robots": k,
+            "family": family,
+            "size": size,
+            "robots": robots,
             "collisions": col,
             "episodes": sc.episodes,
-            "bitmap_bytes": bitmap_bytes(s),
-            "agents": run_point(sc, s, col, point_seed(fam, s, k)),
+            "bitmap_bytes": bitmap_bytes(size),
+            "agents": run_point(sc, size, col, point_seed(family, size, robots)),
         }
-        for col in cols
+        for col in COLLISIONS
     ]
 
 
-def _key(p: dict) -> tuple:
-    return (p["family"], p["size"], p["robots"], p["collisions"])
-
-
-def _result(points: list[dict], episodes: int, complete: bool) -> dict:
+def _result(points: list[dict], episodes: int) -> dict:
     return {
         "experiment": "E8",
         "episodes_per_point": episodes,
@@ -229,7 +217,6 @@ def _result(points: list[dict], episodes: int, complete: bool) -> dict:
         "agents": [a for a in AGENTS if any(a in p["agents"] for p in points)],
         "mapf_maps": {str(k): list(v) for k, v in MAPF_MAPS.items()},
         "d2m2n_memory": "shipped 16x16 (H=32); other sizes wait for a memory of their size",
-        "complete": complete,
         "points": points,
     }
 
