@@ -18,6 +18,7 @@ from typing import Annotated, Literal
 import typer
 
 from d2m2n.errors import D2M2NError
+from d2m2n.sweep import SweepFailed
 
 Opt = typer.Option
 app = typer.Typer(
@@ -111,6 +112,33 @@ NoCornerCutting = Annotated[bool, Opt("--no-corner-cutting", help="Diagonals nee
 Memory = Annotated[str, Opt(help=MEMORY_HELP)]
 Agents = Annotated[str | None, Opt(help=AGENTS_HELP)]
 Style = Annotated[Literal["project", "authors"], Opt(help="complex: whose floorplans.")]
+Workers = Annotated[
+    int | None,
+    Opt(
+        help="Tasks (experiment points, trainings) side by side in local processes, each on "
+        "cores/N threads (default: one per core; 1: one after another in this process).",
+        min=1,
+    ),
+]
+RayAddress = Annotated[
+    str | None,
+    Opt(
+        "--ray",
+        help="Run the tasks on Ray (pip install 'd2m2n[cluster]'): 'local' starts an embedded "
+        "cluster of --workers CPUs, 'auto' joins one started with 'ray start', or host:port. "
+        "One CPU a task; see docs/cluster.md.",
+    ),
+]
+
+
+def _sweep_opts(workers: int | None, ray: str | None) -> tuple[int, str | None]:
+    """``--workers`` (default: the cores) and ``--ray``, checked before any work."""
+    import os
+
+    from d2m2n.sweep import check_ray
+
+    check_ray(ray)
+    return workers or os.cpu_count() or 1, ray
 
 
 def _config(cls, quick: bool, given: dict, skip: tuple[str, ...] = ()):
@@ -579,6 +607,8 @@ def experiment_e1(
     maps: Annotated[int, Opt(help="Held-out maps per size.")] = 500,
     train_maps: Annotated[int, Opt(help="Training maps per cell.")] = 20_000,
     quick: Annotated[bool, Opt("--quick", help="The shipped 16x16 H=32 memory only.")] = False,
+    workers: Workers = None,
+    ray: RayAddress = None,
 ) -> None:
     """E1: memory reconstruction per size x H (paper Table "mm_res") and the drift curve."""
     from d2m2n.experiments.e1 import run_e1
@@ -586,7 +616,18 @@ def experiment_e1(
     sz, hh = _ints(sizes, "--sizes"), _ints(hs, "--hs")
     if budget <= 0 or maps < 1 or train_maps < 10:
         raise D2M2NError("--budget must be positive, --maps >= 1 and --train-maps >= 10")
-    run_e1(out, budget=budget, sizes=sz, hs=hh, quick=quick, maps=maps, train_maps=train_maps)
+    n, address = _sweep_opts(workers, ray)
+    run_e1(
+        out,
+        budget=budget,
+        sizes=sz,
+        hs=hh,
+        quick=quick,
+        maps=maps,
+        train_maps=train_maps,
+        workers=n,
+        ray=address,
+    )
     typer.echo((out / "e1.md").read_text())
     typer.echo(f"wrote {out / 'e1.json'}, {out / 'e1.md'} and {out / 'e1-drift.png'}")
 
@@ -602,12 +643,23 @@ def experiment_e2(
     states: Annotated[
         int | None, Opt(help="States per cell (20 000 quick, 200 000).", min=1)
     ] = None,
+    workers: Workers = None,
+    ray: RayAddress = None,
 ) -> None:
     """E2: the VIN and MAGAT alone under full observability (paper Table "vin_res")."""
     from d2m2n.experiments.e2 import missed, run_e2
 
     maps_dir = maps if maps is not None and maps.is_dir() else None
-    res = run_e2(out, quick=quick, maps_dir=maps_dir, episodes=episodes, states=states)
+    n, address = _sweep_opts(workers, ray)
+    res = run_e2(
+        out,
+        quick=quick,
+        maps_dir=maps_dir,
+        episodes=episodes,
+        states=states,
+        workers=n,
+        ray=address,
+    )
     typer.echo((out / "e2.md").read_text())
     typer.echo(f"wrote {out / 'e2.json'} and {out / 'e2.md'}; below target: {missed(res)}")
 
@@ -628,6 +680,8 @@ def _register_multi(name: str, doc: str) -> None:
         agents: Agents = None,
         memory: Memory = "default",
         style: Style = "project",
+        workers: Workers = None,
+        ray: RayAddress = None,
     ) -> None:
         from d2m2n.checkpoints import choose_memory
         from d2m2n.experiments import multi
@@ -636,7 +690,16 @@ def _register_multi(name: str, doc: str) -> None:
         picked = [a.strip() for a in agents.split(",") if a.strip()] if agents else None
         run = getattr(multi, f"run_{name}")
         models = multi.memory_models(chosen)
-        res = run(out, episodes=episodes, agents=picked, models=models, style=style)
+        n, address = _sweep_opts(workers, ray)
+        res = run(
+            out,
+            episodes=episodes,
+            agents=picked,
+            models=models,
+            style=style,
+            workers=n,
+            ray=address,
+        )
         stem = out / multi.result_name(name, style)
         typer.echo(f"wrote {stem}.json and {stem}.png (agents: {', '.join(res['agents'])})")
 
@@ -684,22 +747,18 @@ def experiment_e8(
     maps: Annotated[Path, Opt(help="Folder of the MAPF-benchmark .map files.")] = Path(
         "data/movingai"
     ),
-    workers: Annotated[
-        int | None, Opt(help="Points side by side in processes (default: cores).", min=1)
-    ] = None,
+    workers: Workers = None,
+    ray: RayAddress = None,
 ) -> None:
     """E8 (beyond the paper): SPL vs map size and team size, collisions ignored and blocked."""
-    import os
-
     from d2m2n.experiments import e8
 
     size_list = _ints(sizes, "--sizes")
     team_list = _ints(teams, "--teams", 1) if teams else (e8.QUICK["teams"] if quick else e8.TEAMS)
     fams = tuple(x.strip() for x in families.split(",") if x.strip())
     n = episodes or (e8.QUICK["episodes"] if quick else e8.EPISODES)
-    res = e8.run_e8(
-        out, n, size_list, team_list, fams, maps_dir=maps, workers=workers or os.cpu_count() or 1
-    )
+    k, address = _sweep_opts(workers, ray)
+    res = e8.run_e8(out, n, size_list, team_list, fams, maps_dir=maps, workers=k, ray=address)
     typer.echo(f"wrote {out / 'e8.json'}, {out / 'e8.md'} and {out / 'e8.png'}")
     typer.echo(e8.table(res))
 
@@ -712,9 +771,8 @@ def reproduce(
     e1_budget: Annotated[float, Opt(help="Full run: seconds per E1 memory.", min=1)] = 300.0,
     device: Annotated[str, Opt(help="Full run: where models train (cpu, cuda).")] = "cpu",
     memory: Annotated[str, Opt(help=REPRODUCE_MEMORY_HELP)] = "default",
-    workers: Annotated[
-        int | None, Opt(help="Processes side by side (default: cores).", min=1)
-    ] = None,
+    workers: Workers = None,
+    ray: RayAddress = None,
     skip_e8: Annotated[
         bool, Opt("--skip-e8", help="Leave out E8 (scale), the longest part of the quick run.")
     ] = False,
@@ -730,6 +788,7 @@ def reproduce(
 
     resolve_device(device)
     chosen = choose_memory(memory)  # a wrong --memory fails now, not after E1 and E2
+    workers, ray = _sweep_opts(workers, ray)
     run_reproduce(
         out,
         quick=quick,
@@ -739,6 +798,7 @@ def reproduce(
         memory=chosen,
         workers=workers,
         skip_e8=skip_e8,
+        ray=ray,
     )
     typer.echo((out / "headline.md").read_text())
     typer.echo(f"wrote {out / 'report.md'} (E1-E8, figures beside it) and {out / 'headline.md'}")
@@ -768,6 +828,11 @@ def main(argv: list[str] | None = None) -> int:
     except D2M2NError as e:
         print(f"d2m2n: error: {e}", file=sys.stderr)
         return 2
+    except SweepFailed as e:  # some tasks died or raised; the others' results are kept
+        print(f"d2m2n: {len(e.failures)} task(s) did not finish:", file=sys.stderr)
+        for f in e.failures:
+            print(f"  {f.line()}", file=sys.stderr)
+        return 1
     except typer.Exit as e:
         return int(getattr(e, "exit_code", 0))
     except (typer.Abort, KeyboardInterrupt):

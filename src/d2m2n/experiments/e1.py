@@ -8,8 +8,9 @@ aggregations. For 16×16, H=32 (the multi-robot setting) also a pairs-only model
 the max aggregator and 100-step unrolled training (beyond the paper) at the same budget: the
 drift curve with and without unrolled (team) training, and with an aggregator that cannot drift.
 
-Each cell's checkpoint lives in ``out/models/<size>-<H>[-pairs|-max]/``; a rerun evaluates what is
-there and trains only what is missing (``--quick`` trains nothing: it evaluates the shipped
+Each cell (training and evaluation) is one task of a sweep (:mod:`d2m2n.sweep`); its checkpoint
+lives in ``out/models/<size>-<H>[-pairs|-max]/``, its row in ``out/tasks``; a rerun keeps the rows
+there, evaluates the checkpoints there and trains only what is missing (``--quick`` trains nothing: it evaluates the shipped
 16×16, H=32 checkpoint alone).
 """
 
@@ -19,12 +20,12 @@ import os
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from d2m2n.checkpoints import load_checkpoint, shipped_checkpoint
 from d2m2n.io import atomic_write_bytes, atomic_write_json
 from d2m2n.maps.generators import make_grids
 from d2m2n.memory_eval import evaluate_memory
+from d2m2n.sweep import Plan, Task, run_plan
 
 # Paper Table "mm_res": reconstruction accuracy (%) per size and H
 PAPER = {
@@ -77,6 +78,103 @@ def _train(
     )
 
 
+def plan_e1(
+    out: Path,
+    budget: float = 300.0,
+    sizes: tuple[int, ...] = SIZES,
+    hs: tuple[int, ...] = HS,
+    quick: bool = False,
+    maps: int = 500,
+    pairs: int = 2000,
+    walks: int = 500,
+    train_maps: int = 20_000,
+    device: str = "cpu",
+    command: str | None = None,
+) -> Plan:
+    """E1 as a sweep, one task a cell (its training, then its evaluation); finishing writes
+    ``e1.json``, ``e1.md`` and ``e1-drift.png`` into ``out`` (memories trained on ``device``,
+    evaluated on the CPU)."""
+    cells = [(s, h, "teams") for s in sizes for h in hs]
+    if quick:
+        cells = [(16, 32, "shipped")]
+    elif 16 in sizes and 32 in hs:
+        cells += [(16, 32, "pairs"), (16, 32, "max")]
+    command = command or (
+        f"d2m2n experiment e1 --out {out} --budget {budget} --sizes {','.join(map(str, sizes))} "
+        f"--hs {','.join(map(str, hs))} --maps {maps} --train-maps {train_maps}"
+        + (" --quick" if quick else "")
+    )
+    ev = {"maps": maps, "pairs": pairs, "walks": walks}
+    tasks = []
+    for size, h, recipe in cells:
+        name = f"{size}-{h}{'' if recipe in ('teams', 'shipped') else '-' + recipe}"
+        kw = {"out": out / "models" / name, "size": size, "h": h, "recipe": recipe, **ev}
+        if recipe != "shipped":
+            kw |= {"budget": budget, "train_maps": train_maps, "device": device}
+        tasks.append(
+            Task(
+                f"e1/{name}",
+                _cell,
+                kw,
+                command=command,
+                result=out / "tasks" / f"e1-{name}.json",
+                cost=size * size * (budget if recipe != "shipped" else 1),
+                writes=recipe != "shipped",
+            )
+        )
+
+    def finish(results: dict) -> dict:
+        result = {
+            "experiment": "E1",
+            "maps_per_size": maps,
+            "pairs": pairs,
+            "walks": walks,
+            "seed": EVAL_SEED,
+            "budget_seconds": None if quick else budget,
+            "rows": [results[t.key] for t in tasks],
+        }
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_json(out / "e1.json", result)
+        atomic_write_bytes(out / "e1.md", e1_table(result).encode())
+        plot_drift(out / "e1-drift.png", result)
+        return result
+
+    return Plan("E1", tasks, finish)
+
+
+def _cell(
+    out: Path,
+    size: int,
+    h: int,
+    recipe: str,
+    maps: int,
+    pairs: int,
+    walks: int,
+    budget: float = 0.0,
+    train_maps: int = 0,
+    device: str = "cpu",
+) -> dict:
+    """One E1 cell: the shipped memory (``recipe="shipped"``) or one trained into ``out``
+    (kept if there), evaluated on the held-out maps of its size."""
+    if recipe == "shipped":
+        path = shipped_checkpoint("mm", "complex", 16)
+    else:
+        path = Path(out) / "mm.safetensors"
+        if not path.is_file():
+            _train(Path(out), size, h, budget, recipe, train_maps, False, device)
+    model, card = load_checkpoint(path)
+    res = evaluate_memory(model, eval_maps(size, maps), seed=EVAL_SEED, pairs=pairs, walks_n=walks)
+    return {
+        "size": size,
+        "H": h,
+        "recipe": recipe,
+        "checkpoint": str(path),
+        "train_seconds": card.get("metrics", {}).get("train_seconds"),
+        "paper_accuracy": PAPER.get(size, {}).get(h),
+        **res,
+    }
+
+
 def run_e1(
     out: Path,
     budget: float = 300.0,
@@ -89,52 +187,12 @@ def run_e1(
     train_maps: int = 20_000,
     progress: bool = True,
     device: str = "cpu",
+    workers: int = 1,
+    ray: str | None = None,
 ) -> dict:
-    """Run E1; writes ``e1.json``, ``e1.md`` and ``e1-drift.png`` into ``out`` (memories
-    trained on ``device``, evaluated on the CPU)."""
-    cells = [(s, h, "teams") for s in sizes for h in hs]
-    if quick:
-        cells = [(16, 32, "shipped")]
-    elif 16 in sizes and 32 in hs:
-        cells += [(16, 32, "pairs"), (16, 32, "max")]
-    rows = []
-    for size, h, recipe in tqdm(cells, desc="E1", disable=not progress):
-        if recipe == "shipped":
-            path = shipped_checkpoint("mm", "complex", 16)
-        else:
-            d = out / "models" / f"{size}-{h}{'' if recipe == 'teams' else '-' + recipe}"
-            path = d / "mm.safetensors"
-            if not path.is_file():
-                _train(d, size, h, budget, recipe, train_maps, progress, device)
-        model, card = load_checkpoint(path)
-        res = evaluate_memory(
-            model, eval_maps(size, maps), seed=EVAL_SEED, pairs=pairs, walks_n=walks
-        )
-        rows.append(
-            {
-                "size": size,
-                "H": h,
-                "recipe": recipe,
-                "checkpoint": str(path),
-                "train_seconds": card.get("metrics", {}).get("train_seconds"),
-                "paper_accuracy": PAPER.get(size, {}).get(h),
-                **res,
-            }
-        )
-    result = {
-        "experiment": "E1",
-        "maps_per_size": maps,
-        "pairs": pairs,
-        "walks": walks,
-        "seed": EVAL_SEED,
-        "budget_seconds": None if quick else budget,
-        "rows": rows,
-    }
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(out / "e1.json", result)
-    atomic_write_bytes(out / "e1.md", e1_table(result).encode())
-    plot_drift(out / "e1-drift.png", result)
-    return result
+    """Run E1 (see :func:`plan_e1`; ``workers`` / ``ray``: :mod:`d2m2n.sweep`)."""
+    plan = plan_e1(out, budget, sizes, hs, quick, maps, pairs, walks, train_maps, device)
+    return run_plan(plan, workers, ray, progress)
 
 
 def e1_table(result: dict) -> str:

@@ -7,7 +7,8 @@ for both models on the same episodes and states.
 Held-out is checked, not assumed: the training maps are regenerated from each checkpoint's card
 (generation is deterministic) and any evaluation map among them is dropped. Also: training-seed
 spread for COMPLEX 16 and 24, an ablation (paper recipe / dense / dense + VI initialisation) on
-COMPLEX 16 at an equal time budget, and crops of MovingAI maps found under ``--maps``.
+COMPLEX 16 at an equal time budget, and crops of MovingAI maps found under ``--maps``. Each
+cell, training seed and recipe is one task of a sweep (:mod:`d2m2n.sweep`).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from d2m2n.evaluation import evaluate
 from d2m2n.io import atomic_write_bytes, atomic_write_json
 from d2m2n.maps.labels import LabelSet, make_labels, map_hashes, unseen
 from d2m2n.maps.scenarios import Scenarios, generate_scenarios
+from d2m2n.sweep import Plan, Task, run_plan
 
 # Paper Table "vin_res": (D2M2N ASA %, SPL, MAGAT ASA %, SPL)
 PAPER = {
@@ -147,6 +149,134 @@ def evaluate_checkpoint(
     }
 
 
+def plan_e2(
+    out: Path,
+    quick: bool = False,
+    seeds: tuple[int, ...] = (1, 2),
+    maps_dir: Path | None = None,
+    ablation_budget: float = 300.0,
+    episodes: int | None = None,
+    states: int | None = None,
+    magat_dir: Path | None = None,
+    device: str = "cpu",
+    command: str | None = None,
+) -> Plan:
+    """E2 as a sweep into ``out`` (``e2.json``, ``e2.md``): one task per cell (the VIN and MAGAT
+    on it), per authors'-floorplan size, per extra training seed and per ablation recipe (each
+    training, then its evaluation), and one for the MovingAI crops; training runs already in
+    ``out`` are reused, new ones run on ``device``.
+
+    ``episodes`` and ``states`` override the evaluation sizes (200 / 20 000 quick, 1000 /
+    200 000 otherwise); ``magat_dir``: train the MAGAT column from scratch there (default: the
+    shipped MAGAT checkpoints)."""
+    episodes = episodes or (200 if quick else 1000)
+    states = states or (20_000 if quick else 200_000)
+    command = command or (
+        f"d2m2n experiment e2 --out {out} --episodes {episodes} --states {states}"
+        + (" --quick" if quick else "")
+        + (f" --maps {maps_dir}" if maps_dir is not None else "")
+    )
+    ev = {"episodes": episodes, "states": states}
+    cells = [(d, s) for d in ("simple", "complex") for s in (12, 16, 20, 24)]
+
+    def task(key: str, fn, cost: float, **kw) -> Task:
+        return Task(
+            f"e2/{key}",
+            fn,
+            {**kw, **ev},
+            command=command,
+            result=out / "tasks" / f"e2-{key}.json",
+            cost=cost,
+            writes="out" in kw,
+        )
+
+    tasks = [
+        task(f"{d}-{s}", _cell, s * s * 2, dataset=d, size=s, magat_dir=magat_dir, device=device)
+        for d, s in cells
+    ]
+    tasks += [task(f"authors-{s}", _authors_cell, s * s, size=s) for s in (12, 16, 20, 24)]
+    if maps_dir is not None:
+        tasks.append(task("crops", _crops, 2000, maps_dir=maps_dir))
+    if not quick:
+        tasks += [
+            task(
+                f"seed-{s}-{seed}",
+                _seed_cell,
+                1e9,
+                out=out / "seeds" / f"{shipped_name('vin', 'complex', s)}-s{seed}",
+                size=s,
+                seed=seed,
+                device=device,
+            )
+            for s in (16, 24)
+            for seed in seeds
+        ]
+        tasks += [
+            task(
+                f"ablation-{i}",
+                _ablation_cell,
+                1e8,
+                out=out / "ablation" / f"recipe-{i}",
+                recipe=i,
+                budget=ablation_budget,
+                device=device,
+            )
+            for i in range(len(ABLATION))
+        ]
+
+    def finish(results: dict) -> dict:
+        rows = []
+        for d, s in cells:
+            cell = results[f"e2/{d}-{s}"]
+            runs = [cell["vin"]]
+            if d == "complex" and not quick:
+                runs += [results[f"e2/seed-{s}-{seed}"] for seed in seeds if s in (16, 24)]
+            rows.append({"dataset": d, "size": s, "runs": runs, "magat": cell["magat"]})
+        for row in rows:
+            paper = PAPER[(row["dataset"], row["size"])]
+            row["paper"] = {
+                "asa": paper[0] / 100,
+                "spl": paper[1],
+                "magat_asa": paper[2] / 100,
+                "magat_spl": paper[3],
+            }
+            row["target"] = dict(
+                zip(
+                    ("asa", "spl"),
+                    TARGET.get((row["dataset"], row["size"]), DEFAULT_TARGET),
+                    strict=True,
+                )
+            )
+            for key in ("dataset_asa", "rollout_asa", "spl", "success_rate"):
+                v = [r[key] for r in row["runs"]]
+                row[key] = {
+                    "mean": float(np.mean(v)),
+                    "min": float(np.min(v)),
+                    "max": float(np.max(v)),
+                }
+            row["meets_target"] = bool(
+                row["dataset_asa"]["min"] >= row["target"]["asa"]
+                and row["spl"]["min"] >= row["target"]["spl"]
+            )
+        result = {
+            "experiment": "E2",
+            "quick": quick,
+            "eval_seed": EVAL_SEED,
+            "rows": rows,
+            "authors_rows": [results[f"e2/authors-{s}"] for s in (12, 16, 20, 24)],
+            "movingai_crops": results.get("e2/crops", []),
+            "ablation": [results[f"e2/ablation-{i}"] for i in range(len(ABLATION))]
+            if not quick
+            else [],
+        }
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_json(out / "e2.json", result)
+        atomic_write_bytes(out / "e2.md", e2_table(result).encode())
+        return result
+
+    return Plan("E2", tasks, finish)
+
+
 def run_e2(
     out: Path,
     quick: bool = False,
@@ -158,101 +288,55 @@ def run_e2(
     states: int | None = None,
     magat_dir: Path | None = None,
     device: str = "cpu",
+    workers: int = 1,
+    ray: str | None = None,
 ) -> dict:
-    """Run E2 into ``out`` (``e2.json``, ``e2.md``); training runs already in ``out`` are reused,
-    new ones run on ``device``.
-
-    ``episodes`` and ``states`` override the evaluation sizes (200 / 20 000 quick, 1000 /
-    200 000 otherwise); ``magat_dir``: train the MAGAT column from scratch there (default: the
-    shipped MAGAT checkpoints)."""
-    from tqdm import tqdm
-
-    episodes = episodes or (200 if quick else 1000)
-    states = states or (20_000 if quick else 200_000)
-    rows = []
-    cells = [(d, s) for d in ("simple", "complex") for s in (12, 16, 20, 24)]
-    for dataset, size in tqdm(cells, desc="E2", disable=not progress):
-        r = evaluate_checkpoint(
-            shipped_checkpoint("vin", dataset, size), dataset, size, episodes, states
-        )
-        from d2m2n.experiments.recipes import magat_checkpoint
-
-        ck = magat_checkpoint(
-            shipped_name("magat-full", dataset, size), magat_dir, progress, device
-        )
-        if ck == "default":
-            ck = shipped_checkpoint("magat-full", dataset, size)
-        m = evaluate_checkpoint(Path(ck), dataset, size, episodes, states)
-        rows.append({"dataset": dataset, "size": size, "runs": [r], "magat": m})
-    if not quick:
-        from d2m2n.train.vin import TrainVINConfig, train_vin
-
-        for row in rows:
-            if row["dataset"] != "complex" or row["size"] not in (16, 24):
-                continue
-            base = load_checkpoint(shipped_checkpoint("vin", "complex", row["size"]))[1]
-            for seed in seeds:
-                d = out / "seeds" / f"{shipped_name('vin', 'complex', row['size'])}-s{seed}"
-                if not training_done(d / "vin.json"):
-                    # the shipped card's settings (its data mixture too), another seed
-                    cfg = TrainVINConfig(**{**base["training"], "seed": seed, "device": device})
-                    train_vin(cfg, out=d, progress=progress)
-                row["runs"].append(
-                    evaluate_checkpoint(
-                        d / "vin.safetensors", "complex", row["size"], episodes, states
-                    )
-                )
-    for row in rows:
-        paper = PAPER[(row["dataset"], row["size"])]
-        row["paper"] = {
-            "asa": paper[0] / 100,
-            "spl": paper[1],
-            "magat_asa": paper[2] / 100,
-            "magat_spl": paper[3],
-        }
-        row["target"] = dict(
-            zip(
-                ("asa", "spl"),
-                TARGET.get((row["dataset"], row["size"]), DEFAULT_TARGET),
-                strict=True,
-            )
-        )
-        for key in ("dataset_asa", "rollout_asa", "spl", "success_rate"):
-            v = [r[key] for r in row["runs"]]
-            row[key] = {"mean": float(np.mean(v)), "min": float(np.min(v)), "max": float(np.max(v))}
-        row["meets_target"] = bool(
-            row["dataset_asa"]["min"] >= row["target"]["asa"]
-            and row["spl"]["min"] >= row["target"]["spl"]
-        )
-    authors = []
-    for size in tqdm((12, 16, 20, 24), desc="E2 (authors' floorplans)", disable=not progress):
-        ck = shipped_checkpoint("vin", "complex", size)
-        r = evaluate_checkpoint(ck, "complex", size, episodes, states, style="authors")
-        asa, spl = AUTHORS_TARGET[size]
-        r |= {"size": size, "paper": {"asa": PAPER[("complex", size)][0] / 100}}
-        r["paper"]["spl"] = PAPER[("complex", size)][1]
-        r["target"] = {"asa": asa, "spl": spl}
-        r["meets_target"] = bool(r["dataset_asa"] >= asa and r["spl"] >= spl)
-        authors.append(r)
-    crops = _crops(maps_dir, episodes) if maps_dir is not None else []
-    ablation = (
-        []
-        if quick
-        else _ablation(out / "ablation", ablation_budget, episodes, states, progress, device)
+    """Run E2 (see :func:`plan_e2`; ``workers`` / ``ray``: :mod:`d2m2n.sweep`)."""
+    plan = plan_e2(
+        out, quick, seeds, maps_dir, ablation_budget, episodes, states, magat_dir, device
     )
-    result = {
-        "experiment": "E2",
-        "quick": quick,
-        "eval_seed": EVAL_SEED,
-        "rows": rows,
-        "authors_rows": authors,
-        "movingai_crops": crops,
-        "ablation": ablation,
-    }
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(out / "e2.json", result)
-    atomic_write_bytes(out / "e2.md", e2_table(result).encode())
-    return result
+    return run_plan(plan, workers, ray, progress)
+
+
+def _cell(
+    dataset: str, size: int, episodes: int, states: int, magat_dir: Path | None, device: str
+) -> dict:
+    """One E2 cell: the shipped VIN and the MAGAT column (shipped, or trained into
+    ``magat_dir``) on the same held-out episodes and states."""
+    from d2m2n.experiments.recipes import magat_checkpoint
+
+    r = evaluate_checkpoint(
+        shipped_checkpoint("vin", dataset, size), dataset, size, episodes, states
+    )
+    ck = magat_checkpoint(shipped_name("magat-full", dataset, size), magat_dir, False, device)
+    if ck == "default":
+        ck = shipped_checkpoint("magat-full", dataset, size)
+    return {"vin": r, "magat": evaluate_checkpoint(Path(ck), dataset, size, episodes, states)}
+
+
+def _seed_cell(out: Path, size: int, seed: int, episodes: int, states: int, device: str) -> dict:
+    """The shipped COMPLEX ``size`` VIN's recipe (its card's settings, its data mixture too)
+    trained on another ``seed`` into ``out`` (kept if done), then evaluated."""
+    from d2m2n.train.vin import TrainVINConfig, train_vin
+
+    d = Path(out)
+    if not training_done(d / "vin.json"):
+        base = load_checkpoint(shipped_checkpoint("vin", "complex", size))[1]
+        cfg = TrainVINConfig(**{**base["training"], "seed": seed, "device": device})
+        train_vin(cfg, out=d, progress=False)
+    return evaluate_checkpoint(d / "vin.safetensors", "complex", size, episodes, states)
+
+
+def _authors_cell(size: int, episodes: int, states: int) -> dict:
+    """The shipped COMPLEX ``size`` VIN on held-out floorplans of the authors' style."""
+    ck = shipped_checkpoint("vin", "complex", size)
+    r = evaluate_checkpoint(ck, "complex", size, episodes, states, style="authors")
+    asa, spl = AUTHORS_TARGET[size]
+    r |= {"size": size, "paper": {"asa": PAPER[("complex", size)][0] / 100}}
+    r["paper"]["spl"] = PAPER[("complex", size)][1]
+    r["target"] = {"asa": asa, "spl": spl}
+    r["meets_target"] = bool(r["dataset_asa"] >= asa and r["spl"] >= spl)
+    return r
 
 
 ABLATION = (
@@ -262,27 +346,26 @@ ABLATION = (
 )
 
 
-def _ablation(
-    out: Path, budget: float, episodes: int, states: int, progress: bool, device: str = "cpu"
-) -> list[dict]:
-    """The three recipes on COMPLEX 16x16, each for the same training-time budget."""
+def _ablation_cell(
+    out: Path, recipe: int, budget: float, episodes: int, states: int, device: str = "cpu"
+) -> dict:
+    """One ablation recipe on COMPLEX 16x16 for the training-time ``budget``, trained into
+    ``out`` (kept if done), then evaluated."""
     from d2m2n.train.vin import TrainVINConfig, train_vin
 
-    rows = []
-    for i, (name, kw) in enumerate(ABLATION):
-        d = out / f"recipe-{i}"
-        if not training_done(d / "vin.json"):
-            cfg = TrainVINConfig(
-                dataset="complex", size=16, time_budget=budget, device=device, **kw
-            )
-            train_vin(cfg, out=d, progress=progress)
-        r = evaluate_checkpoint(d / "vin.safetensors", "complex", 16, episodes, states)
-        secs = load_checkpoint(d / "vin.safetensors")[1]["metrics"].get("train_seconds")
-        rows.append({"recipe": name, "budget_seconds": budget, "train_seconds": secs, **r})
-    return rows
+    name, kw = ABLATION[recipe]
+    d = Path(out)
+    if not training_done(d / "vin.json"):
+        cfg = TrainVINConfig(dataset="complex", size=16, time_budget=budget, device=device, **kw)
+        train_vin(cfg, out=d, progress=False)
+    r = evaluate_checkpoint(d / "vin.safetensors", "complex", 16, episodes, states)
+    secs = load_checkpoint(d / "vin.safetensors")[1]["metrics"].get("train_seconds")
+    return {"recipe": name, "budget_seconds": budget, "train_seconds": secs, **r}
 
 
-def _crops(maps_dir: Path, episodes: int) -> list[dict]:
+def _crops(maps_dir: Path, episodes: int, states: int = 0) -> list[dict]:
+    """The shipped VINs on crops of every MovingAI map in ``maps_dir`` (``states``: unused, the
+    crops have no dataset-level ASA)."""
     from d2m2n.maps.movingai import crop_scenarios, read_map
 
     out = []

@@ -125,6 +125,7 @@ def plan_e8(
     teams: tuple[int, ...] = TEAMS,
     families: tuple[str, ...] = FAMILIES,
     maps_dir: Path = MAPS_DIR,
+    command: str | None = None,
 ) -> Plan:
     """E8 as a sweep: one task per (maps, size, team), both collision modes on its scenario file,
     kept in ``out/tasks``; finishing writes ``e8.json``, ``e8.md`` and ``e8.png``."""
@@ -142,7 +143,7 @@ def plan_e8(
         for k in teams
         if fam == "complex" or s in MAPF_MAPS
     ]
-    command = (
+    command = command or (
         f"d2m2n experiment e8 --out {out} --episodes {episodes} --sizes "
         f"{','.join(map(str, sizes))} --teams {','.join(map(str, teams))} "
         f"--families {','.join(families)} --maps {maps_dir}"

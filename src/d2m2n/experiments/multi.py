@@ -17,13 +17,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from tqdm import tqdm
-
 from d2m2n.agents import SIM_AGENTS
 from d2m2n.checkpoints import MemoryChoice, choose_memory
 from d2m2n.evaluation import evaluate
 from d2m2n.io import atomic_write_json
 from d2m2n.maps.scenarios import generate_scenarios
+from d2m2n.sweep import Plan, Task, run_plan
 
 DEFAULTS = {"robots": 4, "comm_range": 8, "fov": 7, "noise": 0.0}
 SWEEPS = {
@@ -164,20 +163,49 @@ def _memories(entries) -> dict[str, str]:
     return {a: e["memory"] for pts in entries for a, e in pts.items() if "memory" in e}
 
 
-def run_e3(
+def _command(experiment: str, out: Path, episodes: int, agents, models, style: str) -> str:
+    """The command that resumes one of these experiments."""
+    cmd = f"d2m2n experiment {experiment} --out {out} --episodes {episodes} --style {style}"
+    if agents:
+        cmd += f" --agents {','.join(agents)}"
+    return cmd + (f" --memory {models['memory']}" if models else "")
+
+
+def _tasks(name: str, out: Path, command: str, points: list[tuple[str, dict]]) -> list[Task]:
+    """One task per point (``(key, _point's arguments)``), kept in ``out/tasks``."""
+    return [
+        Task(
+            f"{name}/{key}",
+            _point,
+            kw,
+            command=command,
+            result=out / "tasks" / f"{name}-{key}.json",
+            cost=kw["robots"] * kw["goals"] * (1 + len(kw["agents"])),
+        )
+        for key, kw in points
+    ]
+
+
+def _world(**changes) -> dict:
+    cfg = {**DEFAULTS, **changes}
+    return {"fov": cfg["fov"], "comm_range": cfg["comm_range"], "noise": cfg["noise"]}
+
+
+def plan_e3(
     out: Path,
     episodes: int = 500,
-    progress: bool = True,
     magat_dir: Path | None = None,
     agents: list[str] | None = None,
     models: dict[str, str] | None = None,
     style: str = "project",
     defaults_only: bool = False,
-) -> dict:
-    """E3: the three sweeps; writes ``e3.json`` and ``e3.png`` (``agents``: only those, keeping
-    the others' results already in ``out``; ``defaults_only``: only the point at the defaults, the
-    same numbers as in the full sweep)."""
+    command: str | None = None,
+) -> Plan:
+    """E3 as a sweep, one task a point; finishing writes ``e3.json`` and ``e3.png``
+    (``agents``: only those, keeping the others' results already in ``out``; ``defaults_only``:
+    only the point at the defaults, the same numbers as in the full sweep)."""
     name = result_name("e3", style)
+    command = command or _command("e3", out, episodes, agents, models, style)
     agents, prev = _choose(agents, out, name, episodes)
     todo = [
         (si, sweep, i, v)
@@ -185,83 +213,164 @@ def run_e3(
         for i, v in enumerate(values)
         if not defaults_only or (si == 0 and v == DEFAULTS[sweep])
     ]
-    sweeps: dict[str, list] = {}
-    for si, sweep, i, v in tqdm(todo, desc="E3", disable=not progress):
+    points = []
+    for si, sweep, i, v in todo:
         cfg = {**DEFAULTS, sweep: v}
-        res = _point(
-            cfg["robots"],
-            1,
-            episodes,
-            SEED + 1_000 * si + 100 * i,  # fixed per point (str hash is salted)
-            agents,
+        kw = dict(
+            robots=cfg["robots"],
+            goals=1,
+            episodes=episodes,
+            seed=SEED + 1_000 * si + 100 * i,  # fixed per point (str hash is salted)
+            agents=agents,
             sampled_magat=si == 0 and cfg == DEFAULTS,
             magat_dir=magat_dir,
             models=models,
             style=style,
-            fov=cfg["fov"],
-            comm_range=cfg["comm_range"],
-            noise=0.0,
+            **_world(**{sweep: v}),
         )
-        old = next(
-            (p["agents"] for p in (prev or {}).get("sweeps", {}).get(sweep, []) if p["value"] == v),
-            None,
-        )
-        sweeps.setdefault(sweep, []).append({"value": v, "agents": _merged(res, old)})
-    result = {
-        "experiment": "E3",
-        "style": style,
-        "episodes_per_point": episodes,
-        "defaults": DEFAULTS,
-        "agents": _order({a for pts in sweeps.values() for p in pts for a in p["agents"]}),
-        "sweeps": sweeps,
-        "memory": _memories(p["agents"] for pts in sweeps.values() for p in pts),
-        "paper": PAPER["E3_defaults"],
-    }
-    _save(out, name, result)
-    return result
+        points.append((f"{sweep}-{v}", kw))
+    tasks = _tasks(name, out, command, points)
+
+    def finish(results: dict) -> dict:
+        sweeps: dict[str, list] = {}
+        for (_, sweep, _, v), t in zip(todo, tasks, strict=True):
+            old = next(
+                (
+                    p["agents"]
+                    for p in (prev or {}).get("sweeps", {}).get(sweep, [])
+                    if p["value"] == v
+                ),
+                None,
+            )
+            sweeps.setdefault(sweep, []).append(
+                {"value": v, "agents": _merged(results[t.key], old)}
+            )
+        result = {
+            "experiment": "E3",
+            "style": style,
+            "episodes_per_point": episodes,
+            "defaults": DEFAULTS,
+            "agents": _order({a for pts in sweeps.values() for p in pts for a in p["agents"]}),
+            "sweeps": sweeps,
+            "memory": _memories(p["agents"] for pts in sweeps.values() for p in pts),
+            "paper": PAPER["E3_defaults"],
+        }
+        _save(out, name, result)
+        return result
+
+    return Plan(name.upper(), tasks, finish)
+
+
+def plan_e4(
+    out: Path,
+    episodes: int = 500,
+    magat_dir: Path | None = None,
+    agents: list[str] | None = None,
+    models: dict[str, str] | None = None,
+    style: str = "project",
+    command: str | None = None,
+) -> Plan:
+    """E4 (sensor noise) as a sweep, one task a noise level; writes ``e4.json`` and ``e4.png``."""
+    name = result_name("e4", style)
+    command = command or _command("e4", out, episodes, agents, models, style)
+    agents, prev = _choose(agents, out, name, episodes)
+    common = dict(robots=DEFAULTS["robots"], goals=1, episodes=episodes, agents=agents)
+    common |= dict(magat_dir=magat_dir, models=models, style=style)
+    tasks = _tasks(
+        name,
+        out,
+        command,
+        [
+            (f"noise-{p}", {**common, "seed": SEED + 7_000 + i, **_world(noise=p)})
+            for i, p in enumerate(NOISE)
+        ],
+    )
+
+    def finish(results: dict) -> dict:
+        points = [
+            {
+                "value": p,
+                "agents": _merged(results[t.key], prev["points"][i]["agents"] if prev else None),
+            }
+            for i, (p, t) in enumerate(zip(NOISE, tasks, strict=True))
+        ]
+        result = {
+            "experiment": "E4",
+            "style": style,
+            "episodes_per_point": episodes,
+            "defaults": DEFAULTS,
+            "agents": _order({a for p in points for a in p["agents"]}),
+            "points": points,
+            "memory": _memories(p["agents"] for p in points),
+            "paper": PAPER["E4"],
+        }
+        _save(out, name, result)
+        return result
+
+    return Plan(name.upper(), tasks, finish)
+
+
+def plan_e5(
+    out: Path,
+    episodes: int = 500,
+    goals: int = 5,
+    magat_dir: Path | None = None,
+    agents: list[str] | None = None,
+    models: dict[str, str] | None = None,
+    style: str = "project",
+    command: str | None = None,
+) -> Plan:
+    """E5 (five goals per robot, SPL per goal index): one task per agent; writes ``e5.json``
+    and ``e5.png``."""
+    name = result_name("e5", style)
+    command = command or _command("e5", out, episodes, agents, models, style)
+    agents, prev = _choose(agents, out, name, episodes)
+    common = dict(robots=DEFAULTS["robots"], goals=goals, episodes=episodes, seed=SEED + 8_000)
+    common |= dict(magat_dir=magat_dir, models=models, style=style, **_world())
+    tasks = _tasks(name, out, command, [(a, {**common, "agents": [a]}) for a in agents])
+
+    def finish(results: dict) -> dict:
+        res = {k: v for t in tasks for k, v in results[t.key].items()}
+        merged = _merged(res, prev and prev["results"])
+        result = {
+            "experiment": "E5",
+            "style": style,
+            "episodes": episodes,
+            "goals": goals,
+            "defaults": DEFAULTS,
+            "agents": _order(set(merged)),
+            "results": merged,
+            "memory": _memories([merged]),
+            "paper": PAPER["E5"],
+        }
+        _save(out, name, result)
+        return result
+
+    return Plan(name.upper(), tasks, finish)
+
+
+def run_e3(
+    out: Path,
+    episodes: int = 500,
+    progress: bool = True,
+    workers: int = 1,
+    ray: str | None = None,
+    **kw,
+) -> dict:
+    """E3: the three sweeps (see :func:`plan_e3`); ``workers`` / ``ray``: :mod:`d2m2n.sweep`."""
+    return run_plan(plan_e3(out, episodes, **kw), workers, ray, progress)
 
 
 def run_e4(
     out: Path,
     episodes: int = 500,
     progress: bool = True,
-    magat_dir: Path | None = None,
-    agents: list[str] | None = None,
-    models: dict[str, str] | None = None,
-    style: str = "project",
+    workers: int = 1,
+    ray: str | None = None,
+    **kw,
 ) -> dict:
-    """E4: sensor noise; writes ``e4.json`` and ``e4.png``."""
-    name = result_name("e4", style)
-    agents, prev = _choose(agents, out, name, episodes)
-    points = []
-    for i, p in enumerate(tqdm(NOISE, desc="E4", disable=not progress)):
-        res = _point(
-            DEFAULTS["robots"],
-            1,
-            episodes,
-            SEED + 7_000 + i,
-            agents,
-            magat_dir=magat_dir,
-            models=models,
-            style=style,
-            fov=DEFAULTS["fov"],
-            comm_range=DEFAULTS["comm_range"],
-            noise=p,
-        )
-        old = prev["points"][i]["agents"] if prev else None
-        points.append({"value": p, "agents": _merged(res, old)})
-    result = {
-        "experiment": "E4",
-        "style": style,
-        "episodes_per_point": episodes,
-        "defaults": DEFAULTS,
-        "agents": _order({a for p in points for a in p["agents"]}),
-        "points": points,
-        "memory": _memories(p["agents"] for p in points),
-        "paper": PAPER["E4"],
-    }
-    _save(out, name, result)
-    return result
+    """E4: sensor noise (see :func:`plan_e4`)."""
+    return run_plan(plan_e4(out, episodes, **kw), workers, ray, progress)
 
 
 def run_e5(
@@ -269,40 +378,12 @@ def run_e5(
     episodes: int = 500,
     goals: int = 5,
     progress: bool = True,
-    magat_dir: Path | None = None,
-    agents: list[str] | None = None,
-    models: dict[str, str] | None = None,
-    style: str = "project",
+    workers: int = 1,
+    ray: str | None = None,
+    **kw,
 ) -> dict:
-    """E5: five goals per robot, SPL per goal index; writes ``e5.json`` and ``e5.png``."""
-    name = result_name("e5", style)
-    agents, prev = _choose(agents, out, name, episodes)
-    res = _point(
-        DEFAULTS["robots"],
-        goals,
-        episodes,
-        SEED + 8_000,
-        agents,
-        magat_dir=magat_dir,
-        models=models,
-        style=style,
-        fov=DEFAULTS["fov"],
-        comm_range=DEFAULTS["comm_range"],
-        noise=0.0,
-    )
-    result = {
-        "experiment": "E5",
-        "style": style,
-        "episodes": episodes,
-        "goals": goals,
-        "defaults": DEFAULTS,
-        "agents": _order(set(_merged(res, prev and prev["results"]))),
-        "results": _merged(res, prev and prev["results"]),
-        "memory": _memories([_merged(res, prev and prev["results"])]),
-        "paper": PAPER["E5"],
-    }
-    _save(out, name, result)
-    return result
+    """E5: five goals per robot (see :func:`plan_e5`)."""
+    return run_plan(plan_e5(out, episodes, goals, **kw), workers, ray, progress)
 
 
 def _save(out: Path, name: str, result: dict) -> None:

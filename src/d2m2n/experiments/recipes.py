@@ -10,12 +10,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import torch
-from tqdm import tqdm
-
 from d2m2n.agents.magat import observation_window
 from d2m2n.checkpoints import shipped_name
 from d2m2n.errors import D2M2NError
+from d2m2n.sweep import SweepFailed, Task, run_tasks
 from d2m2n.train.magat import TrainMAGATConfig, train_magat
 
 # Steps per shipped model (the validation curves behind them: docs/baselines.md). Ego models:
@@ -64,8 +62,15 @@ def train_recipe(
 ) -> dict:
     """Train ``recipe`` into ``root/name`` on ``device`` (resumed if a training state is there);
     the card records the equivalent ``d2m2n train magat`` command. Returns the card's metrics."""
-    d = Path(root) / name
     command = recipe_command(name, recipe, Path(root))
+    return train_recipe_into(Path(root) / name, recipe, device, command, progress)
+
+
+def train_recipe_into(
+    out: Path, recipe: dict, device: str, command: str, progress: bool = False
+) -> dict:
+    """One training task: ``recipe`` into ``out`` (see :func:`train_recipe`)."""
+    d = Path(out)
     res = train_magat(
         TrainMAGATConfig(**recipe, device=device),
         out=d,
@@ -76,11 +81,29 @@ def train_recipe(
     return res.card.get("metrics", {})
 
 
-def _train_recipe(job: tuple[str, dict, str, str]) -> tuple[str, dict]:
-    """One worker process's job: :func:`train_recipe` with one thread."""
-    name, recipe, root, device = job
-    torch.set_num_threads(1)
-    return name, train_recipe(name, recipe, Path(root), progress=False, device=device)
+def recipe_tasks(
+    root: Path, recipes: dict[str, dict] | None = None, device: str = "cpu", command: str = ""
+) -> list[Task]:
+    """The trainings of every recipe (default :data:`SHIPPED_RUNS`) not finished under ``root``,
+    as sweep tasks (``command``: what resumes them; default each recipe's own)."""
+    recipes = SHIPPED_RUNS if recipes is None else recipes
+    return [
+        Task(
+            f"magat/{n}",
+            train_recipe_into,
+            {
+                "out": Path(root) / n,
+                "recipe": r,
+                "device": device,
+                "command": recipe_command(n, r, Path(root)),
+            },
+            command=command or recipe_command(n, r, Path(root)),
+            cost=_recipe_cost(r),
+            writes=True,
+        )
+        for n, r in recipes.items()
+        if not (Path(root) / n / "magat.json").is_file()
+    ]
 
 
 def train_recipes(
@@ -89,33 +112,19 @@ def train_recipes(
     workers: int = 2,
     progress: bool = True,
     device: str = "cpu",
+    ray: str | None = None,
 ) -> list[str]:
     """Train every recipe (default :data:`SHIPPED_RUNS`) not finished under ``root``,
-    ``workers`` runs side by side with one thread each (sharing the GPU with ``device="cuda"``),
-    longest first; returns the names trained. Interrupted runs resume from their training state.
-    """
-    import concurrent.futures as cf
-    import multiprocessing
-
-    recipes = SHIPPED_RUNS if recipes is None else recipes
-    todo = [n for n in recipes if not (Path(root) / n / "magat.json").is_file()]
-    todo.sort(key=lambda n: -_recipe_cost(recipes[n]))
-    if not todo:
-        return []
-    jobs = [(n, recipes[n], str(root), device) for n in todo]
-    bar = tqdm(
-        total=len(jobs),
-        desc=f"train {len(jobs)} MAGATs ({workers} at a time)",
-        disable=not progress,
+    ``workers`` runs side by side with one thread each (sharing the GPU with ``device="cuda"``)
+    or on a Ray cluster, longest first; returns the names trained. Interrupted runs resume from
+    their training state."""
+    tasks = recipe_tasks(root, recipes, device)
+    sweep = run_tasks(
+        tasks, max(1, workers), ray, progress=progress, desc=f"train {len(tasks)} MAGATs"
     )
-    ctx = multiprocessing.get_context("spawn")
-    with cf.ProcessPoolExecutor(max(1, workers), mp_context=ctx) as pool:
-        for fut in cf.as_completed([pool.submit(_train_recipe, j) for j in jobs]):
-            name, m = fut.result()
-            bar.update()
-            bar.write(f"{name}: validation success {m.get('val_success_rate', float('nan')):.3f}")
-    bar.close()
-    return todo
+    if sweep.failures:
+        raise SweepFailed(sweep.failures)
+    return [t.key.split("/", 1)[1] for t in sorted(tasks, key=lambda t: -t.cost)]
 
 
 def magat_checkpoint(

@@ -20,6 +20,7 @@ from pathlib import Path
 from d2m2n.checkpoints import MemoryChoice, choose_memory
 from d2m2n.errors import D2M2NError
 from d2m2n.io import atomic_write_bytes
+from d2m2n.sweep import Plan, SweepFailed, Task, run_tasks
 
 MULTI = ("e3", "e4", "e5", "e3-authors", "e4-authors", "e5-authors")
 """The experiments that evaluate D2M2N on a memory: E3–E5 on both floorplan styles."""
@@ -28,43 +29,72 @@ QUICK_LEAVES_OUT = ("e4-authors", "e5-authors")
 """``--quick`` runs the authors' floorplans at E3's defaults only (it must stay short)."""
 
 
-def train_d2m2n_models(
-    root: Path, progress: bool = True, device: str = "cpu", memory: str | MemoryChoice = "default"
-) -> dict[str, str]:
-    """Train the VIN and the memory E3–E5's D2M2N uses (COMPLEX 16×16) into ``root/vin`` and
-    ``root/mm`` (``root/mm-<name>`` for a memory other than the default) with the training
-    settings on the cards of the shipped VIN and of ``memory`` (done ones, with a complete
-    card, are kept); returns their paths as ``{"vin": ..., "memory": ...}``."""
+def d2m2n_model_tasks(
+    root: Path,
+    device: str = "cpu",
+    memory: str | MemoryChoice = "default",
+    command: str = "",
+    progress: bool = False,
+) -> tuple[list[Task], dict[str, str]]:
+    """The trainings of the VIN and the memory E3–E5's D2M2N uses (COMPLEX 16×16) into
+    ``root/vin`` and ``root/mm`` (``root/mm-<name>`` for a memory other than the default), with
+    the training settings on the cards of the shipped VIN and of ``memory``: the tasks of those
+    not done yet (a complete card), and the paths of both as ``{"vin": ..., "memory": ...}``."""
     from d2m2n.checkpoints import read_card, shipped_checkpoint, training_done
-    from d2m2n.train.memory import TrainMMConfig, train_mm
-    from d2m2n.train.vin import TrainVINConfig, train_vin
 
     memory = choose_memory(memory)
     jobs = (
-        ("vin", "vin", "vin", shipped_checkpoint("vin", "complex", 16), TrainVINConfig, train_vin),
-        (
-            "memory",
-            "mm",
-            memory_folder(memory),
-            memory.path,
-            TrainMMConfig,
-            train_mm,
-        ),
+        ("vin", "vin", "vin", shipped_checkpoint("vin", "complex", 16)),
+        ("memory", "mm", memory_folder(memory), memory.path),
     )
-    paths = {}
-    for key, model, folder, source, config, train in jobs:
+    tasks, paths = [], {}
+    for key, model, folder, source in jobs:
         d = Path(root) / folder
-        ck = d / f"{model}.safetensors"
-        if not training_done(d / f"{model}.json"):
-            settings = read_card(source).get("training")
-            if settings is None:
-                raise D2M2NError(
-                    f"{source}: its card records no training settings to retrain it from "
-                    "(run with --quick to evaluate it as it is)"
-                )
-            cfg = config(**{**settings, "device": device})
-            train(cfg, out=d, progress=progress, resume=(d / "state.pt").is_file())
-        paths[key] = str(ck)
+        paths[key] = str(d / f"{model}.safetensors")
+        if training_done(d / f"{model}.json"):
+            continue
+        settings = read_card(source).get("training")
+        if settings is None:
+            raise D2M2NError(
+                f"{source}: its card records no training settings to retrain it from "
+                "(run with --quick to evaluate it as it is)"
+            )
+        kw = {"out": d, "model": model, "settings": settings, "device": device}
+        tasks.append(
+            Task(
+                f"train/{folder}",
+                train_model,
+                {**kw, "progress": progress},
+                command=command,
+                cost=1e12,  # hours: start them first
+                writes=True,
+            )
+        )
+    return tasks, paths
+
+
+def train_model(out: Path, model: str, settings: dict, device: str, progress: bool) -> str:
+    """One training task: the VIN or the memory with a card's ``settings`` into ``out``
+    (resumed from its training state if one is there); returns the checkpoint's path."""
+    from d2m2n.train.memory import TrainMMConfig, train_mm
+    from d2m2n.train.vin import TrainVINConfig, train_vin
+
+    config, train = {"vin": (TrainVINConfig, train_vin), "mm": (TrainMMConfig, train_mm)}[model]
+    d = Path(out)
+    cfg = config(**{**settings, "device": device})
+    train(cfg, out=d, progress=progress, resume=(d / "state.pt").is_file())
+    return str(d / f"{model}.safetensors")
+
+
+def train_d2m2n_models(
+    root: Path, progress: bool = True, device: str = "cpu", memory: str | MemoryChoice = "default"
+) -> dict[str, str]:
+    """Train E3–E5's VIN and memory (:func:`d2m2n_model_tasks`) here, one after the other;
+    returns their paths."""
+    tasks, paths = d2m2n_model_tasks(root, device, memory, progress=progress)
+    sweep = run_tasks(tasks, progress=False)
+    if sweep.failures:
+        raise SweepFailed(sweep.failures)
     return paths
 
 
@@ -91,76 +121,77 @@ def experiments(quick: bool, skip_e8: bool = False) -> tuple[str, ...]:
     )
 
 
-def run_experiment(name: str, d: Path, settings: dict) -> dict:
-    """Run the experiment ``name`` into ``d`` with the reproduction's ``settings`` (one task of
-    :func:`run_reproduce`; picklable, so a worker process can run it)."""
-    from d2m2n.experiments import multi
-    from d2m2n.experiments.e1 import run_e1
-    from d2m2n.experiments.e2 import run_e2
+def plan_experiment(name: str, d: Path, settings: dict) -> Plan:
+    """The experiment ``name`` as a sweep into ``d`` with the reproduction's ``settings``: E3–E5
+    and E8 one task a point, E1 one a cell, E2 one a cell, training seed and recipe, E6 and E7
+    one task each."""
+    from d2m2n.experiments import e8, multi
+    from d2m2n.experiments.e1 import plan_e1
+    from d2m2n.experiments.e2 import plan_e2
     from d2m2n.experiments.e6 import run_e6
     from d2m2n.experiments.e7 import run_e7
 
-    quick, n, progress = settings["quick"], settings["episodes"], settings["progress"]
+    quick, n, command = settings["quick"], settings["episodes"], settings["command"]
     magat_dir, device = settings["magat_dir"], settings["device"]
-    if name == "e1":
-        return run_e1(
-            d,
-            quick=quick,
-            budget=settings["e1_budget"],
-            maps=min(500, 5 * n),
-            pairs=min(2000, 20 * n),
-            walks=min(500, 5 * n),
-            progress=progress,
-            device=device,
-        )
-    if name == "e2":
-        maps_dir = Path("data/movingai")
-        return run_e2(
-            d,
-            quick=quick,
-            maps_dir=maps_dir if maps_dir.is_dir() and not quick else None,
-            episodes=n if quick else None,
-            states=200 * n if quick else None,
-            progress=progress,
-            magat_dir=magat_dir,
-            device=device,
-        )
+    maps_dir = Path("data/movingai")  # the benchmark maps, from the project checkout
     if name in MULTI:
         experiment, style = multi.TASKS[name]
         kw = {"defaults_only": True} if quick and experiment == "e3" and style != "project" else {}
-        run = getattr(multi, f"run_{experiment}")
-        return run(
+        plan = getattr(multi, f"plan_{experiment}")
+        return plan(
             d,
-            episodes=n,
-            progress=progress,
+            n,
             magat_dir=magat_dir,
             models=settings["models"],
             style=style,
+            command=command,
             **kw,
         )
     if name == "e8":
-        from d2m2n.experiments import e8
-
-        maps_dir = Path("data/movingai")  # the benchmark maps, from the project checkout
-        return e8.run_e8(
+        return e8.plan_e8(
             d,
             min(n, e8.QUICK["episodes"] if quick else e8.EPISODES),
             e8.SIZES,
             e8.QUICK["teams"] if quick else e8.TEAMS,
             e8.FAMILIES if (maps_dir / "room-64-64-8.map").is_file() else ("complex",),
-            progress,
             maps_dir,
+            command=command,
         )
-    return run_e6(d) if name == "e6" else run_e7(d)
+    if name == "e1":
+        return plan_e1(
+            d,
+            budget=settings["e1_budget"],
+            quick=quick,
+            maps=min(500, 5 * n),
+            pairs=min(2000, 20 * n),
+            walks=min(500, 5 * n),
+            device=device,
+            command=command,
+        )
+    if name == "e2":
+        return plan_e2(
+            d,
+            quick=quick,
+            maps_dir=maps_dir if maps_dir.is_dir() and not quick else None,
+            episodes=n if quick else None,
+            states=200 * n if quick else None,
+            magat_dir=magat_dir,
+            device=device,
+            command=command,
+        )
+    fn = run_e6 if name == "e6" else run_e7
+    task = Task(name, fn, {"out": d}, command=command, cost=1, writes=True)
+    return Plan(name.upper(), [task], lambda results: results[name])
 
 
-def _worker_task(job: tuple[str, Path, dict, int]) -> tuple[str, dict]:
-    """One worker process's task: :func:`run_experiment` on ``threads`` threads."""
-    import torch
-
-    name, d, settings, threads = job
-    torch.set_num_threads(threads)
-    return name, run_experiment(name, d, settings)
+def resume_command(
+    out: Path, quick: bool, episodes: int | None, memory: MemoryChoice, skip_e8: bool
+) -> str:
+    """The ``d2m2n reproduce`` command that resumes this reproduction."""
+    cmd = f"d2m2n reproduce --out {out}" + (" --quick" if quick else "")
+    cmd += f" --episodes {episodes}" if episodes else ""
+    cmd += "" if memory.is_default else f" --memory {memory.value}"
+    return cmd + (" --skip-e8" if skip_e8 else "")
 
 
 def run_reproduce(
@@ -173,70 +204,72 @@ def run_reproduce(
     memory: str | MemoryChoice = "default",
     workers: int | None = None,
     skip_e8: bool = False,
+    ray: str | None = None,
 ) -> dict:
     """Run E1–E8 into ``out`` and write ``out/report.md``; returns the results per experiment.
     ``device`` is where the full run trains (evaluations run on the CPU); ``memory`` is the
     memory E3–E5's D2M2N agents use (retrained with its card's settings in the full run).
 
-    The experiments are independent tasks: ``workers`` processes (default: the machine's cores)
-    run them side by side, the longest first, each on its share of the cores; every task's seeds
-    are fixed, so the report is the same figure for figure as with ``workers=1``."""
-    import concurrent.futures as cf
-    import multiprocessing
+    Every training and every experiment point is a task of one sweep (:mod:`d2m2n.sweep`):
+    ``workers`` processes (default: the machine's cores) or a Ray cluster (``ray``) run them
+    side by side, the longest first; every task's seeds are fixed, so the report is the same
+    figure for figure as with ``workers=1``. A task that does not finish is reported with the
+    command that resumes it; the report names the experiments it leaves out, and
+    :class:`~d2m2n.sweep.SweepFailed` is raised after the report is written."""
     import os
 
-    from tqdm import tqdm
-
     from d2m2n.experiments import multi
+    from d2m2n.experiments.recipes import recipe_tasks
 
     memory = choose_memory(memory)
     n = episodes or (100 if quick else 500)
+    workers = workers or os.cpu_count() or 1
+    command = resume_command(out, quick, episodes, memory, skip_e8)
     magat_dir = None if quick else out / "magat"  # the full run retrains every MAGAT
     _check_memory(out, memory, quick)
-    # E3-E5's VIN and memory: the shipped ones (or --memory), retrained in the full run
-    models = multi.memory_models(memory) if quick else None
-    if not quick and not all((out / e / f"{e}.json").is_file() for e in MULTI):
-        models = train_d2m2n_models(out / "models", progress, device, memory)
-    if magat_dir is not None and not all((out / e / f"{e}.json").is_file() for e in MAGAT_USERS):
-        from d2m2n.experiments.recipes import train_recipes
-
-        train_recipes(magat_dir, progress=progress, device=device)  # two at a time
-    results = {}
+    results, failures, lost = {}, [], {}
     names = experiments(quick, skip_e8)
     for name in names:  # a rerun skips every experiment whose results are there
         done = out / name / f"{name}.json"
         if done.is_file() and json.loads(done.read_text()).get("complete", True):
             results[name] = json.loads(done.read_text())
     todo = [name for name in names if name not in results]
-    cores = os.cpu_count() or 1
-    workers = max(1, min(workers or cores, len(todo) or 1))
+    # the full run first trains what the experiments use: E3-E5's VIN and memory, every MAGAT
+    models = multi.memory_models(memory) if quick else None
+    if not quick and todo:
+        tasks, models = d2m2n_model_tasks(out / "models", device, memory, command)
+        if any(e in MAGAT_USERS for e in todo):
+            tasks += recipe_tasks(magat_dir, device=device, command=command)
+        sweep = run_tasks(tasks, workers, ray, progress=progress, desc="reproduce: trainings")
+        failures += sweep.failures
+        for f in sweep.failures:
+            users = MULTI if f.key.startswith("train/") else MAGAT_USERS
+            lost |= {e: f"its training {f.key} did not finish" for e in todo if e in users}
     settings = {
         "quick": quick,
         "episodes": n,
         "e1_budget": e1_budget,
-        "progress": progress and workers == 1,
         "device": device,
         "magat_dir": magat_dir,
         "models": models,
+        "command": command,
     }
-    if workers == 1:
-        for name in todo:
-            results[name] = run_experiment(name, out / name, settings)
-    else:
-        threads = max(1, cores // workers)
-        jobs = [(name, out / name, settings, threads) for name in todo]
-        bar = tqdm(total=len(jobs), desc=f"reproduce ({workers} at a time)", disable=not progress)
-        ctx = multiprocessing.get_context("spawn")
-        with cf.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-            for fut in cf.as_completed([pool.submit(_worker_task, j) for j in jobs]):
-                name, res = fut.result()
-                results[name] = res
-                bar.update()
-                bar.set_postfix_str(f"{name} done")
-        bar.close()
+    plans = {name: plan_experiment(name, out / name, settings) for name in todo if name not in lost}
+    tasks = [t for p in plans.values() for t in p.tasks]
+    sweep = run_tasks(tasks, workers, ray, progress=progress, desc="reproduce")
+    failures += sweep.failures
+    for name, plan in plans.items():
+        missing = sweep.missing([t.key for t in plan.tasks])
+        if missing:
+            lost[name] = f"{len(missing)} of its {len(plan.tasks)} tasks did not finish"
+        else:
+            results[name] = plan.finish({t.key: sweep.results[t.key] for t in plan.tasks})
     label = memory.label
-    atomic_write_bytes(out / "report.md", report(results, quick, n, label).encode())
-    atomic_write_bytes(out / "headline.md", headline(results, n, label).encode())
+    missing = {name: f"{why} (resume: {command})" for name, why in lost.items()}
+    atomic_write_bytes(out / "report.md", report(results, quick, n, label, missing).encode())
+    atomic_write_bytes(out / "headline.md", headline(results, n, label, missing).encode())
+    if failures:
+        raise SweepFailed(failures)
     return results
 
 
@@ -267,68 +300,88 @@ def _at_defaults(e3: dict) -> dict:
     )
 
 
-def headline(results: dict, episodes: int, memory: str = "") -> str:
+def headline(
+    results: dict, episodes: int, memory: str = "", missing: dict[str, str] | None = None
+) -> str:
     """The README's headline table: each method's key numbers beside the paper's (``memory``:
-    the D2M2N columns' memory, when not the default)."""
+    the D2M2N columns' memory, when not the default; ``missing``: experiments that did not
+    finish, by name, with why — their rows are left out and named below the table)."""
 
     def spl(res: dict, agent: str) -> str:
         v = res.get(agent)
         return "—" if v is None else f"{v['spl']:.2f}"
 
-    e1 = next(
-        (r for r in results["e1"]["rows"] if r["size"] == 16 and r["H"] == 32),
-        results["e1"]["rows"][0],
-    )
-    e2 = {(r["dataset"], r["size"]): r for r in results["e2"]["rows"]}
-    e3, e3a = (_at_defaults(results[e]) if e in results else None for e in ("e3", "e3-authors"))
-    e4 = results["e4"]["points"][-1]
-    e5 = results["e5"]["results"]
-    pe3, pe4, pe5 = results["e3"]["paper"], results["e4"]["paper"], results["e5"]["paper"]
-    last = lambda agent: (  # noqa: E731 - SPL at the last goal of E5
-        f"{e5[agent]['spl_per_goal'][-1]:.2f}" if agent in e5 else "—"
-    )
     tag = f" ({memory})" if memory else ""
     lines = [
         f"| result (held-out) | D2M2N{tag} | D2M2N + own map{tag} | MAGAT | Oracle "
         "| paper D2M2N / MAGAT |",
         "|---|---|---|---|---|---|",
     ]
-    for ds, n in (("simple", 12), ("complex", 16), ("complex", 24)):
-        r = e2[(ds, n)]
-        m = r.get("magat")
+    if "e2" in results:
+        e2 = {(r["dataset"], r["size"]): r for r in results["e2"]["rows"]}
+        for ds, n in (("simple", 12), ("complex", 16), ("complex", 24)):
+            r = e2[(ds, n)]
+            m = r.get("magat")
+            paper = f"{r['paper']['spl']:.2f} / {r['paper']['magat_spl']:.2f}"
+            lines.append(
+                f"| E2 SPL, one robot sees the map, {ds.upper()} {n}×{n} "
+                f"| {r['spl']['mean']:.2f} (VIN) | — | {m['spl']:.2f} | — | {paper} |"
+                if m
+                else f"| E2 SPL, {ds.upper()} {n}×{n} | {r['spl']['mean']:.2f} (VIN) | — | — "
+                f"| — | {paper} |"
+            )
+    pe3 = (results.get("e3") or results.get("e3-authors") or {}).get("paper")
+    for e, what in (
+        ("e3", "4 robots, range 8, 7×7 view"),
+        ("e3-authors", "the same on the authors' floorplans"),
+    ):
+        if e in results:
+            a = _at_defaults(results[e])
+            lines.append(
+                f"| E3 SPL, {what} | {spl(a, 'd2m2n')} | {spl(a, 'd2m2n-own')} "
+                f"| {spl(a, 'magat')} | {spl(a, 'oracle')} | {pe3['d2m2n']} / {pe3['magat']} |"
+            )
+    if "e4" in results:
+        e4, pe4 = results["e4"]["points"][-1], results["e4"]["paper"]
         lines.append(
-            f"| E2 SPL, one robot sees the map, {ds.upper()} {n}×{n} | {r['spl']['mean']:.2f} (VIN) "
-            f"| — | {m['spl']:.2f} | — | {r['paper']['spl']:.2f} / {r['paper']['magat_spl']:.2f} |"
-            if m
-            else f"| E2 SPL, {ds.upper()} {n}×{n} | {r['spl']['mean']:.2f} (VIN) | — | — | — | "
-            f"{r['paper']['spl']:.2f} / {r['paper']['magat_spl']:.2f} |"
+            f"| E4 SPL, sensor noise p = {e4['value']} | {spl(e4['agents'], 'd2m2n')} "
+            f"| {spl(e4['agents'], 'd2m2n-own')} | {spl(e4['agents'], 'magat')} "
+            f"| {spl(e4['agents'], 'oracle')} | {pe4['d2m2n'][-1]} / {pe4['magat'][-1]} |"
+        )
+    if "e5" in results:
+        e5, pe5 = results["e5"]["results"], results["e5"]["paper"]
+        last = lambda agent: (  # noqa: E731 - SPL at the last goal of E5
+            f"{e5[agent]['spl_per_goal'][-1]:.2f}" if agent in e5 else "—"
+        )
+        g = len(pe5["d2m2n"])
+        lines.append(
+            f"| E5 SPL at goal {g} of {g} | {last('d2m2n')} | {last('d2m2n-own')} "
+            f"| {last('magat')} | {last('oracle')} | {pe5['d2m2n'][-1]} / {pe5['magat'][-1]} |"
+        )
+    if "e1" in results:
+        rows = results["e1"]["rows"]
+        e1 = next((r for r in rows if r["size"] == 16 and r["H"] == 32), rows[0])
+        lines.append(
+            f"| E1 memory, 16×16 H=32: pair accuracy (IoU) | {100 * e1['accuracy']:.1f}% "
+            f"({e1['iou']:.2f}) | | | | {e1.get('paper_accuracy')}% |"
         )
     lines += [
-        f"| E3 SPL, 4 robots, range 8, 7×7 view | {spl(e3, 'd2m2n')} | {spl(e3, 'd2m2n-own')} "
-        f"| {spl(e3, 'magat')} | {spl(e3, 'oracle')} | {pe3['d2m2n']} / {pe3['magat']} |",
-        *(
-            [
-                f"| E3 SPL, the same on the authors' floorplans | {spl(e3a, 'd2m2n')} "
-                f"| {spl(e3a, 'd2m2n-own')} | {spl(e3a, 'magat')} | {spl(e3a, 'oracle')} "
-                f"| {pe3['d2m2n']} / {pe3['magat']} |"
-            ]
-            if e3a
-            else []
-        ),
-        f"| E4 SPL, sensor noise p = {e4['value']} | {spl(e4['agents'], 'd2m2n')} "
-        f"| {spl(e4['agents'], 'd2m2n-own')} | {spl(e4['agents'], 'magat')} "
-        f"| {spl(e4['agents'], 'oracle')} | {pe4['d2m2n'][-1]} / {pe4['magat'][-1]} |",
-        f"| E5 SPL at goal {len(pe5['d2m2n'])} of {len(pe5['d2m2n'])} | {last('d2m2n')} "
-        f"| {last('d2m2n-own')} | {last('magat')} | {last('oracle')} "
-        f"| {pe5['d2m2n'][-1]} / {pe5['magat'][-1]} |",
-        f"| E1 memory, 16×16 H=32: pair accuracy (IoU) | {100 * e1['accuracy']:.1f}% "
-        f"({e1['iou']:.2f}) | | | | {e1.get('paper_accuracy')}% |",
         *_e8_headline(results.get("e8")),
         "",
         f"{episodes} held-out episodes per multi-robot point; `d2m2n reproduce` writes this table "
         "(`headline.md`) and the E3 figure (`e3/e3.png`).",
+        *_missing_lines(missing),
     ]
     return "\n".join(lines) + "\n"
+
+
+def _missing_lines(missing: dict[str, str] | None) -> list[str]:
+    """What a run with failed tasks leaves out, one line an experiment."""
+    if not missing:
+        return []
+    return ["", "**Missing** (did not finish; rerun to resume):", ""] + [
+        f"- {name.upper()}: {why}" for name, why in missing.items()
+    ]
 
 
 def _e8_headline(e8: dict | None) -> list[str]:
@@ -358,11 +411,15 @@ def _e8_headline(e8: dict | None) -> list[str]:
     return rows
 
 
-def report(results: dict, quick: bool, episodes: int, memory: str = "") -> str:
-    """The Markdown report: each experiment's table beside the paper's, and its figures."""
+def report(
+    results: dict, quick: bool, episodes: int, memory: str = "", missing: dict | None = None
+) -> str:
+    """The Markdown report: each experiment's table beside the paper's, and its figures; an
+    experiment in ``missing`` (did not finish) is named with why and how to resume."""
     from d2m2n.experiments.e1 import e1_table
     from d2m2n.experiments.e2 import e2_table
 
+    missing = missing or {}
     mode = "quick (shipped checkpoints, small samples)" if quick else "full (every model retrained)"
     lines = [
         "# d2m2n: reproduction of the paper's experiments",
@@ -371,20 +428,30 @@ def report(results: dict, quick: bool, episodes: int, memory: str = "") -> str:
         f"{episodes} held-out episodes per multi-robot point; E3–E5's D2M2N agents on the "
         f"memory {memory or 'default (H=32)'}. Settings this project fixed where "
         "the paper is silent are listed in README.md; raw numbers in each experiment's JSON.",
-        "",
-        "## E1 — memory reconstruction (paper Table mm_res)",
-        "",
-        e1_table(results["e1"]),
-        "![E1 drift](e1/e1-drift.png)",
-        "",
-        "## E2 — VIN, single robot, full observability (paper Table vin_res)",
-        "",
-        e2_table(results["e2"]),
+        *_missing_lines(missing),
         "",
     ]
+
+    def section(name: str, title: str, body) -> None:
+        lines.extend([f"## {title}", ""])
+        if name in results:
+            lines.extend(body(results[name]))
+        else:
+            lines.extend([f"Missing: {missing.get(name, 'not run')}.", ""])
+
+    section(
+        "e1",
+        "E1 — memory reconstruction (paper Table mm_res)",
+        lambda e1: [e1_table(e1), "![E1 drift](e1/e1-drift.png)", ""],
+    )
+    section(
+        "e2",
+        "E2 — VIN, single robot, full observability (paper Table vin_res)",
+        lambda e2: [e2_table(e2), ""],
+    )
     lines += ["## E3–E5 — the multi-robot task on this project's floorplans", ""]
-    lines += _multi_lines(results, "")
-    if "e3-authors" in results:
+    lines += _multi_lines(results, "", missing)
+    if "e3-authors" in results or "e3-authors" in missing:
         lines += [
             "## E3–E5 on the authors' floorplans",
             "",
@@ -393,24 +460,24 @@ def report(results: dict, quick: bool, episodes: int, memory: str = "") -> str:
             + (" (the quick run: E3 at its defaults only)." if quick else "."),
             "",
         ]
-        lines += _multi_lines(results, "-authors")
-    e6 = results["e6"]
-    lines += [
-        "## E6 — qualitative example (paper fig_example)",
-        "",
-        f"Robot {e6['robot']} at step {e6['t']} hearing robot {e6['neighbour']} (scenario seed "
-        f"{e6['seed']}): {e6['false_negatives']} missed and {e6['false_positives']} phantom "
-        f"obstacles of {e6['known_obstacles']} it knows of.",
-        "",
-        "![E6](e6/e6.png)",
-        "",
-        "## E7 — dataset samples (paper fig_2dataset)",
-        "",
-        "![E7](e7/e7.png)",
-        "",
-    ]
+        lines += _multi_lines(results, "-authors", missing)
+    section(
+        "e6",
+        "E6 — qualitative example (paper fig_example)",
+        lambda e6: [
+            f"Robot {e6['robot']} at step {e6['t']} hearing robot {e6['neighbour']} (scenario "
+            f"seed {e6['seed']}): {e6['false_negatives']} missed and {e6['false_positives']} "
+            f"phantom obstacles of {e6['known_obstacles']} it knows of.",
+            "",
+            "![E6](e6/e6.png)",
+            "",
+        ],
+    )
+    section("e7", "E7 — dataset samples (paper fig_2dataset)", lambda e7: ["![E7](e7/e7.png)", ""])
     if "e8" in results:
         lines += _e8_lines(results["e8"])
+    elif "e8" in missing:
+        lines += ["## E8 — scale (beyond the paper)", "", f"Missing: {missing['e8']}.", ""]
     return "\n".join(lines) + "\n"
 
 
@@ -435,45 +502,55 @@ def _spl3(point: dict, agent: str) -> str:
     return "—" if v is None else f"{v['spl']:.3f}"
 
 
-def _multi_lines(results: dict, suffix: str) -> list[str]:
+def _multi_lines(results: dict, suffix: str, missing: dict | None = None) -> list[str]:
     """The report's E3, E4 and E5 tables and figures of one floorplan style (``suffix``: ``""``
-    or ``"-authors"``); an experiment the run left out is skipped."""
+    or ``"-authors"``); an experiment the run left out is skipped, one that did not finish
+    (``missing``) named."""
     lines: list[str] = []
     e3, e4, e5 = (results.get(e + suffix) for e in ("e3", "e4", "e5"))
-    agents = e3["agents"]
     lines += [
-        "### E3 — multi-robot SPL vs robots, range, field of view (paper fig_3exp)",
-        "",
-        f"Paper at the defaults: D2M2N ≈ {e3['paper']['d2m2n']}, Oracle ≈ {e3['paper']['oracle']},"
-        f" MAGAT ≈ {e3['paper']['magat']}. {e3['episodes_per_point']} episodes per point.",
-        "",
-        "| sweep | value | " + " | ".join(agents) + " |",
-        "|---|---|" + "---|" * len(agents),
+        f"Missing: {e.upper()}: {why}."
+        for e, why in (missing or {}).items()
+        if e in (f"e3{suffix}", f"e4{suffix}", f"e5{suffix}")
     ]
-    for name, points in e3["sweeps"].items():
-        for p in points:
-            lines.append(
-                f"| {name} | {p['value']} | "
-                + " | ".join(_spl3(p["agents"], a) for a in agents)
-                + " |"
-            )
-    sampled = next(
-        (
-            p["agents"]
-            for p in e3["sweeps"]["robots"]
-            if "magat-sampled" in p["agents"] and "magat" in p["agents"]
-        ),
-        None,
-    )
-    if sampled:
-        m, ms = sampled["magat"], sampled["magat-sampled"]
+    present = [e for e in (e3, e4, e5) if e is not None]
+    if not present:
+        return lines + [""]
+    agents = present[0]["agents"]
+    if e3 is not None:
         lines += [
+            "### E3 — multi-robot SPL vs robots, range, field of view (paper fig_3exp)",
             "",
-            f"MAGAT ({m.get('variant', 'F-128')}, {m.get('parameters', '?')} parameters) acts by "
-            f"argmax; sampling from its softmax at the defaults gives SPL {ms['spl']:.3f} "
-            f"(success {ms['success_rate']:.3f}) against {m['spl']:.3f} ({m['success_rate']:.3f}).",
+            f"Paper at the defaults: D2M2N ≈ {e3['paper']['d2m2n']}, Oracle ≈ {e3['paper']['oracle']},"
+            f" MAGAT ≈ {e3['paper']['magat']}. {e3['episodes_per_point']} episodes per point.",
+            "",
+            "| sweep | value | " + " | ".join(agents) + " |",
+            "|---|---|" + "---|" * len(agents),
         ]
-    lines += ["", f"![E3](e3{suffix}/e3{suffix}.png)", ""]
+        for name, points in e3["sweeps"].items():
+            for p in points:
+                lines.append(
+                    f"| {name} | {p['value']} | "
+                    + " | ".join(_spl3(p["agents"], a) for a in agents)
+                    + " |"
+                )
+        sampled = next(
+            (
+                p["agents"]
+                for p in e3["sweeps"]["robots"]
+                if "magat-sampled" in p["agents"] and "magat" in p["agents"]
+            ),
+            None,
+        )
+        if sampled:
+            m, ms = sampled["magat"], sampled["magat-sampled"]
+            lines += [
+                "",
+                f"MAGAT ({m.get('variant', 'F-128')}, {m.get('parameters', '?')} parameters) acts by "
+                f"argmax; sampling from its softmax at the defaults gives SPL {ms['spl']:.3f} "
+                f"(success {ms['success_rate']:.3f}) against {m['spl']:.3f} ({m['success_rate']:.3f}).",
+            ]
+        lines += ["", f"![E3](e3{suffix}/e3{suffix}.png)", ""]
     if e4 is not None:
         lines += ["### E4 — sensor noise", ""]
         lines += [
