@@ -15,6 +15,7 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   # The pinned CPU build first: an unpinned torch would pull a multi-GB CUDA build. The package
   # metadata keeps torch>=2.2, which this pin satisfies, so the next step installs no other torch.
   "$venv/bin/python" -m pip install --quiet "torch==2.13.0"
-  "$venv/bin/python" -m pip install --quiet -e "$root[dev]"
+  # dev: the test tools; cluster: Ray, which the sweep tests start as a 2-CPU local cluster
+  "$venv/bin/python" -m pip install --quiet -e "$root[dev,cluster]"
   echo "$want" > "$stamp"
 fi

@@ -8,6 +8,7 @@ from d2m2n.errors import D2M2NError
 from d2m2n.experiments import multi
 from d2m2n.experiments.e2 import e2_table
 from d2m2n.plots import plot_multi
+from d2m2n.sweep import Plan
 
 
 def test_e3_e4_e5_tiny(tmp_path):
@@ -213,15 +214,16 @@ def test_reproduce_quick_at_test_scale_writes_the_report(tmp_path, monkeypatch):
     seen = {}
 
     def fake(name):
-        def run(d, episodes, progress, magat_dir, models, style, **kw):
+        def plan(d, episodes, magat_dir, models, style, command, **kw):
             key = multi.result_name(name, style)
             seen[key] = models
-            return json.loads((tmp_path / key / f"{key}.json").read_text())
+            res = json.loads((tmp_path / key / f"{key}.json").read_text())
+            return Plan(key, [], lambda results: res)
 
-        return run
+        return plan
 
     for e in ("e3", "e4", "e5"):
-        monkeypatch.setattr(multi, f"run_{e}", fake(e))
+        monkeypatch.setattr(multi, f"plan_{e}", fake(e))
     run_reproduce(
         fresh, quick=True, episodes=3, progress=False, memory="max128", workers=1, skip_e8=True
     )
@@ -232,6 +234,17 @@ def test_reproduce_quick_at_test_scale_writes_the_report(tmp_path, monkeypatch):
         in (fresh / "headline.md").read_text()
     )
     assert "D2M2N agents on the memory max128, H=128." in (fresh / "report.md").read_text()
+    # a task that fails: the rest is reported, the report names what is missing, exit code 1
+    import d2m2n.experiments.e7 as e7
+
+    monkeypatch.setattr(e7, "run_e7", lambda out: 1 / 0)
+    shutil.rmtree(tmp_path / "e7")
+    assert main([*quick, "--out", str(tmp_path)]) == 1
+    report = (tmp_path / "report.md").read_text()
+    assert "## E7 " in report and "Missing: 1 of its 1 tasks did not finish" in report
+    assert f"resume: d2m2n reproduce --out {tmp_path} --quick --episodes 3 --skip-e8" in report
+    assert "## E6 " in report and "![E6](e6/e6.png)" in report
+    assert "- E7: " in (tmp_path / "headline.md").read_text()
 
 
 def test_rerunning_some_agents_keeps_the_others(tmp_path):

@@ -179,9 +179,21 @@ def threads_per_task(workers: int) -> int:
 
 
 def _pool_worker(conn, threads: int) -> None:
-    """A worker process: runs the tasks the driver sends until it sends ``None``."""
+    """A worker process: runs the tasks the driver sends until it sends ``None``; exits as soon
+    as the driver is gone (killed), even in the middle of a task."""
+    import threading
+    import time
+
     import torch
 
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True).start()
     torch.set_num_threads(threads)
     while True:
         msg = conn.recv()
@@ -277,12 +289,18 @@ def check_ray(address: str | None) -> None:
         _import_ray()
 
 
-def _ray_task(fn: Callable[..., Any], kwargs: dict, marker: str | None) -> tuple[str, Any, dict]:
-    """Runs on a Ray worker: one thread; with ``marker`` (a file in the driver's ``out``) not
-    visible here, the task writes into a scratch folder whose files go back to the driver."""
+def _ray_task(
+    fn: Callable[..., Any], kwargs: dict, marker: str | None, cwd: str | None = None
+) -> tuple[str, Any, dict]:
+    """Runs on a Ray worker: one thread, in the driver's working folder ``cwd`` where this node
+    has it (relative paths then mean what they meant to the driver); with ``marker`` (a file in
+    the driver's ``out``) not visible here, the task writes into a scratch folder whose files go
+    back to the driver."""
     import torch
 
     torch.set_num_threads(1)
+    if cwd is not None and Path(cwd).is_dir():
+        os.chdir(cwd)
     if marker is None or Path(marker).is_file():
         return (*call(fn, kwargs), {})
     with tempfile.TemporaryDirectory(prefix="d2m2n-task-") as tmp:
@@ -314,7 +332,7 @@ def _run_ray(todo: list[Task], address: str, workers: int, retries: int, done) -
                 os.close(fd)
                 markers.append(Path(name))
                 marker = str(Path(name).resolve())
-            refs[remote.remote(t.fn, t.kwargs, marker)] = t
+            refs[remote.remote(t.fn, t.kwargs, marker, os.getcwd())] = t
         while refs:
             ready, _ = ray.wait(list(refs), num_returns=1)
             task = refs.pop(ready[0])

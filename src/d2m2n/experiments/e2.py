@@ -162,7 +162,7 @@ def plan_e2(
     command: str | None = None,
 ) -> Plan:
     """E2 as a sweep into ``out`` (``e2.json``, ``e2.md``): one task per cell (the VIN and MAGAT
-    on it), per authors'-floorplan size, per extra training seed and per ablation recipe (each
+    on it, and the VIN on the authors' floorplans of its size), per extra training seed and per ablation recipe (each
     training, then its evaluation), and one for the MovingAI crops; training runs already in
     ``out`` are reused, new ones run on ``device``.
 
@@ -191,10 +191,17 @@ def plan_e2(
         )
 
     tasks = [
-        task(f"{d}-{s}", _cell, s * s * 2, dataset=d, size=s, magat_dir=magat_dir, device=device)
+        task(
+            f"{d}-{s}",
+            _cell,
+            s * s * (3 if d == "complex" else 2),
+            dataset=d,
+            size=s,
+            magat_dir=magat_dir,
+            device=device,
+        )
         for d, s in cells
     ]
-    tasks += [task(f"authors-{s}", _authors_cell, s * s, size=s) for s in (12, 16, 20, 24)]
     if maps_dir is not None:
         tasks.append(task("crops", _crops, 2000, maps_dir=maps_dir))
     if not quick:
@@ -263,7 +270,7 @@ def plan_e2(
             "quick": quick,
             "eval_seed": EVAL_SEED,
             "rows": rows,
-            "authors_rows": [results[f"e2/authors-{s}"] for s in (12, 16, 20, 24)],
+            "authors_rows": [results[f"e2/complex-{s}"]["authors"] for s in (12, 16, 20, 24)],
             "movingai_crops": results.get("e2/crops", []),
             "ablation": [results[f"e2/ablation-{i}"] for i in range(len(ABLATION))]
             if not quick
@@ -302,7 +309,8 @@ def _cell(
     dataset: str, size: int, episodes: int, states: int, magat_dir: Path | None, device: str
 ) -> dict:
     """One E2 cell: the shipped VIN and the MAGAT column (shipped, or trained into
-    ``magat_dir``) on the same held-out episodes and states."""
+    ``magat_dir``) on the same held-out episodes and states; for COMPLEX also the VIN on the
+    authors' floorplans (in the same task: the held-out filter's training maps are made once)."""
     from d2m2n.experiments.recipes import magat_checkpoint
 
     r = evaluate_checkpoint(
@@ -311,7 +319,10 @@ def _cell(
     ck = magat_checkpoint(shipped_name("magat-full", dataset, size), magat_dir, False, device)
     if ck == "default":
         ck = shipped_checkpoint("magat-full", dataset, size)
-    return {"vin": r, "magat": evaluate_checkpoint(Path(ck), dataset, size, episodes, states)}
+    res = {"vin": r, "magat": evaluate_checkpoint(Path(ck), dataset, size, episodes, states)}
+    if dataset == "complex":
+        res["authors"] = _authors_cell(size, episodes, states)
+    return res
 
 
 def _seed_cell(out: Path, size: int, seed: int, episodes: int, states: int, device: str) -> dict:
