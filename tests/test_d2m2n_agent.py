@@ -364,3 +364,45 @@ def test_ties_that_cut_a_noisy_robot_off_give_way_to_the_strict_majority(mm12, m
     agent.act(_one_robot_step())
     assert bool(seen["belief"][0, :, 7].any()) == gap
     assert int(seen["belief"][0, :, 7].sum()) == (11 if gap else 0)
+
+
+def test_message_codec_rounds_each_value_to_its_levels_within_its_range():
+    import torch
+
+    from d2m2n.models.memory import MessageCodec
+
+    lo, hi = torch.tensor([-1.0, 0.0]), torch.tensor([1.0, 4.0])
+    codec = MessageCodec(3, lo, hi)
+    m = torch.tensor([[-5.0, 2.0], [0.1, 4.5], [0.99, 0.3]])
+    codes = codec.codes(m)
+    assert codes.min() >= 0 and codes.max() <= 7 and (codes == codes.round()).all()
+    got = codec(m)
+    assert got[0, 0] == -1.0 and got[1, 1] == 4.0  # clipped to the range
+    inside = torch.tensor([[0.1, 2.0], [0.99, 0.3]])
+    step = (hi - lo) / 7
+    assert ((codec(inside) - inside).abs() <= step / 2 + 1e-6).all()
+    assert codec.message_bytes(32) == 12 and MessageCodec(8, lo, hi).message_bytes(32) == 32
+    with pytest.raises(ValueError, match="1..16"):
+        MessageCodec(0, lo, hi)
+
+
+def test_quantised_messages_reach_the_neighbours_and_are_counted(sc, mm12, tmp_path):
+    fine = evaluate(sc, "d2m2n", memory=str(mm12), message_bits=16)
+    plain = evaluate(sc, "d2m2n", memory=str(mm12))
+    assert fine["message_bytes"] == 16 and fine["message_bits"] == 16  # 8 values x 2 bytes
+    assert plain["message_bits"] is None and plain["message_bytes"] == 32
+    assert abs(fine["spl"] - plain["spl"]) <= 0.05
+    one = evaluate(sc, "d2m2n-own", memory=str(mm12), message_bits=1)
+    assert one["message_bytes"] == 1 and 0 <= one["spl"] <= 1
+    with pytest.raises(D2M2NError, match="message-bits is for d2m2n"):
+        evaluate(sc, "oracle", message_bits=8)
+    from d2m2n.maps.scenarios import save_scenarios
+
+    f = tmp_path / "s.npz"
+    save_scenarios(f, sc)
+    args = ["evaluate", "--agent", "d2m2n", "--scenarios", str(f), "--memory", str(mm12)]
+    assert main([*args, "--message-bits", "4", "--json", str(tmp_path / "o.json")]) == 0
+    import json
+
+    assert json.loads((tmp_path / "o.json").read_text())["message_bytes"] == 4
+    assert main([*args, "--message-bits", "0"]) == 2

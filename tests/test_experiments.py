@@ -158,6 +158,15 @@ def test_e1_tiny_trains_evaluates_and_resumes(tmp_path):
     table = e1_table(res)
     assert "| 12x12 |" in table and "12x12 H=8 teams" in table
     assert (tmp_path / "e1-drift.png").stat().st_size > 10_000
+    # the paper's protocol: memories trained on windows or subsets, evaluated on windows
+    win = run_e1(tmp_path, progress=False, protocol="windows", workers=2, **kw)
+    (row,) = win["rows"]
+    assert win["protocol"] == "windows" and row["recipe"] == "windows" and "drift" not in row
+    card = json.loads((tmp_path / "models" / "12-8-windows" / "mm.json").read_text())
+    assert card["training"]["protocol"] == "windows" and card["training"]["teams"] == 0
+    table = (tmp_path / "e1-windows.md").read_text()
+    assert "pairs of random windows" in table and "One view encoded and decoded" in table
+    assert "| 12x12 | " in table and json.loads((tmp_path / "e1.json").read_text()) == again
 
 
 def test_e7_draws_every_dataset_and_size(tmp_path):
@@ -436,3 +445,19 @@ def test_e8_tiny_resumes_and_is_in_the_report(tmp_path, monkeypatch):
     assert (
         "## E8" in section and "![E8](e8/e8.png)" in section and "| complex | 16 | 2 |" in section
     )
+
+
+def test_messages_sweep_tiny(tmp_path):
+    """SPL against bytes per message: every (agent, bits) point, the Oracle's bit-packed map
+    and the Oracle alone, the float32 point on E3's defaults file; a table and a figure."""
+    from d2m2n.experiments.messages import run_messages, table
+
+    res = run_messages(tmp_path, episodes=2, bits=(2, 8), progress=False, workers=2)
+    by = {(p["agent"], p["bits"], p["comm_range"]): p for p in res["points"]}
+    assert by[("d2m2n", 8, 8)]["message_bytes"] == 32 and by[("d2m2n", 2, 8)]["message_bytes"] == 8
+    assert by[("d2m2n", None, 8)]["message_bytes"] == 128
+    assert by[("oracle", None, 8)]["message_bytes"] == 32 == res["bitmap_bytes"]
+    assert by[("oracle", None, 0)]["message_bytes"] == 0
+    assert len(res["points"]) == 2 * 3 + 2 and all(0 <= p["spl"] <= 1 for p in res["points"])
+    assert "| d2m2n | 8 bits a value | 32 |" in table(res)
+    assert (tmp_path / "messages.png").stat().st_size > 10_000

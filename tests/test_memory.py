@@ -259,3 +259,59 @@ def test_memory_training_maps_mix_the_authors_style_in_its_share():
     assert (mixed_val[:375] == plain_val[:375]).all()
     with pytest.raises(D2M2NError, match="mix-authors"):
         TrainMMConfig(mix_authors=1.5).check()
+
+
+def test_windows_and_subsets_are_the_maps_obstacles_inside_random_masks():
+    from d2m2n.maps.views import MaskPairs, random_subsets, random_windows
+
+    rng = np.random.default_rng(3)
+    w = random_windows(400, (12, 16), rng)
+    for m in w[:50]:  # one axis-aligned rectangle each, never empty
+        rows, cols = np.flatnonzero(m.any(1)), np.flatnonzero(m.any(0))
+        assert m.any() and m[rows[0] : rows[-1] + 1, cols[0] : cols[-1] + 1].all()
+        assert m.sum() == len(rows) * len(cols)
+    assert w[:, 0].any() and w[:, -1].any() and w[:, :, -1].any()  # every edge is reachable
+    s = random_subsets(400, (12, 16), rng)
+    assert 0.3 < s.mean() < 0.7 and len({int(x) for x in s.sum((1, 2))}) > 50
+    grids = make_grids("complex", 30, 16, np.random.default_rng(5))
+    for protocol in ("windows", "subsets"):
+        m1, m2, m = MaskPairs(grids, protocol).pairs(64, 0, np.random.default_rng(6))
+        assert m1.dtype == np.float32 and m.shape == (64, 16, 16)
+        assert (m == np.maximum(m1, m2)).all()
+        assert m.sum() > 0 and not (m1.astype(bool) & ~(grids == 1).any(0)).any()
+    with pytest.raises(ValueError, match="windows or subsets"):
+        MaskPairs(grids, "walks")
+
+
+def test_memory_trains_and_evaluates_on_the_papers_views(tmp_path, capsys):
+    """Training on pairs of windows learns (against the all-free guess); evaluation with windows
+    and subsets reports pairs and one view's reconstruction, no drift; walks as before."""
+    cfg = TrainMMConfig(size=12, h=16, maps=300, steps=200, batch=32, lr=3e-3, teams=0)
+    res = train_mm(TrainMMConfig(**{**cfg.__dict__, "protocol": "windows"}), tmp_path, False)
+    model, card = load_checkpoint(tmp_path / "mm.safetensors")
+    assert card["training"]["protocol"] == "windows"
+    grids = make_grids("complex", 40, 12, np.random.default_rng(98))
+    for protocol in ("windows", "subsets"):
+        ev = evaluate_memory(model, grids, pairs=256, protocol=protocol)
+        assert ev["protocol"] == protocol and "drift" not in ev
+        assert ev["accuracy"] > ev["all_free_accuracy"] + 0.03, ev
+        assert 0 < ev["single_iou"] <= 1 and 0 < ev["single_accuracy"] <= 1
+    assert res.history[-1]["val_iou"] > 0.3
+    walked = evaluate_memory(model, grids, pairs=32, walks_n=8)
+    assert walked["protocol"] == "walks" and len(walked["drift"]) == len(DRIFT_STEPS)
+    with pytest.raises(D2M2NError, match="--unroll needs walks"):
+        TrainMMConfig(protocol="windows", unroll=10).check()
+    with pytest.raises(D2M2NError, match="unknown --protocol"):
+        evaluate_memory(model, grids, protocol="rings")
+    from d2m2n.cli import main
+
+    f = tmp_path / "m.npz"
+    assert main(["generate", "complex", "--size", "12", "--episodes", "8", "--out", str(f)]) == 0
+    capsys.readouterr()
+    args = ["evaluate-memory", "--maps", str(f), "--checkpoint", str(tmp_path / "mm.safetensors")]
+    assert main([*args, "--protocol", "windows"]) == 0
+    assert "memory, windows: pair accuracy" in capsys.readouterr().out
+    assert main([*args, "--protocol", "rings"]) == 2
+    # no memory trained on subsets ships: the default says so in one line
+    assert main(["evaluate-memory", "--maps", str(f), "--protocol", "subsets"]) == 2
+    assert "no shipped mm-subsets checkpoint" in capsys.readouterr().err

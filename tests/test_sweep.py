@@ -36,6 +36,7 @@ def test_pool_matches_one_process_and_resumes(tmp_path):
     assert len({r["pid"] for r in pool.results.values()}) == 2  # two worker processes ran them
     stored = json.loads((tmp_path / "pool" / "k3.json").read_text())
     assert stored["kwargs"] == {"x": 3} and stored["result"]["square"] == 9
+    assert 0 <= stored["seconds"] < 60
     # a rerun reuses every kept result: these tasks would fail if they ran
     again = [Task(t.key, st.fail, t.kwargs, result=t.result) for t in squares(tmp_path / "pool")]
     assert values(run_tasks(again, workers=2, progress=False)) == values(pool)
@@ -91,13 +92,13 @@ def test_user_mistakes_stop_the_sweep(tmp_path, monkeypatch):
 
 def test_files_come_back_without_shared_storage(tmp_path):
     """A worker that cannot see the driver's folder writes into scratch and returns the files."""
-    status, value, files = _ray_task(
+    status, value, _, files = _ray_task(
         st.writes_files, {"out": str(tmp_path / "driver"), "x": 4}, str(tmp_path / "no-marker")
     )
     assert (status, value, files) == ("ok", {"x": 4}, {"f4.txt": b"file 4"})
     assert not (tmp_path / "driver").exists()
     (tmp_path / "marker").write_text("")
-    status, _, files = _ray_task(
+    status, _, _, files = _ray_task(
         st.writes_files, {"out": str(tmp_path / "driver"), "x": 5}, str(tmp_path / "marker")
     )
     assert status == "ok" and files == {} and (tmp_path / "driver" / "f5.txt").is_file()

@@ -120,9 +120,15 @@ def load_checkpoint(path: str | os.PathLike, device: str = "cpu") -> tuple[nn.Mo
     return model.to(device).eval(), card
 
 
-NAMED_MEMORIES = {"max": "mm-max", "max128": "mm-max128"}
-"""Shipped memories beside the default, by ``--memory`` name: the max aggregator at H = 32 and
-at H = 128 (docs/memory.md)."""
+NAMED_MEMORIES = {
+    "max": "mm-max",
+    "max128": "mm-max128",
+    "windows": "mm-windows",
+    "subsets": "mm-subsets",
+}
+"""Memories beside the default, by ``--memory`` name: the max aggregator at H = 32 and at
+H = 128 (docs/memory.md), and E1's memories trained on the paper's views, random windows of the
+map (shipped at 16×16 and 24×24, H = 32) or random subsets of its cells (none shipped)."""
 
 KINDS = ("vin", "mm", "magat-ego", "magat-full")
 """What a shipped checkpoint can be: the VIN, a memory, MAGAT on ego windows or on whole maps."""

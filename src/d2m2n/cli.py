@@ -322,6 +322,13 @@ def evaluate(
     belief: Annotated[str | None, Opt(help=BELIEF_HELP)] = None,
     repair: Annotated[bool, Opt(help=REPAIR_HELP)] = True,
     recent: Annotated[int | None, Opt(help=RECENT_HELP, min=1)] = None,
+    message_bits: Annotated[
+        int | None,
+        Opt(
+            help="d2m2n, d2m2n-own: send each of the H memory values as a code of this many "
+            "bits (1-16; default: float32), ranges fixed per memory.",
+        ),
+    ] = None,
     sample: Annotated[bool, Opt("--sample", help="magat: sample its softmax.")] = False,
     avoid_robots: Annotated[
         bool | None, Opt("--avoid-robots/--ignore-robots", help=AVOID_HELP)
@@ -371,6 +378,7 @@ def evaluate(
         repair=repair,
         recent=recent,
         avoid_robots=avoid_robots,
+        message_bits=message_bits,
     )
     res["scenarios"] = str(scenarios)
     _write_json(json_out, res)
@@ -380,12 +388,25 @@ def evaluate(
 @app.command("evaluate-memory")
 def evaluate_memory_cmd(
     maps: Annotated[Path, Opt(help="Scenario .npz whose grids are the (held-out) maps.")],
-    checkpoint: Annotated[str, Opt(help="Memory: a path, default, max or max128.")] = "default",
+    checkpoint: Annotated[
+        str,
+        Opt(
+            help="Memory: a path, default (the shipped one for the maps' size; with --protocol "
+            "windows or subsets the one trained on those views), max, max128 or windows."
+        ),
+    ] = "default",
     seed: Seed = 0,
     fov: Annotated[int, WORLD("fov")] = 7,
+    protocol: Annotated[
+        Literal["walks", "windows", "subsets"],
+        Opt(
+            help="Views: walks (what robots see along walks, plus the drift curve), windows "
+            "(random rectangles of the map) or subsets (random cells): the paper's E1."
+        ),
+    ] = "walks",
     json_out: JsonOut = None,
 ) -> None:
-    """Reconstruction of OR-ed views (accuracy, obstacle IoU) and the drift curve over 100 steps."""
+    """Reconstruction of OR-ed views (accuracy, obstacle IoU); with walks the drift curve too."""
     from d2m2n.checkpoints import load_memory
     from d2m2n.maps.scenarios import load_scenarios
     from d2m2n.memory_eval import evaluate_memory, summary_lines
@@ -395,8 +416,10 @@ def evaluate_memory_cmd(
     sc = load_scenarios(maps)
     if sc.grids.shape[1] != sc.grids.shape[2]:
         raise D2M2NError(f"{maps}: the memory needs square maps, got {sc.grids.shape[1:]}")
+    if checkpoint == "default" and protocol != "walks":
+        checkpoint = protocol  # the memory trained on those views
     model, _, path = load_memory(checkpoint, sc.grids.shape[1])
-    res = evaluate_memory(model, sc.grids, seed=seed, fov=fov)
+    res = evaluate_memory(model, sc.grids, seed=seed, fov=fov, protocol=protocol)
     res["checkpoint"] = str(path)
     _write_json(json_out, res)
     typer.echo(summary_lines(res))
@@ -455,6 +478,9 @@ def train_mm_cmd(
     ),
     aggregator: Annotated[str | None, MM("aggregator")] = None,
     mix_authors: Annotated[float | None, MM("mix_authors")] = None,
+    protocol: Annotated[str | None, MM("protocol")] = None,
+    lr: Annotated[float | None, MM("lr")] = None,
+    maps: Annotated[int | None, MM("maps")] = None,
     seed: Seed = 0,
     time_budget: Budget = None,
     device: Device = "cpu",
@@ -606,7 +632,21 @@ def experiment_e1(
     hs: Annotated[str, Opt("--hs", help="Comma-separated embedding sizes H.")] = ("16,32,64,128"),
     maps: Annotated[int, Opt(help="Held-out maps per size.")] = 500,
     train_maps: Annotated[int, Opt(help="Training maps per cell.")] = 20_000,
-    quick: Annotated[bool, Opt("--quick", help="The shipped 16x16 H=32 memory only.")] = False,
+    quick: Annotated[
+        bool,
+        Opt(
+            "--quick",
+            help="Shipped memories only: the 16x16 H=32 one (walks), the 16 and 24 H=32 ones "
+            "trained on random windows (windows).",
+        ),
+    ] = False,
+    protocol: Annotated[
+        Literal["walks", "windows", "subsets"],
+        Opt(
+            help="walks: pairs of robots' views and the drift (e1.json); windows or subsets: the "
+            "paper's protocol, memories trained on its views (e1-windows.json, ...)."
+        ),
+    ] = "walks",
     workers: Workers = None,
     ray: RayAddress = None,
 ) -> None:
@@ -627,9 +667,14 @@ def experiment_e1(
         train_maps=train_maps,
         workers=n,
         ray=address,
+        protocol=protocol,
     )
-    typer.echo((out / "e1.md").read_text())
-    typer.echo(f"wrote {out / 'e1.json'}, {out / 'e1.md'} and {out / 'e1-drift.png'}")
+    from d2m2n.experiments.e1 import result_name
+
+    stem = out / result_name(protocol)
+    typer.echo(stem.with_suffix(".md").read_text())
+    drift = f" and {out / 'e1-drift.png'}" if protocol == "walks" else ""
+    typer.echo(f"wrote {stem}.json, {stem}.md{drift}")
 
 
 @experiment_app.command("e2")
@@ -761,6 +806,33 @@ def experiment_e8(
     res = e8.run_e8(out, n, size_list, team_list, fams, maps_dir=maps, workers=k, ray=address)
     typer.echo(f"wrote {out / 'e8.json'}, {out / 'e8.md'} and {out / 'e8.png'}")
     typer.echo(e8.table(res))
+
+
+@experiment_app.command("messages")
+def experiment_messages(
+    out: OutDir = Path("runs/messages"),
+    episodes: Annotated[int, Opt(help="Held-out episodes (E3's defaults file).", min=1)] = 500,
+    bits: Annotated[str, Opt(help="Bits per memory value, comma-separated (1-16).")] = (
+        "1,2,3,4,6,8,16"
+    ),
+    memory: Memory = "default",
+    style: Style = "project",
+    workers: Workers = None,
+    ray: RayAddress = None,
+) -> None:
+    """Beyond the paper: D2M2N's SPL against bytes per message (quantised memories) beside the
+    Oracle's bit-packed map, at E3's defaults."""
+    from d2m2n.checkpoints import choose_memory
+    from d2m2n.experiments.messages import run_messages, table
+
+    chosen = _ints(bits, "--bits", 1)
+    if max(chosen) > 16:
+        raise D2M2NError(f"--bits must be 1..16, got {bits!r}")
+    choose_memory(memory)  # a wrong --memory fails now
+    n, address = _sweep_opts(workers, ray)
+    res = run_messages(out, episodes, chosen, style, memory, workers=n, ray=address)
+    typer.echo(table(res))
+    typer.echo(f"wrote {out / 'messages.json'}, {out / 'messages.md'} and {out / 'messages.png'}")
 
 
 @app.command()

@@ -53,6 +53,7 @@ def evaluate(
     repair: bool = True,
     recent: int | None = None,
     avoid_robots: bool | None = None,
+    message_bits: int | None = None,
 ) -> dict:
     """Evaluate ``agent`` on ``sc``; returns the JSON-ready metrics dict.
 
@@ -72,6 +73,12 @@ def evaluate(
     extra_opts = {} if belief is None else {"belief": belief}
     if recent is not None:  # else the agent's default
         extra_opts["recent"] = recent
+    if message_bits is not None:  # d2m2n, d2m2n-own: quantised messages
+        if agent not in ("d2m2n", "d2m2n-own"):
+            from d2m2n.errors import D2M2NError
+
+            raise D2M2NError(f"--message-bits is for d2m2n and d2m2n-own, not {agent}")
+        extra_opts["message_bits"] = message_bits
     policy = make_agent(
         agent,
         full_observability,
@@ -123,6 +130,7 @@ def evaluate(
             "belief": getattr(policy, "belief_kind", None),
             "repair": getattr(policy, "repair", None),
             "recent": getattr(policy, "recent", None),  # d2m2n-own: None, all its readings
+            "message_bits": getattr(getattr(policy, "codec", None), "bits", None),
             "threshold": getattr(policy, "threshold", None),
             "variant": getattr(policy, "card", {}).get("variant"),
             "parameters": getattr(policy, "card", {}).get("parameters"),

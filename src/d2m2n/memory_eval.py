@@ -1,8 +1,10 @@
 """``d2m2n evaluate-memory``: how well the memory ORs views, and how much it drifts.
 
 - **pairs**: cell accuracy and obstacle IoU of ``D(A(E(M1), E(M2)))`` against ``M1 OR M2`` for
-  views along goal-directed walks on the given (held-out) maps;
-- **drift**: starting from ``m_0 = E(empty)``, the observations of a 100-step walk are folded in
+  views of the given (held-out) maps made by ``protocol``: along goal-directed walks (``walks``,
+  what robots see), or random rectangular windows / random cell subsets of the map (``windows``,
+  ``subsets``: the paper's E1, where also one view's ``D(E(M1))`` against ``M1`` is reported);
+- **drift** (``walks`` only): starting from ``m_0 = E(empty)``, the observations of a 100-step walk are folded in
   one by one, ``m_t = A(m_{t-1}, E(o_t))``; accuracy and IoU of the decoded belief against the
   exact OR of ``o_1..o_t`` after 1, 2, 5, 10, 20, 50 and 100 aggregations, and where the wrong
   cells are: seen obstacles lost, phantom obstacles where it looked, and where it never looked.
@@ -13,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from d2m2n.maps.views import ViewPool
+from d2m2n.maps.views import PROTOCOLS, pair_source
 from d2m2n.metrics import cell_accuracy, obstacle_iou
 from d2m2n.models.memory import MemoryModule
 
@@ -29,24 +31,35 @@ def evaluate_memory(
     pairs: int = 2000,
     walks_n: int = 500,
     max_walk: int = 60,
+    protocol: str = "walks",
 ) -> dict:
-    """Pair reconstruction and drift curve of ``model`` on ``grids`` ``(N, S, S)``."""
+    """Pair reconstruction of ``model`` on ``grids`` ``(N, S, S)`` with ``protocol``'s views,
+    and for ``walks`` the drift curve."""
+    from d2m2n.errors import D2M2NError
+
+    if protocol not in PROTOCOLS:
+        raise D2M2NError(f"unknown --protocol {protocol!r}; choose one of {', '.join(PROTOCOLS)}")
     model.eval()
     rng = np.random.default_rng(seed)
-    pool = ViewPool(grids, max(max_walk, max(DRIFT_STEPS)), rng, fov)
+    pool = pair_source(grids, protocol, max(max_walk, max(DRIFT_STEPS)), rng, fov)
     m1, m2, m = pool.pairs(pairs, max_walk, rng)
-    pred = (
-        model.decode(
-            model.agg_obs(model.encode(torch.from_numpy(m1)), model.encode(torch.from_numpy(m2)))
-        )
-        > 0
-    )
+    e1 = model.encode(torch.from_numpy(m1))
+    pred = model.decode(model.agg_obs(e1, model.encode(torch.from_numpy(m2)))) > 0
     out = {
+        "protocol": protocol,
         "accuracy": cell_accuracy(pred.numpy(), m > 0.5),
         "iou": obstacle_iou(pred.numpy(), m > 0.5),
         "pairs": pairs,
         "all_free_accuracy": cell_accuracy(np.zeros_like(m, bool), m > 0.5),
     }
+    if protocol != "walks":  # one view encoded and decoded, the paper's other E1 reading
+        one = (model.decode(e1) > 0).numpy()
+        out |= {
+            "single_accuracy": cell_accuracy(one, m1 > 0.5),
+            "single_iou": obstacle_iou(one, m1 > 0.5),
+            "seed": seed,
+        }
+        return out
     obs, seen, looked = pool.sequences(walks_n, max(DRIFT_STEPS), rng, looked=True)
     mem = model.initial(walks_n)
     drift = []
@@ -78,6 +91,13 @@ def evaluate_memory(
 def summary_lines(res: dict) -> str:
     """What ``d2m2n evaluate-memory`` prints for :func:`evaluate_memory`'s result."""
     lines: list[str] = []
+    if "drift" not in res:  # windows / subsets
+        return (
+            f"memory, {res['protocol']}: pair accuracy {res['accuracy']:.4f}, IoU "
+            f"{res['iou']:.3f} ({res['pairs']} pairs; all-free guess "
+            f"{res['all_free_accuracy']:.3f}); one view encoded and decoded: accuracy "
+            f"{res['single_accuracy']:.4f}, IoU {res['single_iou']:.3f}"
+        )
     drift = ", ".join(
         f"{d['aggregations']}: {d['accuracy']:.3f}/{d['iou']:.2f}" for d in res["drift"]
     )

@@ -124,7 +124,7 @@ def run_tasks(
     todo.sort(key=lambda t: -t.cost)  # the longest first: the last to finish starts early
     bar = tqdm(total=len(tasks), initial=len(tasks) - len(todo), desc=desc, disable=not progress)
 
-    def done(task: Task, status: str, value: Any) -> None:
+    def done(task: Task, status: str, value: Any, seconds: float | None = None) -> None:
         if status == "user":
             raise D2M2NError(value)
         if status != "ok":
@@ -154,15 +154,19 @@ def run_tasks(
     return sweep
 
 
-def call(fn: Callable[..., Any], kwargs: dict) -> tuple[str, Any]:
-    """``fn(**kwargs)`` as ``("ok", result)``, ``("user", message)`` for a user mistake, or
-    ``("error", traceback)``."""
+def call(fn: Callable[..., Any], kwargs: dict) -> tuple[str, Any, float]:
+    """``fn(**kwargs)`` as ``("ok", result, seconds)``, ``("user", message, seconds)`` for a
+    user mistake, or ``("error", traceback, seconds)``."""
+    import time
+
+    t0 = time.perf_counter()
     try:
-        return "ok", fn(**kwargs)
+        out = "ok", fn(**kwargs)
     except D2M2NError as e:
-        return "user", str(e)
+        out = "user", str(e)
     except Exception:
-        return "error", _last_lines(traceback.format_exc())
+        out = "error", _last_lines(traceback.format_exc())
+    return *out, time.perf_counter() - t0
 
 
 def _last_lines(tb: str, n: int = 3) -> str:
@@ -238,7 +242,7 @@ def _run_pool(todo: list[Task], workers: int, retries: int, done) -> None:
             for conn in wait([c for c, (_, t) in busy.items() if t is not None]):
                 proc, task = busy[conn]
                 try:
-                    status, value = conn.recv()
+                    status, value, seconds = conn.recv()
                 except (EOFError, OSError):  # the worker died with the task
                     proc.join()
                     del busy[conn]
@@ -252,7 +256,7 @@ def _run_pool(todo: list[Task], workers: int, retries: int, done) -> None:
                         give(start())
                     continue
                 busy[conn] = (proc, None)
-                done(task, status, value)
+                done(task, status, value, seconds)
                 if queue:
                     give(conn)
     finally:
@@ -291,7 +295,7 @@ def check_ray(address: str | None) -> None:
 
 def _ray_task(
     fn: Callable[..., Any], kwargs: dict, marker: str | None, cwd: str | None = None
-) -> tuple[str, Any, dict]:
+) -> tuple[str, Any, float, dict]:
     """Runs on a Ray worker: one thread, in the driver's working folder ``cwd`` where this node
     has it (relative paths then mean what they meant to the driver); with ``marker`` (a file in
     the driver's ``out``) not visible here, the task writes into a scratch folder whose files go
@@ -304,11 +308,11 @@ def _ray_task(
     if marker is None or Path(marker).is_file():
         return (*call(fn, kwargs), {})
     with tempfile.TemporaryDirectory(prefix="d2m2n-task-") as tmp:
-        status, value = call(fn, {**kwargs, "out": Path(tmp)})
+        status, value, seconds = call(fn, {**kwargs, "out": Path(tmp)})
         files = {
             str(p.relative_to(tmp)): p.read_bytes() for p in Path(tmp).rglob("*") if p.is_file()
         }
-    return status, value, files
+    return status, value, seconds, files
 
 
 def _run_ray(todo: list[Task], address: str, workers: int, retries: int, done) -> None:
@@ -337,13 +341,13 @@ def _run_ray(todo: list[Task], address: str, workers: int, retries: int, done) -
             ready, _ = ray.wait(list(refs), num_returns=1)
             task = refs.pop(ready[0])
             try:
-                status, value, files = ray.get(ready[0])
+                status, value, seconds, files = ray.get(ready[0])
             except ray.exceptions.RayError as e:  # the worker or its node died, retries spent
                 done(task, "died", f"{type(e).__name__} after {retries + 1} tries")
                 continue
             for rel, data in files.items():
                 atomic_write_bytes(Path(task.kwargs["out"]) / rel, data)
-            done(task, status, value)
+            done(task, status, value, seconds)
     finally:
         for m in markers:
             m.unlink(missing_ok=True)

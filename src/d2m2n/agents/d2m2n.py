@@ -3,7 +3,8 @@
 Every robot keeps a memory of ``C`` floats (the paper's ``H``; ``h`` in the memory's config). Each step it encodes its own observation, folds it
 into its memory, then folds in the memories its neighbours held after the previous step (their
 messages, ascending id), decodes its belief ``b = sigmoid(D(m))`` and plans with the VIN on it.
-Nothing else is shared: a message is ``C`` float32 numbers. Choices beyond the paper, each an
+Nothing else is shared: a message is ``C`` float32 numbers, or ``C`` codes of
+``message_bits`` bits (:class:`~d2m2n.models.memory.MessageCodec`). Choices beyond the paper, each an
 option (the measurements behind every default: docs/memory.md):
 
 - ``belief``: the VIN reads the belief thresholded at ``threshold`` (default) or the
@@ -71,6 +72,7 @@ class D2M2NAgent:
         reuse_plans: bool = True,
         repair: bool = True,
         recent: int | None = None,
+        message_bits: int | None = None,
         **_: object,
     ) -> None:
         from d2m2n.agents.vin import VINAgent
@@ -98,6 +100,13 @@ class D2M2NAgent:
         if recent is not None and recent < 1:
             raise D2M2NError(f"recent must be at least 1 step (what it sees now), got {recent}")
         self.recent = None if own_map else recent or RECENT  # None: every reading of the episode
+        self.codec = None  # messages as H float32, or quantised to message_bits bits a value
+        if message_bits is not None:
+            from d2m2n.models.memory import MessageCodec, message_ranges
+
+            if not 1 <= message_bits <= 16:
+                raise D2M2NError(f"--message-bits must be 1..16, got {message_bits}")
+            self.codec = MessageCodec(message_bits, *message_ranges(self.mm))
         self.memory: torch.Tensor | None = None
         self.last_belief: np.ndarray | None = None  # (N, R, H, W) float32, for pictures
 
@@ -126,6 +135,8 @@ class D2M2NAgent:
         self.plan_logits = torch.zeros((n, robots, 8, *shape), device=self.device)
 
     def message_bytes(self) -> int:
+        if self.codec is not None:
+            return self.codec.message_bytes(self.mm.cfg.h)
         return 4 * self.mm.cfg.h  # H float32 numbers
 
     @torch.no_grad()
@@ -139,9 +150,10 @@ class D2M2NAgent:
             return torch.from_numpy(self.exact[step.episodes]).to(self.device, torch.float32)
         e = torch.from_numpy(step.episodes).to(self.device)
         prev = self.memory[e]  # (B, R, C): also the messages neighbours receive now
+        sent = prev if self.codec is None else self.codec(prev)  # what a neighbour decodes
         obs = torch.from_numpy(step.obs).to(self.device, torch.float32)
         adj = torch.from_numpy(step.neighbours).to(self.device)
-        new = self.mm.step(prev, obs, prev, adj)
+        new = self.mm.step(prev, obs, sent, adj)
         alive = torch.from_numpy(step.alive).to(self.device)[..., None]
         self.memory[e] = torch.where(alive, new, prev)  # failed robots keep (and send) nothing new
         b, r = step.obs.shape[:2]

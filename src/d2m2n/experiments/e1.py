@@ -47,7 +47,16 @@ RECIPES = {  # E1 recipe -> train mm options beyond size, H and the budget
     "teams": {},
     "pairs": {"teams": 0},
     "max": {"aggregator": "max", "unroll": 100},
+    "windows": {"protocol": "windows", "teams": 0},  # the paper's views, no robot teams
+    "subsets": {"protocol": "subsets", "teams": 0},
 }
+WINDOWS_SHIPPED = (16, 24)
+"""Sizes of the shipped memories trained on random windows (``--memory windows``, H=32)."""
+
+
+def result_name(protocol: str) -> str:
+    """The file stem of E1's results for ``protocol`` (``e1``: walks; ``e1-windows``, …)."""
+    return "e1" if protocol == "walks" else f"e1-{protocol}"
 
 
 def _train(
@@ -90,42 +99,60 @@ def plan_e1(
     train_maps: int = 20_000,
     device: str = "cpu",
     command: str | None = None,
+    protocol: str = "walks",
 ) -> Plan:
     """E1 as a sweep, one task a cell (its training, then its evaluation); finishing writes
     ``e1.json``, ``e1.md`` and ``e1-drift.png`` into ``out`` (memories trained on ``device``,
-    evaluated on the CPU)."""
-    cells = [(s, h, "teams") for s in sizes for h in hs]
-    if quick:
+    evaluated on the CPU). ``protocol``: the views evaluated — ``walks`` (pairs of what robots
+    see, and the drift; the project's memories), ``windows`` or ``subsets`` (the paper's: its
+    memories trained on that protocol's views; ``e1-windows.json``, …)."""
+    from d2m2n.errors import D2M2NError
+
+    if protocol not in ("walks", "windows", "subsets"):
+        raise D2M2NError(f"unknown E1 --protocol {protocol!r}; choose walks, windows or subsets")
+    stem = result_name(protocol)
+    if protocol != "walks":
+        cells = [(s, h, protocol) for s in sizes for h in hs]
+        if quick:  # the shipped ones (windows only; subsets has none, and says so)
+            cells = [(s, 32, f"shipped-{protocol}") for s in WINDOWS_SHIPPED if s in sizes] or [
+                (16, 32, f"shipped-{protocol}")
+            ]
+    elif quick:
         cells = [(16, 32, "shipped")]
-    elif 16 in sizes and 32 in hs:
-        cells += [(16, 32, "pairs"), (16, 32, "max")]
+    else:
+        cells = [(s, h, "teams") for s in sizes for h in hs]
+        if 16 in sizes and 32 in hs:
+            cells += [(16, 32, "pairs"), (16, 32, "max")]
     command = command or (
         f"d2m2n experiment e1 --out {out} --budget {budget} --sizes {','.join(map(str, sizes))} "
-        f"--hs {','.join(map(str, hs))} --maps {maps} --train-maps {train_maps}"
-        + (" --quick" if quick else "")
+        f"--hs {','.join(map(str, hs))} --maps {maps} --train-maps {train_maps} "
+        f"--protocol {protocol}" + (" --quick" if quick else "")
     )
-    ev = {"maps": maps, "pairs": pairs, "walks": walks}
+    ev = {"maps": maps, "pairs": pairs, "walks": walks, "protocol": protocol}
     tasks = []
     for size, h, recipe in cells:
-        name = f"{size}-{h}{'' if recipe in ('teams', 'shipped') else '-' + recipe}"
+        plain = recipe == "teams" or recipe.startswith("shipped")
+        name = f"{size}-{h}{'' if plain else '-' + recipe}"
         kw = {"out": out / "models" / name, "size": size, "h": h, "recipe": recipe, **ev}
-        if recipe != "shipped":
+        shipped = recipe.startswith("shipped")
+        if not shipped:
             kw |= {"budget": budget, "train_maps": train_maps, "device": device}
         tasks.append(
             Task(
-                f"e1/{name}",
+                f"{stem}/{name}",
                 _cell,
                 kw,
                 command=command,
-                result=out / "tasks" / f"e1-{name}.json",
-                cost=size * size * (budget if recipe != "shipped" else 1),
-                writes=recipe != "shipped",
+                result=out / "tasks" / f"{stem}-{name}.json",
+                cost=size * size * (1 if shipped else budget),
+                writes=not shipped,
             )
         )
 
     def finish(results: dict) -> dict:
         result = {
             "experiment": "E1",
+            "protocol": protocol,
             "maps_per_size": maps,
             "pairs": pairs,
             "walks": walks,
@@ -134,12 +161,13 @@ def plan_e1(
             "rows": [results[t.key] for t in tasks],
         }
         out.mkdir(parents=True, exist_ok=True)
-        atomic_write_json(out / "e1.json", result)
-        atomic_write_bytes(out / "e1.md", e1_table(result).encode())
-        plot_drift(out / "e1-drift.png", result)
+        atomic_write_json(out / f"{stem}.json", result)
+        atomic_write_bytes(out / f"{stem}.md", e1_table(result).encode())
+        if protocol == "walks":
+            plot_drift(out / "e1-drift.png", result)
         return result
 
-    return Plan("E1", tasks, finish)
+    return Plan(stem.upper(), tasks, finish)
 
 
 def _cell(
@@ -153,17 +181,23 @@ def _cell(
     budget: float = 0.0,
     train_maps: int = 0,
     device: str = "cpu",
+    protocol: str = "walks",
 ) -> dict:
-    """One E1 cell: the shipped memory (``recipe="shipped"``) or one trained into ``out``
-    (kept if there), evaluated on the held-out maps of its size."""
+    """One E1 cell: a shipped memory (``recipe="shipped"``: the default, ``"shipped-windows"``:
+    the one trained on windows) or one trained into ``out`` (kept if there), evaluated with
+    ``protocol``'s views on the held-out maps of its size."""
     if recipe == "shipped":
         path = shipped_checkpoint("mm", "complex", 16)
+    elif recipe.startswith("shipped-"):
+        path = shipped_checkpoint("mm", "complex", size, memory=recipe.split("-", 1)[1])
     else:
         path = Path(out) / "mm.safetensors"
         if not path.is_file():
             _train(Path(out), size, h, budget, recipe, train_maps, False, device)
     model, card = load_checkpoint(path)
-    res = evaluate_memory(model, eval_maps(size, maps), seed=EVAL_SEED, pairs=pairs, walks_n=walks)
+    res = evaluate_memory(
+        model, eval_maps(size, maps), seed=EVAL_SEED, pairs=pairs, walks_n=walks, protocol=protocol
+    )
     return {
         "size": size,
         "H": h,
@@ -189,18 +223,32 @@ def run_e1(
     device: str = "cpu",
     workers: int = 1,
     ray: str | None = None,
+    protocol: str = "walks",
 ) -> dict:
     """Run E1 (see :func:`plan_e1`; ``workers`` / ``ray``: :mod:`d2m2n.sweep`)."""
-    plan = plan_e1(out, budget, sizes, hs, quick, maps, pairs, walks, train_maps, device)
+    plan = plan_e1(
+        out, budget, sizes, hs, quick, maps, pairs, walks, train_maps, device, protocol=protocol
+    )
     return run_plan(plan, workers, ray, progress)
 
 
 def e1_table(result: dict) -> str:
     """Markdown: accuracy (ours / paper) and IoU per size × H, then the drift of each model."""
-    rows = [r for r in result["rows"] if r["recipe"] in ("teams", "shipped")]
+    rows = [
+        r
+        for r in result["rows"]
+        if r["recipe"] in ("teams", "windows", "subsets") or r["recipe"].startswith("shipped")
+    ]
     hs = sorted({r["H"] for r in rows})
+    protocol = result.get("protocol", "walks")
+    what = {
+        "walks": "pairs of views along robot walks",
+        "windows": "pairs of random windows",
+        "subsets": "pairs of random cell subsets",
+    }[protocol]
     lines = [
-        "Pair reconstruction on held-out COMPLEX maps: accuracy % ours / paper (obstacle IoU)",
+        f"Pair reconstruction on held-out COMPLEX maps ({what}): accuracy % ours / paper "
+        "(obstacle IoU)",
         "",
         "| size | " + " | ".join(f"H={h}" for h in hs) + " |",
         "|---|" + "---|" * len(hs),
@@ -216,6 +264,15 @@ def e1_table(result: dict) -> str:
                 f"({r['iou']:.2f})"
             )
         lines.append(f"| {size}x{size} | " + " | ".join(cells) + " |")
+    if protocol != "walks":
+        lines += ["", "One view encoded and decoded: accuracy % (obstacle IoU)", ""]
+        lines += ["| memory | accuracy (IoU) |", "|---|---|"]
+        lines += [
+            f"| {r['size']}x{r['size']} H={r['H']} | {100 * r['single_accuracy']:.1f} "
+            f"({r['single_iou']:.2f}) |"
+            for r in rows
+        ]
+        return "\n".join(lines) + "\n"
     lines += ["", "Drift: accuracy / IoU after n aggregations along 100-step walks", ""]
     steps = [d["aggregations"] for d in result["rows"][0]["drift"]]
     lines.append("| model | " + " | ".join(str(s) for s in steps) + " |")

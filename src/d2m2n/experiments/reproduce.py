@@ -108,6 +108,7 @@ ORDER = (
     "e4-authors",
     "e5-authors",
     "e1",
+    "e1-windows",
     "e6",
     "e7",
 )
@@ -157,9 +158,10 @@ def plan_experiment(name: str, d: Path, settings: dict) -> Plan:
             maps_dir,
             command=command,
         )
-    if name == "e1":
+    if name in ("e1", "e1-windows"):
         return plan_e1(
             d,
+            protocol="walks" if name == "e1" else "windows",
             budget=settings["e1_budget"],
             quick=quick,
             maps=min(500, 5 * n),
@@ -365,6 +367,14 @@ def headline(
             f"| E1 memory, 16×16 H=32: pair accuracy (IoU) | {100 * e1['accuracy']:.1f}% "
             f"({e1['iou']:.2f}) | | | | {e1.get('paper_accuracy')}% |"
         )
+    if "e1-windows" in results:
+        for r in results["e1-windows"]["rows"]:
+            if r["H"] == 32 and r["size"] in (16, 24):
+                lines.append(
+                    f"| E1 memory, {r['size']}×{r['size']} H=32, the paper's protocol (pairs of "
+                    f"random windows) | {100 * r['accuracy']:.1f}% ({r['iou']:.2f}) | | | "
+                    f"| {r.get('paper_accuracy')}% |"
+                )
     lines += [
         *_e8_headline(results.get("e8")),
         "",
@@ -443,6 +453,16 @@ def report(
         "e1",
         "E1 — memory reconstruction (paper Table mm_res)",
         lambda e1: [e1_table(e1), "![E1 drift](e1/e1-drift.png)", ""],
+    )
+    section(
+        "e1-windows",
+        "E1 — the paper's protocol: pairs of random windows of the map",
+        lambda e1: [
+            "Memories trained on the paper's views (random rectangular windows of COMPLEX "
+            "maps, no robot teams); the walks table above is what robots meet.",
+            "",
+            e1_table(e1),
+        ],
     )
     section(
         "e2",

@@ -117,3 +117,60 @@ class ViewPool:
             return obs, seen
         win = window_masks(path, self.grids.shape[1:], self.fov)
         return obs, seen, np.logical_or.accumulate(win, axis=1)
+
+
+PROTOCOLS = ("walks", "windows", "subsets")
+"""How partial views are made: what robots see along walks (:class:`ViewPool`, the views the
+memory meets in an episode), random rectangular windows of the map, or random subsets of its
+cells (the paper's E1: "random subsets or windows from the COMPLEX dataset")."""
+
+
+def random_windows(n: int, shape: tuple[int, int], rng: np.random.Generator) -> np.ndarray:
+    """``n`` random axis-aligned rectangles, bool ``(n, H, W)``: each side's length uniform in
+    1..side, the position uniform among those that fit."""
+    h, w = shape
+    hh, ww = rng.integers(1, h + 1, size=n), rng.integers(1, w + 1, size=n)
+    r0, c0 = rng.integers(0, h - hh + 1), rng.integers(0, w - ww + 1)
+    rows, cols = np.arange(h), np.arange(w)
+    inside_r = (rows >= r0[:, None]) & (rows < (r0 + hh)[:, None])  # (n, H)
+    inside_c = (cols >= c0[:, None]) & (cols < (c0 + ww)[:, None])  # (n, W)
+    return inside_r[:, :, None] & inside_c[:, None, :]
+
+
+def random_subsets(n: int, shape: tuple[int, int], rng: np.random.Generator) -> np.ndarray:
+    """``n`` random subsets of cells, bool ``(n, H, W)``: each keeps every cell with its own
+    probability, uniform in [0, 1]."""
+    keep = rng.random(n)[:, None, None]
+    return rng.random((n, *shape)) < keep
+
+
+class MaskPairs:
+    """(M1, M2, M1 OR M2) triples of ``protocol`` (windows or subsets) on ``grids``: each view
+    is the map's obstacles inside a random mask, 0 elsewhere (as a robot's view is)."""
+
+    def __init__(self, grids: np.ndarray, protocol: str) -> None:
+        if protocol not in ("windows", "subsets"):
+            raise ValueError(f"MaskPairs makes windows or subsets, not {protocol!r}")
+        self.grids, self.protocol = grids, protocol
+        self._mask = random_windows if protocol == "windows" else random_subsets
+
+    def views(self, idx: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """One view of each map ``idx``, bool ``(n, H, W)``."""
+        return (self.grids[idx] == 1) & self._mask(len(idx), self.grids.shape[1:], rng)
+
+    def pairs(self, n: int, max_walk: int, rng: np.random.Generator):
+        """``n`` triples, float32 ``(n, S, S)`` each (``max_walk``: unused, as in
+        :meth:`ViewPool.pairs`)."""
+        idx = rng.integers(len(self.grids), size=n)
+        m1, m2 = self.views(idx, rng), self.views(idx, rng)
+        return m1.astype(np.float32), m2.astype(np.float32), (m1 | m2).astype(np.float32)
+
+
+def pair_source(
+    grids: np.ndarray, protocol: str, length: int, rng: np.random.Generator, fov: int = 7
+) -> ViewPool | MaskPairs:
+    """Where ``protocol``'s pairs come from: a :class:`ViewPool` of walks of ``length`` steps,
+    or :class:`MaskPairs`."""
+    if protocol == "walks":
+        return ViewPool(grids, length, rng, fov)
+    return MaskPairs(grids, protocol)

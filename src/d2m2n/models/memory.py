@@ -227,3 +227,56 @@ class MemoryModule(nn.Module):
                 msg = messages[:, j : j + 1].expand(b, r, h)
                 out = torch.where(hear, self.agg_msg(out, msg), out)
         return out
+
+
+class MessageCodec:
+    """Messages of ``bits`` bits per value: each of the ``C`` values is clipped to its range
+    ``[lo, hi]`` and rounded to one of ``2**bits`` evenly spaced levels (post-training uniform
+    quantisation; the ranges are fixed per memory, so nothing but the codes is sent).
+    :meth:`__call__` is what a neighbour decodes."""
+
+    def __init__(self, bits: int, lo: torch.Tensor, hi: torch.Tensor) -> None:
+        if not 1 <= bits <= 16:
+            raise ValueError(f"message bits must be 1..16, got {bits}")
+        self.bits, self.lo, self.span = bits, lo, torch.clamp(hi - lo, min=1e-6)
+        self.levels = float(2**bits - 1)
+
+    def codes(self, m: torch.Tensor) -> torch.Tensor:
+        """The integer codes ``(…, C)`` of messages ``m``."""
+        q = (m - self.lo.to(m.device)) / self.span.to(m.device)
+        return torch.round(torch.clamp(q, 0.0, 1.0) * self.levels)
+
+    def __call__(self, m: torch.Tensor) -> torch.Tensor:
+        """``m`` as a neighbour receives it: coded, then decoded."""
+        return self.lo.to(m.device) + self.codes(m) / self.levels * self.span.to(m.device)
+
+    def message_bytes(self, h: int) -> int:
+        return -(-h * self.bits // 8)
+
+
+CALIBRATION_SEED = 31_337_001
+"""Maps and walks the message ranges are measured on (apart from every evaluation seed)."""
+
+
+@torch.no_grad()
+def message_ranges(
+    model: MemoryModule, maps: int = 64, steps: int = 100, quantile: float = 1e-3
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-value ranges of the memories robots hold: the ``quantile`` and ``1 - quantile`` of
+    each value over every step of ``maps`` 100-step walks on fresh COMPLEX maps of the model's
+    size, observations folded in one by one from ``m_0`` (deterministic)."""
+    import numpy as np
+
+    from d2m2n.maps.generators import make_grids
+    from d2m2n.maps.views import ViewPool
+
+    rng = np.random.default_rng(CALIBRATION_SEED)
+    grids = make_grids("complex", maps, model.cfg.size, rng)
+    obs, _ = ViewPool(grids, steps, rng).sequences(maps, steps, rng)
+    m = model.initial(maps)
+    seen = [m]
+    for t in range(steps):
+        m = model.agg_obs(m, model.encode(torch.from_numpy(obs[:, t]).float()))
+        seen.append(m)
+    allm = torch.cat(seen)
+    return torch.quantile(allm, quantile, dim=0), torch.quantile(allm, 1 - quantile, dim=0)

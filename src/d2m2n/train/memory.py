@@ -30,7 +30,7 @@ from d2m2n.errors import D2M2NError
 from d2m2n.io import atomic_write_json
 from d2m2n.maps.generators import make_grids
 from d2m2n.maps.labels import unseen
-from d2m2n.maps.views import ViewPool
+from d2m2n.maps.views import pair_source
 from d2m2n.metrics import cell_accuracy, obstacle_iou
 from d2m2n.models.memory import MemoryConfig, MemoryModule
 from d2m2n.train.common import NonFiniteLoss, TrainResult, check_finite, seed_everything
@@ -70,6 +70,9 @@ class TrainMMConfig:
     """Adam learning rate (cosine schedule)."""
     max_walk: int = 60
     """Longest walk a pair view is made of."""
+    protocol: str = "walks"
+    """Where pair views come from: walks (what robots see along goal-directed walks), windows
+    (random rectangles of the map) or subsets (random sets of its cells), E1's protocols."""
     unroll: int = 0
     """Longest unrolled sequence (0: pairs only)."""
     unroll_every: int = 2
@@ -121,6 +124,14 @@ class TrainMMConfig:
             )
         if not 0.0 <= self.mix_authors <= 1.0:
             raise D2M2NError(f"--mix-authors must be in [0, 1], got {self.mix_authors}")
+        from d2m2n.maps.views import PROTOCOLS
+
+        if self.protocol not in PROTOCOLS:
+            raise D2M2NError(
+                f"unknown --protocol {self.protocol!r}; choose one of {', '.join(PROTOCOLS)}"
+            )
+        if self.protocol != "walks" and self.unroll:
+            raise D2M2NError("--unroll needs walks (--protocol walks): it unrolls a robot's views")
         if self.batch < 1 or self.steps < 1:
             raise D2M2NError(f"--batch and --steps must be >= 1, got {self.batch}, {self.steps}")
 
@@ -211,7 +222,7 @@ def train_mm(
     if dctx.rank:  # the same maps on every rank, each rank its own views and teams
         rng = np.random.default_rng([cfg.seed, dctx.rank])
     share = lambda n: len(dctx.shard(np.arange(n)))  # noqa: E731 - this rank's share of n
-    pool = ViewPool(grids, max(cfg.max_walk, cfg.unroll), rng, cfg.fov)
+    pool = pair_source(grids, cfg.protocol, max(cfg.max_walk, cfg.unroll), rng, cfg.fov)
     mcfg = MemoryConfig(
         size=cfg.size,
         h=cfg.h,
@@ -232,7 +243,8 @@ def train_mm(
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.steps)
     val_rng = np.random.default_rng(cfg.seed + 1)
-    val = ViewPool(test, cfg.max_walk, val_rng, cfg.fov).pairs(512, cfg.max_walk, val_rng)
+    val = pair_source(test, cfg.protocol, cfg.max_walk, val_rng, cfg.fov)
+    val = val.pairs(512, cfg.max_walk, val_rng)
     history: list[dict] = []
     train_seconds = 0.0
     best = (-1.0, None)
