@@ -286,7 +286,7 @@ def test_windows_and_subsets_are_the_maps_obstacles_inside_random_masks():
 def test_memory_trains_and_evaluates_on_the_papers_views(tmp_path, capsys):
     """Training on pairs of windows learns (against the all-free guess); evaluation with windows
     and subsets reports pairs and one view's reconstruction, no drift; walks as before."""
-    cfg = TrainMMConfig(size=12, h=16, maps=300, steps=200, batch=32, lr=3e-3, teams=0)
+    cfg = TrainMMConfig(size=12, h=16, maps=300, steps=400, batch=32, lr=3e-3, teams=0)
     res = train_mm(TrainMMConfig(**{**cfg.__dict__, "protocol": "windows"}), tmp_path, False)
     model, card = load_checkpoint(tmp_path / "mm.safetensors")
     assert card["training"]["protocol"] == "windows"

@@ -393,7 +393,7 @@ def plot_messages(path: str | os.PathLike, result: dict) -> None:
                 "-",
                 color=c,
                 marker=marker,
-                label=f"{label} (1-16 bits a value, float32)",
+                label=f"{label} (B bits a value; float32 at {max(x for x, _ in have)} B)",
             )
     for p in pts:
         if p["agent"] != "oracle":
@@ -413,6 +413,8 @@ def plot_messages(path: str | os.PathLike, result: dict) -> None:
             )
     ax.axvline(result["bitmap_bytes"], color="#999", ls=":", lw=1)
     ax.set_xscale("log", base=2)
+    ticks = sorted({p["message_bytes"] for p in pts if p["message_bytes"] > 0})
+    ax.set_xticks(ticks, [str(t) for t in ticks])
     ax.set_xlabel("bytes per message")
     ax.set_ylabel("SPL")
     ax.grid(alpha=0.3)

@@ -134,7 +134,12 @@ def run_tasks(
             if task.result is not None:
                 atomic_write_json(
                     task.result,
-                    {"key": task.key, "kwargs": signature(task.kwargs), "result": value},
+                    {
+                        "key": task.key,
+                        "kwargs": signature(task.kwargs),
+                        "seconds": seconds,  # the task's own wall time, where it ran
+                        "result": value,
+                    },
                 )
             sweep.results[task.key] = value
             if on_result:

@@ -126,14 +126,17 @@ cells (the paper's E1: "random subsets or windows from the COMPLEX dataset")."""
 
 
 def random_windows(n: int, shape: tuple[int, int], rng: np.random.Generator) -> np.ndarray:
-    """``n`` random axis-aligned rectangles, bool ``(n, H, W)``: each side's length uniform in
-    1..side, the position uniform among those that fit."""
+    """``n`` random axis-aligned rectangles, bool ``(n, H, W)``: the rectangle spanned by two
+    cells drawn uniformly at random (opposite corners, inclusive): from one cell to the whole
+    map, 15% of a 16×16 map on average."""
     h, w = shape
-    hh, ww = rng.integers(1, h + 1, size=n), rng.integers(1, w + 1, size=n)
-    r0, c0 = rng.integers(0, h - hh + 1), rng.integers(0, w - ww + 1)
+    rr, cc = (
+        np.sort(rng.integers(0, h, size=(n, 2)), 1),
+        np.sort(rng.integers(0, w, size=(n, 2)), 1),
+    )
     rows, cols = np.arange(h), np.arange(w)
-    inside_r = (rows >= r0[:, None]) & (rows < (r0 + hh)[:, None])  # (n, H)
-    inside_c = (cols >= c0[:, None]) & (cols < (c0 + ww)[:, None])  # (n, W)
+    inside_r = (rows >= rr[:, :1]) & (rows <= rr[:, 1:])  # (n, H)
+    inside_c = (cols >= cc[:, :1]) & (cols <= cc[:, 1:])  # (n, W)
     return inside_r[:, :, None] & inside_c[:, None, :]
 
 
