@@ -349,41 +349,27 @@ def plan_e5(
     return Plan(name.upper(), tasks, finish)
 
 
-def run_e3(
-    out: Path,
-    episodes: int = 500,
-    progress: bool = True,
-    workers: int = 1,
-    ray: str | None = None,
-    **kw,
-) -> dict:
-    """E3: the three sweeps (see :func:`plan_e3`); ``workers`` / ``ray``: :mod:`d2m2n.sweep`."""
-    return run_plan(plan_e3(out, episodes, **kw), workers, ray, progress)
+def _runner(plan, doc: str):
+    """``run_eN(out, episodes, progress, workers, ray, **plan options)``: ``plan``'s sweep run
+    (``workers`` / ``ray``: :mod:`d2m2n.sweep`) and finished."""
+
+    def run(
+        out: Path,
+        episodes: int = 500,
+        progress: bool = True,
+        workers: int = 1,
+        ray: str | None = None,
+        **kw,
+    ) -> dict:
+        return run_plan(plan(out, episodes, **kw), workers, ray, progress)
+
+    run.__doc__ = doc
+    return run
 
 
-def run_e4(
-    out: Path,
-    episodes: int = 500,
-    progress: bool = True,
-    workers: int = 1,
-    ray: str | None = None,
-    **kw,
-) -> dict:
-    """E4: sensor noise (see :func:`plan_e4`)."""
-    return run_plan(plan_e4(out, episodes, **kw), workers, ray, progress)
-
-
-def run_e5(
-    out: Path,
-    episodes: int = 500,
-    goals: int = 5,
-    progress: bool = True,
-    workers: int = 1,
-    ray: str | None = None,
-    **kw,
-) -> dict:
-    """E5: five goals per robot (see :func:`plan_e5`)."""
-    return run_plan(plan_e5(out, episodes, goals, **kw), workers, ray, progress)
+run_e3 = _runner(plan_e3, "E3: the three sweeps (see :func:`plan_e3`).")
+run_e4 = _runner(plan_e4, "E4: sensor noise (see :func:`plan_e4`).")
+run_e5 = _runner(plan_e5, "E5: five goals per robot (see :func:`plan_e5`).")
 
 
 def _save(out: Path, name: str, result: dict) -> None:
