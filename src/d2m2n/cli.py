@@ -124,7 +124,7 @@ RayAddress = Annotated[
     str | None,
     Opt(
         "--ray",
-        help="Run the tasks on Ray (pip install 'd2m2n[cluster]'): 'local' starts an embedded "
+        help="Run the tasks on Ray (pip install 'd2m2n\\[cluster]'): 'local' starts an embedded "
         "cluster of --workers CPUs, 'auto' joins one started with 'ray start', or host:port. "
         "One CPU a task; see docs/cluster.md.",
     ),
