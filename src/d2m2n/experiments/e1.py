@@ -210,26 +210,11 @@ def _cell(
 
 
 def run_e1(
-    out: Path,
-    budget: float = 300.0,
-    sizes: tuple[int, ...] = SIZES,
-    hs: tuple[int, ...] = HS,
-    quick: bool = False,
-    maps: int = 500,
-    pairs: int = 2000,
-    walks: int = 500,
-    train_maps: int = 20_000,
-    progress: bool = True,
-    device: str = "cpu",
-    workers: int = 1,
-    ray: str | None = None,
-    protocol: str = "walks",
+    out: Path, progress: bool = True, workers: int = 1, ray: str | None = None, **kw
 ) -> dict:
-    """Run E1 (see :func:`plan_e1`; ``workers`` / ``ray``: :mod:`d2m2n.sweep`)."""
-    plan = plan_e1(
-        out, budget, sizes, hs, quick, maps, pairs, walks, train_maps, device, protocol=protocol
-    )
-    return run_plan(plan, workers, ray, progress)
+    """Run E1: :func:`plan_e1`'s sweep with its options ``kw`` (``workers`` / ``ray``:
+    :mod:`d2m2n.sweep`), finished."""
+    return run_plan(plan_e1(out, **kw), workers, ray, progress)
 
 
 def e1_table(result: dict) -> str:
