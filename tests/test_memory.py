@@ -6,7 +6,7 @@ from d2m2n.checkpoints import load_checkpoint
 from d2m2n.errors import D2M2NError
 from d2m2n.maps.generators import make_grids
 from d2m2n.maps.views import ViewPool, observations, walks
-from d2m2n.memory_eval import DRIFT_STEPS, evaluate_memory
+from d2m2n.memory_eval import DRIFT, drift_steps, evaluate_memory
 from d2m2n.models.memory import MemoryConfig, MemoryModule
 from d2m2n.train.memory import TrainMMConfig, train_mm
 from d2m2n.train.teams import TeamPool
@@ -77,6 +77,45 @@ def test_max_aggregator_memory_is_the_max_of_every_encoding_it_folded_in():
         torch.testing.assert_close(again, mem)
 
 
+def test_grid_memory_lays_its_embedding_on_the_map_and_one_file_serves_every_size(tmp_path):
+    """``h`` values a ``stride`` block, from fully convolutional nets: the same weights encode
+    and decode a 64x64 map (16 times the values), and a block far from an observation does not
+    change when it is folded in."""
+    torch.manual_seed(0)
+    cfg = MemoryConfig(size=32, h=4, kind="grid", channels=8, stride=8, aggregator="max")
+    m = MemoryModule(cfg)
+    assert m.embedding_size == 4 * 4 * 4 and m.encode(torch.zeros(2, 32, 32)).shape == (2, 64)
+    big = m.resized(64)
+    assert big.embedding_size == 4 * 8 * 8 and big.decode(big.initial(3)).shape == (3, 64, 64)
+    assert all(torch.equal(a, b) for a, b in zip(m.parameters(), big.parameters(), strict=True))
+    x = torch.zeros(1, 64, 64)
+    x[0, 2:6, 2:6] = 1  # an obstacle seen in the top-left corner
+    with torch.no_grad():
+        e0 = big.encode(torch.zeros(1, 64, 64)).view(4, 8, 8)
+        e1 = torch.maximum(e0, big.encode(x).view(4, 8, 8))
+    changed = (e1 != e0).any(0)
+    assert changed[0, 0] and not changed[3:, :].any() and not changed[:, 3:].any()
+    with pytest.raises(ValueError, match="stride"):
+        MemoryModule(MemoryConfig(size=20, h=4, kind="grid", stride=8))
+    with pytest.raises(ValueError, match="decodes 16x16 maps only"):
+        MemoryModule(MemoryConfig(h=4, hidden=8)).resized(32)
+
+
+def test_grid_memory_with_bits_keeps_its_values_on_levels_and_max_keeps_them_there():
+    torch.manual_seed(0)
+    m = MemoryModule(MemoryConfig(size=16, h=3, kind="grid", channels=8, bits=3, aggregator="max"))
+    x = torch.rand(6, 16, 16).round()
+    e = m.encode(x)
+    levels = e * 7
+    assert ((e >= 0) & (e <= 1)).all() and torch.equal(levels, levels.round())
+    agg = m.agg_obs(e[:3], e[3:])
+    assert torch.equal(agg * 7, (agg * 7).round())
+    e.sum().backward()  # straight through: the encoder still gets a gradient
+    assert m.enc.net[1].weight.grad.abs().sum() > 0
+    with pytest.raises(ValueError, match="grid"):
+        MemoryModule(MemoryConfig(size=16, h=4, bits=4))
+
+
 def test_unknown_aggregator_is_refused():
     with pytest.raises(ValueError, match="aggregator"):
         MemoryModule(MemoryConfig(size=8, h=6, aggregator="sum"))
@@ -115,7 +154,8 @@ def test_quick_training_and_evaluation(tmp_path):
     assert card["model"] == "mm" and card["config"]["size"] == 12
     grids = make_grids("complex", 40, 12, np.random.default_rng(99))
     ev = evaluate_memory(model, grids, pairs=64, walks_n=16)
-    assert [d["aggregations"] for d in ev["drift"]] == list(DRIFT_STEPS)
+    assert [d["aggregations"] for d in ev["drift"]] == list(drift_steps(DRIFT))
+    assert drift_steps(DRIFT) == (1, 2, 5, 10, 20, 50, 100)
     assert 0 <= ev["accuracy"] <= 1 and 0 <= ev["iou"] <= 1
     for d in ev["drift"]:  # the wrong cells, split three ways, add up to 1 - accuracy
         wrong = d["missed_obstacles"] + d["phantoms_looked"] + d["phantoms_unlooked"]
@@ -298,7 +338,7 @@ def test_memory_trains_and_evaluates_on_the_papers_views(tmp_path, capsys):
         assert 0 < ev["single_iou"] <= 1 and 0 < ev["single_accuracy"] <= 1
     assert res.history[-1]["val_iou"] > 0.3
     walked = evaluate_memory(model, grids, pairs=32, walks_n=8)
-    assert walked["protocol"] == "walks" and len(walked["drift"]) == len(DRIFT_STEPS)
+    assert walked["protocol"] == "walks" and len(walked["drift"]) == len(drift_steps(DRIFT))
     with pytest.raises(D2M2NError, match="--unroll needs walks"):
         TrainMMConfig(protocol="windows", unroll=10).check()
     with pytest.raises(D2M2NError, match="unknown --protocol"):

@@ -125,10 +125,17 @@ NAMED_MEMORIES = {
     "max128": "mm-max128",
     "windows": "mm-windows",
     "subsets": "mm-subsets",
+    "grid": "mm-grid",
 }
 """Memories beside the default, by ``--memory`` name: the max aggregator at H = 32 and at
-H = 128 (docs/memory.md), and E1's memories trained on the paper's views, random windows of the
-map (shipped at 16×16 and 24×24, H = 32) or random subsets of its cells (none shipped)."""
+H = 128 (docs/memory.md), E1's memories trained on the paper's views, random windows of the
+map (shipped at 16×16 and 24×24, H = 32) or random subsets of its cells (none shipped), and the
+grid memory (its embedding laid out on the map, one file for every size its stride divides)."""
+
+GRID_MEMORY = "mm-grid-complex-32"
+"""The shipped grid memory (trained on 32×32 maps); ``--memory grid`` at any size it divides,
+and the default memory at the sizes of :data:`GRID_DEFAULT_SIZES`."""
+GRID_DEFAULT_SIZES = (32, 64)
 
 KINDS = ("vin", "mm", "magat-ego", "magat-full")
 """What a shipped checkpoint can be: the VIN, a memory, MAGAT on ego windows or on whole maps."""
@@ -138,12 +145,15 @@ def shipped_name(
     kind: str, dataset: str = "complex", size: int = 16, fov: int = 7, memory: str = "default"
 ) -> str:
     """The file stem of the checkpoint shipped for ``kind``: ``vin-{dataset}-{size}``,
-    ``mm-complex-{size}`` (``memory``: ``mm-max-…`` / ``mm-max128-…`` for the named ones),
+    ``mm-complex-{size}`` (``memory``: ``mm-max-…`` / ``mm-max128-…`` for the named ones; the
+    grid memory :data:`GRID_MEMORY` for ``grid`` and the default at 32 and 64),
     ``magat-full-{dataset}-{size}``, or ``magat-ego-f{fov}-complex-16`` (ego windows fit any map
     size; those models learnt on COMPLEX 16×16)."""
     if kind == "vin":
         return f"vin-{dataset}-{vin_size(dataset, size)}"
     if kind == "mm":
+        if memory == "grid" or (memory == "default" and size in GRID_DEFAULT_SIZES):
+            return GRID_MEMORY
         return f"{NAMED_MEMORIES.get(memory, 'mm')}-complex-{size}"
     if kind == "magat-full":
         return f"magat-full-{dataset}-{size}"
@@ -225,6 +235,9 @@ def load_memory(memory: str | os.PathLike, size: int, device: str = "cpu"):
     maps: its model, card and path."""
     path = resolve(memory, "mm", "complex", size, option="--memory")
     model, card = load_typed(path, "mm", device)
+    cfg = card["config"]
+    if cfg.get("kind") == "grid" and size % int(cfg.get("stride", 8)) == 0:
+        return model.resized(size), card, path  # fully convolutional: any size its stride divides
     if int(card["config"]["size"]) != size:
         raise D2M2NError(
             f"{path}: memory for {card['config']['size']}x{card['config']['size']} maps, "
@@ -265,5 +278,5 @@ def choose_memory(value: str | os.PathLike | MemoryChoice, size: int = 16) -> Me
     :class:`MemoryChoice` is returned as it is."""
     if isinstance(value, MemoryChoice):
         return value
-    _, card, path = load_memory(value, size)
-    return MemoryChoice(str(value), path, int(card["config"]["h"]))
+    model, _, path = load_memory(value, size)
+    return MemoryChoice(str(value), path, model.embedding_size)

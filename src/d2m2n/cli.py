@@ -392,7 +392,7 @@ def evaluate_memory_cmd(
         str,
         Opt(
             help="Memory: a path, default (the shipped one for the maps' size; with --protocol "
-            "windows or subsets the one trained on those views), max, max128 or windows."
+            "windows or subsets the one trained on those views), max, max128, windows or grid."
         ),
     ] = "default",
     seed: Seed = 0,
@@ -404,6 +404,13 @@ def evaluate_memory_cmd(
             "(random rectangles of the map) or subsets (random cells): the paper's E1."
         ),
     ] = "walks",
+    drift: Annotated[
+        int,
+        Opt(
+            help="walks: aggregations of the drift curve (100: E1's; 300: an episode on a "
+            "32x32 or 64x64 map)."
+        ),
+    ] = 100,
     json_out: JsonOut = None,
 ) -> None:
     """Reconstruction of OR-ed views (accuracy, obstacle IoU); with walks the drift curve too."""
@@ -419,7 +426,7 @@ def evaluate_memory_cmd(
     if checkpoint == "default" and protocol != "walks":
         checkpoint = protocol  # the memory trained on those views
     model, _, path = load_memory(checkpoint, sc.grids.shape[1])
-    res = evaluate_memory(model, sc.grids, seed=seed, fov=fov, protocol=protocol)
+    res = evaluate_memory(model, sc.grids, seed=seed, fov=fov, protocol=protocol, drift=drift)
     res["checkpoint"] = str(path)
     _write_json(json_out, res)
     typer.echo(summary_lines(res))
@@ -472,6 +479,11 @@ def train_mm_cmd(
     hidden: Annotated[int | None, MM("hidden")] = None,
     agg_hidden: Annotated[int | None, MM("agg_hidden")] = None,
     blocks: Annotated[int | None, MM("blocks")] = None,
+    channels: Annotated[int | None, MM("channels")] = None,
+    stride: Annotated[int | None, MM("stride")] = None,
+    bits: Annotated[int | None, MM("bits")] = None,
+    team_length: Annotated[int | None, MM("team_length")] = None,
+    max_walk: Annotated[int | None, MM("max_walk")] = None,
     batch: Annotated[int | None, MM("batch")] = None,
     separate_aggregators: Annotated[bool, MM("separate_aggregators", "--separate-aggregators")] = (
         False

@@ -130,7 +130,7 @@ def evaluate(
             "belief": getattr(policy, "belief_kind", None),
             "repair": getattr(policy, "repair", None),
             "recent": getattr(policy, "recent", None),  # d2m2n-own: None, all its readings
-            "message_bits": getattr(getattr(policy, "codec", None), "bits", None),
+            "message_bits": getattr(policy, "message_bits", None),
             "threshold": getattr(policy, "threshold", None),
             "variant": getattr(policy, "card", {}).get("variant"),
             "parameters": getattr(policy, "card", {}).get("parameters"),

@@ -4,9 +4,10 @@
   views of the given (held-out) maps made by ``protocol``: along goal-directed walks (``walks``,
   what robots see), or random rectangular windows / random cell subsets of the map (``windows``,
   ``subsets``: the paper's E1, where also one view's ``D(E(M1))`` against ``M1`` is reported);
-- **drift** (``walks`` only): starting from ``m_0 = E(empty)``, the observations of a 100-step walk are folded in
-  one by one, ``m_t = A(m_{t-1}, E(o_t))``; accuracy and IoU of the decoded belief against the
-  exact OR of ``o_1..o_t`` after 1, 2, 5, 10, 20, 50 and 100 aggregations, and where the wrong
+- **drift** (``walks`` only): starting from ``m_0 = E(empty)``, the observations of a walk of
+  ``drift`` steps (100: E1's; 300: an episode on a 32×32 or 64×64 map) are folded in one by one,
+  ``m_t = A(m_{t-1}, E(o_t))``; accuracy and IoU of the decoded belief against the exact OR of
+  ``o_1..o_t`` after 1, 2, 5, 10, 20, 50, 100, (200, 300) aggregations, and where the wrong
   cells are: seen obstacles lost, phantom obstacles where it looked, and where it never looked.
 """
 
@@ -19,7 +20,14 @@ from d2m2n.maps.views import PROTOCOLS, pair_source
 from d2m2n.metrics import cell_accuracy, obstacle_iou
 from d2m2n.models.memory import MemoryModule
 
-DRIFT_STEPS = (1, 2, 5, 10, 20, 50, 100)
+DRIFT_STEPS = (1, 2, 5, 10, 20, 50, 100, 200, 300)
+DRIFT = 100
+"""Aggregations of the drift curve unless asked otherwise (E1's)."""
+
+
+def drift_steps(drift: int) -> tuple[int, ...]:
+    """The points of a drift curve of ``drift`` aggregations."""
+    return tuple(t for t in DRIFT_STEPS if t < drift) + (drift,)
 
 
 @torch.no_grad()
@@ -32,6 +40,7 @@ def evaluate_memory(
     walks_n: int = 500,
     max_walk: int = 60,
     protocol: str = "walks",
+    drift: int = DRIFT,
 ) -> dict:
     """Pair reconstruction of ``model`` on ``grids`` ``(N, S, S)`` with ``protocol``'s views,
     and for ``walks`` the drift curve."""
@@ -41,7 +50,10 @@ def evaluate_memory(
         raise D2M2NError(f"unknown --protocol {protocol!r}; choose one of {', '.join(PROTOCOLS)}")
     model.eval()
     rng = np.random.default_rng(seed)
-    pool = pair_source(grids, protocol, max(max_walk, max(DRIFT_STEPS)), rng, fov)
+    if drift < 1:
+        raise D2M2NError(f"--drift must be at least 1 aggregation, got {drift}")
+    steps = drift_steps(drift)
+    pool = pair_source(grids, protocol, max(max_walk, drift), rng, fov)
     m1, m2, m = pool.pairs(pairs, max_walk, rng)
     e1 = model.encode(torch.from_numpy(m1))
     pred = model.decode(model.agg_obs(e1, model.encode(torch.from_numpy(m2)))) > 0
@@ -60,15 +72,15 @@ def evaluate_memory(
             "seed": seed,
         }
         return out
-    obs, seen, looked = pool.sequences(walks_n, max(DRIFT_STEPS), rng, looked=True)
+    obs, seen, looked = pool.sequences(walks_n, drift, rng, looked=True)
     mem = model.initial(walks_n)
-    drift = []
-    for t in range(1, max(DRIFT_STEPS) + 1):
+    curve = []
+    for t in range(1, drift + 1):
         mem = model.agg_obs(mem, model.encode(torch.from_numpy(obs[:, t - 1]).float()))
-        if t in DRIFT_STEPS:
+        if t in steps:
             p = (model.decode(mem) > 0).numpy()
             target, lk = seen[:, t - 1], looked[:, t - 1]
-            drift.append(
+            curve.append(
                 {
                     "aggregations": t,
                     "accuracy": cell_accuracy(p, target),
@@ -81,7 +93,7 @@ def evaluate_memory(
                     "phantoms_unlooked": float((p & ~lk).sum((1, 2)).mean()),
                 }
             )
-    out["drift"] = drift
+    out["drift"] = curve
     out["walks"] = walks_n
     out["seed"] = seed
     out["fov"] = fov

@@ -10,8 +10,9 @@ beside the bit-packed map's size.
   (``d2m2n generate mapf --scen``); too few files ship to fill a point, so E8 draws tasks.
 - Agents: the Oracle (exact shared map), the Oracle without communication (range 0: each robot
   its own exact map; what messages add is the difference), MAGAT (ego windows; the shipped
-  16×16 model on every size), the true-map expert (an upper bound) and, at 16×16 only, D2M2N
-  with the shipped 16×16 memory (its decoder is for 16×16 maps).
+  16×16 model on every size), the true-map expert (an upper bound), and D2M2N and
+  ``d2m2n-own`` with the default memory of each size (16×16: the shipped H = 32 one; 32×32 and
+  64×64: the grid memory, one file for both, whose message grows with the map).
 - Both collision modes run on the same scenario file; with ``block`` the Oracles plan around
   adjacent robots (their default then) and the blocked moves per robot-step are reported.
 
@@ -39,8 +40,8 @@ MAPF_MAPS = {
     32: ("maze-32-32-4", "random-32-32-20", "room-32-32-4"),
     64: ("room-64-64-8", "random-64-64-10"),
 }
-AGENTS = ("oracle", "oracle-own", "magat", "d2m2n", "expert")
-D2M2N_SIZES = (16,)  # the shipped memory decodes 16x16 maps
+AGENTS = ("oracle", "oracle-own", "magat", "d2m2n", "d2m2n-own", "expert")
+MEMORY_AGENTS = ("d2m2n", "d2m2n-own")
 SEED = 8_000_029
 EPISODES = 100  # per point; the 64x64 points with 32 robots take minutes each
 QUICK = {"teams": (4, 8, 16), "episodes": 10}
@@ -86,9 +87,17 @@ def _agent_runs(size: int) -> list[tuple[str, str, dict]]:
         ("magat", "magat", {"checkpoint": _magat_checkpoint()}),
         ("expert", "expert", {}),
     ]
-    if size in D2M2N_SIZES:
-        runs.insert(0, ("d2m2n", "d2m2n", {}))
+    if memory_name(size):
+        runs[:0] = [(a, a, {}) for a in MEMORY_AGENTS]
     return runs
+
+
+def memory_name(size: int) -> str | None:
+    """The default memory shipped for ``size`` (its file stem), or ``None``."""
+    from d2m2n.checkpoints import SHIPPED, shipped_name
+
+    name = shipped_name("mm", "complex", size)
+    return name if (SHIPPED / f"{name}.safetensors").is_file() else None
 
 
 def _magat_checkpoint() -> str:
@@ -217,13 +226,14 @@ def _result(points: list[dict], episodes: int) -> dict:
         "comm_range": 8,
         "agents": [a for a in AGENTS if any(a in p["agents"] for p in points)],
         "mapf_maps": {str(k): list(v) for k, v in MAPF_MAPS.items()},
-        "d2m2n_memory": "shipped 16x16 (H=32); other sizes wait for a memory of their size",
+        "d2m2n_memory": {str(s): memory_name(s) for s in sorted({p["size"] for p in points})},
         "points": points,
     }
 
 
 NAMES = {
     "d2m2n": "D2M2N",
+    "d2m2n-own": "D2M2N + own map",
     "oracle": "Oracle",
     "oracle-own": "Oracle, no comm.",
     "magat": "MAGAT",

@@ -396,7 +396,7 @@ def _missing_lines(missing: dict[str, str] | None) -> list[str]:
 
 def _e8_headline(e8: dict | None) -> list[str]:
     """E8's headline rows: COMPLEX 32x32 with 8 robots and 64x64 MAPF maps with 16, collisions
-    ignored (the D2M2N columns wait for a memory of those sizes)."""
+    ignored."""
     rows = []
     for fam, size, k, what in (
         ("complex", 32, 8, "COMPLEX 32×32, 8 robots"),
@@ -414,9 +414,10 @@ def _e8_headline(e8: dict | None) -> list[str]:
         if p is None:
             continue
         a = p["agents"]
+        spl = lambda k, a=a: f"{a[k]['spl']:.2f}" if k in a else "—"  # noqa: E731
         rows.append(
-            f"| E8 SPL, {what} (no comm.: {a['oracle-own']['spl']:.2f}) | — | — "
-            f"| {a['magat']['spl']:.2f} | {a['oracle']['spl']:.2f} | — |"
+            f"| E8 SPL, {what} (no comm.: {spl('oracle-own')}) | {spl('d2m2n')} "
+            f"| {spl('d2m2n-own')} | {spl('magat')} | {spl('oracle')} | — |"
         )
     return rows
 
@@ -508,8 +509,9 @@ def _e8_lines(e8: dict) -> list[str]:
     return [
         "## E8 — scale (beyond the paper): map size, team size, collisions",
         "",
-        "COMPLEX floorplans and whole MAPF-benchmark maps with random tasks; D2M2N runs where "
-        "its shipped memory applies (16×16). Oracle, no comm.: communication range 0.",
+        "COMPLEX floorplans and whole MAPF-benchmark maps with random tasks; D2M2N with the "
+        "default memory of each size (16×16: H=32; 32×32 and 64×64: the grid memory). Oracle, "
+        "no comm.: communication range 0.",
         "",
         table(e8),
         "![E8](e8/e8.png)",

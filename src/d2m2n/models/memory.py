@@ -8,9 +8,14 @@ A robot's belief of the whole ``S × S`` map is an embedding of ``C`` floats (th
     h* = A_msg(h*, m_j^{t-1})         # then each neighbour's message, ascending id
     m_i^t = h*;  b_i^t = sigmoid(D(m_i^t))
 
-``m_i^0 = E(empty map)``. Two encoder/decoder kinds: ``mlp`` and ``conv`` (a convolutional
+``m_i^0 = E(empty map)``. Three encoder/decoder kinds: ``mlp`` and ``conv`` (a convolutional
 autoencoder; with ``blocks > 0`` residual blocks at every resolution and a hidden layer between
-the embedding and the decoder's coarsest grid). Two aggregator kinds:
+the embedding and the decoder's coarsest grid), and ``grid`` (beyond the paper, for large maps):
+the embedding is laid out on a coarse grid, ``h`` values for every ``stride × stride`` block of
+the map, made and read by fully convolutional nets, so it grows with the map, one set of
+weights serves every size its stride divides (:meth:`MemoryModule.resized`), and with ``bits``
+its values are learned on ``2**bits`` levels in [0, 1] (straight-through rounding), so a
+message is exactly ``h · bits`` bits per block. Two aggregator kinds:
 
 - ``mlp`` (the paper): an MLP on ``[a, b]`` with a residual path
   (``A(a, b) = (a + b) / 2 + MLP([a, b])``), so that folding in an uninformative view changes
@@ -28,7 +33,7 @@ from dataclasses import asdict, dataclass
 import torch
 from torch import nn
 
-KINDS = ("mlp", "conv")
+KINDS = ("mlp", "conv", "grid")
 AGGREGATORS = ("mlp", "max")
 
 
@@ -45,6 +50,8 @@ class MemoryConfig:
     blocks: int = 0  # conv kind: residual blocks per resolution (0: the plain autoencoder)
     separate_aggregators: bool = False  # observation and message aggregators apart
     aggregator: str = "mlp"  # mlp (the paper, learned) or max (element-wise, OR's algebra)
+    stride: int = 8  # grid kind: map cells per embedding cell along each side (a power of 2)
+    bits: int = 0  # grid kind: values learned on 2**bits levels in [0, 1] (0: float)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -139,6 +146,58 @@ class ConvDecoder(nn.Module):
         return self.net(x)[:, 0, : self.size, : self.size]
 
 
+def quantise(x: torch.Tensor, bits: int) -> torch.Tensor:
+    """``x`` in [0, 1] rounded to ``2**bits`` levels; the gradient passes straight through."""
+    levels = float(2**bits - 1)
+    return x + (torch.round(x * levels) / levels - x).detach()
+
+
+GRID_CELL = 4
+"""Grid kind: the nets work on ``4 × 4`` patches of the map from the first layer on (space to
+depth), so their cost is that of a net on a map 16 times smaller."""
+
+
+class GridEncoder(nn.Module):
+    """``(B, S, S)`` → ``(B, h, S/k, S/k)``: ``4 × 4`` patches to channels, a 3×3 conv,
+    ``log2(k/4)`` stride-2 3×3 convs (residual blocks after each), a 1×1 conv to ``h`` values a
+    block; sigmoid and straight-through rounding when ``bits``."""
+
+    def __init__(self, cfg: MemoryConfig) -> None:
+        super().__init__()
+        c, n = cfg.channels, (cfg.stride // GRID_CELL).bit_length() - 1
+        layers = [nn.PixelUnshuffle(GRID_CELL), nn.Conv2d(GRID_CELL**2, c, 3, padding=1)]
+        layers += [nn.ReLU(), *_blocks(c, cfg.blocks)]
+        for _ in range(n):
+            layers += [nn.Conv2d(c, c, 3, stride=2, padding=1), nn.ReLU(), *_blocks(c, cfg.blocks)]
+        self.net = nn.Sequential(*layers, nn.Conv2d(c, cfg.h, 1))
+        self.bits = cfg.bits
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        z = self.net(x[:, None])
+        if self.bits:
+            z = quantise(torch.sigmoid(z), self.bits)
+        return z
+
+
+class GridDecoder(nn.Module):
+    """``(B, h, S/k, S/k)`` → ``(B, S, S)`` logits: a 3×3 conv and residual blocks on the coarse
+    grid (each block read with its neighbours), ``log2(k/4)`` 3×3 convs to four times the
+    channels with depth to space, then a 1×1 conv to the 16 cells of each ``4 × 4`` patch."""
+
+    def __init__(self, cfg: MemoryConfig) -> None:
+        super().__init__()
+        c, n = cfg.channels, (cfg.stride // GRID_CELL).bit_length() - 1
+        layers = [nn.Conv2d(cfg.h, c, 3, padding=1), nn.ReLU(), *_blocks(c, cfg.blocks)]
+        for _ in range(n):
+            layers += [nn.Conv2d(c, 4 * c, 3, padding=1), nn.PixelShuffle(2), nn.ReLU()]
+            layers += _blocks(c, cfg.blocks)
+        layers += [nn.Conv2d(c, GRID_CELL**2, 1), nn.PixelShuffle(GRID_CELL)]
+        self.net = nn.Sequential(*layers)
+
+    def forward(self, m: torch.Tensor) -> torch.Tensor:
+        return self.net(m)[:, 0]
+
+
 class Aggregator(nn.Module):
     """``A(a, b) = (a + b) / 2 + MLP([a, b])``."""
 
@@ -168,9 +227,20 @@ class MemoryModule(nn.Module):
             raise ValueError(
                 f"unknown aggregator {cfg.aggregator!r}; choose one of {', '.join(AGGREGATORS)}"
             )
+        if cfg.kind == "grid" and (
+            cfg.stride < GRID_CELL or cfg.stride & (cfg.stride - 1) or cfg.size % cfg.stride
+        ):
+            raise ValueError(
+                f"grid memory: stride must be a power of 2 >= {GRID_CELL} dividing the map side, "
+                f"got stride {cfg.stride} for {cfg.size}x{cfg.size}"
+            )
+        if not 0 <= cfg.bits <= 16 or (cfg.bits and cfg.kind != "grid"):
+            raise ValueError(f"bits must be 0..16 and needs the grid kind, got {cfg.bits}")
         self.cfg = cfg
         n = cfg.size * cfg.size
-        if cfg.kind == "mlp":
+        if cfg.kind == "grid":
+            self.enc, self.dec = GridEncoder(cfg), GridDecoder(cfg)
+        elif cfg.kind == "mlp":
             self.enc = nn.Sequential(nn.Flatten(), _mlp([n, cfg.hidden, cfg.hidden, cfg.h]))
             self.dec = _mlp([cfg.h, cfg.hidden, cfg.hidden, n])
         else:
@@ -189,12 +259,42 @@ class MemoryModule(nn.Module):
         own = self.cfg.separate_aggregators and self.cfg.aggregator == "mlp"
         return self.agg_msg_own if own else self.agg_obs
 
+    @property
+    def embedding_size(self) -> int:
+        """``C``, the floats of one embedding (one message): ``h``, or ``h`` a block."""
+        if self.cfg.kind == "grid":
+            return self.cfg.h * (self.cfg.size // self.cfg.stride) ** 2
+        return self.cfg.h
+
+    @property
+    def message_bits(self) -> int | None:
+        """Bits per value of a message the model itself keeps on levels (``None``: floats)."""
+        return self.cfg.bits or None
+
+    def resized(self, size: int) -> MemoryModule:
+        """This memory for ``size × size`` maps, the same weights: only a ``grid`` memory,
+        whose nets are fully convolutional, and only for sizes its stride divides."""
+        if size == self.cfg.size:
+            return self
+        if self.cfg.kind != "grid":
+            raise ValueError(
+                f"a {self.cfg.kind} memory decodes {self.cfg.size}x{self.cfg.size} maps only"
+            )
+        from dataclasses import replace
+
+        other = MemoryModule(replace(self.cfg, size=size))
+        other.load_state_dict(self.state_dict())
+        return other.to(next(self.parameters()).device).train(self.training)
+
     def encode(self, x: torch.Tensor) -> torch.Tensor:
         """Maps ``(B, S, S)`` in [0, 1] → embeddings ``(B, C)``."""
-        return self.enc(x)
+        return self.enc(x).flatten(1)
 
     def decode(self, m: torch.Tensor) -> torch.Tensor:
         """Embeddings ``(B, C)`` → occupancy logits ``(B, S, S)``."""
+        if self.cfg.kind == "grid":
+            g = self.cfg.size // self.cfg.stride
+            m = m.view(-1, self.cfg.h, g, g)
         return self.dec(m).reshape(-1, self.cfg.size, self.cfg.size)
 
     def initial(self, batch: int, device: torch.device | str = "cpu") -> torch.Tensor:

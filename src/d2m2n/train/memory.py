@@ -92,7 +92,13 @@ class TrainMMConfig:
     agg_hidden: int = 256
     """Hidden width of the aggregator."""
     blocks: int = 0
-    """Conv kind: residual blocks per resolution (0: the plain conv autoencoder)."""
+    """Conv and grid kinds: residual blocks per resolution (0: the plain conv autoencoder)."""
+    channels: int = 32
+    """Conv and grid kinds: base channels of the encoder and decoder."""
+    stride: int = 8
+    """Grid kind: map cells per embedding cell along each side (a power of 2 dividing the size)."""
+    bits: int = 0
+    """Grid kind: embedding values learned on 2**bits levels in [0, 1] (0: float)."""
     separate_aggregators: bool = False
     """Observation and message aggregators with their own weights."""
     aggregator: str = "mlp"
@@ -118,10 +124,18 @@ class TrainMMConfig:
             raise D2M2NError(
                 f"unknown aggregator {self.aggregator!r}; choose one of {', '.join(AGGREGATORS)}"
             )
-        if self.blocks < 0 or (self.blocks and self.kind != "conv"):
+        if self.blocks < 0 or (self.blocks and self.kind == "mlp"):
             raise D2M2NError(
-                f"--blocks must be >= 0 and needs --kind conv, got {self.blocks} ({self.kind})"
+                f"--blocks must be >= 0 and needs --kind conv or grid, got {self.blocks} ({self.kind})"
             )
+        if self.kind == "grid" and (
+            self.stride < 4 or self.stride & (self.stride - 1) or self.size % self.stride
+        ):
+            raise D2M2NError(
+                f"--stride must be a power of 2 >= 4 that divides --size, got {self.stride} for {self.size}"
+            )
+        if not 0 <= self.bits <= 16 or (self.bits and self.kind != "grid"):
+            raise D2M2NError(f"--bits must be 0..16 and needs --kind grid, got {self.bits}")
         if not 0.0 <= self.mix_authors <= 1.0:
             raise D2M2NError(f"--mix-authors must be in [0, 1], got {self.mix_authors}")
         from d2m2n.maps.views import PROTOCOLS
@@ -230,6 +244,9 @@ def train_mm(
         hidden=cfg.hidden,
         agg_hidden=cfg.agg_hidden,
         blocks=cfg.blocks,
+        channels=cfg.channels,
+        stride=cfg.stride,
+        bits=cfg.bits,
         separate_aggregators=cfg.separate_aggregators,
         aggregator=cfg.aggregator,
     )
