@@ -101,19 +101,11 @@ def test_grid_memory_lays_its_embedding_on_the_map_and_one_file_serves_every_siz
         MemoryModule(MemoryConfig(h=4, hidden=8)).resized(32)
 
 
-def test_grid_memory_with_bits_keeps_its_values_on_levels_and_max_keeps_them_there():
-    torch.manual_seed(0)
-    m = MemoryModule(MemoryConfig(size=16, h=3, kind="grid", channels=8, bits=3, aggregator="max"))
-    x = torch.rand(6, 16, 16).round()
-    e = m.encode(x)
-    levels = e * 7
-    assert ((e >= 0) & (e <= 1)).all() and torch.equal(levels, levels.round())
-    agg = m.agg_obs(e[:3], e[3:])
-    assert torch.equal(agg * 7, (agg * 7).round())
-    e.sum().backward()  # straight through: the encoder still gets a gradient
-    assert m.enc.net[1].weight.grad.abs().sum() > 0
-    with pytest.raises(ValueError, match="grid"):
-        MemoryModule(MemoryConfig(size=16, h=4, bits=4))
+def test_grid_memory_takes_the_max_aggregator():
+    with pytest.raises(ValueError, match="max aggregator"):
+        MemoryModule(MemoryConfig(size=16, h=4, kind="grid"))
+    with pytest.raises(D2M2NError, match="max aggregator"):
+        TrainMMConfig(kind="grid").check()
 
 
 def test_unknown_aggregator_is_refused():

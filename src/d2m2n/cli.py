@@ -96,9 +96,10 @@ Quick = Annotated[bool, Opt("--quick", help="A small run on the shipped checkpoi
 Budget = Annotated[float | None, Opt(help="Stop after this many training seconds.")]
 RESUME_HELP = "Continue the interrupted run in --out from its saved state (same options)."
 MEMORY_HELP = (
-    "d2m2n, d2m2n-own: memory checkpoint, 'default' for the shipped one (H=32), 'max' for the "
-    "shipped one with the max aggregator (no drift), 'max128' for the max-aggregator memory at "
-    "H=128 (the strongest); see docs/memory.md."
+    "d2m2n, d2m2n-own: memory checkpoint, 'default' for the shipped one of the map size (16x16: "
+    "H=32; 32x32 and 64x64: the grid memory), 'max' for the 16x16 one with the max aggregator "
+    "(no drift), 'max128' for the max-aggregator memory at H=128, 'grid' for the grid memory "
+    "(an embedding laid out on the map, any size divisible by 8); see docs/memory.md."
 )
 AGENTS_HELP = (
     "Comma-separated agents to run (default: all); the other agents' results already in --out "
@@ -481,7 +482,6 @@ def train_mm_cmd(
     blocks: Annotated[int | None, MM("blocks")] = None,
     channels: Annotated[int | None, MM("channels")] = None,
     stride: Annotated[int | None, MM("stride")] = None,
-    bits: Annotated[int | None, MM("bits")] = None,
     team_length: Annotated[int | None, MM("team_length")] = None,
     max_walk: Annotated[int | None, MM("max_walk")] = None,
     batch: Annotated[int | None, MM("batch")] = None,

@@ -101,18 +101,13 @@ class D2M2NAgent:
             raise D2M2NError(f"recent must be at least 1 step (what it sees now), got {recent}")
         self.recent = None if own_map else recent or RECENT  # None: every reading of the episode
         self.codec = None  # messages as C float32, or quantised to message_bits bits a value
-        own_bits = self.mm.message_bits  # a memory learned on levels sends its codes as they are
-        if message_bits is not None and message_bits != own_bits:
+        if message_bits is not None:
             from d2m2n.models.memory import MessageCodec, message_ranges
 
-            if own_bits:
-                raise D2M2NError(
-                    f"this memory keeps {own_bits}-bit values; --message-bits must be {own_bits}"
-                )
             if not 1 <= message_bits <= 16:
                 raise D2M2NError(f"--message-bits must be 1..16, got {message_bits}")
             self.codec = MessageCodec(message_bits, *message_ranges(self.mm))
-        self.message_bits = self.codec.bits if self.codec else own_bits  # None: float32
+        self.message_bits = message_bits  # None: float32
         self.memory: torch.Tensor | None = None
         self.last_belief: np.ndarray | None = None  # (N, R, H, W) float32, for pictures
 
@@ -144,8 +139,6 @@ class D2M2NAgent:
         c = self.mm.embedding_size
         if self.codec is not None:
             return self.codec.message_bytes(c)
-        if self.mm.message_bits:  # the memory keeps its values on 2**bits levels itself
-            return -(-c * self.mm.message_bits // 8)
         return 4 * c  # C float32 numbers
 
     @torch.no_grad()

@@ -13,9 +13,8 @@ autoencoder; with ``blocks > 0`` residual blocks at every resolution and a hidde
 the embedding and the decoder's coarsest grid), and ``grid`` (beyond the paper, for large maps):
 the embedding is laid out on a coarse grid, ``h`` values for every ``stride × stride`` block of
 the map, made and read by fully convolutional nets, so it grows with the map, one set of
-weights serves every size its stride divides (:meth:`MemoryModule.resized`), and with ``bits``
-its values are learned on ``2**bits`` levels in [0, 1] (straight-through rounding), so a
-message is exactly ``h · bits`` bits per block. Two aggregator kinds:
+weights serves every size its stride divides (:meth:`MemoryModule.resized`); it takes the max
+aggregator. Two aggregator kinds:
 
 - ``mlp`` (the paper): an MLP on ``[a, b]`` with a residual path
   (``A(a, b) = (a + b) / 2 + MLP([a, b])``), so that folding in an uninformative view changes
@@ -51,7 +50,6 @@ class MemoryConfig:
     separate_aggregators: bool = False  # observation and message aggregators apart
     aggregator: str = "mlp"  # mlp (the paper, learned) or max (element-wise, OR's algebra)
     stride: int = 8  # grid kind: map cells per embedding cell along each side (a power of 2)
-    bits: int = 0  # grid kind: values learned on 2**bits levels in [0, 1] (0: float)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -146,12 +144,6 @@ class ConvDecoder(nn.Module):
         return self.net(x)[:, 0, : self.size, : self.size]
 
 
-def quantise(x: torch.Tensor, bits: int) -> torch.Tensor:
-    """``x`` in [0, 1] rounded to ``2**bits`` levels; the gradient passes straight through."""
-    levels = float(2**bits - 1)
-    return x + (torch.round(x * levels) / levels - x).detach()
-
-
 GRID_CELL = 4
 """Grid kind: the nets work on ``4 × 4`` patches of the map from the first layer on (space to
 depth), so their cost is that of a net on a map 16 times smaller."""
@@ -160,7 +152,7 @@ depth), so their cost is that of a net on a map 16 times smaller."""
 class GridEncoder(nn.Module):
     """``(B, S, S)`` → ``(B, h, S/k, S/k)``: ``4 × 4`` patches to channels, a 3×3 conv,
     ``log2(k/4)`` stride-2 3×3 convs (residual blocks after each), a 1×1 conv to ``h`` values a
-    block; sigmoid and straight-through rounding when ``bits``."""
+    block."""
 
     def __init__(self, cfg: MemoryConfig) -> None:
         super().__init__()
@@ -170,13 +162,9 @@ class GridEncoder(nn.Module):
         for _ in range(n):
             layers += [nn.Conv2d(c, c, 3, stride=2, padding=1), nn.ReLU(), *_blocks(c, cfg.blocks)]
         self.net = nn.Sequential(*layers, nn.Conv2d(c, cfg.h, 1))
-        self.bits = cfg.bits
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        z = self.net(x[:, None])
-        if self.bits:
-            z = quantise(torch.sigmoid(z), self.bits)
-        return z
+        return self.net(x[:, None])
 
 
 class GridDecoder(nn.Module):
@@ -234,8 +222,8 @@ class MemoryModule(nn.Module):
                 f"grid memory: stride must be a power of 2 >= {GRID_CELL} dividing the map side, "
                 f"got stride {cfg.stride} for {cfg.size}x{cfg.size}"
             )
-        if not 0 <= cfg.bits <= 16 or (cfg.bits and cfg.kind != "grid"):
-            raise ValueError(f"bits must be 0..16 and needs the grid kind, got {cfg.bits}")
+        if cfg.kind == "grid" and cfg.aggregator != "max":
+            raise ValueError("the grid memory takes the max aggregator (aggregator='max')")
         self.cfg = cfg
         n = cfg.size * cfg.size
         if cfg.kind == "grid":
@@ -265,11 +253,6 @@ class MemoryModule(nn.Module):
         if self.cfg.kind == "grid":
             return self.cfg.h * (self.cfg.size // self.cfg.stride) ** 2
         return self.cfg.h
-
-    @property
-    def message_bits(self) -> int | None:
-        """Bits per value of a message the model itself keeps on levels (``None``: floats)."""
-        return self.cfg.bits or None
 
     def resized(self, size: int) -> MemoryModule:
         """This memory for ``size × size`` maps, the same weights: only a ``grid`` memory,

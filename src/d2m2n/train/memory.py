@@ -97,8 +97,7 @@ class TrainMMConfig:
     """Conv and grid kinds: base channels of the encoder and decoder."""
     stride: int = 8
     """Grid kind: map cells per embedding cell along each side (a power of 2 dividing the size)."""
-    bits: int = 0
-    """Grid kind: embedding values learned on 2**bits levels in [0, 1] (0: float)."""
+
     separate_aggregators: bool = False
     """Observation and message aggregators with their own weights."""
     aggregator: str = "mlp"
@@ -134,8 +133,8 @@ class TrainMMConfig:
             raise D2M2NError(
                 f"--stride must be a power of 2 >= 4 that divides --size, got {self.stride} for {self.size}"
             )
-        if not 0 <= self.bits <= 16 or (self.bits and self.kind != "grid"):
-            raise D2M2NError(f"--bits must be 0..16 and needs --kind grid, got {self.bits}")
+        if self.kind == "grid" and self.aggregator != "max":
+            raise D2M2NError("--kind grid takes the max aggregator (--aggregator max)")
         if not 0.0 <= self.mix_authors <= 1.0:
             raise D2M2NError(f"--mix-authors must be in [0, 1], got {self.mix_authors}")
         from d2m2n.maps.views import PROTOCOLS
@@ -246,7 +245,6 @@ def train_mm(
         blocks=cfg.blocks,
         channels=cfg.channels,
         stride=cfg.stride,
-        bits=cfg.bits,
         separate_aggregators=cfg.separate_aggregators,
         aggregator=cfg.aggregator,
     )
