@@ -456,8 +456,8 @@ def test_messages_sweep_tiny(tmp_path):
     by = {(p["agent"], p["bits"], p["comm_range"]): p for p in res["points"]}
     assert by[("d2m2n", 8, 8)]["message_bytes"] == 32 and by[("d2m2n", 2, 8)]["message_bytes"] == 8
     assert by[("d2m2n", None, 8)]["message_bytes"] == 128
-    assert by[("oracle", None, 8)]["message_bytes"] == 32 == res["bitmap_bytes"]
+    assert by[("oracle", None, 8)]["message_bytes"] == 32 == res["settings"]["16"]["bitmap_bytes"]
     assert by[("oracle", None, 0)]["message_bytes"] == 0
     assert len(res["points"]) == 2 * 3 + 2 and all(0 <= p["spl"] <= 1 for p in res["points"])
-    assert "| d2m2n | 8 bits a value | 32 |" in table(res)
+    assert "| 16 | d2m2n | 8 bits a value | 32 |" in table(res)
     assert (tmp_path / "messages.png").stat().st_size > 10_000

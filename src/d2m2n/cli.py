@@ -829,11 +829,19 @@ def experiment_messages(
     ),
     memory: Memory = "default",
     style: Style = "project",
+    sizes: Annotated[
+        str,
+        Opt(
+            help="Map sizes, comma-separated: 16 (E3's defaults, --memory), 32 (COMPLEX, 8 "
+            "robots) and 64 (whole MAPF-benchmark maps, 16 robots), E8's points with the "
+            "default memory of their size."
+        ),
+    ] = "16",
     workers: Workers = None,
     ray: RayAddress = None,
 ) -> None:
     """Beyond the paper: D2M2N's SPL against bytes per message (quantised memories) beside the
-    Oracle's bit-packed map, at E3's defaults."""
+    Oracle's bit-packed map, at E3's defaults and at E8's larger maps."""
     from d2m2n.checkpoints import choose_memory
     from d2m2n.experiments.messages import run_messages, table
 
@@ -842,7 +850,16 @@ def experiment_messages(
         raise D2M2NError(f"--bits must be 1..16, got {bits!r}")
     choose_memory(memory)  # a wrong --memory fails now
     n, address = _sweep_opts(workers, ray)
-    res = run_messages(out, episodes, chosen, style, memory, workers=n, ray=address)
+    res = run_messages(
+        out,
+        episodes,
+        chosen,
+        style,
+        memory,
+        workers=n,
+        ray=address,
+        sizes=_ints(sizes, "--sizes", 16),
+    )
     typer.echo(table(res))
     typer.echo(f"wrote {out / 'messages.json'}, {out / 'messages.md'} and {out / 'messages.png'}")
 

@@ -379,51 +379,56 @@ def plot_e8(path: str | os.PathLike, result: dict) -> None:
 
 
 def plot_messages(path: str | os.PathLike, result: dict) -> None:
-    """SPL against bytes per message: D2M2N's quantised and float32 messages, the Oracle's
-    bit-packed map, and the Oracle without communication (0 bytes, a dashed line)."""
-    fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=110)
-    pts = result["points"]
-    for agent in ("d2m2n", "d2m2n-own"):
-        have = sorted((p["message_bytes"], p["spl"]) for p in pts if p["agent"] == agent)
-        if have:
-            c, marker, label = AGENT_STYLE.get(agent, ("#333333", ".", agent))
-            ax.plot(
-                [x for x, _ in have],
-                [y for _, y in have],
-                "-",
-                color=c,
-                marker=marker,
-                label=f"{label} (B bits a value; float32 at {max(x for x, _ in have)} B)",
-            )
-    for p in pts:
-        if p["agent"] != "oracle":
-            continue
-        c, marker, label = AGENT_STYLE.get("oracle", ("#000000", "*", "Oracle"))
-        if p["comm_range"] == 0:
-            ax.axhline(p["spl"], color=c, ls="--", lw=1, label=f"{label} without communication")
-        else:
-            ax.plot(
-                [p["message_bytes"]],
-                [p["spl"]],
-                marker="*",
-                ms=12,
-                color=c,
-                ls="",
-                label=f"{label}: the bit-packed map",
-            )
-    ax.axvline(result["bitmap_bytes"], color="#999", ls=":", lw=1)
-    ax.set_xscale("log", base=2)
-    ticks = sorted({p["message_bytes"] for p in pts if p["message_bytes"] > 0})
-    ax.set_xticks(ticks, [str(t) for t in ticks])
-    ax.set_xlabel("bytes per message")
-    ax.set_ylabel("SPL")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="lower right")
-    ax.set_title(
-        f"Messages vs SPL, COMPLEX {result['size']}x{result['size']}, 4 robots, range 8 "
-        f"({result['episodes']} episodes)",
-        fontsize=10,
-    )
+    """SPL against bytes per message, a panel a map size: D2M2N's quantised and float32
+    messages, the Oracle's bit-packed map, and the Oracle without communication (0 bytes, a
+    dashed line)."""
+    sizes = result["sizes"]
+    fig, axes = plt.subplots(1, len(sizes), figsize=(6.4 * len(sizes), 4.2), dpi=110, squeeze=False)
+    for ax, size in zip(axes[0], sizes, strict=True):
+        pts = [p for p in result["points"] if p["size"] == size]
+        setting = result["settings"][str(size)]
+        for agent in ("d2m2n", "d2m2n-own"):
+            have = sorted((p["message_bytes"], p["spl"]) for p in pts if p["agent"] == agent)
+            if have:
+                c, marker, label = AGENT_STYLE.get(agent, ("#333333", ".", agent))
+                ax.plot(
+                    [x for x, _ in have],
+                    [y for _, y in have],
+                    "-",
+                    color=c,
+                    marker=marker,
+                    label=f"{label} (B bits a value; float32 at {max(x for x, _ in have)} B)",
+                )
+        for p in pts:
+            if p["agent"] != "oracle":
+                continue
+            c, marker, label = AGENT_STYLE.get("oracle", ("#000000", "*", "Oracle"))
+            if p["comm_range"] == 0:
+                ax.axhline(p["spl"], color=c, ls="--", lw=1, label=f"{label} without communication")
+            else:
+                ax.plot(
+                    [p["message_bytes"]],
+                    [p["spl"]],
+                    marker="*",
+                    ms=12,
+                    color=c,
+                    ls="",
+                    label=f"{label}: the bit-packed map",
+                )
+        ax.axvline(setting["bitmap_bytes"], color="#999", ls=":", lw=1)
+        ax.set_xscale("log", base=2)
+        ticks = sorted({p["message_bytes"] for p in pts if p["message_bytes"] > 0})
+        ax.set_xticks(ticks, [str(t) for t in ticks], fontsize=7)
+        ax.set_xlabel("bytes per message")
+        ax.set_ylabel("SPL")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="lower right")
+        maps = "COMPLEX" if setting["maps"] == "complex" else "MAPF-benchmark"
+        ax.set_title(
+            f"{maps} {size}x{size}, {setting['robots']} robots, range 8 "
+            f"({result['episodes']} episodes)",
+            fontsize=10,
+        )
     fig.tight_layout()
     atomic_save(path, lambda f: fig.savefig(f, format="png"))
     plt.close(fig)

@@ -3,9 +3,12 @@ costs, with the memory's ``H`` values sent as codes of 1…16 bits (``--message-
 float32, beside the Oracle, whose message is the bit-packed map, and the Oracle without
 communication (0 bytes).
 
-The setting is E3's defaults (COMPLEX 16×16, 4 robots, range 8, 7×7 view) on E3's own held-out
-scenario file for that point, so the float32 figures are E3's. Every (agent, bits) is one task
-of a sweep (:mod:`d2m2n.sweep`); ``messages.json``, ``messages.md`` and ``messages.png``.
+At 16×16 the setting is E3's defaults (COMPLEX, 4 robots, range 8, 7×7 view) on E3's own
+held-out scenario file for that point, so the float32 figures are E3's; at 32×32 and 64×64 it is
+E8's point of :data:`SETTINGS` (COMPLEX 32×32 with 8 robots, whole 64×64 MAPF-benchmark maps
+with 16; collisions ignored) on E8's file, with the default memory of that size. Every (size,
+agent, bits) is one task of a sweep (:mod:`d2m2n.sweep`); ``messages.json``, ``messages.md`` and
+``messages.png`` (a panel a size).
 """
 
 from __future__ import annotations
@@ -21,6 +24,8 @@ from d2m2n.sweep import Plan, Task, run_plan
 BITS = (1, 2, 3, 4, 6, 8, 16)
 AGENTS = ("d2m2n", "d2m2n-own")
 SIZE = 16
+SETTINGS = {16: ("complex", 4), 32: ("complex", 8), 64: ("mapf", 16)}
+"""Map size → (maps, robots) of the messages experiment: E3's defaults, then E8's points."""
 
 
 def defaults_seed(style: str = "project") -> int:
@@ -29,14 +34,39 @@ def defaults_seed(style: str = "project") -> int:
     return multi.SEED + 100 * i + multi.STYLE_SEED[style]
 
 
+def seed_of(size: int, style: str = "project") -> int:
+    """The seed of one size's file (and of its evaluation): E3's at 16, E8's point above."""
+    if size == SIZE:
+        return defaults_seed(style)
+    from d2m2n.experiments import e8
+
+    family, robots = SETTINGS[size]
+    return e8.point_seed(family, size, robots)
+
+
+def scenarios(size: int, episodes: int, style: str = "project"):
+    """The held-out file of one size (and its seed): E3's defaults at 16, E8's point above."""
+    if size == SIZE:
+        seed = defaults_seed(style)
+        robots = multi.DEFAULTS["robots"]
+        return generate_scenarios("complex", SIZE, episodes, robots=robots, seed=seed, style=style)
+    from d2m2n.experiments import e8
+
+    family, robots = SETTINGS[size]
+    return e8.scenarios(family, size, robots, episodes)
+
+
 def _run(
-    agent: str, bits: int | None, episodes: int, style: str, memory: str, comm_range: int
+    agent: str,
+    bits: int | None,
+    episodes: int,
+    style: str,
+    memory: str,
+    comm_range: int,
+    size: int = SIZE,
 ) -> dict:
     """One point: ``agent`` with ``bits``-bit messages (``None``: its own kind of message)."""
-    seed = defaults_seed(style)
-    sc = generate_scenarios(
-        "complex", SIZE, episodes, robots=multi.DEFAULTS["robots"], seed=seed, style=style
-    )
+    sc, seed = scenarios(size, episodes, style), seed_of(size, style)
     r = evaluate(
         sc,
         agent,
@@ -60,48 +90,70 @@ def plan_messages(
     style: str = "project",
     memory: str = "default",
     command: str | None = None,
+    sizes: tuple[int, ...] = (SIZE,),
 ) -> Plan:
-    """Every (agent, bits) as a task; finishing writes the JSON, the table and the figure."""
+    """Every (size, agent, bits) as a task; finishing writes the JSON, the table and the
+    figure. ``memory`` is the 16×16 one; larger maps take their size's default memory."""
+    from d2m2n.errors import D2M2NError
+
+    bad = [s for s in sizes if s not in SETTINGS]
+    if bad:
+        raise D2M2NError(f"messages: sizes {bad} unknown; choose from {sorted(SETTINGS)}")
     command = command or (
         f"d2m2n experiment messages --out {out} --episodes {episodes} "
-        f"--bits {','.join(map(str, bits))} --style {style} --memory {memory}"
+        f"--bits {','.join(map(str, bits))} --style {style} --memory {memory} "
+        f"--sizes {','.join(map(str, sizes))}"
     )
-    runs = [(a, b, multi.DEFAULTS["comm_range"]) for a in AGENTS for b in (*bits, None)]
-    runs += [("oracle", None, multi.DEFAULTS["comm_range"]), ("oracle", None, 0)]
-    name = lambda a, b, c: f"{a}-{'float' if b is None else b}" + ("-alone" if c == 0 else "")  # noqa: E731
+    c8 = multi.DEFAULTS["comm_range"]
+    runs = [(s, a, b, c8) for s in sizes for a in AGENTS for b in (*bits, None)]
+    runs += [(s, "oracle", None, c) for s in sizes for c in (c8, 0)]
+    name = lambda s, a, b, c: (  # noqa: E731
+        ("" if s == SIZE else f"{s}-")
+        + f"{a}-{'float' if b is None else b}"
+        + ("-alone" if c == 0 else "")
+    )
     tasks = [
         Task(
-            f"messages/{name(a, b, c)}",
+            f"messages/{name(s, a, b, c)}",
             _run,
             {
                 "agent": a,
                 "bits": b,
                 "episodes": episodes,
                 "style": style,
-                "memory": memory,
+                "memory": memory if s == SIZE else "default",
                 "comm_range": c,
+                **({} if s == SIZE else {"size": s}),
             },
             command=command,
-            result=out / "tasks" / f"{name(a, b, c)}.json",
-            cost=2 if a.startswith("d2m2n") else 1,
+            result=out / "tasks" / f"{name(s, a, b, c)}.json",
+            cost=(2 if a.startswith("d2m2n") else 1) * s * s,
         )
-        for a, b, c in runs
+        for s, a, b, c in runs
     ]
 
     def finish(results: dict) -> dict:
         points = [
-            {"agent": a, "bits": b, "comm_range": c, **results[t.key]}
-            for (a, b, c), t in zip(runs, tasks, strict=True)
+            {"size": s, "agent": a, "bits": b, "comm_range": c, **results[t.key]}
+            for (s, a, b, c), t in zip(runs, tasks, strict=True)
         ]
         result = {
             "experiment": "messages",
             "style": style,
-            "size": SIZE,
+            "sizes": list(sizes),
+            "settings": {
+                str(s): {
+                    "maps": SETTINGS[s][0],
+                    "robots": SETTINGS[s][1],
+                    "seed": seed_of(s, style),
+                    "bitmap_bytes": (s * s + 7) // 8,
+                }
+                for s in sizes
+            },
             "episodes": episodes,
             "seed": defaults_seed(style),
             "memory": memory,
             "defaults": multi.DEFAULTS,
-            "bitmap_bytes": (SIZE * SIZE + 7) // 8,
             "points": points,
         }
         out.mkdir(parents=True, exist_ok=True)
@@ -124,20 +176,26 @@ def run_messages(
     progress: bool = True,
     workers: int = 1,
     ray: str | None = None,
+    sizes: tuple[int, ...] = (SIZE,),
 ) -> dict:
     """Run the sweep (see :func:`plan_messages`; ``workers`` / ``ray``: :mod:`d2m2n.sweep`)."""
-    return run_plan(plan_messages(out, episodes, bits, style, memory), workers, ray, progress)
+    plan = plan_messages(out, episodes, bits, style, memory, sizes=sizes)
+    return run_plan(plan, workers, ray, progress)
 
 
 def table(result: dict) -> str:
     """Markdown: SPL (success) and bytes per message, per agent and bits."""
     lines = [
-        f"Messages at E3's defaults ({result['episodes']} held-out episodes x 4 robots, COMPLEX "
-        f"{result['size']}x{result['size']}, seed {result['seed']}); the bit-packed map is "
-        f"{result['bitmap_bytes']} bytes.",
+        f"Messages, {result['episodes']} held-out episodes a size (range 8, 7x7 view): "
+        + "; ".join(
+            f"{s}x{s}: {v['maps']} maps, {v['robots']} robots, seed {v['seed']}, bit-packed map "
+            f"{v['bitmap_bytes']} bytes"
+            for s, v in result["settings"].items()
+        )
+        + ".",
         "",
-        "| agent | message | bytes | SPL | success |",
-        "|---|---|---|---|---|",
+        "| size | agent | message | bytes | SPL | success |",
+        "|---|---|---|---|---|---|",
     ]
     for p in result["points"]:
         kind = (
@@ -150,7 +208,7 @@ def table(result: dict) -> str:
             else f"{p['bits']} bits a value"
         )
         lines.append(
-            f"| {p['agent']} | {kind} | {p['message_bytes']} | {p['spl']:.3f} "
+            f"| {p['size']} | {p['agent']} | {kind} | {p['message_bytes']} | {p['spl']:.3f} "
             f"| {p['success_rate']:.3f} |"
         )
     return "\n".join(lines) + "\n"
