@@ -120,8 +120,12 @@ MM_SCRIPT = """
 import sys
 from pathlib import Path
 from d2m2n.train.memory import TrainMMConfig, train_mm
-cfg = TrainMMConfig(maps=300, steps=60, batch=32, teams=8, eval_every=10, max_walk=20, seed=3)
-train_mm(cfg, out=Path(sys.argv[1]), progress=False, resume=len(sys.argv) > 2)
+out, mode, *budget = sys.argv[1:] + ["fresh"][len(sys.argv) > 2 :]
+cfg = TrainMMConfig(
+    maps=300, steps=60, batch=32, teams=8, eval_every=10, max_walk=20, seed=3,
+    time_budget=float(budget[0]) if budget else None,
+)
+train_mm(cfg, out=Path(out), progress=False, resume=mode == "resume")
 """
 
 
@@ -140,6 +144,14 @@ def test_memory_training_killed_and_resumed_ends_with_the_same_weights(tmp_path)
     assert r.returncode == 0, r.stderr[-2000:]
     a, b = load_file(ref / "mm.safetensors"), load_file(run / "mm.safetensors")
     assert all(torch.equal(a[k], b[k]) for k in a)
+    # a run stopped by its time budget resumes without one (the budget is not a setting)
+    short = tmp_path / "short"
+    r = _run(["-c", MM_SCRIPT, str(short), "fresh", "1e-9"])
+    assert r.returncode == 0 and load_state(short / "state.pt")["step"] == 1, r.stderr[-2000:]
+    r = _run(["-c", MM_SCRIPT, str(short), "resume"])
+    assert r.returncode == 0, r.stderr[-2000:]
+    c = load_file(short / "mm.safetensors")
+    assert all(torch.equal(a[k], c[k]) for k in a)
 
 
 @pytest.mark.parametrize("trainer", ["mm", "magat"])

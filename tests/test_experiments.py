@@ -405,8 +405,9 @@ def test_e3_at_its_defaults_only_is_the_full_sweeps_point(tmp_path):
 
 def test_e8_tiny_resumes_and_is_in_the_report(tmp_path, monkeypatch):
     """E8 at two sizes and both map families: every agent on both collision modes, message
-    bytes against the bit-packed map, D2M2N only at 16x16; a rerun skips the done points; the
-    reproduction report and headline show it."""
+    bytes against the bit-packed map, D2M2N with its size's default memory (the grid memory's
+    message grows with the map); a rerun skips the done points; the reproduction report and
+    headline show it."""
     from d2m2n.experiments import e8
     from d2m2n.experiments.reproduce import _e8_headline, _e8_lines
 
@@ -414,8 +415,13 @@ def test_e8_tiny_resumes_and_is_in_the_report(tmp_path, monkeypatch):
     assert len(res["points"]) == 2 * 3  # complex 16, 32; mapf 32
     by = {(p["family"], p["size"], p["collisions"]): p for p in res["points"]}
     assert set(by[("complex", 16, "ignore")]["agents"]) == set(e8.AGENTS)
-    assert "d2m2n" not in by[("mapf", 32, "block")]["agents"]
     p = by[("mapf", 32, "block")]
+    assert set(p["agents"]) == set(e8.AGENTS)
+    from d2m2n.checkpoints import load_memory
+
+    grid = load_memory("default", 32)[0]
+    assert p["agents"]["d2m2n"]["message_bytes"] == 4 * grid.embedding_size > 128
+    assert res["d2m2n_memory"] == {"16": "mm-complex-16", "32": "mm-grid-complex-32"}
     assert p["bitmap_bytes"] == 128 and p["agents"]["oracle"]["message_bytes"] == 128
     assert p["agents"]["oracle-own"]["message_bytes"] == 0
     assert "blocked_per_robot_step" in p["agents"]["oracle"]

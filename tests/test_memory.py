@@ -257,6 +257,23 @@ def test_shipped_memories_load_by_name_and_the_max_one_does_not_drift():
     assert acc[100] >= 0.975 and iou[100] >= 0.93 and ev["accuracy"] >= 0.98, (acc, iou)
 
 
+def test_the_shipped_grid_memory_is_the_default_at_32_and_64_and_does_not_drift():
+    from d2m2n.checkpoints import GRID_MEMORY, load_memory
+
+    m32, card, path = load_memory("default", 32)
+    m64, _, path64 = load_memory("grid", 64)
+    assert path.stem == path64.stem == GRID_MEMORY and card["config"]["kind"] == "grid"
+    assert card["command"].startswith("d2m2n train mm --size 32 --kind grid")
+    assert m64.cfg.size == 64 and m64.embedding_size == 4 * m32.embedding_size
+    with pytest.raises(D2M2NError, match="memory for 32x32 maps, scenarios are 20x20"):
+        load_memory("grid", 20)  # 8 does not divide 20
+    grids = make_grids("complex", 40, 32, np.random.default_rng(434_343))  # fresh maps
+    ev = evaluate_memory(m32, grids, seed=2, pairs=128, walks_n=32, drift=300)
+    acc = {d["aggregations"]: d["accuracy"] for d in ev["drift"]}
+    iou = {d["aggregations"]: d["iou"] for d in ev["drift"]}
+    assert ACC_300 - 0.01 <= acc[300] and IOU_300 - 0.03 <= iou[300], (acc, iou)
+
+
 def test_evaluate_memory_cli_named_checkpoint_and_wrong_size(tmp_path, capsys):
     from d2m2n.cli import main
 

@@ -161,7 +161,14 @@ def plan_e8(
         Task(
             f"e8/{fam}-{s}-{k}",
             _group,
-            {"family": fam, "size": s, "robots": k, "episodes": episodes, "maps_dir": maps_dir},
+            {
+                "family": fam,
+                "size": s,
+                "robots": k,
+                "episodes": episodes,
+                "maps_dir": maps_dir,
+                "memory": memory_name(s),  # a point kept from before another memory shipped reruns
+            },
             command=command,
             result=out / "tasks" / f"{fam}-{s}-{k}.json",
             cost=s * s * k,  # the big maps and teams first
@@ -200,9 +207,11 @@ def run_e8(
     return run_plan(plan, workers, ray, progress)
 
 
-def _group(family: str, size: int, robots: int, episodes: int, maps_dir: Path) -> list[dict]:
+def _group(
+    family: str, size: int, robots: int, episodes: int, maps_dir: Path, memory: str | None = None
+) -> list[dict]:
     """One task: the points of one (family, size, team), every collision mode, on one scenario
-    file."""
+    file (``memory``: the default memory of ``size`` the D2M2N agents load, recorded)."""
     sc = scenarios(family, size, robots, episodes, Path(maps_dir))
     return [
         {
@@ -212,6 +221,7 @@ def _group(family: str, size: int, robots: int, episodes: int, maps_dir: Path) -
             "collisions": col,
             "episodes": sc.episodes,
             "bitmap_bytes": bitmap_bytes(size),
+            "memory": memory,
             "agents": run_point(sc, size, col, point_seed(family, size, robots)),
         }
         for col in COLLISIONS

@@ -107,11 +107,12 @@ def unwrap(model: torch.nn.Module) -> torch.nn.Module:
 
 
 def plain_config(cfg) -> dict:
-    """A trainer's config as a resume check compares it: every field but the device, tuples as
-    lists (as a saved state holds them)."""
+    """A trainer's config as a resume check compares it: every field but the device and the
+    time budget (a run stopped by its budget resumes with a larger one: the budget decides only
+    where training stops, never what a step does), tuples as lists (as a saved state holds them)."""
     from dataclasses import asdict
 
-    return _plain({k: v for k, v in asdict(cfg).items() if k != "device"})
+    return _plain({k: v for k, v in asdict(cfg).items() if k not in ("device", "time_budget")})
 
 
 def rng_state(np_rng: np.random.Generator | None, gen: torch.Generator | None) -> dict:
@@ -199,7 +200,8 @@ def resume_from(
     if path.parent.is_dir():
         remove_stale_temps(path.parent)
     st = load_state(path)
-    if st["config"] != config:
+    saved = {k: v for k, v in st["config"].items() if k != "time_budget"}  # older states hold it
+    if saved != config:
         raise D2M2NError(
             f"{path}: saved by a run with other settings; resume with the same options"
         )
