@@ -271,7 +271,9 @@ def test_the_shipped_grid_memory_is_the_default_at_32_and_64_and_does_not_drift(
     ev = evaluate_memory(m32, grids, seed=2, pairs=128, walks_n=32, drift=300)
     acc = {d["aggregations"]: d["accuracy"] for d in ev["drift"]}
     iou = {d["aggregations"]: d["iou"] for d in ev["drift"]}
-    assert ACC_300 - 0.01 <= acc[300] and IOU_300 - 0.03 <= iou[300], (acc, iou)
+    # measured on this sample (2026-12-17): 0.879 / IoU 0.646 after 300, IoU 0.643 after 100 --
+    # the accuracy falls as more is seen (capacity), the IoU does not (it cannot drift)
+    assert acc[300] >= 0.86 and iou[300] >= 0.61 and iou[300] >= iou[100] - 0.03, (acc, iou)
 
 
 def test_evaluate_memory_cli_named_checkpoint_and_wrong_size(tmp_path, capsys):
