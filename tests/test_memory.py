@@ -265,15 +265,16 @@ def test_the_shipped_grid_memory_is_the_default_at_32_and_64_and_does_not_drift(
     assert path.stem == path64.stem == GRID_MEMORY and card["config"]["kind"] == "grid"
     assert card["command"].startswith("d2m2n train mm --size 32 --kind grid")
     assert m64.cfg.size == 64 and m64.embedding_size == 4 * m32.embedding_size
-    with pytest.raises(D2M2NError, match="memory for 32x32 maps, scenarios are 20x20"):
-        load_memory("grid", 20)  # 8 does not divide 20
+    with pytest.raises(D2M2NError, match="memory for 32x32 maps, scenarios are 18x18"):
+        load_memory("grid", 18)  # its stride, 4, does not divide 18
     grids = make_grids("complex", 40, 32, np.random.default_rng(434_343))  # fresh maps
     ev = evaluate_memory(m32, grids, seed=2, pairs=128, walks_n=32, drift=300)
     acc = {d["aggregations"]: d["accuracy"] for d in ev["drift"]}
     iou = {d["aggregations"]: d["iou"] for d in ev["drift"]}
-    # measured on this sample (2026-12-17): 0.879 / IoU 0.646 after 300, IoU 0.643 after 100 --
-    # the accuracy falls as more is seen (capacity), the IoU does not (it cannot drift)
-    assert acc[300] >= 0.86 and iou[300] >= 0.61 and iou[300] >= iou[100] - 0.03, (acc, iou)
+    # measured on this sample (2026-12-17): pairs 0.999, 0.989 / IoU 0.963 after 300 and IoU
+    # 0.964 after 100 (the target: 0.97 / 0.90 after 300); the max cannot drift
+    assert ev["accuracy"] >= 0.99 and acc[300] >= 0.975 and iou[300] >= 0.93, (acc, iou)
+    assert iou[300] >= iou[100] - 0.02, iou
 
 
 def test_evaluate_memory_cli_named_checkpoint_and_wrong_size(tmp_path, capsys):

@@ -236,7 +236,7 @@ def load_memory(memory: str | os.PathLike, size: int, device: str = "cpu"):
     path = resolve(memory, "mm", "complex", size, option="--memory")
     model, card = load_typed(path, "mm", device)
     cfg = card["config"]
-    if cfg.get("kind") == "grid" and size % int(cfg.get("stride", 8)) == 0:
+    if cfg.get("kind") == "grid" and size % int(cfg.get("stride", 4)) == 0:
         return model.resized(size), card, path  # fully convolutional: any size its stride divides
     if int(card["config"]["size"]) != size:
         raise D2M2NError(

@@ -422,7 +422,7 @@ def plot_messages(path: str | os.PathLike, result: dict) -> None:
         ax.set_xlabel("bytes per message")
         ax.set_ylabel("SPL")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="lower right")
+        ax.legend(fontsize=7, loc="best")
         maps = "COMPLEX" if setting["maps"] == "complex" else "MAPF-benchmark"
         ax.set_title(
             f"{maps} {size}x{size}, {setting['robots']} robots, range 8 "

@@ -49,7 +49,7 @@ class MemoryConfig:
     blocks: int = 0  # conv kind: residual blocks per resolution (0: the plain autoencoder)
     separate_aggregators: bool = False  # observation and message aggregators apart
     aggregator: str = "mlp"  # mlp (the paper, learned) or max (element-wise, OR's algebra)
-    stride: int = 8  # grid kind: map cells per embedding cell along each side (a power of 2)
+    stride: int = 4  # grid kind: map cells per embedding cell along each side (a power of 2)
 
     def to_dict(self) -> dict:
         return asdict(self)

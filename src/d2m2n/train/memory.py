@@ -55,7 +55,7 @@ class TrainMMConfig:
     h: int = 32
     """Embedding size H."""
     kind: str = "mlp"
-    """Encoder/decoder kind: mlp or conv."""
+    """Encoder/decoder kind: mlp (the paper's flat H-vector), conv, or grid (H values a block)."""
     fov: int = 7
     """Field of view of the robots whose views are learned."""
     maps: int = 20_000
@@ -95,7 +95,7 @@ class TrainMMConfig:
     """Conv and grid kinds: residual blocks per resolution (0: the plain conv autoencoder)."""
     channels: int = 32
     """Conv and grid kinds: base channels of the encoder and decoder."""
-    stride: int = 8
+    stride: int = 4
     """Grid kind: map cells per embedding cell along each side (a power of 2 dividing the size)."""
 
     separate_aggregators: bool = False
