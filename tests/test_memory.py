@@ -108,6 +108,36 @@ def test_grid_memory_takes_the_max_aggregator():
         TrainMMConfig(kind="grid").check()
 
 
+def test_grid_memory_trains_on_team_views(tmp_path):
+    """The default grid memory (4x4 blocks) learns from pairs and the team pool: held-out pairs
+    beat the all-free guess, and the card records the stride it runs with."""
+    cfg = TrainMMConfig(
+        size=16,
+        h=4,
+        kind="grid",
+        aggregator="max",
+        channels=16,
+        blocks=1,
+        maps=200,
+        steps=200,
+        batch=32,
+        lr=1e-2,
+        teams=2,
+        robots=2,
+        team_length=12,
+        max_walk=12,
+        eval_every=100,
+    )
+    res = train_mm(cfg, out=tmp_path, progress=False)
+    model, card = load_checkpoint(tmp_path / "mm.safetensors")
+    assert card["config"]["stride"] == 4 and model.embedding_size == 4 * 4 * 4
+    first, last = res.history[0], res.history[-1]
+    assert last["val_accuracy"] > first["val_accuracy"] + 0.1 and last["val_iou"] > 0.3, last
+    # measured 0.765 against the all-free 0.658, IoU 0.41 (2026-12-17)
+    ev = evaluate_memory(model, make_grids("complex", 20, 16, np.random.default_rng(77)), pairs=64)
+    assert ev["accuracy"] > ev["all_free_accuracy"] + 0.05, ev
+
+
 def test_unknown_aggregator_is_refused():
     with pytest.raises(ValueError, match="aggregator"):
         MemoryModule(MemoryConfig(size=8, h=6, aggregator="sum"))
