@@ -122,7 +122,7 @@ from pathlib import Path
 from d2m2n.train.memory import TrainMMConfig, train_mm
 out, mode, *budget = sys.argv[1:] + ["fresh"][len(sys.argv) > 2 :]
 cfg = TrainMMConfig(
-    maps=300, steps=60, batch=32, teams=8, eval_every=10, max_walk=20, seed=3,
+    maps=150, steps=60, batch=32, teams=8, eval_every=20, max_walk=20, seed=3,
     time_budget=float(budget[0]) if budget else None,
 )
 train_mm(cfg, out=Path(out), progress=False, resume=mode == "resume")
