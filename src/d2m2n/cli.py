@@ -99,7 +99,7 @@ MEMORY_HELP = (
     "d2m2n, d2m2n-own: memory checkpoint, 'default' for the shipped one of the map size (16x16: "
     "H=32; 32x32 and 64x64: the grid memory), 'max' for the 16x16 one with the max aggregator "
     "(no drift), 'max128' for the max-aggregator memory at H=128, 'grid' for the grid memory "
-    "(an embedding laid out on the map, any size divisible by 8); see docs/memory.md."
+    "(an embedding laid out on the map, any size divisible by 4); see docs/memory.md."
 )
 AGENTS_HELP = (
     "Comma-separated agents to run (default: all); the other agents' results already in --out "

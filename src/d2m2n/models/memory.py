@@ -149,6 +149,12 @@ GRID_CELL = 4
 depth), so their cost is that of a net on a map 16 times smaller."""
 
 
+def grid_stride_ok(stride: int, size: int) -> bool:
+    """Whether a grid memory can lay ``stride × stride`` blocks on ``size × size`` maps: a power
+    of 2, at least :data:`GRID_CELL`, dividing the side."""
+    return stride >= GRID_CELL and not stride & (stride - 1) and size % stride == 0
+
+
 class GridEncoder(nn.Module):
     """``(B, S, S)`` → ``(B, h, S/k, S/k)``: ``4 × 4`` patches to channels, a 3×3 conv,
     ``log2(k/4)`` stride-2 3×3 convs (residual blocks after each), a 1×1 conv to ``h`` values a
@@ -215,9 +221,7 @@ class MemoryModule(nn.Module):
             raise ValueError(
                 f"unknown aggregator {cfg.aggregator!r}; choose one of {', '.join(AGGREGATORS)}"
             )
-        if cfg.kind == "grid" and (
-            cfg.stride < GRID_CELL or cfg.stride & (cfg.stride - 1) or cfg.size % cfg.stride
-        ):
+        if cfg.kind == "grid" and not grid_stride_ok(cfg.stride, cfg.size):
             raise ValueError(
                 f"grid memory: stride must be a power of 2 >= {GRID_CELL} dividing the map side, "
                 f"got stride {cfg.stride} for {cfg.size}x{cfg.size}"

@@ -32,7 +32,7 @@ from d2m2n.maps.generators import make_grids
 from d2m2n.maps.labels import unseen
 from d2m2n.maps.views import pair_source
 from d2m2n.metrics import cell_accuracy, obstacle_iou
-from d2m2n.models.memory import MemoryConfig, MemoryModule
+from d2m2n.models.memory import MemoryConfig, MemoryModule, grid_stride_ok
 from d2m2n.train.common import NonFiniteLoss, TrainResult, check_finite, seed_everything
 from d2m2n.train.distributed import (
     plain_config,
@@ -127,9 +127,7 @@ class TrainMMConfig:
             raise D2M2NError(
                 f"--blocks must be >= 0 and needs --kind conv or grid, got {self.blocks} ({self.kind})"
             )
-        if self.kind == "grid" and (
-            self.stride < 4 or self.stride & (self.stride - 1) or self.size % self.stride
-        ):
+        if self.kind == "grid" and not grid_stride_ok(self.stride, self.size):
             raise D2M2NError(
                 f"--stride must be a power of 2 >= 4 that divides --size, got {self.stride} for {self.size}"
             )
