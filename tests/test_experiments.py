@@ -464,6 +464,10 @@ def test_messages_sweep_tiny(tmp_path):
     assert by[("d2m2n", None, 8)]["message_bytes"] == 128
     assert by[("oracle", None, 8)]["message_bytes"] == 32 == res["settings"]["16"]["bitmap_bytes"]
     assert by[("oracle", None, 0)]["message_bytes"] == 0
+    # incremental: the Oracle's map changes a few bytes a step; the flat memory (one block)
+    # sends all of itself (and a 1-byte bitmap) whenever it changed since the last contact
+    assert 1 < by[("oracle", None, 8)]["delta_bytes"] < 32
+    assert 64 < by[("d2m2n", None, 8)]["delta_bytes"] <= 129
     assert len(res["points"]) == 2 * 3 + 2 and all(0 <= p["spl"] <= 1 for p in res["points"])
-    assert "| 16 | d2m2n | 8 bits a value | 32 |" in table(res)
+    assert "| 16 | d2m2n | 8 bits a value | 32 | " in table(res)
     assert (tmp_path / "messages.png").stat().st_size > 10_000

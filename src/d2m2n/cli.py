@@ -330,6 +330,14 @@ def evaluate(
             "bits (1-16; default: float32), ranges fixed per memory.",
         ),
     ] = None,
+    messages: Annotated[
+        str,
+        Opt(
+            help="full: every message whole, every step; delta: only the blocks changed since "
+            "the sender last reached that neighbour (d2m2n, d2m2n-own, oracle; the receiver "
+            "patches its copy, so the agent acts the same and only the bytes differ).",
+        ),
+    ] = "full",
     sample: Annotated[bool, Opt("--sample", help="magat: sample its softmax.")] = False,
     avoid_robots: Annotated[
         bool | None, Opt("--avoid-robots/--ignore-robots", help=AVOID_HELP)
@@ -380,6 +388,7 @@ def evaluate(
         recent=recent,
         avoid_robots=avoid_robots,
         message_bits=message_bits,
+        messages=messages,
     )
     res["scenarios"] = str(scenarios)
     _write_json(json_out, res)

@@ -54,6 +54,7 @@ def evaluate(
     recent: int | None = None,
     avoid_robots: bool | None = None,
     message_bits: int | None = None,
+    messages: str = "full",
 ) -> dict:
     """Evaluate ``agent`` on ``sc``; returns the JSON-ready metrics dict.
 
@@ -79,6 +80,20 @@ def evaluate(
 
             raise D2M2NError(f"--message-bits is for d2m2n and d2m2n-own, not {agent}")
         extra_opts["message_bits"] = message_bits
+    if messages != "full":  # incremental messages: d2m2n, d2m2n-own and the Oracle
+        from d2m2n.errors import D2M2NError
+        from d2m2n.messaging import MESSAGES
+
+        if messages not in MESSAGES:
+            raise D2M2NError(
+                f"unknown --messages {messages!r}; choose one of {', '.join(MESSAGES)}"
+            )
+        if agent not in ("d2m2n", "d2m2n-own", "oracle") or full_observability:
+            raise D2M2NError(
+                f"--messages {messages} is for d2m2n, d2m2n-own and oracle in the multi-robot "
+                f"world, not {agent}" + (" with --full-observability" if full_observability else "")
+            )
+        extra_opts["messages"] = messages
     policy = make_agent(
         agent,
         full_observability,
@@ -111,7 +126,17 @@ def evaluate(
             "collisions": collisions,
             "blocked_moves": res.blocked,
             "blocked_per_robot_step": res.blocked / max(res.correct.size, 1),
+            "messages": messages,
         }
+        stats = getattr(policy, "message_stats", lambda: None)()
+        if stats is not None:  # incremental messages: what the links really carried
+            extra |= {
+                "message_bytes": round(stats["message_bytes"], 2),
+                "message_bytes_full": msg,
+                "message_bytes_max": stats["message_bytes_max"],
+                "messages_sent": stats["messages_sent"],
+                "bytes_received_per_robot_step": stats["bytes_sent"] / max(res.robot_steps, 1),
+            }
     out = summarize(sc, res)
     out.update(extra)
     out.update(
@@ -150,4 +175,10 @@ def summary_line(res: dict) -> str:
         f"success {res['success_rate']:.4f}  ({res['episodes']} episodes x {res['robots']} "
         f"robots, {res['decisions']} decisions, {res['wall_seconds']:.2f}s)"
         + (f"  blocked {blocked:.4f}/robot-step" if blocked is not None else "")
+        + (
+            f"  messages {res['message_bytes']:.1f} B mean, {res['message_bytes_max']} B max "
+            f"(full {res['message_bytes_full']} B)"
+            if "message_bytes_full" in res
+            else ""
+        )
     )

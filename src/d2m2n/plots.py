@@ -381,23 +381,37 @@ def plot_e8(path: str | os.PathLike, result: dict) -> None:
 def plot_messages(path: str | os.PathLike, result: dict) -> None:
     """SPL against bytes per message, a panel a map size: D2M2N's quantised and float32
     messages, the Oracle's bit-packed map, and the Oracle without communication (0 bytes, a
-    dashed line)."""
+    dashed line); hollow markers: the same runs' incremental messages (mean bytes a link
+    carried)."""
     sizes = result["sizes"]
-    fig, axes = plt.subplots(1, len(sizes), figsize=(6.4 * len(sizes), 4.2), dpi=110, squeeze=False)
+    fig, axes = plt.subplots(1, len(sizes), figsize=(6.4 * len(sizes), 4.6), dpi=110, squeeze=False)
     for ax, size in zip(axes[0], sizes, strict=True):
         pts = [p for p in result["points"] if p["size"] == size]
         setting = result["settings"][str(size)]
         for agent in ("d2m2n", "d2m2n-own"):
-            have = sorted((p["message_bytes"], p["spl"]) for p in pts if p["agent"] == agent)
-            if have:
-                c, marker, label = AGENT_STYLE.get(agent, ("#333333", ".", agent))
+            mine = [p for p in pts if p["agent"] == agent]
+            if not mine:
+                continue
+            c, marker, label = AGENT_STYLE.get(agent, ("#333333", ".", agent))
+            have = sorted((p["message_bytes"], p["spl"]) for p in mine)
+            ax.plot(
+                [x for x, _ in have],
+                [y for _, y in have],
+                "-",
+                color=c,
+                marker=marker,
+                label=f"{label} (B bits a value; float32 at {max(x for x, _ in have)} B)",
+            )
+            inc = sorted((p["delta_bytes"], p["spl"]) for p in mine if "delta_bytes" in p)
+            if inc:
                 ax.plot(
-                    [x for x, _ in have],
-                    [y for _, y in have],
-                    "-",
+                    [x for x, _ in inc],
+                    [y for _, y in inc],
+                    ":",
                     color=c,
                     marker=marker,
-                    label=f"{label} (B bits a value; float32 at {max(x for x, _ in have)} B)",
+                    mfc="none",
+                    label=f"{label}, incremental (mean bytes)",
                 )
         for p in pts:
             if p["agent"] != "oracle":
@@ -405,21 +419,30 @@ def plot_messages(path: str | os.PathLike, result: dict) -> None:
             c, marker, label = AGENT_STYLE.get("oracle", ("#000000", "*", "Oracle"))
             if p["comm_range"] == 0:
                 ax.axhline(p["spl"], color=c, ls="--", lw=1, label=f"{label} without communication")
-            else:
+                continue
+            ax.plot(
+                [p["message_bytes"]],
+                [p["spl"]],
+                marker="*",
+                ms=12,
+                color=c,
+                ls="",
+                label=f"{label}: the bit-packed map",
+            )
+            if "delta_bytes" in p:
                 ax.plot(
-                    [p["message_bytes"]],
+                    [p["delta_bytes"]],
                     [p["spl"]],
                     marker="*",
                     ms=12,
                     color=c,
+                    mfc="none",
                     ls="",
-                    label=f"{label}: the bit-packed map",
+                    label=f"{label}, incremental (mean bytes)",
                 )
         ax.axvline(setting["bitmap_bytes"], color="#999", ls=":", lw=1)
         ax.set_xscale("log", base=2)
-        ticks = sorted({p["message_bytes"] for p in pts if p["message_bytes"] > 0})
-        ax.set_xticks(ticks, [str(t) for t in ticks], fontsize=7)
-        ax.set_xlabel("bytes per message")
+        ax.set_xlabel("bytes per message (the dotted vertical line: the bit-packed map)")
         ax.set_ylabel("SPL")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="best")

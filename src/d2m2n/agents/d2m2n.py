@@ -73,12 +73,18 @@ class D2M2NAgent:
         repair: bool = True,
         recent: int | None = None,
         message_bits: int | None = None,
+        messages: str = "full",
         **_: object,
     ) -> None:
         from d2m2n.agents.vin import VINAgent
+        from d2m2n.messaging import MESSAGES
 
         if size is None:
             raise D2M2NError("the D2M2N agent needs square maps")
+        if messages not in MESSAGES:
+            raise D2M2NError(
+                f"unknown --messages {messages!r}; choose one of {', '.join(MESSAGES)}"
+            )
         if belief not in BELIEFS:
             raise D2M2NError(f"unknown belief {belief!r}; choose one of {', '.join(BELIEFS)}")
         self.vin = VINAgent(checkpoint, dataset or "complex", size, device, k)
@@ -108,6 +114,8 @@ class D2M2NAgent:
                 raise D2M2NError(f"--message-bits must be 1..16, got {message_bits}")
             self.codec = MessageCodec(message_bits, *message_ranges(self.mm))
         self.message_bits = message_bits  # None: float32
+        self.messages = messages  # full, or delta: the blocks changed since the last contact
+        self.links = None
         self.memory: torch.Tensor | None = None
         self.last_belief: np.ndarray | None = None  # (N, R, H, W) float32, for pictures
 
@@ -134,6 +142,28 @@ class D2M2NAgent:
         self.plan_input = torch.full((n, robots, *shape), -1.0, device=self.device)
         self.plan_goal = torch.full((n, robots, 2), -1, dtype=torch.long, device=self.device)
         self.plan_logits = torch.zeros((n, robots, 8, *shape), device=self.device)
+        if self.messages == "delta":
+            from d2m2n.messaging import DeltaLinks
+
+            with torch.no_grad():
+                first = m0 if self.codec is None else self.codec(m0)
+            bits = 32 if self.codec is None else self.codec.bits
+            first = self._blocks(first[None])[0, 0]
+            self.links = DeltaLinks(n, robots, first, first.shape[-1] * bits)
+
+    def _blocks(self, m: torch.Tensor) -> np.ndarray:
+        """Messages ``(B, R, C)`` cut into the blocks an incremental message patches
+        ``(B, R, blocks, L)``: a grid memory's cells (``h`` values each), else one block."""
+        b, r, c = m.shape
+        if self.mm.cfg.kind == "grid":
+            m = m.view(b, r, self.mm.cfg.h, -1).transpose(-1, -2)
+        else:
+            m = m.view(b, r, 1, c)
+        return m.cpu().numpy()
+
+    def message_stats(self) -> dict | None:
+        """Measured bytes of the incremental messages sent so far (``None``: full messages)."""
+        return None if self.links is None else self.links.stats()
 
     def message_bytes(self) -> int:
         c = self.mm.embedding_size
@@ -153,6 +183,8 @@ class D2M2NAgent:
         e = torch.from_numpy(step.episodes).to(self.device)
         prev = self.memory[e]  # (B, R, C): also the messages neighbours receive now
         sent = prev if self.codec is None else self.codec(prev)  # what a neighbour decodes
+        if self.links is not None:  # the receivers rebuild `sent` exactly; count the bytes
+            self.links.step(step.t, step.episodes, self._blocks(sent), step.neighbours)
         obs = torch.from_numpy(step.obs).to(self.device, torch.float32)
         adj = torch.from_numpy(step.neighbours).to(self.device)
         new = self.mm.step(prev, obs, sent, adj)

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from d2m2n.errors import D2M2NError
 from d2m2n.expert import FIRST_OPTIMAL, expert_labels
 from d2m2n.sim import StepInput, WorldConfig
 from d2m2n.world import ACTIONS, allowed_moves, share_beliefs
@@ -75,8 +76,20 @@ class OracleAgent:
     """Exact shared beliefs + BFS with unknown = free, replanned every step."""
 
     def __init__(
-        self, corner_cutting: bool = True, avoid_robots: bool | None = None, **_: object
+        self,
+        corner_cutting: bool = True,
+        avoid_robots: bool | None = None,
+        messages: str = "full",
+        **_: object,
     ) -> None:
+        from d2m2n.messaging import MESSAGES
+
+        if messages not in MESSAGES:
+            raise D2M2NError(
+                f"unknown --messages {messages!r}; choose one of {', '.join(MESSAGES)}"
+            )
+        self.messages = messages  # full, or delta: the bytes of the packed map that changed
+        self.links = None
         self.corner_cutting = corner_cutting
         self.avoid_robots = avoid_robots
         self.belief: np.ndarray | None = None
@@ -90,14 +103,25 @@ class OracleAgent:
         self.avoiding = (
             world.collisions == "block" if self.avoid_robots is None else self.avoid_robots
         )
+        if self.messages == "delta":  # one block a byte of the packed map, which starts empty
+            from d2m2n.messaging import DeltaLinks
+
+            self.links = DeltaLinks(n, robots, np.zeros((self.message_bytes(), 1), np.uint8), 8)
 
     def message_bytes(self) -> int:
         h, w = self.shape
         return (h * w + 7) // 8  # the whole belief map, one bit a cell
 
+    def message_stats(self) -> dict | None:
+        """Measured bytes of the incremental messages sent so far (``None``: full messages)."""
+        return None if self.links is None else self.links.stats()
+
     def act(self, step: StepInput) -> np.ndarray:
         e = step.episodes
         prev = self.belief[e]  # (B, R, H, W): beliefs after t - 1, what neighbours send now
+        if self.links is not None:  # the bit-packed maps, a byte a block
+            packed = np.packbits(prev.reshape(*prev.shape[:2], -1), axis=-1)[..., None]
+            self.links.step(step.t, e, packed, step.neighbours)
         belief = share_beliefs(prev, step.obs, step.neighbours)
         self.belief[e] = belief
         out = np.zeros(step.acting.shape, np.int64)

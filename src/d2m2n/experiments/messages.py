@@ -1,7 +1,10 @@
 """Messages smaller than the map (beyond the paper): D2M2N's SPL against the bytes one message
 costs, with the memory's ``H`` values sent as codes of 1…16 bits (``--message-bits``) or as
 float32, beside the Oracle, whose message is the bit-packed map, and the Oracle without
-communication (0 bytes).
+communication (0 bytes). Every point with communication runs with incremental messages
+(:mod:`d2m2n.messaging`: only the blocks changed since the sender last reached that neighbour),
+which changes nothing the robots do, so it reports both sizes: ``message_bytes`` (a whole
+message) and ``delta_bytes`` (the mean a link carried; ``delta_bytes_max`` the largest).
 
 At 16×16 the setting is E3's defaults (COMPLEX, 4 robots, range 8, 7×7 view) on E3's own
 held-out scenario file for that point, so the float32 figures are E3's; at 32×32 and 64×64 it is
@@ -75,12 +78,18 @@ def _run(
         seed=seed,
         memory=memory,
         message_bits=bits,
+        messages="full" if comm_range == 0 else "delta",
     )
-    keep = ("spl", "success_rate", "message_bytes", "message_bits", "bytes_received_per_robot_step")
+    keep = ("spl", "success_rate", "message_bits")
     out = {k: r[k] for k in keep if r.get(k) is not None}
-    if comm_range == 0:
-        out["message_bytes"] = 0  # no one in range: nothing is sent
-    return out
+    if comm_range == 0:  # no one in range: nothing is sent
+        return out | {"message_bytes": 0, "delta_bytes": 0, "delta_bytes_max": 0}
+    return out | {
+        "message_bytes": r["message_bytes_full"],
+        "delta_bytes": r["message_bytes"],
+        "delta_bytes_max": r["message_bytes_max"],
+        "bytes_received_per_robot_step": r["bytes_received_per_robot_step"],
+    }
 
 
 def plan_messages(
@@ -184,7 +193,8 @@ def run_messages(
 
 
 def table(result: dict) -> str:
-    """Markdown: SPL (success) and bytes per message, per agent and bits."""
+    """Markdown: SPL (success) and bytes per message (whole and incremental), per agent and
+    bits."""
     lines = [
         f"Messages, {result['episodes']} held-out episodes a size (range 8, 7x7 view): "
         + "; ".join(
@@ -194,8 +204,8 @@ def table(result: dict) -> str:
         )
         + ".",
         "",
-        "| size | agent | message | bytes | SPL | success |",
-        "|---|---|---|---|---|---|",
+        "| size | agent | message | bytes | incremental bytes, mean / max | SPL | success |",
+        "|---|---|---|---|---|---|---|",
     ]
     for p in result["points"]:
         kind = (
@@ -208,7 +218,8 @@ def table(result: dict) -> str:
             else f"{p['bits']} bits a value"
         )
         lines.append(
-            f"| {p['size']} | {p['agent']} | {kind} | {p['message_bytes']} | {p['spl']:.3f} "
-            f"| {p['success_rate']:.3f} |"
+            f"| {p['size']} | {p['agent']} | {kind} | {p['message_bytes']} | "
+            + (f"{p['delta_bytes']:.1f} / {p['delta_bytes_max']}" if "delta_bytes" in p else "—")
+            + f" | {p['spl']:.3f} | {p['success_rate']:.3f} |"
         )
     return "\n".join(lines) + "\n"
