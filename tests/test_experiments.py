@@ -424,6 +424,9 @@ def test_e8_tiny_resumes_and_is_in_the_report(tmp_path, monkeypatch):
     assert res["d2m2n_memory"] == {"16": "mm-complex-16", "32": "mm-grid-complex-32"}
     assert p["bitmap_bytes"] == 128 and p["agents"]["oracle"]["message_bytes"] == 128
     assert p["agents"]["oracle-own"]["message_bytes"] == 0
+    assert 0 < p["agents"]["oracle"]["delta_bytes"] < 128  # incremental: what links carried
+    inc = [q["agents"]["d2m2n"]["delta_bytes"] for q in res["points"] if q["size"] == 32]
+    assert max(inc) > 0 and all(x < 4 * grid.embedding_size for x in inc), inc
     assert "blocked_per_robot_step" in p["agents"]["oracle"]
     assert p["agents"]["expert"]["spl"] <= 1.0
     assert (tmp_path / "e8.png").stat().st_size > 10_000

@@ -106,6 +106,10 @@ def _magat_checkpoint() -> str:
     return str(SHIPPED / f"{shipped_name('magat-ego', fov=7)}.safetensors")
 
 
+DELTA_AGENTS = ("d2m2n", "d2m2n-own", "oracle")
+"""Agents whose messages E8 also counts as incremental ones (:mod:`d2m2n.messaging`)."""
+
+
 def run_point(sc: Scenarios, size: int, collisions: str, seed: int) -> dict:
     keep = (
         "spl",
@@ -120,8 +124,15 @@ def run_point(sc: Scenarios, size: int, collisions: str, seed: int) -> dict:
     for key, agent, opts in _agent_runs(size):
         world = {"fov": 7, "comm_range": 8, **opts}
         ck = world.pop("checkpoint", "default")
+        if agent in DELTA_AGENTS and world["comm_range"] > 0:
+            world["messages"] = "delta"  # the same run; it also counts the incremental bytes
         r = evaluate(sc, agent, seed=seed, collisions=collisions, checkpoint=ck, **world)
         out[key] = {k: r[k] for k in keep if r.get(k) is not None}
+        if "message_bytes_full" in r:
+            out[key] |= {
+                "message_bytes": r["message_bytes_full"],
+                "delta_bytes": r["message_bytes"],
+            }
         if key == "oracle-own":
             out[key]["message_bytes"] = 0  # no one in range: it sends nothing
     return out
@@ -257,7 +268,7 @@ def table(result: dict) -> str:
     head = (
         "| maps | size | robots | collisions | "
         + " | ".join(f"{NAMES[a]} SPL (succ.)" for a in agents)
-        + " | Oracle blocked / robot-step | message bytes: "
+        + " | Oracle blocked / robot-step | message bytes, whole (incremental mean): "
         + ", ".join(NAMES[a] for a in agents if a not in ("expert", "oracle-own"))
         + " | bit-packed map |"
     )
@@ -274,7 +285,12 @@ def table(result: dict) -> str:
         ]
         blocked = ag["oracle"].get("blocked_per_robot_step") if p["collisions"] == "block" else None
         msgs = ", ".join(
-            str(ag[a]["message_bytes"]) if a in ag else "—"
+            (
+                str(ag[a]["message_bytes"])
+                + (f" ({ag[a]['delta_bytes']:.0f})" if "delta_bytes" in ag[a] else "")
+                if a in ag
+                else "—"
+            )
             for a in agents
             if a not in ("expert", "oracle-own")
         )
