@@ -384,68 +384,39 @@ def plot_messages(path: str | os.PathLike, result: dict) -> None:
     dashed line); hollow markers: the same runs' incremental messages (mean bytes a link
     carried)."""
     sizes = result["sizes"]
-    fig, axes = plt.subplots(1, len(sizes), figsize=(6.4 * len(sizes), 4.6), dpi=110, squeeze=False)
+    fig, axes = plt.subplots(1, len(sizes), figsize=(6.4 * len(sizes), 5.6), dpi=110, squeeze=False)
     for ax, size in zip(axes[0], sizes, strict=True):
         pts = [p for p in result["points"] if p["size"] == size]
         setting = result["settings"][str(size)]
+        kinds = (  # whole messages (filled markers), incremental ones (hollow): the same runs
+            ("message_bytes", "-", None, "B bits a value; float32 at {} B", ": the bit-packed map"),
+            ("delta_bytes", ":", "none", "incremental, mean bytes", ", incremental (mean bytes)"),
+        )
         for agent in ("d2m2n", "d2m2n-own"):
             mine = [p for p in pts if p["agent"] == agent]
-            if not mine:
-                continue
             c, marker, label = AGENT_STYLE.get(agent, ("#333333", ".", agent))
-            have = sorted((p["message_bytes"], p["spl"]) for p in mine)
-            ax.plot(
-                [x for x, _ in have],
-                [y for _, y in have],
-                "-",
-                color=c,
-                marker=marker,
-                label=f"{label} (B bits a value; float32 at {max(x for x, _ in have)} B)",
-            )
-            inc = sorted((p["delta_bytes"], p["spl"]) for p in mine if "delta_bytes" in p)
-            if inc:
-                ax.plot(
-                    [x for x, _ in inc],
-                    [y for _, y in inc],
-                    ":",
-                    color=c,
-                    marker=marker,
-                    mfc="none",
-                    label=f"{label}, incremental (mean bytes)",
-                )
+            for key, ls, mfc, what, _ in kinds:
+                have = sorted((p[key], p["spl"]) for p in mine if key in p)
+                if have:
+                    what = what.format(max(x for x, _ in have))
+                    xs, ys = zip(*have, strict=True)
+                    ax.plot(xs, ys, ls, color=c, marker=marker, mfc=mfc, label=f"{label} ({what})")
+        c, marker, label = AGENT_STYLE.get("oracle", ("#000000", "*", "Oracle"))
         for p in pts:
             if p["agent"] != "oracle":
                 continue
-            c, marker, label = AGENT_STYLE.get("oracle", ("#000000", "*", "Oracle"))
             if p["comm_range"] == 0:
                 ax.axhline(p["spl"], color=c, ls="--", lw=1, label=f"{label} without communication")
                 continue
-            ax.plot(
-                [p["message_bytes"]],
-                [p["spl"]],
-                marker="*",
-                ms=12,
-                color=c,
-                ls="",
-                label=f"{label}: the bit-packed map",
-            )
-            if "delta_bytes" in p:
-                ax.plot(
-                    [p["delta_bytes"]],
-                    [p["spl"]],
-                    marker="*",
-                    ms=12,
-                    color=c,
-                    mfc="none",
-                    ls="",
-                    label=f"{label}, incremental (mean bytes)",
-                )
+            for key, _, mfc, _, what in kinds:
+                if key in p:
+                    ax.plot([p[key]], [p["spl"]], "*", ms=12, color=c, mfc=mfc, label=label + what)
         ax.axvline(setting["bitmap_bytes"], color="#999", ls=":", lw=1)
         ax.set_xscale("log", base=2)
         ax.set_xlabel("bytes per message (the dotted vertical line: the bit-packed map)")
         ax.set_ylabel("SPL")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="best")
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2)
         maps = "COMPLEX" if setting["maps"] == "complex" else "MAPF-benchmark"
         ax.set_title(
             f"{maps} {size}x{size}, {setting['robots']} robots, range 8 "
