@@ -235,28 +235,11 @@ def e1_table(result: dict) -> str:
         f"Pair reconstruction on held-out COMPLEX maps ({what}): accuracy % ours / paper "
         "(obstacle IoU)",
         "",
-        "| size | " + " | ".join(f"H={h}" for h in hs) + " |",
-        "|---|" + "---|" * len(hs),
+        *_grid(rows, hs, "accuracy", "iou"),
     ]
-    for size in sorted({r["size"] for r in rows}):
-        cells = []
-        for h in hs:
-            r = next((x for x in rows if x["size"] == size and x["H"] == h), None)
-            cells.append(
-                "—"
-                if r is None
-                else f"{100 * r['accuracy']:.1f} / {PAPER.get(size, {}).get(h, '—')} "
-                f"({r['iou']:.2f})"
-            )
-        lines.append(f"| {size}x{size} | " + " | ".join(cells) + " |")
     if protocol != "walks":
-        lines += ["", "One view encoded and decoded: accuracy % (obstacle IoU)", ""]
-        lines += ["| memory | accuracy (IoU) |", "|---|---|"]
-        lines += [
-            f"| {r['size']}x{r['size']} H={r['H']} | {100 * r['single_accuracy']:.1f} "
-            f"({r['single_iou']:.2f}) |"
-            for r in rows
-        ]
+        lines += ["", "One view encoded and decoded: accuracy % ours / paper (obstacle IoU)", ""]
+        lines += _grid(rows, hs, "single_accuracy", "single_iou")
         return "\n".join(lines) + "\n"
     lines += ["", "Drift: accuracy / IoU after n aggregations along 100-step walks", ""]
     steps = [d["aggregations"] for d in result["rows"][0]["drift"]]
@@ -270,6 +253,22 @@ def e1_table(result: dict) -> str:
             + " |"
         )
     return "\n".join(lines) + "\n"
+
+
+def _grid(rows: list[dict], hs: list[int], acc: str, iou: str) -> list[str]:
+    """A size × H Markdown table of ``rows``' ``acc`` (%, beside the paper's) and ``iou``."""
+    lines = ["| size | " + " | ".join(f"H={h}" for h in hs) + " |", "|---|" + "---|" * len(hs)]
+    for size in sorted({r["size"] for r in rows}):
+        cells = []
+        for h in hs:
+            r = next((x for x in rows if x["size"] == size and x["H"] == h), None)
+            cells.append(
+                "—"
+                if r is None
+                else f"{100 * r[acc]:.1f} / {PAPER.get(size, {}).get(h, '—')} ({r[iou]:.2f})"
+            )
+        lines.append(f"| {size}x{size} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def plot_drift(path: str | os.PathLike, result: dict) -> None:
