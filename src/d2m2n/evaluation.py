@@ -82,12 +82,9 @@ def evaluate(
         extra_opts["message_bits"] = message_bits
     if messages != "full":  # incremental messages: d2m2n, d2m2n-own and the Oracle
         from d2m2n.errors import D2M2NError
-        from d2m2n.messaging import MESSAGES
+        from d2m2n.messaging import check_messages
 
-        if messages not in MESSAGES:
-            raise D2M2NError(
-                f"unknown --messages {messages!r}; choose one of {', '.join(MESSAGES)}"
-            )
+        check_messages(messages)
         if agent not in ("d2m2n", "d2m2n-own", "oracle") or full_observability:
             raise D2M2NError(
                 f"--messages {messages} is for d2m2n, d2m2n-own and oracle in the multi-robot "

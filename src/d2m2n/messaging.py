@@ -24,6 +24,15 @@ MESSAGES = ("full", "delta")
 """``full``: the whole message every step; ``delta``: the blocks changed since the last one."""
 
 
+def check_messages(messages: str) -> str:
+    """``messages`` if it names a kind of message, else a one-line :class:`D2M2NError`."""
+    from d2m2n.errors import D2M2NError
+
+    if messages not in MESSAGES:
+        raise D2M2NError(f"unknown --messages {messages!r}; choose one of {', '.join(MESSAGES)}")
+    return messages
+
+
 def header_bytes(blocks: int) -> int:
     """Bytes of the bitmap naming the blocks a message patches."""
     return -(-blocks // 8)

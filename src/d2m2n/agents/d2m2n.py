@@ -77,14 +77,11 @@ class D2M2NAgent:
         **_: object,
     ) -> None:
         from d2m2n.agents.vin import VINAgent
-        from d2m2n.messaging import MESSAGES
+        from d2m2n.messaging import check_messages
 
         if size is None:
             raise D2M2NError("the D2M2N agent needs square maps")
-        if messages not in MESSAGES:
-            raise D2M2NError(
-                f"unknown --messages {messages!r}; choose one of {', '.join(MESSAGES)}"
-            )
+        check_messages(messages)
         if belief not in BELIEFS:
             raise D2M2NError(f"unknown belief {belief!r}; choose one of {', '.join(BELIEFS)}")
         self.vin = VINAgent(checkpoint, dataset or "complex", size, device, k)

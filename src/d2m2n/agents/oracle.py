@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from d2m2n.errors import D2M2NError
 from d2m2n.expert import FIRST_OPTIMAL, expert_labels
 from d2m2n.sim import StepInput, WorldConfig
 from d2m2n.world import ACTIONS, allowed_moves, share_beliefs
@@ -82,12 +81,9 @@ class OracleAgent:
         messages: str = "full",
         **_: object,
     ) -> None:
-        from d2m2n.messaging import MESSAGES
+        from d2m2n.messaging import check_messages
 
-        if messages not in MESSAGES:
-            raise D2M2NError(
-                f"unknown --messages {messages!r}; choose one of {', '.join(MESSAGES)}"
-            )
+        check_messages(messages)
         self.messages = messages  # full, or delta: the bytes of the packed map that changed
         self.links = None
         self.corner_cutting = corner_cutting
