@@ -138,6 +138,35 @@ def test_grid_memory_trains_on_team_views(tmp_path):
     assert ev["accuracy"] > ev["all_free_accuracy"] + 0.05, ev
 
 
+def test_fine_tuning_starts_from_a_memory_and_quantises_messages_straight_through(tmp_path):
+    """--init loads the given memory's weights (lr 0 keeps them), --message-bits makes every
+    received message the quantised one while its gradient passes unchanged; a memory of other
+    nets is refused."""
+    from d2m2n.models.memory import MessageCodec
+    from d2m2n.train.memory import _Loss
+
+    tiny = dict(size=16, h=4, kind="grid", aggregator="max", channels=8, maps=60, batch=8)
+    tiny |= dict(teams=2, robots=2, team_length=6, max_walk=6, eval_every=1)
+    train_mm(TrainMMConfig(steps=2, **tiny), out=tmp_path / "a", progress=False)
+    first = tmp_path / "a" / "mm.safetensors"
+    cfg = TrainMMConfig(steps=2, lr=0.0, init=str(first), message_bits=2, **tiny)
+    train_mm(cfg, out=tmp_path / "b", progress=False)
+    a, _ = load_checkpoint(first)
+    b, card = load_checkpoint(tmp_path / "b" / "mm.safetensors")
+    theirs = b.state_dict()
+    assert all(torch.equal(x, theirs[k]) for k, x in a.state_dict().items())
+    assert card["training"]["message_bits"] == 2 and card["training"]["init"] == str(first)
+    loss = _Loss(b, 1.0)
+    loss.codec = MessageCodec(2, torch.full((64,), -1.0), torch.full((64,), 1.0))
+    m = torch.linspace(-1, 1, 64, requires_grad=True)
+    out = loss.sent(m)
+    assert torch.equal(out.detach(), loss.codec(m.detach())) and out.unique().numel() == 4
+    out.sum().backward()
+    assert torch.equal(m.grad, torch.ones(64))
+    with pytest.raises(D2M2NError, match="differs in h"):
+        train_mm(TrainMMConfig(steps=1, init=str(first), **(tiny | {"h": 8})), progress=False)
+
+
 def test_unknown_aggregator_is_refused():
     with pytest.raises(ValueError, match="aggregator"):
         MemoryModule(MemoryConfig(size=8, h=6, aggregator="sum"))

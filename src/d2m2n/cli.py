@@ -502,6 +502,8 @@ def train_mm_cmd(
     protocol: Annotated[str | None, MM("protocol")] = None,
     lr: Annotated[float | None, MM("lr")] = None,
     maps: Annotated[int | None, MM("maps")] = None,
+    init: Annotated[str | None, MM("init")] = None,
+    message_bits: Annotated[int | None, MM("message_bits")] = None,
     seed: Seed = 0,
     time_budget: Budget = None,
     device: Device = "cpu",

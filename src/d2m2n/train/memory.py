@@ -98,6 +98,14 @@ class TrainMMConfig:
     stride: int = 4
     """Grid kind: map cells per embedding cell along each side (a power of 2 dividing the size)."""
 
+    init: str | None = None
+    """Start from this memory checkpoint (a path or a --memory name; the same kind, H, stride and
+    widths; a grid memory of another size is resized), e.g. to fine-tune it for --message-bits."""
+    message_bits: int | None = None
+    """Train for messages of this many bits a value: every message a robot receives (the first
+    view of each pair, the teams' messages) passes through the message quantiser, straight
+    through; the ranges are measured on the current memory at the start and every validation."""
+
     separate_aggregators: bool = False
     """Observation and message aggregators with their own weights."""
     aggregator: str = "mlp"
@@ -143,6 +151,8 @@ class TrainMMConfig:
             )
         if self.protocol != "walks" and self.unroll:
             raise D2M2NError("--unroll needs walks (--protocol walks): it unrolls a robot's views")
+        if self.message_bits is not None and not 1 <= self.message_bits <= 16:
+            raise D2M2NError(f"--message-bits must be 1..16, got {self.message_bits}")
         if self.batch < 1 or self.steps < 1:
             raise D2M2NError(f"--batch and --steps must be >= 1, got {self.batch}, {self.steps}")
 
@@ -194,6 +204,11 @@ class _Loss(nn.Module):
     def __init__(self, model: MemoryModule, team_weight: float) -> None:
         super().__init__()
         self.model, self.team_weight = model, team_weight
+        self.codec = None  # MessageCodec: messages are quantised, straight through
+
+    def sent(self, m: torch.Tensor) -> torch.Tensor:
+        """A message as its receiver decodes it; the gradient passes the rounding unchanged."""
+        return m if self.codec is None else m + (self.codec(m) - m).detach()
 
     def forward(self, kind: str, a, b, c=None, teams: TeamPool | None = None, device=None):
         model = self.model
@@ -201,13 +216,15 @@ class _Loss(nn.Module):
             loss = unrolled_loss(model, a, b)
         else:
             e1, e2 = model.encode(a), model.encode(b)
-            loss = (
-                F.binary_cross_entropy_with_logits(model.decode(model.agg_obs(e1, e2)), c)
+            loss = (  # the first view reaches the second's holder as a message
+                F.binary_cross_entropy_with_logits(
+                    model.decode(model.agg_obs(self.sent(e1), e2)), c
+                )
                 + 0.5 * F.binary_cross_entropy_with_logits(model.decode(e1), a)
                 + 0.5 * F.binary_cross_entropy_with_logits(model.decode(e2), b)
             )
         if teams is not None:
-            loss = loss + self.team_weight * teams.step(model, device).loss
+            loss = loss + self.team_weight * teams.step(model, device, self.sent).loss
         return loss
 
 
@@ -247,7 +264,10 @@ def train_mm(
         aggregator=cfg.aggregator,
     )
     model = MemoryModule(mcfg).to(device)
-    net = dctx.wrap(_Loss(model, cfg.team_weight), find_unused=True)
+    if cfg.init is not None:
+        _start_from(model, cfg.init, device)
+    loss_fn = _Loss(model, cfg.team_weight)
+    net = dctx.wrap(loss_fn, find_unused=True)
     teams = (
         TeamPool(grids, share(cfg.teams), cfg.robots, cfg.team_length, rng, cfg.team_noise)
         if cfg.teams
@@ -270,6 +290,8 @@ def train_mm(
             teams.load_state(st["teams"], device)
         history, start, train_seconds = st["history"], st["step"], st["train_seconds"]
         best = (st["best_iou"], st["best_state"])
+    recalibrate = lambda: _calibrate(loss_fn, model, cfg.message_bits)  # noqa: E731
+    recalibrate()
     bar = tqdm(
         range(start, cfg.steps),
         initial=start,
@@ -323,6 +345,7 @@ def train_mm(
                 }
             )
             bar.set_postfix(loss=f"{value:.4f}", acc=f"{acc:.4f}", iou=f"{iou:.3f}")
+            recalibrate()
             if iou > best[0]:
                 best = (iou, {k: v.detach().clone() for k, v in model.state_dict().items()})
             if out is not None:
@@ -362,6 +385,34 @@ def train_mm(
     if out is not None:
         _save(out, model, cfg, history, metrics, __version__)
     return TrainResult(model, card, history)
+
+
+def _start_from(model: MemoryModule, init: str, device) -> None:
+    """Load the weights of the memory ``init`` names into ``model`` (same nets)."""
+    from d2m2n.checkpoints import load_memory
+
+    other = load_memory(init, model.cfg.size, device)[0]
+    mine, theirs = model.cfg.to_dict(), other.cfg.to_dict()
+    differ = sorted(k for k in mine if k != "size" and mine[k] != theirs.get(k))
+    if differ:
+        raise D2M2NError(
+            f"--init {init}: that memory differs in {', '.join(differ)} "
+            f"({', '.join(f'{k}={theirs.get(k)}' for k in differ)})"
+        )
+    model.load_state_dict(other.state_dict())
+
+
+@torch.no_grad()
+def _calibrate(loss_fn: _Loss, model: MemoryModule, bits: int | None) -> None:
+    """The message quantiser of ``bits`` bits on the ranges ``model`` holds now (None: none)."""
+    if bits is None:
+        return
+    from d2m2n.models.memory import MessageCodec, message_ranges
+
+    was = model.training
+    model.eval()
+    loss_fn.codec = MessageCodec(bits, *message_ranges(model))
+    model.train(was)
 
 
 @torch.no_grad()

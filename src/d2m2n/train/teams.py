@@ -109,8 +109,9 @@ class TeamPool:
         self.noise[which] = np.where(noisy, rng.choice(self.NOISES, size=k), 0.0)
         self.belief[which] = False
 
-    def step(self, model: MemoryModule, device: torch.device) -> TeamStep:
-        """Advance every team one step; the decoded beliefs and their mean BCE (with gradient)."""
+    def step(self, model: MemoryModule, device: torch.device, sent=None) -> TeamStep:
+        """Advance every team one step; the decoded beliefs and their mean BCE (with gradient).
+        ``sent``: what a message becomes on its way (default: it arrives as it left)."""
         b, r = self.teams, self.robots
         h, w = self.grids.shape[1:]
         fresh = torch.from_numpy(self.t == 0).to(device)[:, None, None]
@@ -129,7 +130,7 @@ class TeamPool:
         new = model.step(
             memory,
             torch.from_numpy(obs).to(device, torch.float32),
-            memory,
+            memory if sent is None else sent(memory),
             torch.from_numpy(adj).to(device),
         )
         keep = torch.from_numpy(present).to(device)
