@@ -333,8 +333,11 @@ def train_mm(
         sched.step()
         train_seconds += time.perf_counter() - t0
         stop = dctx.agree(cfg.time_budget is not None and train_seconds >= cfg.time_budget)
-        if (step % cfg.eval_every == 0 or step == cfg.steps - 1 or stop) and dctx.main:
-            acc, iou = pair_metrics(model, val, device)
+        at_eval = step % cfg.eval_every == 0 or step == cfg.steps - 1 or stop
+        if at_eval:
+            recalibrate()  # on every rank: the ranges of the memory as it is now
+        if at_eval and dctx.main:
+            acc, iou = pair_metrics(model, val, device, loss_fn.codec)
             history.append(
                 {
                     "step": step,
@@ -345,7 +348,6 @@ def train_mm(
                 }
             )
             bar.set_postfix(loss=f"{value:.4f}", acc=f"{acc:.4f}", iou=f"{iou:.3f}")
-            recalibrate()
             if iou > best[0]:
                 best = (iou, {k: v.detach().clone() for k, v in model.state_dict().items()})
             if out is not None:
@@ -373,7 +375,8 @@ def train_mm(
         return TrainResult(model, {}, history)
     if best[1] is not None:
         model.load_state_dict(best[1])
-    acc, iou = pair_metrics(model, val, device)
+    recalibrate()
+    acc, iou = pair_metrics(model, val, device, loss_fn.codec)
     metrics = {
         "val_accuracy": acc,
         "val_iou": iou,
@@ -416,11 +419,14 @@ def _calibrate(loss_fn: _Loss, model: MemoryModule, bits: int | None) -> None:
 
 
 @torch.no_grad()
-def pair_metrics(model: MemoryModule, batch, device) -> tuple[float, float]:
-    """Cell accuracy and obstacle IoU of ``D(A(E(M1), E(M2)))`` against ``M1 OR M2``."""
+def pair_metrics(model: MemoryModule, batch, device, codec=None) -> tuple[float, float]:
+    """Cell accuracy and obstacle IoU of ``D(A(E(M1), E(M2)))`` against ``M1 OR M2``; with a
+    message ``codec`` the first view arrives quantised, as in training for --message-bits."""
     model.eval()
     m1, m2, m = (torch.from_numpy(x).to(device) for x in batch)
-    pred = model.decode(model.agg_obs(model.encode(m1), model.encode(m2))) > 0
+    e1 = model.encode(m1)
+    e1 = e1 if codec is None else codec(e1)
+    pred = model.decode(model.agg_obs(e1, model.encode(m2))) > 0
     model.train()
     target = m.bool().cpu().numpy()
     p = pred.cpu().numpy()
