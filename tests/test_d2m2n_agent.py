@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from d2m2n.agents.d2m2n import D2M2NAgent
+from d2m2n.agents.d2m2n import THRESHOLDS, D2M2NAgent
 from d2m2n.checkpoints import save_checkpoint
 from d2m2n.cli import main
 from d2m2n.errors import D2M2NError
@@ -186,7 +186,7 @@ def test_own_map_move_mask_reads_a_tie_as_occupied(mm12, monkeypatch, readings):
 
 
 def test_thresholds_come_from_the_memory_card_unless_given():
-    from d2m2n.agents.d2m2n import THRESHOLDS, d2m2n_own
+    from d2m2n.agents.d2m2n import d2m2n_own
     from d2m2n.checkpoints import load_memory
 
     _, card, _ = load_memory("max128", 16)
@@ -264,6 +264,22 @@ def test_recent_reaches_the_agent_from_the_cli_and_a_bad_one_is_refused(sc, mm12
     assert json.loads(out.read_text())["recent"] == 16
     assert main([*args, "--agent", "d2m2n", "--recent", "0"]) == 2
     assert main([*args, "--agent", "d2m2n-own", "--recent", "3"]) == 2
+
+
+def test_the_planning_threshold_reaches_the_agent_from_the_cli(sc, mm12, tmp_path):
+    import json
+
+    from d2m2n.maps.scenarios import save_scenarios
+
+    f, out = tmp_path / "s.npz", tmp_path / "o.json"
+    save_scenarios(f, sc)
+    args = ["evaluate", "--scenarios", str(f), "--memory", str(mm12), "--json", str(out)]
+    assert main([*args, "--agent", "d2m2n-own", "--threshold", "0.6"]) == 0
+    assert json.loads(out.read_text())["threshold"] == 0.6
+    assert main([*args, "--agent", "d2m2n"]) == 0  # the card has no planning entry
+    assert json.loads(out.read_text())["threshold"] == THRESHOLDS["threshold"]
+    assert main([*args, "--agent", "d2m2n", "--threshold", "1.5"]) == 2
+    assert main([*args, "--agent", "oracle", "--threshold", "0.5"]) == 2
 
 
 @pytest.mark.parametrize("noisy", [True, False])

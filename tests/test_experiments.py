@@ -164,9 +164,18 @@ def test_e1_tiny_trains_evaluates_and_resumes(tmp_path):
     assert win["protocol"] == "windows" and row["recipe"] == "windows" and "drift" not in row
     card = json.loads((tmp_path / "models" / "12-8-windows" / "mm.json").read_text())
     assert card["training"]["protocol"] == "windows" and card["training"]["teams"] == 0
+    assert card["training"]["lr"] == 3e-3 and card["training"]["anneal_to_budget"]
     table = (tmp_path / "e1-windows.md").read_text()
     assert "pairs of random windows" in table and "One view encoded and decoded" in table
     assert "| 12x12 | " in table and json.loads((tmp_path / "e1.json").read_text()) == again
+    # a memory an older recipe made (another lr) is trained anew, not reused
+    card["training"]["lr"] = 1e-3
+    (tmp_path / "models" / "12-8-windows" / "mm.json").write_text(json.dumps(card))
+    for f in (tmp_path / "tasks").glob("e1-windows-*.json"):
+        f.unlink()
+    run_e1(tmp_path, progress=False, protocol="windows", **kw)
+    card = json.loads((tmp_path / "models" / "12-8-windows" / "mm.json").read_text())
+    assert card["training"]["lr"] == 3e-3
 
 
 def test_e7_draws_every_dataset_and_size(tmp_path):

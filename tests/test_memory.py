@@ -167,6 +167,26 @@ def test_fine_tuning_starts_from_a_memory_and_quantises_messages_straight_throug
         train_mm(TrainMMConfig(steps=1, init=str(first), **(tiny | {"h": 8})), progress=False)
 
 
+def test_a_run_its_budget_stops_ends_annealed_with_anneal_to_budget(tmp_path):
+    """cosine_lr follows the steps or the budget, whichever ends first; a memory run stopped by
+    its budget saves an optimizer at lr 0 with anneal_to_budget, at the steps' lr without."""
+    from d2m2n.train.common import cosine_lr
+    from d2m2n.train.distributed import load_state
+
+    assert cosine_lr(2.0, 0, 100) == 2.0 and cosine_lr(2.0, 50, 100) == pytest.approx(1.0)
+    assert cosine_lr(2.0, 10, 100, seconds=5.0, budget=10.0) == pytest.approx(1.0)
+    assert cosine_lr(2.0, 10, 100, seconds=12.0, budget=10.0) == 0.0
+    assert cosine_lr(2.0, 100, 100, seconds=1.0, budget=10.0) == 0.0
+    tiny = dict(size=12, h=8, hidden=32, agg_hidden=16, maps=60, batch=8, teams=0, max_walk=6)
+    tiny |= dict(steps=100_000, time_budget=0.5, eval_every=100_000)
+    lrs = {}
+    for anneal in (True, False):
+        out = tmp_path / str(anneal)
+        train_mm(TrainMMConfig(anneal_to_budget=anneal, **tiny), out=out, progress=False)
+        lrs[anneal] = load_state(out / "state.pt")["optimizer"]["param_groups"][0]["lr"]
+    assert lrs[True] == 0.0 and lrs[False] > 0.99e-3
+
+
 def test_unknown_aggregator_is_refused():
     with pytest.raises(ValueError, match="aggregator"):
         MemoryModule(MemoryConfig(size=8, h=6, aggregator="sum"))

@@ -338,6 +338,13 @@ def evaluate(
             "patches its copy, so the agent acts the same and only the bytes differ).",
         ),
     ] = "full",
+    threshold: Annotated[
+        float | None,
+        Opt(
+            help="d2m2n, d2m2n-own: a decoded cell is planned as a wall above this probability "
+            "(default: the memory card's 'planning' entry, else 0.95).",
+        ),
+    ] = None,
     sample: Annotated[bool, Opt("--sample", help="magat: sample its softmax.")] = False,
     avoid_robots: Annotated[
         bool | None, Opt("--avoid-robots/--ignore-robots", help=AVOID_HELP)
@@ -389,6 +396,7 @@ def evaluate(
         avoid_robots=avoid_robots,
         message_bits=message_bits,
         messages=messages,
+        threshold=threshold,
     )
     res["scenarios"] = str(scenarios)
     _write_json(json_out, res)
@@ -504,6 +512,7 @@ def train_mm_cmd(
     maps: Annotated[int | None, MM("maps")] = None,
     init: Annotated[str | None, MM("init")] = None,
     message_bits: Annotated[int | None, MM("message_bits")] = None,
+    anneal_to_budget: Annotated[bool, MM("anneal_to_budget", "--anneal-to-budget")] = False,
     seed: Seed = 0,
     time_budget: Budget = None,
     device: Device = "cpu",

@@ -55,6 +55,7 @@ def evaluate(
     avoid_robots: bool | None = None,
     message_bits: int | None = None,
     messages: str = "full",
+    threshold: float | None = None,
 ) -> dict:
     """Evaluate ``agent`` on ``sc``; returns the JSON-ready metrics dict.
 
@@ -80,6 +81,15 @@ def evaluate(
 
             raise D2M2NError(f"--message-bits is for d2m2n and d2m2n-own, not {agent}")
         extra_opts["message_bits"] = message_bits
+    if threshold is not None:  # d2m2n, d2m2n-own: else the memory card's calibration
+        if agent not in ("d2m2n", "d2m2n-own") or not 0.0 < threshold < 1.0:
+            from d2m2n.errors import D2M2NError
+
+            raise D2M2NError(
+                f"--threshold is a probability in (0, 1) for d2m2n and d2m2n-own, got "
+                f"{threshold} for {agent}"
+            )
+        extra_opts["threshold"] = threshold
     if messages != "full":  # incremental messages: d2m2n, d2m2n-own and the Oracle
         from d2m2n.errors import D2M2NError
         from d2m2n.messaging import check_messages

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from d2m2n.checkpoints import load_checkpoint, shipped_checkpoint
+from d2m2n.checkpoints import load_checkpoint, read_card, shipped_checkpoint
 from d2m2n.io import atomic_write_bytes, atomic_write_json
 from d2m2n.maps.generators import make_grids
 from d2m2n.memory_eval import evaluate_memory
@@ -47,8 +47,9 @@ RECIPES = {  # E1 recipe -> train mm options beyond size, H and the budget
     "teams": {},
     "pairs": {"teams": 0},
     "max": {"aggregator": "max", "unroll": 100},
-    "windows": {"protocol": "windows", "teams": 0},  # the paper's views, no robot teams
-    "subsets": {"protocol": "subsets", "teams": 0},
+    # the paper's views, no robot teams; lr 3e-3 annealed to the budget (docs/memory.md)
+    "windows": {"protocol": "windows", "teams": 0, "lr": 3e-3, "anneal_to_budget": True},
+    "subsets": {"protocol": "subsets", "teams": 0, "lr": 3e-3, "anneal_to_budget": True},
 }
 WINDOWS_SHIPPED = (16, 24)
 """Sizes of the shipped memories trained on random windows (``--memory windows``, H=32)."""
@@ -64,14 +65,16 @@ def _train(
     size: int,
     h: int,
     budget: float,
-    recipe: str,
+    options: dict,
     train_maps: int,
     progress: bool,
     device: str = "cpu",
 ) -> None:
     from d2m2n.train.memory import TrainMMConfig, train_mm
 
-    steps = max(50, int(budget * 25))  # ~25 steps/s on 2 cores at 16x16; the budget stops it
+    # ~25 steps/s on 2 cores at 16x16, the schedule's length; an annealed recipe's schedule
+    # ends at the budget, so its cap is only more steps than a core makes at 12x12
+    steps = max(50, int(budget * (50 if options.get("anneal_to_budget") else 25)))
     train_mm(
         TrainMMConfig(
             size=size,
@@ -80,7 +83,7 @@ def _train(
             time_budget=budget,
             maps=train_maps,
             device=device,
-            **RECIPES[recipe],
+            **options,
         ),
         out=path,
         progress=progress,
@@ -135,8 +138,9 @@ def plan_e1(
         name = f"{size}-{h}{'' if plain else '-' + recipe}"
         kw = {"out": out / "models" / name, "size": size, "h": h, "recipe": recipe, **ev}
         shipped = recipe.startswith("shipped")
-        if not shipped:
+        if not shipped:  # the recipe's options too: a row of another recipe version reruns
             kw |= {"budget": budget, "train_maps": train_maps, "device": device}
+            kw |= {"options": RECIPES[recipe]}
         tasks.append(
             Task(
                 f"{stem}/{name}",
@@ -182,18 +186,21 @@ def _cell(
     train_maps: int = 0,
     device: str = "cpu",
     protocol: str = "walks",
+    options: dict | None = None,
 ) -> dict:
     """One E1 cell: a shipped memory (``recipe="shipped"``: the default, ``"shipped-windows"``:
-    the one trained on windows) or one trained into ``out`` (kept if there), evaluated with
-    ``protocol``'s views on the held-out maps of its size."""
+    the one trained on windows) or one trained into ``out`` with the recipe's ``options`` (kept
+    if there and made with those options), evaluated with ``protocol``'s views on the held-out
+    maps of its size."""
     if recipe == "shipped":
         path = shipped_checkpoint("mm", "complex", 16)
     elif recipe.startswith("shipped-"):
         path = shipped_checkpoint("mm", "complex", size, memory=recipe.split("-", 1)[1])
     else:
-        path = Path(out) / "mm.safetensors"
-        if not path.is_file():
-            _train(Path(out), size, h, budget, recipe, train_maps, False, device)
+        path, options = Path(out) / "mm.safetensors", options or {}
+        made = read_card(path).get("training", {}) if path.is_file() else None
+        if made is None or any(made.get(k) != v for k, v in options.items()):
+            _train(Path(out), size, h, budget, options, train_maps, False, device)
     model, card = load_checkpoint(path)
     res = evaluate_memory(
         model, eval_maps(size, maps), seed=EVAL_SEED, pairs=pairs, walks_n=walks, protocol=protocol

@@ -46,6 +46,17 @@ def check_finite(loss: torch.Tensor | float, step: int) -> float:
     return value
 
 
+def cosine_lr(
+    lr: float, step: int, steps: int, seconds: float = 0.0, budget: float | None = None
+) -> float:
+    """Cosine schedule from ``lr`` to 0 over the run: ``steps`` steps, or ``budget`` training
+    seconds if those end first (a run stopped by its budget still ends annealed)."""
+    done = step / steps
+    if budget:
+        done = max(done, seconds / budget)
+    return lr * 0.5 * (1 + math.cos(math.pi * min(1.0, done)))
+
+
 @dataclass
 class TrainResult:
     """What every trainer returns: the trained model (best weights), its card (``{}`` on the

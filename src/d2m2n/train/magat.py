@@ -23,7 +23,6 @@ evaluation can check that its maps were never trained on.
 from __future__ import annotations
 
 import copy
-import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -50,6 +49,7 @@ from d2m2n.train.common import (
     NonFiniteLoss,
     TrainResult,
     check_finite,
+    cosine_lr,
     seed_everything,
     set_valued_loss,
 )
@@ -270,14 +270,6 @@ def validate(model: MAGAT, cfg: TrainMAGATConfig, val: Scenarios, device) -> dic
     return {"success_rate": m["success_rate"], "spl": m["spl"], "asa": m["asa"]}
 
 
-def _progress(cfg: TrainMAGATConfig, step: int, seconds: float) -> float:
-    """Share of the run done: of the steps, or of the time budget if that ends first."""
-    done = step / cfg.steps
-    if cfg.time_budget:
-        done = max(done, seconds / cfg.time_budget)
-    return min(1.0, done)
-
-
 def _augment(obs: torch.Tensor, optimal: torch.Tensor, t: int):
     return d4(obs, t), permute_action_bits(optimal, t)
 
@@ -385,7 +377,7 @@ def train_magat(
         done = step + 1
         seconds += time.perf_counter() - t0
         for group in opt.param_groups:  # cosine over the steps or the time budget, which ends first
-            group["lr"] = cfg.lr * 0.5 * (1 + math.cos(math.pi * _progress(cfg, step + 1, seconds)))
+            group["lr"] = cosine_lr(cfg.lr, step + 1, cfg.steps, seconds, cfg.time_budget)
         last = dctx.agree(
             step == cfg.steps - 1 or (cfg.time_budget is not None and seconds >= cfg.time_budget)
         )

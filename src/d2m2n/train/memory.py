@@ -33,7 +33,13 @@ from d2m2n.maps.labels import unseen
 from d2m2n.maps.views import pair_source
 from d2m2n.metrics import cell_accuracy, obstacle_iou
 from d2m2n.models.memory import MemoryConfig, MemoryModule, grid_stride_ok
-from d2m2n.train.common import NonFiniteLoss, TrainResult, check_finite, seed_everything
+from d2m2n.train.common import (
+    NonFiniteLoss,
+    TrainResult,
+    check_finite,
+    cosine_lr,
+    seed_everything,
+)
 from d2m2n.train.distributed import (
     plain_config,
     resume_from,
@@ -116,6 +122,9 @@ class TrainMMConfig:
     """Seed of maps, views and initialisation."""
     time_budget: float | None = None
     """Stop after this many training seconds."""
+    anneal_to_budget: bool = False
+    """The cosine schedule ends at the time budget if that comes before the last step (a run
+    its budget stops ends annealed, not at a high learning rate); off: it follows the steps."""
     device: str = "cpu"
     """cpu or cuda."""
 
@@ -330,8 +339,12 @@ def train_mm(
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
         opt.step()
-        sched.step()
         train_seconds += time.perf_counter() - t0
+        if cfg.anneal_to_budget and cfg.time_budget:
+            for group in opt.param_groups:
+                group["lr"] = cosine_lr(cfg.lr, step + 1, cfg.steps, train_seconds, cfg.time_budget)
+        else:
+            sched.step()
         stop = dctx.agree(cfg.time_budget is not None and train_seconds >= cfg.time_budget)
         at_eval = step % cfg.eval_every == 0 or step == cfg.steps - 1 or stop
         if at_eval:
