@@ -250,7 +250,9 @@ def test_a_wall_read_recently_stays_in_the_plan_after_it_leaves_the_window(mm12,
         assert bool(belief[0, 6, 4] == 1) == kept, recent
 
 
-def test_recent_reaches_the_agent_from_the_cli_and_a_bad_one_is_refused(sc, mm12, tmp_path):
+def test_recent_and_threshold_reach_the_agent_from_the_cli_and_bad_ones_are_refused(
+    sc, mm12, tmp_path
+):
     import json
 
     from d2m2n.maps.scenarios import save_scenarios
@@ -260,24 +262,13 @@ def test_recent_reaches_the_agent_from_the_cli_and_a_bad_one_is_refused(sc, mm12
     args = ["evaluate", "--scenarios", str(f), "--memory", str(mm12), "--json", str(out)]
     assert main([*args, "--agent", "d2m2n", "--recent", "3"]) == 0
     assert json.loads(out.read_text())["recent"] == 3
-    assert main([*args, "--agent", "d2m2n"]) == 0
+    assert main([*args, "--agent", "d2m2n"]) == 0  # and the card has no planning entry
     assert json.loads(out.read_text())["recent"] == 16
-    assert main([*args, "--agent", "d2m2n", "--recent", "0"]) == 2
-    assert main([*args, "--agent", "d2m2n-own", "--recent", "3"]) == 2
-
-
-def test_the_planning_threshold_reaches_the_agent_from_the_cli(sc, mm12, tmp_path):
-    import json
-
-    from d2m2n.maps.scenarios import save_scenarios
-
-    f, out = tmp_path / "s.npz", tmp_path / "o.json"
-    save_scenarios(f, sc)
-    args = ["evaluate", "--scenarios", str(f), "--memory", str(mm12), "--json", str(out)]
+    assert json.loads(out.read_text())["threshold"] == THRESHOLDS["threshold"]
     assert main([*args, "--agent", "d2m2n-own", "--threshold", "0.6"]) == 0
     assert json.loads(out.read_text())["threshold"] == 0.6
-    assert main([*args, "--agent", "d2m2n"]) == 0  # the card has no planning entry
-    assert json.loads(out.read_text())["threshold"] == THRESHOLDS["threshold"]
+    assert main([*args, "--agent", "d2m2n", "--recent", "0"]) == 2
+    assert main([*args, "--agent", "d2m2n-own", "--recent", "3"]) == 2
     assert main([*args, "--agent", "d2m2n", "--threshold", "1.5"]) == 2
     assert main([*args, "--agent", "oracle", "--threshold", "0.5"]) == 2
 
