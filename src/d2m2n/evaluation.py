@@ -75,23 +75,17 @@ def evaluate(
     extra_opts = {} if belief is None else {"belief": belief}
     if recent is not None:  # else the agent's default
         extra_opts["recent"] = recent
-    if message_bits is not None:  # d2m2n, d2m2n-own: quantised messages
-        if agent not in ("d2m2n", "d2m2n-own"):
-            from d2m2n.errors import D2M2NError
+    from d2m2n.errors import D2M2NError
 
-            raise D2M2NError(f"--message-bits is for d2m2n and d2m2n-own, not {agent}")
-        extra_opts["message_bits"] = message_bits
-    if threshold is not None:  # d2m2n, d2m2n-own: else the memory card's calibration
-        if agent not in ("d2m2n", "d2m2n-own") or not 0.0 < threshold < 1.0:
-            from d2m2n.errors import D2M2NError
-
-            raise D2M2NError(
-                f"--threshold is a probability in (0, 1) for d2m2n and d2m2n-own, got "
-                f"{threshold} for {agent}"
-            )
-        extra_opts["threshold"] = threshold
+    # d2m2n, d2m2n-own only: quantised messages; the planning threshold (else the card's)
+    for flag, value in (("message-bits", message_bits), ("threshold", threshold)):
+        if value is not None:
+            if agent not in ("d2m2n", "d2m2n-own"):
+                raise D2M2NError(f"--{flag} is for d2m2n and d2m2n-own, not {agent}")
+            extra_opts[flag.replace("-", "_")] = value
+    if threshold is not None and not 0.0 < threshold < 1.0:
+        raise D2M2NError(f"--threshold is a probability in (0, 1), got {threshold}")
     if messages != "full":  # incremental messages: d2m2n, d2m2n-own and the Oracle
-        from d2m2n.errors import D2M2NError
         from d2m2n.messaging import check_messages
 
         check_messages(messages)
