@@ -176,6 +176,12 @@ def test_e1_tiny_trains_evaluates_and_resumes(tmp_path):
     run_e1(tmp_path, progress=False, protocol="windows", **kw)
     card = json.loads((tmp_path / "models" / "12-8-windows" / "mm.json").read_text())
     assert card["training"]["lr"] == 3e-3
+    # trained by optimizer steps, not seconds: the schedule spans them, no budget stops it
+    by_steps = run_e1(tmp_path / "steps", progress=False, protocol="windows", steps=40, **kw)
+    card = json.loads((tmp_path / "steps" / "models" / "12-8-windows" / "mm.json").read_text())
+    assert card["training"]["steps"] == 40 and card["training"]["time_budget"] is None
+    assert card["metrics"]["steps"] == 40 and by_steps["steps_per_cell"] == 40
+    assert by_steps["budget_seconds"] is None
 
 
 def test_e7_draws_every_dataset_and_size(tmp_path):

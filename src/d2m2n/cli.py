@@ -660,6 +660,14 @@ def _ints(text: str, what: str, least: int = 4) -> tuple[int, ...]:
 def experiment_e1(
     out: OutDir = Path("runs/e1"),
     budget: Annotated[float, Opt(help="Training seconds per size x H cell.")] = 300.0,
+    steps: Annotated[
+        int | None,
+        Opt(
+            help="Train each cell this many optimizer steps instead of --budget seconds (the "
+            "same memories on any machine, however loaded).",
+            min=1,
+        ),
+    ] = None,
     sizes: Annotated[str, Opt(help="Comma-separated map sizes.")] = "12,16,20,24",
     hs: Annotated[str, Opt("--hs", help="Comma-separated embedding sizes H.")] = ("16,32,64,128"),
     maps: Annotated[int, Opt(help="Held-out maps per size.")] = 500,
@@ -692,6 +700,7 @@ def experiment_e1(
     run_e1(
         out,
         budget=budget,
+        steps=steps,
         sizes=sz,
         hs=hh,
         quick=quick,

@@ -1,7 +1,7 @@
 """E1: the Memory Maintenance module alone (paper Table "mm_res").
 
 For every size × H cell: a memory trained by ``d2m2n train mm`` (the project recipe: pairs plus
-simulated teams) within ``budget`` seconds, then evaluated on fresh COMPLEX maps — accuracy and
+simulated teams) within ``budget`` seconds (or ``steps`` optimizer steps), then evaluated on fresh COMPLEX maps — accuracy and
 obstacle IoU of ``D(A(E(M1), E(M2)))`` against ``M1 OR M2`` (the paper's number is the accuracy;
 IoU is beside it because an all-free guess already scores high), and the drift curve over 100
 aggregations. For 16×16, H=32 (the multi-robot setting) also a pairs-only model and a model with
@@ -60,11 +60,24 @@ def result_name(protocol: str) -> str:
     return "e1" if protocol == "walks" else f"e1-{protocol}"
 
 
+def _length(budget: float, steps: int | None, options: dict) -> dict:
+    """How long a cell trains: ``steps`` optimizer steps when given (the same memory on any
+    machine), else ``budget`` seconds, the schedule capped at more steps than that takes."""
+    if steps:
+        return {"steps": steps, "time_budget": None}
+    # ~25 steps/s on 2 cores at 16x16, the schedule's length; an annealed recipe's schedule
+    # ends at the budget, so its cap is only more steps than a core makes at 12x12
+    return {
+        "steps": max(50, int(budget * (50 if options.get("anneal_to_budget") else 25))),
+        "time_budget": budget,
+    }
+
+
 def _train(
     path: Path,
     size: int,
     h: int,
-    budget: float,
+    length: dict,
     options: dict,
     train_maps: int,
     progress: bool,
@@ -72,19 +85,8 @@ def _train(
 ) -> None:
     from d2m2n.train.memory import TrainMMConfig, train_mm
 
-    # ~25 steps/s on 2 cores at 16x16, the schedule's length; an annealed recipe's schedule
-    # ends at the budget, so its cap is only more steps than a core makes at 12x12
-    steps = max(50, int(budget * (50 if options.get("anneal_to_budget") else 25)))
     train_mm(
-        TrainMMConfig(
-            size=size,
-            h=h,
-            steps=steps,
-            time_budget=budget,
-            maps=train_maps,
-            device=device,
-            **options,
-        ),
+        TrainMMConfig(size=size, h=h, maps=train_maps, device=device, **length, **options),
         out=path,
         progress=progress,
     )
@@ -103,12 +105,14 @@ def plan_e1(
     device: str = "cpu",
     command: str | None = None,
     protocol: str = "walks",
+    steps: int | None = None,
 ) -> Plan:
     """E1 as a sweep, one task a cell (its training, then its evaluation); finishing writes
     ``e1.json``, ``e1.md`` and ``e1-drift.png`` into ``out`` (memories trained on ``device``,
     evaluated on the CPU). ``protocol``: the views evaluated — ``walks`` (pairs of what robots
     see, and the drift; the project's memories), ``windows`` or ``subsets`` (the paper's: its
-    memories trained on that protocol's views; ``e1-windows.json``, …)."""
+    memories trained on that protocol's views; ``e1-windows.json``, …). ``steps``: train each
+    memory that many optimizer steps instead of ``budget`` seconds."""
     from d2m2n.errors import D2M2NError
 
     if protocol not in ("walks", "windows", "subsets"):
@@ -127,7 +131,9 @@ def plan_e1(
         if 16 in sizes and 32 in hs:
             cells += [(16, 32, "pairs"), (16, 32, "max")]
     command = command or (
-        f"d2m2n experiment e1 --out {out} --budget {budget} --sizes {','.join(map(str, sizes))} "
+        f"d2m2n experiment e1 --out {out} "
+        + (f"--steps {steps}" if steps else f"--budget {budget}")
+        + f" --sizes {','.join(map(str, sizes))} "
         f"--hs {','.join(map(str, hs))} --maps {maps} --train-maps {train_maps} "
         f"--protocol {protocol}" + (" --quick" if quick else "")
     )
@@ -140,7 +146,7 @@ def plan_e1(
         shipped = recipe.startswith("shipped")
         if not shipped:  # the recipe's options too: a row of another recipe version reruns
             kw |= {"budget": budget, "train_maps": train_maps, "device": device}
-            kw |= {"options": RECIPES[recipe]}
+            kw |= {"options": RECIPES[recipe]} | ({"steps": steps} if steps else {})
         tasks.append(
             Task(
                 f"{stem}/{name}",
@@ -148,7 +154,7 @@ def plan_e1(
                 kw,
                 command=command,
                 result=out / "tasks" / f"{stem}-{name}.json",
-                cost=size * size * (1 if shipped else budget),
+                cost=size * size * (1 if shipped else steps / 20 if steps else budget),
                 writes=not shipped,
             )
         )
@@ -161,7 +167,8 @@ def plan_e1(
             "pairs": pairs,
             "walks": walks,
             "seed": EVAL_SEED,
-            "budget_seconds": None if quick else budget,
+            "budget_seconds": None if quick or steps else budget,
+            "steps_per_cell": None if quick else steps,
             "rows": [results[t.key] for t in tasks],
         }
         out.mkdir(parents=True, exist_ok=True)
@@ -187,10 +194,11 @@ def _cell(
     device: str = "cpu",
     protocol: str = "walks",
     options: dict | None = None,
+    steps: int | None = None,
 ) -> dict:
     """One E1 cell: a shipped memory (``recipe="shipped"``: the default, ``"shipped-windows"``:
     the one trained on windows) or one trained into ``out`` with the recipe's ``options`` (kept
-    if there and made with those options), evaluated with ``protocol``'s views on the held-out
+    if there and made with those options and that length), evaluated with ``protocol``'s views on the held-out
     maps of its size."""
     if recipe == "shipped":
         path = shipped_checkpoint("mm", "complex", 16)
@@ -198,9 +206,10 @@ def _cell(
         path = shipped_checkpoint("mm", "complex", size, memory=recipe.split("-", 1)[1])
     else:
         path, options = Path(out) / "mm.safetensors", options or {}
+        length = _length(budget, steps, options)
         made = read_card(path).get("training", {}) if path.is_file() else None
-        if made is None or any(made.get(k) != v for k, v in options.items()):
-            _train(Path(out), size, h, budget, options, train_maps, False, device)
+        if made is None or any(made.get(k) != v for k, v in (options | length).items()):
+            _train(Path(out), size, h, length, options, train_maps, False, device)
     model, card = load_checkpoint(path)
     res = evaluate_memory(
         model, eval_maps(size, maps), seed=EVAL_SEED, pairs=pairs, walks_n=walks, protocol=protocol
