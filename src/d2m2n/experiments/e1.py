@@ -1,10 +1,10 @@
 """E1: the Memory Maintenance module alone (paper Table "mm_res").
 
 For every size × H cell: a memory trained by ``d2m2n train mm`` (the project recipe: pairs plus
-simulated teams) within ``budget`` seconds (or ``steps`` optimizer steps), then evaluated on fresh COMPLEX maps — accuracy and
-obstacle IoU of ``D(A(E(M1), E(M2)))`` against ``M1 OR M2`` (the paper's number is the accuracy;
-IoU is beside it because an all-free guess already scores high), and the drift curve over 100
-aggregations. For 16×16, H=32 (the multi-robot setting) also a pairs-only model and a model with
+simulated teams) within ``budget`` seconds or ``steps`` optimizer steps, then evaluated on fresh
+COMPLEX maps — accuracy and obstacle IoU of ``D(A(E(M1), E(M2)))`` against ``M1 OR M2`` (the
+paper's number is the accuracy; IoU is beside it because an all-free guess already scores high),
+and the drift curve over 100 aggregations. For 16×16, H=32 (the multi-robot setting) also a pairs-only model and a model with
 the max aggregator and 100-step unrolled training (beyond the paper) at the same budget: the
 drift curve with and without unrolled (team) training, and with an aggregator that cannot drift.
 
