@@ -145,8 +145,8 @@ def plan_e1(
         kw = {"out": out / "models" / name, "size": size, "h": h, "recipe": recipe, **ev}
         shipped = recipe.startswith("shipped")
         if not shipped:  # the recipe's options too: a row of another recipe version reruns
-            kw |= {"budget": budget, "train_maps": train_maps, "device": device}
-            kw |= {"options": RECIPES[recipe]} | ({"steps": steps} if steps else {})
+            kw |= {"train_maps": train_maps, "device": device, "options": RECIPES[recipe]}
+            kw |= {"steps": steps} if steps else {"budget": budget}  # what sets the length
         tasks.append(
             Task(
                 f"{stem}/{name}",
