@@ -489,3 +489,26 @@ def test_messages_sweep_tiny(tmp_path):
     assert len(res["points"]) == 2 * 3 + 2 and all(0 <= p["spl"] <= 1 for p in res["points"])
     assert "| 16 | d2m2n | 8 bits a value | 32 | " in table(res)
     assert (tmp_path / "messages.png").stat().st_size > 10_000
+
+
+def test_full_reproduce_trains_e1_by_steps_when_asked(tmp_path):
+    """``--e1-steps``: every E1 cell of the full run trains that many steps, and the report's
+    resume command keeps the length (a resume with another one would retrain the cells)."""
+    from d2m2n.checkpoints import choose_memory
+    from d2m2n.experiments.reproduce import plan_experiment, resume_command
+
+    default = choose_memory("default")
+    cmd = resume_command(tmp_path, False, None, default, False, 300.0, 30_000)
+    assert cmd == f"d2m2n reproduce --out {tmp_path} --e1-steps 30000"
+    assert resume_command(tmp_path, False, None, default, False, 120.0) == (
+        f"d2m2n reproduce --out {tmp_path} --e1-budget 120"
+    )
+    assert resume_command(tmp_path, True, 3, default, True, 120.0, 30_000) == (
+        f"d2m2n reproduce --out {tmp_path} --quick --episodes 3 --skip-e8"
+    )
+    settings = {"quick": False, "episodes": 500, "command": cmd, "magat_dir": None}
+    settings |= {"device": "cpu", "models": None, "e1_budget": 300.0, "e1_steps": 30_000}
+    for name in ("e1", "e1-windows"):
+        trained = [t for t in plan_experiment(name, tmp_path, settings).tasks if t.writes]
+        assert trained and all(t.kwargs["steps"] == 30_000 for t in trained)
+        assert not any("budget" in t.kwargs for t in trained)

@@ -899,6 +899,10 @@ def reproduce(
     quick: Annotated[bool, Opt("--quick", help="Shipped checkpoints, small samples.")] = False,
     episodes: Annotated[int | None, Opt(help="Episodes a point (100 quick, 500).", min=1)] = None,
     e1_budget: Annotated[float, Opt(help="Full run: seconds per E1 memory.", min=1)] = 300.0,
+    e1_steps: Annotated[
+        int | None,
+        Opt(help="Full run: optimizer steps per E1 memory instead of --e1-budget.", min=1),
+    ] = None,
     device: Annotated[str, Opt(help="Full run: where models train (cpu, cuda).")] = "cpu",
     memory: Annotated[str, Opt(help=REPRODUCE_MEMORY_HELP)] = "default",
     workers: Workers = None,
@@ -924,6 +928,7 @@ def reproduce(
         quick=quick,
         episodes=episodes,
         e1_budget=e1_budget,
+        e1_steps=e1_steps,
         device=device,
         memory=chosen,
         workers=workers,

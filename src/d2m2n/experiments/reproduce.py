@@ -5,7 +5,7 @@ example), E7 (dataset samples), and beyond the paper E8 (scale: map and team siz
 ``skip_e8`` leaves it out); the report sets each number beside the paper's, with sample
 counts and seeds, and links the figures. ``--quick`` uses the shipped checkpoints and small
 samples. The full run evaluates at the experiments' full sizes and trains every model it uses
-from scratch: E1's 18 memories at ``e1_budget`` seconds each, E2's extra training seeds and
+from scratch: E1's 18 memories at ``e1_budget`` seconds each (or ``e1_steps`` optimizer steps), E2's extra training seeds and
 ablation, every MAGAT with the shipped recipes ``d2m2n.experiments.recipes.SHIPPED_RUNS`` (two at a time
 with one thread each), and E3–E5's VIN and memory with the shipped checkpoints' training
 settings (:func:`train_d2m2n_models`), each before the experiments that use it; a rerun skips
@@ -27,6 +27,8 @@ MULTI = ("e3", "e4", "e5", "e3-authors", "e4-authors", "e5-authors")
 MAGAT_USERS = ("e2", *MULTI)  # the experiments that evaluate MAGAT
 QUICK_LEAVES_OUT = ("e4-authors", "e5-authors")
 """``--quick`` runs the authors' floorplans at E3's defaults only (it must stay short)."""
+E1_BUDGET = 300.0
+"""Seconds of training per E1 memory in the full run, unless steps are given."""
 
 
 def d2m2n_model_tasks(
@@ -163,6 +165,7 @@ def plan_experiment(name: str, d: Path, settings: dict) -> Plan:
             d,
             protocol="walks" if name == "e1" else "windows",
             budget=settings["e1_budget"],
+            steps=settings["e1_steps"],
             quick=quick,
             maps=min(500, 5 * n),
             pairs=min(2000, 20 * n),
@@ -187,11 +190,20 @@ def plan_experiment(name: str, d: Path, settings: dict) -> Plan:
 
 
 def resume_command(
-    out: Path, quick: bool, episodes: int | None, memory: MemoryChoice, skip_e8: bool
+    out: Path,
+    quick: bool,
+    episodes: int | None,
+    memory: MemoryChoice,
+    skip_e8: bool,
+    e1_budget: float = E1_BUDGET,
+    e1_steps: int | None = None,
 ) -> str:
     """The ``d2m2n reproduce`` command that resumes this reproduction."""
     cmd = f"d2m2n reproduce --out {out}" + (" --quick" if quick else "")
     cmd += f" --episodes {episodes}" if episodes else ""
+    if not quick:  # the full run's E1 training length (--quick trains nothing)
+        cmd += f" --e1-steps {e1_steps}" if e1_steps else ""
+        cmd += f" --e1-budget {e1_budget:g}" if e1_budget != E1_BUDGET and not e1_steps else ""
     cmd += "" if memory.is_default else f" --memory {memory.value}"
     return cmd + (" --skip-e8" if skip_e8 else "")
 
@@ -200,7 +212,8 @@ def run_reproduce(
     out: Path,
     quick: bool = False,
     episodes: int | None = None,
-    e1_budget: float = 300.0,
+    e1_budget: float = E1_BUDGET,
+    e1_steps: int | None = None,
     progress: bool = True,
     device: str = "cpu",
     memory: str | MemoryChoice = "default",
@@ -226,7 +239,7 @@ def run_reproduce(
     memory = choose_memory(memory)
     n = episodes or (100 if quick else 500)
     workers = workers or os.cpu_count() or 1
-    command = resume_command(out, quick, episodes, memory, skip_e8)
+    command = resume_command(out, quick, episodes, memory, skip_e8, e1_budget, e1_steps)
     magat_dir = None if quick else out / "magat"  # the full run retrains every MAGAT
     _check_memory(out, memory, quick)
     results, failures, lost = {}, [], {}
@@ -251,6 +264,7 @@ def run_reproduce(
         "quick": quick,
         "episodes": n,
         "e1_budget": e1_budget,
+        "e1_steps": e1_steps,
         "device": device,
         "magat_dir": magat_dir,
         "models": models,
