@@ -4,14 +4,15 @@ For every size × H cell: a memory trained by ``d2m2n train mm`` (the project re
 simulated teams) within ``budget`` seconds or ``steps`` optimizer steps, then evaluated on fresh
 COMPLEX maps — accuracy and obstacle IoU of ``D(A(E(M1), E(M2)))`` against ``M1 OR M2`` (the
 paper's number is the accuracy; IoU is beside it because an all-free guess already scores high),
-and the drift curve over 100 aggregations. For 16×16, H=32 (the multi-robot setting) also a pairs-only model and a model with
-the max aggregator and 100-step unrolled training (beyond the paper) at the same budget: the
-drift curve with and without unrolled (team) training, and with an aggregator that cannot drift.
+and the drift curve over 100 aggregations. For 16×16, H=32 (the multi-robot setting) also a
+pairs-only model and a model with the max aggregator and 100-step unrolled training (beyond the
+paper) at the same budget: the drift curve with and without unrolled (team) training, and with
+an aggregator that cannot drift.
 
 Each cell (training and evaluation) is one task of a sweep (:mod:`d2m2n.sweep`); its checkpoint
-lives in ``out/models/<size>-<H>[-pairs|-max]/``, its row in ``out/tasks``; a rerun keeps the rows
-there, evaluates the checkpoints there and trains only what is missing (``--quick`` trains nothing: it evaluates the shipped
-16×16, H=32 checkpoint alone).
+lives in ``out/models/<size>-<H>[-pairs|-max]/``, its row in ``out/tasks``; a rerun keeps the
+rows there, evaluates the checkpoints there and trains only what is missing (``--quick`` trains
+nothing: it evaluates the shipped 16×16, H=32 checkpoint alone).
 """
 
 from __future__ import annotations
@@ -198,8 +199,8 @@ def _cell(
 ) -> dict:
     """One E1 cell: a shipped memory (``recipe="shipped"``: the default, ``"shipped-windows"``:
     the one trained on windows) or one trained into ``out`` with the recipe's ``options`` (kept
-    if there and made with those options and that length), evaluated with ``protocol``'s views on the held-out
-    maps of its size."""
+    if there and made with those options and that length), evaluated with ``protocol``'s views
+    on the held-out maps of its size."""
     if recipe == "shipped":
         path = shipped_checkpoint("mm", "complex", 16)
     elif recipe.startswith("shipped-"):

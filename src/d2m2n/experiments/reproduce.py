@@ -5,11 +5,12 @@ example), E7 (dataset samples), and beyond the paper E8 (scale: map and team siz
 ``skip_e8`` leaves it out); the report sets each number beside the paper's, with sample
 counts and seeds, and links the figures. ``--quick`` uses the shipped checkpoints and small
 samples. The full run evaluates at the experiments' full sizes and trains every model it uses
-from scratch: E1's 18 memories at ``e1_budget`` seconds each (or ``e1_steps`` optimizer steps), E2's extra training seeds and
-ablation, every MAGAT with the shipped recipes ``d2m2n.experiments.recipes.SHIPPED_RUNS`` (two at a time
-with one thread each), and E3–E5's VIN and memory with the shipped checkpoints' training
-settings (:func:`train_d2m2n_models`), each before the experiments that use it; a rerun skips
-experiments whose results file is already there and trainings whose card is complete.
+from scratch: E1's 18 memories and E1-WINDOWS' 16 at ``e1_budget`` seconds each (or
+``e1_steps`` optimizer steps), E2's extra training seeds and ablation, every MAGAT with the
+shipped recipes ``d2m2n.experiments.recipes.SHIPPED_RUNS`` (two at a time with one thread each),
+and E3–E5's VIN and memory with the shipped checkpoints' training settings
+(:func:`train_d2m2n_models`), each before the experiments that use it; a rerun skips experiments
+whose results file is already there and trainings whose card is complete.
 """
 
 from __future__ import annotations
