@@ -318,6 +318,11 @@ def evaluate(
     comm_range: Annotated[int, WORLD("comm_range")] = 8,
     noise: Annotated[float, WORLD("noise")] = 0.0,
     collisions: Annotated[str, WORLD("collisions")] = "ignore",
+    coordination: Annotated[str, WORLD("coordination")] = "pibt",
+    paths: Annotated[
+        Path | None,
+        Opt(help="Write every robot's position at every step here (.npz).", callback=_file_target),
+    ] = None,
     checkpoint: Annotated[str, Opt(help="VIN or MAGAT checkpoint; default: shipped.")] = "default",
     memory: Memory = "default",
     belief: Annotated[str | None, Opt(help=BELIEF_HELP)] = None,
@@ -371,7 +376,7 @@ def evaluate(
 
     if agent not in AGENTS:
         raise D2M2NError(f"unknown agent {agent!r}; choose one of {', '.join(AGENTS)}")
-    WorldConfig(fov, comm_range, noise, collisions).check()  # before reading a large file
+    WorldConfig(fov, comm_range, noise, collisions, coordination=coordination).check()
     if belief not in (None, *BELIEFS):
         raise D2M2NError(f"unknown belief {belief!r}; choose prob, threshold or exact")
     sc = load_any_scenarios(scenarios, crop, episodes, seed, scen, robots)
@@ -397,10 +402,68 @@ def evaluate(
         message_bits=message_bits,
         messages=messages,
         threshold=threshold,
+        coordination=coordination,
+        paths=None if paths is None else str(paths),
     )
     res["scenarios"] = str(scenarios)
     _write_json(json_out, res)
     typer.echo(summary_line(res))
+
+
+PathsFile = Annotated[Path, typer.Argument(help="A paths file (d2m2n evaluate --paths).")]
+PathsScenarios = Annotated[Path, Opt(help="The scenario file the paths were run on.")]
+
+
+@app.command("check-paths")
+def check_paths_cmd(
+    paths: PathsFile,
+    scenarios: PathsScenarios,
+    bodies: Annotated[
+        bool,
+        Opt("--bodies/--no-bodies", help="Robots may not collide (the --collisions block rule)."),
+    ] = True,
+    no_corner_cutting: NoCornerCutting = False,
+    json_out: JsonOut = None,
+) -> None:
+    """Replay a paths file against its scenarios and the world's rules, without the simulator:
+    list every conflict and rule broken (exit 1 if any) and recompute the metrics."""
+    from d2m2n.maps.scenarios import load_scenarios
+    from d2m2n.paths import check_paths, load_paths
+
+    pos, present, _ = load_paths(paths)
+    rep = check_paths(pos, present, load_scenarios(scenarios), bodies, not no_corner_cutting)
+    for e, t, kind, i, j in rep.conflicts:
+        typer.echo(f"episode {e} step {t}: {kind} conflict, robots {i} and {j}")
+    for e, t, kind, i in rep.violations:
+        typer.echo(f"episode {e} step {t}: robot {i} {kind}")
+    m = rep.metrics
+    _write_json(json_out, m | {"conflicts": len(rep.conflicts), "violations": len(rep.violations)})
+    typer.echo(
+        f"{len(rep.conflicts)} conflicts, {len(rep.violations)} rule violations; csr {m['csr']:.4f}"
+        f"  isr {m['isr']:.4f}  spl {m['spl']:.4f}  sum of costs {m['sum_of_costs']}  makespan "
+        f"{m['makespan']} ({m['solved_episodes']} solved episodes)"
+    )
+    if not rep.ok:
+        raise typer.Exit(1)
+
+
+@app.command()
+def render(
+    paths: PathsFile,
+    scenarios: PathsScenarios,
+    out: Annotated[Path, Opt(help="The animated SVG to write.", callback=_file_target)],
+    episode: Annotated[int, Opt(help="Which episode of the file.", min=0)] = 0,
+    fps: Annotated[float, Opt(help="Steps per second of the animation.", min=0.1)] = 4.0,
+) -> None:
+    """Draw an episode of a paths file as an animated SVG: robots as bodies, their goals, waits
+    marked, robots that fail fading out (open it in a browser)."""
+    from d2m2n.maps.scenarios import load_scenarios
+    from d2m2n.paths import load_paths
+    from d2m2n.plots import paths_svg
+
+    pos, present, _ = load_paths(paths)
+    paths_svg(out, pos, present, load_scenarios(scenarios), episode, fps)
+    typer.echo(f"wrote {out}")
 
 
 @app.command("evaluate-memory")

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import time
+from dataclasses import asdict
 
 from d2m2n import metrics
 from d2m2n.agents import make_agent
 from d2m2n.maps.scenarios import Scenarios, validate
+from d2m2n.paths import team_metrics
 from d2m2n.rollout import RolloutResult, rollout_full_observability
 from d2m2n.sim import SimResult, WorldConfig, simulate
 
@@ -56,17 +58,28 @@ def evaluate(
     message_bits: int | None = None,
     messages: str = "full",
     threshold: float | None = None,
+    coordination: str = "pibt",
+    paths: str | None = None,
 ) -> dict:
     """Evaluate ``agent`` on ``sc``; returns the JSON-ready metrics dict.
 
     With ``full_observability`` every robot plans on the true map on its own (the single-robot
     setting of E2, with the deadlock rule); otherwise the episodes run in the multi-robot
-    simulator with fields of view, communication and noise.
+    simulator with fields of view, communication and noise. ``paths``: write every robot's
+    position at every step there (:mod:`d2m2n.paths`).
     """
     from d2m2n import __version__
 
-    world = WorldConfig(fov, comm_range, noise, collisions, corner_cutting)
+    world = WorldConfig(fov, comm_range, noise, collisions, corner_cutting, coordination)
     world.check()
+    from d2m2n.errors import D2M2NError
+
+    if paths is not None and full_observability:
+        raise D2M2NError("--paths records the multi-robot world, not --full-observability")
+    if collisions == "block" and not full_observability:
+        from d2m2n.sim import check_bodies
+
+        check_bodies(sc)  # before any work
     if corner_cutting != bool(sc.meta.get("corner_cutting", True)):
         validate(sc, "scenarios", corner_cutting)  # every leg must be reachable under this rule
     h, w = sc.grids.shape[1:]
@@ -75,7 +88,6 @@ def evaluate(
     extra_opts = {} if belief is None else {"belief": belief}
     if recent is not None:  # else the agent's default
         extra_opts["recent"] = recent
-    from d2m2n.errors import D2M2NError
 
     # d2m2n, d2m2n-own only: quantised messages; the planning threshold (else the card's)
     for flag, value in (("message-bits", message_bits), ("threshold", threshold)):
@@ -117,14 +129,18 @@ def evaluate(
     if full_observability:
         res = rollout_full_observability(sc, policy, corner_cutting, deadlock=True)
     else:
-        res = simulate(sc, policy, world, seed)
+        res = simulate(sc, policy, world, seed, record_paths=paths is not None)
         msg = int(policy.message_bytes())
-        extra = {
+        extra = team_metrics(res.on_goal, res.goal_time) | {
             "neighbours_per_step": res.neighbours,
             "message_bytes": msg,
             "bytes_received_per_robot_step": res.neighbours * msg,
             "robot_steps": res.robot_steps,
             "collisions": collisions,
+            "coordination": coordination if collisions == "block" else None,
+            "coordination_bytes_per_robot_step": res.coordination_bytes,
+            "coordination_fallbacks": res.fallbacks,
+            "horizon_steps": int(res.horizon.max()),
             "blocked_moves": res.blocked,
             "blocked_per_robot_step": res.blocked / max(res.correct.size, 1),
             "messages": messages,
@@ -138,6 +154,12 @@ def evaluate(
                 "messages_sent": stats["messages_sent"],
                 "bytes_received_per_robot_step": stats["bytes_sent"] / max(res.robot_steps, 1),
             }
+    if paths is not None:
+        from d2m2n import __version__
+        from d2m2n.paths import save_paths
+
+        meta = {"agent": agent, "world": asdict(world), "seed": seed, "version": __version__}
+        save_paths(paths, res.paths, res.present, meta)
     out = summarize(sc, res)
     out.update(extra)
     out.update(
@@ -173,7 +195,9 @@ def summary_line(res: dict) -> str:
     blocked = res.get("blocked_per_robot_step") if res.get("collisions") == "block" else None
     return (
         f"{res['agent']}: asa {res['asa']:.4f}  spl {res['spl']:.4f}  "
-        f"success {res['success_rate']:.4f}  ({res['episodes']} episodes x {res['robots']} "
+        f"success {res['success_rate']:.4f}"
+        + (f"  csr {res['csr']:.4f}  isr {res['isr']:.4f}" if "csr" in res else "")
+        + f"  ({res['episodes']} episodes x {res['robots']} "
         f"robots, {res['decisions']} decisions, {res['wall_seconds']:.2f}s)"
         + (f"  blocked {blocked:.4f}/robot-step" if blocked is not None else "")
         + (

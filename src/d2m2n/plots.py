@@ -426,3 +426,95 @@ def plot_messages(path: str | os.PathLike, result: dict) -> None:
     fig.tight_layout()
     atomic_save(path, lambda f: fig.savefig(f, format="png"))
     plt.close(fig)
+
+
+def paths_svg(
+    path: str | os.PathLike,
+    positions: np.ndarray,
+    present: np.ndarray,
+    sc,
+    episode: int = 0,
+    fps: float = 4.0,
+) -> None:
+    """An animated SVG (SMIL, plays in any browser) of one episode of a paths file: walls,
+    each robot's final goal as a square of its colour, robots as discs that glide from cell to
+    cell, a dark ring on a robot that waits, a robot that leaves the map fading out, and the
+    step count."""
+    from d2m2n.errors import D2M2NError
+    from d2m2n.io import atomic_write_bytes
+
+    if not 0 <= episode < len(positions):
+        raise D2M2NError(f"episode {episode} is not in the paths file ({len(positions)} episodes)")
+    if positions.shape[:2] != sc.starts.shape[:2]:
+        raise D2M2NError("the paths file and the scenarios hold different episodes or robots")
+    pos, here = positions[episode], present[episode]  # (R, T+1, 2), (R, T+1)
+    grid = sc.grids[episode]
+    h, w = grid.shape
+    r, t1 = here.shape
+    last = t1 - 1
+    while (
+        last > 0
+        and (pos[:, last] == pos[:, last - 1]).all()
+        and (here[:, last] == here[:, last - 1]).all()
+    ):
+        last -= 1  # drop the padding after the episode ended
+    pos, here = pos[:, : last + 1], here[:, : last + 1]
+    t1 = last + 1
+    cell = max(6, min(24, 720 // max(h, w)))
+    if pos.size == 0:
+        raise D2M2NError("the paths file holds no robot")
+    dur = f"{max(t1 - 1, 1) / fps:.3f}s"
+    cmap = plt.get_cmap("tab20")
+    colours = [matplotlib.colors.to_hex(cmap(i % 20)) for i in range(r)]
+    out = [
+        f'<svg xmlns="http://www.w3.org/2000/svg" width="{w * cell}" height="{h * cell + 24}" '
+        f'viewBox="0 0 {w * cell} {h * cell + 24}">',
+        f'<rect width="{w * cell}" height="{h * cell}" fill="#ffffff"/>',
+    ]
+    rows, cols = np.nonzero(grid)
+    out += [
+        f'<rect x="{c * cell}" y="{rr * cell}" width="{cell}" height="{cell}" fill="#333"/>'
+        for rr, c in zip(rows.tolist(), cols.tolist(), strict=True)
+    ]
+    for i in range(r):
+        gr, gc = (int(x) for x in sc.goals[episode, i, -1])
+        out.append(
+            f'<rect x="{gc * cell + 2}" y="{gr * cell + 2}" width="{cell - 4}" height="{cell - 4}"'
+            f' fill="none" stroke="{colours[i]}" stroke-width="2"/>'
+        )
+
+    def values(xs) -> str:
+        return ";".join(str(x) for x in xs)
+
+    anim = f'dur="{dur}" repeatCount="indefinite"'
+    for i in range(r):
+        cx = (pos[i, :, 1] * cell + cell // 2).tolist()
+        cy = (pos[i, :, 0] * cell + cell // 2).tolist()
+        wait = [0] + [
+            int(
+                here[i, t]
+                and (pos[i, t] == pos[i, t - 1]).all()
+                and (pos[i, t] != sc.goals[episode, i, -1]).any()
+            )
+            for t in range(1, t1)
+        ]
+        out.append(
+            f'<circle cx="{cx[0]}" cy="{cy[0]}" r="{cell * 0.38:.1f}" fill="{colours[i]}" '
+            f'stroke="#000" stroke-width="{max(1, cell // 8)}" stroke-opacity="0">'
+            f'<animate attributeName="cx" values="{values(cx)}" {anim}/>'
+            f'<animate attributeName="cy" values="{values(cy)}" {anim}/>'
+            f'<animate attributeName="stroke-opacity" values="{values(wait)}" calcMode="discrete" '
+            f"{anim}/>"
+            f'<animate attributeName="opacity" values="{values(here[i].astype(int).tolist())}" '
+            f'calcMode="discrete" {anim}/></circle>'
+        )
+    out.append(  # the episode's progress, left to right
+        f'<rect x="0" y="{h * cell + 20}" width="0" height="4" fill="#1f77b4">'
+        f'<animate attributeName="width" values="0;{w * cell}" {anim}/></rect>'
+    )
+    out.append(
+        f'<text x="4" y="{h * cell + 15}" font-family="sans-serif" font-size="13">'
+        f"{r} robots, {t1 - 1} steps; dark ring: waiting; square: final goal</text>"
+    )
+    out.append("</svg>")
+    atomic_write_bytes(path, "\n".join(out).encode())

@@ -31,12 +31,23 @@ from typing import Protocol
 
 import numpy as np
 
+from d2m2n.coordination import (
+    OPTIONS,
+    RECORD_BYTES,
+    WAIT,
+    components,
+    pibt,
+    pibt_reference,
+    resolve_conflicts,
+)
 from d2m2n.errors import D2M2NError
 from d2m2n.expert import expert_labels
 from d2m2n.maps.scenarios import Scenarios, leg_lengths
 from d2m2n.world import ACTIONS, allowed_moves, check_fov, move_allowed, window_masks
 
 ACTIVE, FINISHED, FAILED = 0, 1, 2
+COORDINATION = ("pibt", "central", "none")
+TIE_STREAM = 0x5EED  # the seed stream of the coordination's tie-breaks, apart from the noise's
 
 
 @dataclass(frozen=True)
@@ -50,9 +61,13 @@ class WorldConfig:
     noise: float = 0.0
     """Per-step flip probability of each observed cell."""
     collisions: str = "ignore"
-    """ignore (robots may share a cell, as in the paper) or block (wait when the target is taken)."""
+    """ignore (robots may share a cell, as in the paper) or block (robots have bodies)."""
     corner_cutting: bool = True
     """Diagonal moves between two occupied orthogonal cells (see d2m2n.world)."""
+    coordination: str = "pibt"
+    """Under blocking: pibt (priority inheritance with backtracking among the robots that can
+    communicate), central (the same rule over the whole team, a reference that ignores range) or
+    none (the freeze rule: a move into a held cell waits)."""
 
     def check(self) -> None:
         check_fov(self.fov)
@@ -62,6 +77,15 @@ class WorldConfig:
             raise D2M2NError(f"noise must lie in [0, 1], got {self.noise}")
         if self.collisions not in ("ignore", "block"):
             raise D2M2NError(f"collisions must be 'ignore' or 'block', got {self.collisions!r}")
+        if self.coordination not in COORDINATION:
+            raise D2M2NError(
+                f"coordination must be one of {', '.join(COORDINATION)}, got {self.coordination!r}"
+            )
+
+    @property
+    def coordinating(self) -> bool:
+        """True when the robots coordinate their moves (blocking with pibt or central)."""
+        return self.collisions == "block" and self.coordination != "none"
 
 
 @dataclass(frozen=True)
@@ -107,7 +131,13 @@ class SimResult:
     neighbours: float  # mean number of neighbours of an alive robot per step
     robot_steps: int  # alive robot-steps simulated
     paths: np.ndarray | None = None  # (N, R, T+1, 2) positions per step, if recorded
-    blocked: int = 0  # legal moves that waited for another robot (collisions="block")
+    blocked: int = 0  # moves that waited or gave way to another robot (collisions="block")
+    on_goal: np.ndarray | None = None  # (N, R) bool: finished and on its final goal at the end
+    goal_time: np.ndarray | None = None  # (N, R): step of its last arrival there (-1: not there)
+    present: np.ndarray | None = None  # (N, R, T+1) bool: on the map (not failed), if recorded
+    coordination_bytes: float = 0.0  # coordination records a robot sends per robot-step
+    fallbacks: int = 0  # moves the physics undid after the coordination (robots out of range)
+    horizon: np.ndarray | None = None  # (N,) longest leg budget sum of an episode's robots
 
 
 def episode_generators(seed: int, n: int) -> list[np.random.Generator]:
@@ -142,6 +172,8 @@ class World:
         record_paths: bool = False,
     ) -> None:
         cfg.check()
+        if cfg.collisions == "block":
+            check_bodies(sc)
         self.sc, self.cfg = sc, cfg
         n, r, g, _ = sc.goals.shape
         h, w = sc.grids.shape[1:]
@@ -153,6 +185,7 @@ class World:
         ).optimal.reshape(n, r, g, h, w)
         self.moves = allowed_moves(sc.grids, cfg.corner_cutting)  # (N, H, W, 8)
         self.pos = sc.starts.copy()  # (N, R, 2)
+        self.home = sc.goals[:, :, -1].copy()  # (N, R, 2) final goals
         self.leg = np.zeros((n, r), np.int64)
         self.steps = np.zeros((n, r, g), np.int64)
         self.success = np.zeros((n, r, g), bool)
@@ -160,23 +193,46 @@ class World:
         self.eye = np.eye(r, dtype=bool)
         self.correct: list[np.ndarray] = []
         self.trace = [self.pos.copy()] if record_paths else None
+        self.present_trace = [np.ones((n, r), bool)] if record_paths else None
         self.neighbour_sum = 0
         self.robot_steps = 0
         self.blocked = 0
         self.t = 0
+        # bodies: every robot's horizon (its legs' 3 x L budgets), its last arrival on its
+        # final goal, and the coordination's priorities (steps away from the current goal plus
+        # a fixed seeded tie-break)
+        self.horizon = (3 * self.length).sum(-1).max(-1)  # (N,)
+        self.home_at = np.full((n, r), -1, np.int64)
+        self.away = np.zeros((n, r), np.int64)
+        self.tie = np.random.default_rng([seed, TIE_STREAM]).random((n, r))
+        self.coordination_bytes = 0
+        self.fallbacks = 0
         self._last: StepInput | None = None
+
+    def _displaced(self) -> np.ndarray:
+        """``(N, R)``: finished robots pushed off their final goal (they plan their way back)."""
+        if not self.cfg.coordinating:
+            return np.zeros((self.n, self.r), bool)
+        return (self.status == FINISHED) & (self.pos != self.home).any(-1)
+
+    def _moving(self) -> np.ndarray:
+        """``(N, R)``: robots that must act: on a leg, or pushed off their final goal within
+        the episode's horizon."""
+        late = self.t >= self.horizon[:, None]
+        return (self.status == ACTIVE) | (self._displaced() & ~late)
 
     @property
     def running(self) -> bool:
         """True while some robot is still travelling."""
-        return bool((self.status == ACTIVE).any())
+        return bool(self._moving().any())
 
     def observe(self) -> StepInput:
         """Observations, neighbours and current goals of the running episodes (draws the noise)."""
         cfg, g = self.cfg, self.g
-        e = np.flatnonzero((self.status == ACTIVE).any(1))  # running episodes
+        moving = self._moving()
+        e = np.flatnonzero(moving.any(1))  # running episodes
         p = self.pos[e]
-        acting = self.status[e] == ACTIVE
+        acting = moving[e]
         alive = self.status[e] != FAILED
         window = window_masks(p, (self.h, self.w), cfg.fov) & alive[..., None, None]  # (B,R,H,W)
         obs = self.sc.grids[e][:, None].astype(bool) & window
@@ -194,7 +250,10 @@ class World:
         return self._last
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Apply actions ``(B, R)`` for the episodes of the last :meth:`observe`.
+        """Apply the agents' choice for the episodes of the last :meth:`observe`: actions
+        ``(B, R)`` in 0..7, or option scores ``(B, R, 9)`` (the eight moves and wait, higher
+        first; see :mod:`d2m2n.coordination`), whose best move is the action when robots do
+        not coordinate.
 
         Returns ``(arrived, crashed, timed_out)``, each ``(B, R)`` bool: on this step a robot
         reached its current goal / moved into an obstacle / ran out of steps on its leg.
@@ -203,46 +262,119 @@ class World:
         if inp is None:
             raise RuntimeError("World.step() before World.observe()")
         self._last = None
-        e, p, goal, acting, alive = inp.episodes, inp.pos, inp.goal, inp.acting, inp.alive
+        e, p, goal, alive = inp.episodes, inp.pos, inp.goal, inp.alive
+        a = np.asarray(actions)
+        scores = a.astype(np.float64) if a.ndim == 3 else None
+        top = scores[..., :8].argmax(-1) if scores is not None else np.clip(a, 0, 7)
+        top = top.astype(np.int64)
+        on_leg = self.status[e] == ACTIVE
         li = np.minimum(self.leg[e], self.g - 1)
-        a = np.asarray(actions, dtype=np.int64)  # (B, R)
-        bi, ri = np.nonzero(acting)
-        ai = np.clip(a[bi, ri], 0, 7)
+        bi, ri = np.nonzero(inp.acting)
         ei = e[bi]
-        lk = li[bi, ri]
         pr, pc = p[bi, ri, 0], p[bi, ri, 1]
+        leg = on_leg[bi, ri]
+        lk = li[bi, ri]
+        ai = top[bi, ri]
         self.correct.append(
-            ((self.optimal[ei, ri, lk, pr, pc] >> ai.astype(np.uint8)) & 1).astype(bool)
+            (
+                (
+                    self.optimal[ei[leg], ri[leg], lk[leg], pr[leg], pc[leg]]
+                    >> ai[leg].astype(np.uint8)
+                )
+                & 1
+            ).astype(bool)
         )
-        legal = self.moves[ei, pr, pc, ai]
-        target = p[bi, ri] + ACTIONS[ai]
-        if self.cfg.collisions == "block":
-            legal_move = _block(p, bi, ri, target, legal, alive)
-            self.blocked += int((legal & ~legal_move).sum())
+        if self.cfg.coordinating:
+            moved_to, legal_all, taken = self._coordinate(inp, top, scores)
+            opt = taken[bi, ri]
+            legal = legal_all[bi, ri]
+            legal_move = legal & (opt != WAIT)
+            self.blocked += int((opt != ai).sum())
+            newp = moved_to[bi, ri]
+            # robots resting on their goals that were pushed aside
+            rest_b, rest_r = np.nonzero(alive & ~inp.acting & (taken != WAIT))
+            self._move_resting(e, inp, rest_b, rest_r, moved_to, legal_all)
         else:
-            legal_move = legal
-        newp = np.where(legal_move[:, None], target, p[bi, ri])
+            legal = self.moves[ei, pr, pc, ai]
+            target = p[bi, ri] + ACTIONS[ai]
+            if self.cfg.collisions == "block":
+                legal_move = _block(p, bi, ri, target, legal, alive)
+                self.blocked += int((legal & ~legal_move).sum())
+            else:
+                legal_move = legal
+            newp = np.where(legal_move[:, None], target, p[bi, ri])
         self.pos[ei, ri] = newp
-        self.steps[ei, ri, lk] += 1
-        arrived = legal & (newp == goal[bi, ri]).all(1)
-        timeout = ~arrived & (self.steps[ei, ri, lk] >= 3 * self.length[ei, ri, lk])
+        li_leg = lk[leg]
+        self.steps[ei[leg], ri[leg], li_leg] += 1
+        arrived = legal & (newp == goal[bi, ri]).all(1) & leg
+        home = legal & ~leg & (newp == self.home[ei, ri]).all(1)  # back on its final goal
+        timeout = leg & ~arrived & (self.steps[ei, ri, lk] >= 3 * self.length[ei, ri, lk])
         failed = ~legal | timeout
         self.success[ei[arrived], ri[arrived], lk[arrived]] = True
         self.leg[ei[arrived], ri[arrived]] += 1
         done = arrived & (self.leg[ei, ri] >= self.g)
         self.status[ei[done], ri[done]] = FINISHED
         self.status[ei[failed], ri[failed]] = FAILED
+        back = done | home
+        self.home_at[ei[back], ri[back]] = self.t + 1
+        if self.cfg.coordinating:  # priorities: reset on reaching a goal, else one step more
+            self.away[ei, ri] += 1
+            self.away[ei[arrived | home], ri[arrived | home]] = 0
         if self.trace is not None:
             self.trace.append(self.pos.copy())
+            self.present_trace.append(self.status != FAILED)
         self.t += 1
-        out = np.zeros((3,) + acting.shape, bool)
+        out = np.zeros((3,) + inp.acting.shape, bool)
         out[0, bi, ri] = arrived
         out[1, bi, ri] = ~legal
         out[2, bi, ri] = timeout & legal
         return out[0], out[1], out[2]
 
+    def _coordinate(
+        self, inp: StepInput, top: np.ndarray, scores: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One joint move by PIBT: the robots' new cells ``(B, R, 2)``, whether each move is
+        legal on the true map ``(B, R)`` (waits are), and the option each robot took."""
+        e, p, alive, acting = inp.episodes, inp.pos, inp.alive, inp.acting
+        b, r = acting.shape
+        prefs = np.full((b, r, 9), -np.inf)
+        if scores is None:  # plain actions: the action first, then wait
+            prefs[np.arange(b)[:, None], np.arange(r)[None], top] = 1.0
+            prefs[..., WAIT] = 0.0
+        else:
+            prefs[:] = scores
+        prefs[~acting] = resting_scores(inp.obs, inp.window, p, self.cfg.corner_cutting)[~acting]
+        priority = self.away[e] + self.tie[e]
+        if self.cfg.coordination == "central":
+            group = np.where(alive, np.arange(b)[:, None], -1)
+        else:
+            group = components(inp.neighbours, alive)
+            size = np.bincount(group[alive])[group[alive]]  # the records each robot floods
+            self.coordination_bytes += int(size.sum()) * RECORD_BYTES
+        taken = pibt(p, prefs, priority, alive, group, (self.h, self.w))
+        opt = np.where(alive, taken, WAIT)
+        new = p + OPTIONS[opt]
+        new, undone = resolve_conflicts(p, new, alive, priority)
+        self.fallbacks += undone
+        stayed = (new == p).all(-1)
+        opt = np.where(stayed, WAIT, opt)
+        bb, rr = np.nonzero(alive & ~stayed)
+        legal = np.ones((b, r), bool)
+        legal[bb, rr] = self.moves[e[bb], p[bb, rr, 0], p[bb, rr, 1], opt[bb, rr]]
+        new = np.where(legal[..., None], new, p)
+        return new, legal, opt
+
+    def _move_resting(self, e, inp, rb, rr, moved_to, legal) -> None:
+        """Robots resting on their final goals that were pushed aside: they move (or, into a
+        cell their noisy view showed free but is not, fail); they plan their way back."""
+        ok = legal[rb, rr]
+        self.pos[e[rb[ok]], rr[ok]] = moved_to[rb[ok], rr[ok]]
+        self.status[e[rb[~ok]], rr[~ok]] = FAILED
+        self.away[e[rb], rr] += 1
+
     def result(self) -> SimResult:
         """Outcomes so far."""
+        on_home = (self.status == FINISHED) & (self.pos == self.home).all(-1)
         return SimResult(
             self.success,
             self.steps,
@@ -252,7 +384,56 @@ class World:
             self.robot_steps,
             np.stack(self.trace, 2) if self.trace is not None else None,
             self.blocked,
+            on_home,
+            np.where(on_home, self.home_at, -1),
+            np.stack(self.present_trace, 2) if self.present_trace is not None else None,
+            self.coordination_bytes / max(self.robot_steps, 1),
+            self.fallbacks,
+            self.horizon,
         )
+
+
+def check_bodies(sc: Scenarios) -> None:
+    """Robots with bodies cannot share a start cell or a final goal: a clear error otherwise."""
+    for what, pts in (("start cell", sc.starts), ("final goal", sc.goals[:, :, -1])):
+        key = pts[..., 0] * (1 << 20) + pts[..., 1]  # (N, R)
+        srt = np.sort(key, 1)
+        dup = (srt[:, 1:] == srt[:, :-1]).any(1)
+        if dup.any():
+            ep = int(np.flatnonzero(dup)[0])
+            k = srt[ep, 1:][srt[ep, 1:] == srt[ep, :-1]][0]
+            cell = (int(k >> 20), int(k & ((1 << 20) - 1)))
+            raise D2M2NError(
+                f"episode {ep}: two robots share the {what} {cell}; with collisions blocked "
+                "robots have bodies and need their own"
+            )
+
+
+def resting_scores(
+    obs: np.ndarray, window: np.ndarray, pos: np.ndarray, corner_cutting: bool
+) -> np.ndarray:
+    """Option scores ``(B, R, 9)`` of robots resting on their goals: wait, then (if pushed) the
+    moves into cells their own view shows free, in action order."""
+    b, r = pos.shape[:2]
+    h, w = obs.shape[2:]
+    out = np.full((b, r, 9), -np.inf)
+    out[..., WAIT] = 1.0
+    bb, rr = np.meshgrid(np.arange(b), np.arange(r), indexing="ij")
+    tgt = pos[..., None, :] + ACTIONS  # (B, R, 8, 2)
+    inside = (tgt[..., 0] >= 0) & (tgt[..., 0] < h) & (tgt[..., 1] >= 0) & (tgt[..., 1] < w)
+    tr, tc = np.clip(tgt[..., 0], 0, h - 1), np.clip(tgt[..., 1], 0, w - 1)
+
+    def free(rows, cols):
+        return window[bb[..., None], rr[..., None], rows, cols] & (
+            obs[bb[..., None], rr[..., None], rows, cols] == 0
+        )
+
+    ok = inside & free(tr, tc)
+    if not corner_cutting:
+        diag = (ACTIONS[:, 0] != 0) & (ACTIONS[:, 1] != 0)
+        ok &= ~diag | (free(tr, pos[..., None, 1]) & free(pos[..., None, 0], tc))
+    out[..., :8] = np.where(ok, -np.arange(8) * 1e-3, -np.inf)
+    return out
 
 
 def simulate(
@@ -265,21 +446,39 @@ def simulate(
     """Run every episode of ``sc`` with ``agent``, all episodes in one batch."""
     world = World(sc, cfg, seed, record_paths)
     agent.reset(world.n, world.r, (world.h, world.w), cfg)
+    choose = agent_choice(agent, cfg)
     while world.running:
-        world.step(agent.act(world.observe()))
+        world.step(choose(world.observe()))
     return world.result()
 
 
+def agent_choice(agent: Agent, cfg: WorldConfig):
+    """What the world asks of ``agent`` each step: its option scores when robots coordinate
+    and the agent ranks its options (``scores``), else its actions."""
+    if cfg.coordinating and hasattr(agent, "scores"):
+        return agent.scores
+    return agent.act
+
+
 def _block(p, bi, ri, target, legal, alive) -> np.ndarray:
-    """With blocking: robots move in ascending id; a target cell held by another robot that has
-    not failed waits. One pass per robot id, batched over the episodes (a robot appears once per
-    episode, so this is the one-robot-at-a-time rule of :func:`simulate_reference`)."""
+    """The freeze rule: robots move in ascending id; a move into a cell held by another robot
+    that has not failed, or across the diagonal another robot has just crossed, waits. One pass
+    per robot id, batched over the episodes (a robot appears once per episode, so this is the
+    one-robot-at-a-time rule of :func:`simulate_reference`)."""
     ok = legal.copy()
     cur = p.copy()  # (B, R, 2) positions as they are updated, robot by robot
     for i in np.unique(ri):  # ascending
         k = np.flatnonzero((ri == i) & ok)  # robot i's legal moves, one per episode
         b = bi[k]
-        hit = (cur[b] == target[k][:, None, :]).all(-1) & alive[b]  # (m, R)
+        u, v = p[b, i], target[k]  # (m, 2)
+        hit = (cur[b] == v[:, None, :]).all(-1)  # (m, R)
+        diag = ((v - u) != 0).all(1)
+        side_a = np.stack([u[:, 0], v[:, 1]], 1)[:, None]  # (m, 1, 2)
+        side_b = np.stack([v[:, 0], u[:, 1]], 1)[:, None]
+        crossed = ((p[b] == side_a).all(-1) & (cur[b] == side_b).all(-1)) | (
+            (p[b] == side_b).all(-1) & (cur[b] == side_a).all(-1)
+        )
+        hit = (hit | (crossed & diag[:, None])) & alive[b]
         hit[:, i] = False
         wait = hit.any(1)
         ok[k[wait]] = False
@@ -297,22 +496,32 @@ def simulate_reference(
 ) -> SimResult:
     """The plain reference: one episode at a time, one robot at a time, one step at a time."""
     cfg.check()
+    if cfg.collisions == "block":
+        check_bodies(sc)
     n, r, g, _ = sc.goals.shape
     h, w = sc.grids.shape[1:]
     z = cfg.fov // 2
     rngs = episode_generators(seed, n)
+    tie = np.random.default_rng([seed, TIE_STREAM]).random((n, r))
     length = leg_lengths(sc, cfg.corner_cutting)
     success = np.zeros((n, r, g), bool)
     steps = np.zeros((n, r, g), np.int64)
+    on_goal = np.zeros((n, r), bool)
+    goal_time = np.full((n, r), -1, np.int64)
+    horizon = np.zeros(n, np.int64)
     correct: list[bool] = []
-    neighbour_sum = robot_steps = blocked = 0
+    neighbour_sum = robot_steps = blocked = sent = fallbacks = 0
     agent.reset(n, r, (h, w), cfg)  # agent state is indexed by episode, as in the batched run
-    traces = []
+    choose = agent_choice(agent, cfg)
+    traces, presence = [], []
     for ep in range(n):
         grid = sc.grids[ep]
         pos = [tuple(int(x) for x in sc.starts[ep, i]) for i in range(r)]
+        home = [tuple(int(x) for x in sc.goals[ep, i, -1]) for i in range(r)]
+        horizon[ep] = max(sum(3 * int(length[ep, i, k]) for k in range(g)) for i in range(r))
         leg = [0] * r
         status = [ACTIVE] * r
+        away = [0] * r
         opt = [
             [
                 expert_labels(grid[None], sc.goals[ep, i, k][None], cfg.corner_cutting).optimal[0]
@@ -321,8 +530,16 @@ def simulate_reference(
             for i in range(r)
         ]
         t = 0
-        trace = [list(pos)]
-        while ACTIVE in status:
+        trace, here = [list(pos)], [[True] * r]
+
+        while any(
+            s == ACTIVE
+            or (
+                (cfg.coordinating and status[i] == FINISHED and pos[i] != home[i])
+                and t < horizon[ep]
+            )
+            for i, s in enumerate(status)
+        ):
             obs = np.zeros((1, r, h, w), np.uint8)
             window = np.zeros((1, r, h, w), bool)
             draws = rngs[ep].random((r, cfg.fov, cfg.fov)) < cfg.noise if cfg.noise > 0 else None
@@ -347,44 +564,120 @@ def simulate_reference(
             neighbour_sum += int(adj.sum())
             robot_steps += sum(s != FAILED for s in status)
             goal = np.array([[sc.goals[ep, i, min(leg[i], g - 1)] for i in range(r)]])
-            acting = np.array([[s == ACTIVE for s in status]])
+            moving = [
+                s == ACTIVE
+                or (
+                    (cfg.coordinating and status[i] == FINISHED and pos[i] != home[i])
+                    and t < horizon[ep]
+                )
+                for i, s in enumerate(status)
+            ]
+            acting = np.array([moving])
             alive = np.array([[s != FAILED for s in status]])
-            a = agent.act(
-                StepInput(t, np.array([ep]), obs, window, np.array([pos]), goal, adj, acting, alive)
+            a = np.asarray(
+                choose(
+                    StepInput(
+                        t, np.array([ep]), obs, window, np.array([pos]), goal, adj, acting, alive
+                    )
+                )
             )
             alive_now = [st != FAILED for st in status]  # who blocks: alive at the step's start
+            start = list(pos)
+            target: dict[int, tuple[int, int]] = {}
+            taken: dict[int, int] = {}
+            if cfg.coordinating:
+                taken = _coordinate_reference(
+                    a[0], obs[0], window[0], start, alive_now, moving, away, tie[ep], adj[0], cfg
+                )
+                stay, undone = _resolve_reference(
+                    start, taken, alive_now, [away[i] + tie[ep, i] for i in range(r)]
+                )
+                fallbacks += undone
+                if cfg.coordination == "pibt":
+                    for i in range(r):
+                        if alive_now[i]:
+                            sent += RECORD_BYTES * _component_size(adj[0], alive_now, i)
+                for i in range(r):
+                    if alive_now[i] and (i in stay or taken[i] == WAIT):
+                        taken[i] = WAIT
+                    if alive_now[i] and taken[i] != WAIT:
+                        dr, dc = (int(x) for x in OPTIONS[taken[i]])
+                        target[i] = (start[i][0] + dr, start[i][1] + dc)
             for i in range(r):
-                if status[i] != ACTIVE:
+                if status[i] == FAILED or (not moving[i] and i not in target):
                     continue
-                act = int(a[0, i])
+                act = _top(a[0, i])
+                on_leg = status[i] == ACTIVE
                 k = leg[i]
-                correct.append(bool(opt[i][k][pos[i]] >> act & 1))
-                dr, dc = (int(x) for x in ACTIONS[act])
-                legal = move_allowed(grid, pos[i][0], pos[i][1], act, cfg.corner_cutting)
-                target = (pos[i][0] + dr, pos[i][1] + dc)
-                moved = legal
-                if legal and cfg.collisions == "block":
-                    moved = not any(pos[j] == target and alive_now[j] for j in range(r) if j != i)
-                    blocked += not moved
+                if on_leg:
+                    correct.append(bool(opt[i][k][start[i]] >> act & 1))
+                if cfg.coordinating:
+                    blocked += moving[i] and taken[i] != act
+                    step_to = target.get(i)
+                    legal = step_to is None or move_allowed(
+                        grid, start[i][0], start[i][1], taken[i], cfg.corner_cutting
+                    )
+                    moved = legal and step_to is not None
+                    if not moving[i]:  # resting on its final goal, pushed aside
+                        if moved:
+                            pos[i] = step_to
+                            away[i] += 1
+                        else:
+                            status[i] = FAILED
+                        continue
+                else:
+                    dr, dc = (int(x) for x in ACTIONS[act])
+                    legal = move_allowed(grid, start[i][0], start[i][1], act, cfg.corner_cutting)
+                    step_to = (start[i][0] + dr, start[i][1] + dc)
+                    moved = legal
+                    if legal and cfg.collisions == "block":
+                        moved = not any(
+                            alive_now[j]
+                            and (pos[j] == step_to or _crossed(start[i], step_to, start[j], pos[j]))
+                            for j in range(r)
+                            if j != i
+                        )
+                        blocked += not moved
                 if moved:
-                    pos[i] = target
+                    pos[i] = step_to
+                if not on_leg:  # finished, pushed off its final goal earlier: on its way back
+                    if not legal:
+                        status[i] = FAILED
+                    elif pos[i] == home[i]:
+                        goal_time[ep, i] = t + 1
+                        away[i] = 0
+                    else:
+                        away[i] += 1
+                    continue
                 steps[ep, i, k] += 1
                 goal_k = tuple(int(x) for x in sc.goals[ep, i, k])
                 if legal and pos[i] == goal_k:
                     success[ep, i, k] = True
                     leg[i] += 1
+                    away[i] = 0
                     if leg[i] == g:
                         status[i] = FINISHED
+                        goal_time[ep, i] = t + 1
                 elif not legal or steps[ep, i, k] >= 3 * length[ep, i, k]:
                     status[i] = FAILED
+                else:
+                    away[i] += 1
             trace.append(list(pos))
+            here.append([s != FAILED for s in status])
             t += 1
+        for i in range(r):
+            on_goal[ep, i] = status[i] == FINISHED and pos[i] == home[i]
         traces.append(np.array(trace))  # (T_ep + 1, R, 2)
-    paths = None
-    if record_paths:  # padded with each episode's final positions, as the batched run leaves them
+        presence.append(np.array(here))  # (T_ep + 1, R)
+    paths = present = None
+    if record_paths:  # padded with each episode's final state, as the batched run leaves them
         tmax = max(len(x) for x in traces)
-        paths = np.stack([np.concatenate([x, np.repeat(x[-1:], tmax - len(x), 0)]) for x in traces])
-        paths = paths.transpose(0, 2, 1, 3)  # (N, R, T+1, 2)
+
+        def pad(x):
+            return np.concatenate([x, np.repeat(x[-1:], tmax - len(x), 0)])
+
+        paths = np.stack([pad(x) for x in traces]).transpose(0, 2, 1, 3)  # (N, R, T+1, 2)
+        present = np.stack([pad(x) for x in presence]).transpose(0, 2, 1)  # (N, R, T+1)
     return SimResult(
         success,
         steps,
@@ -394,4 +687,108 @@ def simulate_reference(
         robot_steps,
         paths,
         blocked,
+        on_goal,
+        np.where(on_goal, goal_time, -1),
+        present,
+        sent / max(robot_steps, 1),
+        fallbacks,
+        horizon,
     )
+
+
+def _top(a: np.ndarray) -> int:
+    """The action of one robot's choice: its action, or its best-scored move."""
+    return int(np.argmax(a[:8])) if np.ndim(a) == 1 else int(np.clip(a, 0, 7))
+
+
+def _crossed(u, v, uj, vj) -> bool:
+    """True when the moves ``u -> v`` and ``uj -> vj`` cross one 2x2 square diagonally."""
+    if u[0] == v[0] or u[1] == v[1]:
+        return False
+    a, b = (u[0], v[1]), (v[0], u[1])
+    return (uj == a and vj == b) or (uj == b and vj == a)
+
+
+def _component_size(adj: np.ndarray, alive: list[bool], i: int) -> int:
+    """Robots reachable from ``i`` over communication links (``i`` included), by BFS."""
+    seen, todo = {i}, [i]
+    while todo:
+        j = todo.pop()
+        for k in np.flatnonzero(adj[j]).tolist():
+            if alive[k] and k not in seen:
+                seen.add(k)
+                todo.append(k)
+    return len(seen)
+
+
+def _coordinate_reference(a, obs, window, pos, alive, moving, away, tie, adj, cfg) -> dict:
+    """The options PIBT gives one episode's robots (plain: robot by robot)."""
+    r = len(pos)
+    h, w = obs.shape[1:]
+    scores = np.full((r, 9), -np.inf)
+    group = np.full(r, -1)
+    for i in range(r):
+        if not alive[i]:
+            continue
+        if moving[i]:
+            if np.ndim(a[i]) == 1:
+                scores[i] = a[i]
+            else:
+                scores[i, int(np.clip(a[i], 0, 7))], scores[i, WAIT] = 1.0, 0.0
+        else:  # resting on its final goal: wait, else a cell its view shows free
+            scores[i, WAIT] = 1.0
+            for k, (dr, dc) in enumerate(ACTIONS.tolist()):
+                rr, cc = pos[i][0] + dr, pos[i][1] + dc
+                seen_free = 0 <= rr < h and 0 <= cc < w and window[i, rr, cc] and not obs[i, rr, cc]
+                if seen_free and not cfg.corner_cutting and dr and dc:
+                    seen_free = all(
+                        window[i, x, y] and not obs[i, x, y]
+                        for x, y in ((rr, pos[i][1]), (pos[i][0], cc))
+                    )
+                if seen_free:
+                    scores[i, k] = -k * 1e-3
+        if cfg.coordination == "central":
+            group[i] = 0
+        elif group[i] < 0:  # label the robots of its component
+            todo = [i]
+            group[i] = i
+            while todo:
+                j = todo.pop()
+                for k in range(r):
+                    if adj[j, k] and alive[k] and group[k] < 0:
+                        group[k] = i
+                        todo.append(k)
+    prio = np.array([away[i] + tie[i] for i in range(r)])
+    choice = pibt_reference(np.array(pos), scores, prio, np.array(alive), group, (h, w))
+    return {i: int(choice[i]) for i in range(r)}
+
+
+def _resolve_reference(pos, taken, alive, priority) -> tuple[set, int]:
+    """The robots whose moves the physics undoes (plain pairwise rounds, as
+    :func:`d2m2n.coordination.resolve_conflicts`), and how many moves that is."""
+    from d2m2n.coordination import conflicts
+
+    r = len(pos)
+    stay: set[int] = set()
+
+    def target(i):
+        if i in stay or taken.get(i, WAIT) == WAIT:
+            return pos[i]
+        dr, dc = (int(x) for x in OPTIONS[taken[i]])
+        return (pos[i][0] + dr, pos[i][1] + dc)
+
+    while True:
+        before = np.array(pos)
+        after = np.array([target(i) for i in range(r)])
+        found = conflicts(before, after, np.array(alive))
+        if not found:
+            return stay, len(stay)
+        undo = set()
+        for kind, i, j in found:
+            mi, mj = target(i) != pos[i], target(j) != pos[j]
+            lower_i = priority[i] < priority[j]
+            if mi and (not mj or lower_i or kind == "swap"):
+                undo.add(i)
+            if mj and (not mi or not lower_i or kind == "swap"):
+                undo.add(j)
+        stay |= undo

@@ -32,10 +32,11 @@ import numpy as np
 import torch
 
 from d2m2n.checkpoints import load_memory
+from d2m2n.coordination import rank_with_wait
 from d2m2n.errors import D2M2NError
 from d2m2n.expert import reachable
 from d2m2n.sim import StepInput, WorldConfig
-from d2m2n.world import allowed_moves, share_beliefs
+from d2m2n.world import ACTIONS, allowed_moves, share_beliefs
 
 BELIEFS = ("prob", "threshold", "exact")
 THRESHOLDS = {"threshold": 0.95, "own_threshold": 0.95}
@@ -207,11 +208,40 @@ class D2M2NAgent:
 
     @torch.no_grad()
     def act(self, step: StepInput) -> np.ndarray:
-        prob = self.beliefs(step)
         out = np.zeros(step.acting.shape, np.int64)
-        bi, ri = np.nonzero(step.acting)
+        bi, ri, logits, _ = self._logits(step)
+        if bi.size:
+            out[bi, ri] = logits.argmax(1).cpu().numpy()
+        return out
+
+    @torch.no_grad()
+    def scores(self, step: StepInput) -> np.ndarray:
+        """Option scores ``(B, R, 9)`` (see :mod:`d2m2n.coordination`): the VIN's logits at the
+        robot's cell, and "wait" above the moves into cells the VIN does not value higher
+        than its own (a cell's value: its best logit)."""
+        out = np.zeros(step.acting.shape + (9,))
+        bi, ri, logits, dense = self._logits(step)
         if bi.size == 0:
             return out
+        h, w = dense.shape[2:]
+        pos = step.pos[bi, ri]
+        value = dense.amax(1).cpu().numpy()  # (K, H, W)
+        k = np.arange(bi.size)
+        tgt = pos[:, None, :] + ACTIONS[None]  # (K, 8, 2)
+        inside = (tgt[..., 0] >= 0) & (tgt[..., 0] < h) & (tgt[..., 1] >= 0) & (tgt[..., 1] < w)
+        nxt = value[k[:, None], tgt[..., 0].clip(0, h - 1), tgt[..., 1].clip(0, w - 1)]
+        nxt = np.where(inside, nxt, -np.inf)
+        here = value[k, pos[:, 0], pos[:, 1]]
+        out[bi, ri] = rank_with_wait(logits.cpu().numpy(), here, nxt)
+        return out
+
+    def _logits(self, step: StepInput):
+        """Update the memories from ``step``; the acting robots ``(bi, ri)``, their move logits
+        ``(K, 8)`` (moves their readings rule out at ``-inf``) and the dense ``(K, 8, H, W)``."""
+        prob = self.beliefs(step)
+        bi, ri = np.nonzero(step.acting)
+        if bi.size == 0:
+            return bi, ri, torch.zeros(0, 8), torch.zeros(0, 8, 1, 1)
         prob = prob[torch.from_numpy(bi), torch.from_numpy(ri)]  # (K, H, W)
         pos, goal = step.pos[bi, ri], step.goal[bi, ri]
         cut = self.threshold if self.belief_kind == "threshold" else None
@@ -232,9 +262,8 @@ class D2M2NAgent:
                 todo = todo[self._cut_off(rb, pos[todo], goal[todo])]
         goal_t = torch.from_numpy(goal).to(self.device)
         k = np.arange(bi.size)
-        logits = self._dense_logits(step.episodes[bi], ri, belief, goal_t)[
-            k, :, pos[:, 0], pos[:, 1]
-        ]  # (K, 8)
+        dense = self._dense_logits(step.episodes[bi], ri, belief, goal_t)
+        logits = dense[k, :, pos[:, 0], pos[:, 1]]  # (K, 8)
         if self.trust_observation:
             legal = np.zeros((bi.size, 8), bool)
             for occupied in self._move_masks(prob, cut, step, bi, ri):  # most cautious first
@@ -243,8 +272,7 @@ class D2M2NAgent:
                 legal[free] = ok[free]
             legal[~legal.any(1)] = True  # boxed in by its readings (noise): let the VIN choose
             logits = logits.masked_fill(torch.from_numpy(~legal).to(self.device), -torch.inf)
-        out[bi, ri] = logits.argmax(1).cpu().numpy()
-        return out
+        return bi, ri, logits, dense
 
     def _planning_map(
         self,

@@ -135,14 +135,19 @@ class MAGATAgent:
         self.model, self.card, self.path = model, card, path
 
     @torch.no_grad()
-    def actions(self, obs: np.ndarray, adj: np.ndarray, valid: np.ndarray) -> np.ndarray:
-        """Actions ``(B, R)`` for MAGAT observations ``(B, R, 3, S, S)``, the communication
-        graph ``(B, R, R)`` and the robots present ``(B, R)``."""
+    def logits(self, obs: np.ndarray, adj: np.ndarray, valid: np.ndarray) -> torch.Tensor:
+        """Action logits ``(B, R, 8)`` for MAGAT observations ``(B, R, 3, S, S)``, the
+        communication graph ``(B, R, R)`` and the robots present ``(B, R)``."""
         self.model.eval()
         x = torch.from_numpy(obs).to(self.device, torch.float32)
-        logits = self.model(
+        return self.model(
             x, torch.from_numpy(adj).to(self.device), torch.from_numpy(valid).to(self.device)
-        )  # (B, R, 8)
+        )
+
+    @torch.no_grad()
+    def actions(self, obs: np.ndarray, adj: np.ndarray, valid: np.ndarray) -> np.ndarray:
+        """Actions ``(B, R)`` for :meth:`logits`' inputs (argmax, or drawn with ``sample``)."""
+        logits = self.logits(obs, adj, valid)  # (B, R, 8)
         if self.sample:
             flat = torch.softmax(logits.reshape(-1, logits.shape[-1]), -1)
             a = torch.multinomial(flat, 1, generator=self.gen).reshape(logits.shape[:-1])
@@ -167,6 +172,21 @@ class MAGATAgent:
             return self.act_full(step, pos, goals)
         obs = ego_observations(step.obs, step.pos, step.goal, step.alive, self.fov)
         return self.actions(obs, step.neighbours, step.alive)
+
+    def scores(self, step: StepInput) -> np.ndarray:
+        """Option scores ``(B, R, 9)`` (see :mod:`d2m2n.coordination`): MAGAT's logits, and
+        "wait" right after its first choice (it has no value of where it stands)."""
+        obs = ego_observations(step.obs, step.pos, step.goal, step.alive, self.fov)
+        logits = self.logits(obs, step.neighbours, step.alive).cpu().numpy().astype(np.float64)
+        if self.sample:  # its drawn action first
+            a = self.actions(obs, step.neighbours, step.alive)
+            np.put_along_axis(logits, a[..., None], logits.max(-1, keepdims=True) + 1.0, -1)
+        b, r = logits.shape[:2]
+        flat = logits.reshape(b * r, 8)
+        top = flat.max(1)
+        second = np.sort(flat, 1)[:, -2]
+        wait = np.where(second < top, (top + second) / 2, top)  # a tie goes to the move
+        return np.concatenate([flat, wait[:, None]], 1).reshape(b, r, 9)
 
     # -- full observability ------------------------------------------------------------------
 

@@ -6,7 +6,8 @@ sender's belief after ``t - 1``) — shares it whole, and replans every step wit
 unknown cells taken as free, ties to the lowest action index. Its own cell and its goal are taken
 as free while planning (noise can mark them occupied). Without a path in its belief it takes the
 free-in-belief move that most reduces the Chebyshev distance to the goal. With
-``avoid_robots`` (default: when collisions block) the robots on the 8 cells around it are
+``avoid_robots`` (default: when collisions block under the freeze rule; the coordination of
+:mod:`d2m2n.coordination` needs the robots' cells in the ranking, to push through) the robots on the 8 cells around it are
 obstacles of that step's plan (never of its belief), its goal excepted. Measured on COMPLEX 32×32,
 16 robots, collisions blocked (NOTES.md, 2026-12-17): SPL 0.37 planning through robots, 0.56
 avoiding every robot in the 7×7 window, 0.65 avoiding the adjacent ones only.
@@ -18,9 +19,31 @@ from __future__ import annotations
 
 import numpy as np
 
+from d2m2n.coordination import distance_scores
 from d2m2n.expert import FIRST_OPTIMAL, expert_labels
 from d2m2n.sim import StepInput, WorldConfig
 from d2m2n.world import ACTIONS, allowed_moves, share_beliefs
+
+
+def belief_maps(beliefs: np.ndarray, pos: np.ndarray, goals: np.ndarray) -> np.ndarray:
+    """The maps a belief planner runs BFS on: the beliefs (unknown = free) with each robot's own
+    cell and goal taken as free (noise can mark them occupied)."""
+    k = len(beliefs)
+    maps = beliefs.astype(np.uint8).copy()
+    maps[np.arange(k), goals[:, 0], goals[:, 1]] = 0
+    maps[np.arange(k), pos[:, 0], pos[:, 1]] = 0
+    return maps
+
+
+def belief_scores(
+    beliefs: np.ndarray, pos: np.ndarray, goals: np.ndarray, corner_cutting: bool = True
+) -> np.ndarray:
+    """Option scores ``(K, 9)`` of :func:`plan_on_beliefs` (its action is the best move)."""
+    if len(beliefs) == 0:
+        return np.zeros((0, 9))
+    maps = belief_maps(beliefs, pos, goals)
+    dist = expert_labels(maps, goals, corner_cutting).dist
+    return distance_scores(maps, dist, pos, goals, corner_cutting)
 
 
 class PlanCache:
@@ -32,18 +55,24 @@ class PlanCache:
     def __init__(self, n: int, robots: int, shape: tuple[int, int]) -> None:
         self.goals = np.full((n, robots, 2), -1, np.int64)
         self.optimal = np.zeros((n, robots, *shape), np.uint8)
+        self.dist = np.zeros((n, robots, *shape), np.int16)
 
     def lookup(
         self, who: tuple[np.ndarray, np.ndarray], grids: np.ndarray, goals: np.ndarray, cc: bool
     ) -> np.ndarray:
         """Optimal sets ``(K, H, W)`` of the robots ``who`` = (episodes, robots) on the true
         maps ``grids`` ``(N, H, W)`` of their episodes."""
+        self.refresh(who, grids, goals, cc)
+        return self.optimal[who]
+
+    def refresh(self, who, grids: np.ndarray, goals: np.ndarray, cc: bool) -> None:
+        """Recompute BFS for the robots ``who`` whose goal changed."""
         e, r = who
         i = np.flatnonzero((self.goals[e, r] != goals).any(1))
         if i.size:
-            self.optimal[e[i], r[i]] = expert_labels(grids[e[i]], goals[i], cc).optimal
+            lab = expert_labels(grids[e[i]], goals[i], cc)
+            self.optimal[e[i], r[i]], self.dist[e[i], r[i]] = lab.optimal, lab.dist
             self.goals[e[i], r[i]] = goals[i]
-        return self.optimal[e, r]
 
 
 def plan_on_beliefs(
@@ -53,9 +82,7 @@ def plan_on_beliefs(
     k = len(beliefs)
     if k == 0:
         return np.zeros(0, np.int64)
-    maps = beliefs.astype(np.uint8).copy()
-    maps[np.arange(k), goals[:, 0], goals[:, 1]] = 0
-    maps[np.arange(k), pos[:, 0], pos[:, 1]] = 0
+    maps = belief_maps(beliefs, pos, goals)
     optimal = expert_labels(maps, goals, corner_cutting).optimal
     a = FIRST_OPTIMAL[optimal[np.arange(k), pos[:, 0], pos[:, 1]]]
     stuck = np.flatnonzero(a < 0)
@@ -96,9 +123,8 @@ class OracleAgent:
         self.belief = np.zeros((n, robots) + tuple(shape), bool)  # (N, R, H, W)
         self.shape = shape
         world = world or WorldConfig()
-        self.avoiding = (
-            world.collisions == "block" if self.avoid_robots is None else self.avoid_robots
-        )
+        freeze = world.collisions == "block" and not world.coordinating
+        self.avoiding = freeze if self.avoid_robots is None else self.avoid_robots
         if self.messages == "delta":  # one block a byte of the packed map, which starts empty
             from d2m2n.messaging import DeltaLinks
 
@@ -113,6 +139,22 @@ class OracleAgent:
         return None if self.links is None else self.links.stats()
 
     def act(self, step: StepInput) -> np.ndarray:
+        maps, bi, ri = self._plan_maps(step)
+        out = np.zeros(step.acting.shape, np.int64)
+        out[bi, ri] = plan_on_beliefs(
+            maps, step.pos[bi, ri], step.goal[bi, ri], self.corner_cutting
+        )
+        return out
+
+    def scores(self, step: StepInput) -> np.ndarray:
+        """Option scores ``(B, R, 9)`` (see :mod:`d2m2n.coordination`): BFS on the belief."""
+        maps, bi, ri = self._plan_maps(step)
+        out = np.zeros(step.acting.shape + (9,))
+        out[bi, ri] = belief_scores(maps, step.pos[bi, ri], step.goal[bi, ri], self.corner_cutting)
+        return out
+
+    def _plan_maps(self, step: StepInput) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Update the beliefs from ``step``; the maps the acting robots ``(bi, ri)`` plan on."""
         e = step.episodes
         prev = self.belief[e]  # (B, R, H, W): beliefs after t - 1, what neighbours send now
         if self.links is not None:  # the bit-packed maps, a byte a block
@@ -120,15 +162,11 @@ class OracleAgent:
             self.links.step(step.t, e, packed, step.neighbours)
         belief = share_beliefs(prev, step.obs, step.neighbours)
         self.belief[e] = belief
-        out = np.zeros(step.acting.shape, np.int64)
         bi, ri = np.nonzero(step.acting)
         maps = belief[bi, ri]
         if self.avoiding:
             maps = maps | robots_nearby(step, bi, ri)
-        out[bi, ri] = plan_on_beliefs(
-            maps, step.pos[bi, ri], step.goal[bi, ri], self.corner_cutting
-        )
-        return out
+        return maps, bi, ri
 
 
 def robots_nearby(step: StepInput, bi: np.ndarray, ri: np.ndarray, radius: int = 1) -> np.ndarray:
@@ -165,6 +203,22 @@ class SimExpertAgent:
 
     def message_bytes(self) -> int:
         return 0
+
+    def scores(self, step: StepInput) -> np.ndarray:
+        """Option scores ``(B, R, 9)``: BFS distances on the true map."""
+        out = np.zeros(step.acting.shape + (9,))
+        bi, ri = np.nonzero(step.acting)
+        if bi.size:
+            e, goals = step.episodes[bi], step.goal[bi, ri]
+            if self.cache is None:
+                dist = expert_labels(self.grids[e], goals, self.corner_cutting).dist
+            else:
+                self.cache.refresh((e, ri), self.grids, goals, self.corner_cutting)
+                dist = self.cache.dist[e, ri]
+            out[bi, ri] = distance_scores(
+                self.grids[e], dist, step.pos[bi, ri], goals, self.corner_cutting
+            )
+        return out
 
     def act(self, step: StepInput) -> np.ndarray:
         out = np.zeros(step.acting.shape, np.int64)

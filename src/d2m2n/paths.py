@@ -1,0 +1,190 @@
+"""Paths files: every robot's position at every step, replayed without the simulator.
+
+A paths file is an ``.npz`` with
+
+- ``positions`` int ``(episodes, robots, steps + 1, 2)``: ``(row, col)`` at each step (step 0 is the
+  start; after an episode ends, its last positions repeat);
+- ``present`` bool ``(episodes, robots, steps + 1)``: whether the robot stands on the map then (a
+  robot that moved into an obstacle or ran out of steps leaves it);
+- ``meta``: a JSON string (agent, world rules, seed, version).
+
+:func:`check_paths` replays such a file against its scenarios and the world's rules alone — moves
+of at most one cell in the eight directions (or a wait), never onto an obstacle or off the map,
+no robot appearing, and with bodies no two robots in one cell, no swap, no two crossing one 2×2
+square diagonally — and recomputes the metrics from the positions: the multi-robot path-finding
+benchmark's CSR (every robot of an episode on its final goal at the end), ISR (the share of
+robots on their final goals at the end, having visited their goals in order), sum of costs and
+makespan (over the episodes every robot solved: a robot's cost is the step it last arrived on its
+final goal), and SPL (a leg succeeds when its goal is reached within 3 × its BFS length).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from d2m2n import metrics
+from d2m2n.coordination import conflicts
+from d2m2n.errors import D2M2NError
+from d2m2n.io import atomic_save
+from d2m2n.maps.scenarios import Scenarios, leg_lengths
+from d2m2n.world import move_allowed
+
+
+def save_paths(path: str | Path, positions: np.ndarray, present: np.ndarray, meta: dict) -> None:
+    """Write a paths file atomically."""
+    arrays = {
+        "positions": np.asarray(positions, np.int32),
+        "present": np.asarray(present, bool),
+        "meta": np.array(json.dumps(meta)),
+    }
+    atomic_save(path, lambda f: np.savez_compressed(f, **arrays))
+
+
+def load_paths(path: str | Path) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Read and check a paths file: ``positions``, ``present``, ``meta``."""
+    p = Path(path)
+    if not p.is_file():
+        raise D2M2NError(f"{p}: no such paths file")
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            pos, present = z["positions"], z["present"]
+            meta = json.loads(str(z["meta"])) if "meta" in z else {}
+    except (OSError, ValueError, KeyError) as exc:
+        raise D2M2NError(f"{p}: not a paths file ({exc})") from None
+    if pos.ndim != 4 or pos.shape[-1] != 2 or present.shape != pos.shape[:3]:
+        raise D2M2NError(
+            f"{p}: 'positions' must be (episodes, robots, steps + 1, 2) and 'present' "
+            f"(episodes, robots, steps + 1), got {pos.shape} and {present.shape}"
+        )
+    return pos.astype(np.int64), present.astype(bool), meta
+
+
+@dataclass
+class PathsReport:
+    """What :func:`check_paths` found."""
+
+    conflicts: list[tuple] = field(default_factory=list)  # (episode, step, kind, i, j)
+    violations: list[tuple] = field(default_factory=list)  # (episode, step, kind, robot)
+    metrics: dict = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return not self.conflicts and not self.violations
+
+
+def check_paths(
+    positions: np.ndarray,
+    present: np.ndarray,
+    sc: Scenarios,
+    bodies: bool = True,
+    corner_cutting: bool = True,
+) -> PathsReport:
+    """Replay ``positions`` / ``present`` against ``sc`` (plain loops, independent of the
+    simulator); with ``bodies`` robots may not collide. See the module docstring."""
+    n, r, t1, _ = positions.shape
+    if (n, r) != sc.starts.shape[:2]:
+        raise D2M2NError(
+            f"the paths hold {n} episodes x {r} robots, the scenarios {sc.episodes} x {sc.robots}"
+        )
+    if t1 < 1:
+        raise D2M2NError("the paths hold no step")
+    rep = PathsReport()
+    h, w = sc.grids.shape[1:]
+    for e in range(n):
+        grid = sc.grids[e]
+        for i in range(r):
+            if not present[e, i, 0] or tuple(positions[e, i, 0]) != tuple(sc.starts[e, i]):
+                rep.violations.append((e, 0, "not at its start", i))
+        for t in range(t1 - 1):
+            for i in range(r):
+                if not present[e, i, t + 1]:
+                    continue
+                if not present[e, i, t]:
+                    rep.violations.append((e, t + 1, "appears", i))
+                    continue
+                (r0, c0), (r1, c1) = positions[e, i, t], positions[e, i, t + 1]
+                dr, dc = int(r1 - r0), int(c1 - c0)
+                if not (0 <= r1 < h and 0 <= c1 < w) or grid[r1, c1]:
+                    rep.violations.append((e, t + 1, "on an obstacle or off the map", i))
+                elif max(abs(dr), abs(dc)) > 1:
+                    rep.violations.append((e, t + 1, "jumps", i))
+                elif (dr, dc) != (0, 0) and not move_allowed(
+                    grid, int(r0), int(c0), _action(dr, dc), corner_cutting
+                ):
+                    rep.violations.append((e, t + 1, "cuts a corner", i))
+            if bodies:
+                both = present[e, :, t] & present[e, :, t + 1]
+                for kind, i, j in conflicts(positions[e, :, t], positions[e, :, t + 1], both):
+                    rep.conflicts.append((e, t + 1, kind, i, j))
+    rep.metrics = path_metrics(positions, present, sc, corner_cutting)
+    return rep
+
+
+def _action(dr: int, dc: int) -> int:
+    from d2m2n.world import ACTIONS
+
+    return int(np.flatnonzero((ACTIONS == (dr, dc)).all(1))[0])
+
+
+def path_metrics(
+    positions: np.ndarray, present: np.ndarray, sc: Scenarios, corner_cutting: bool = True
+) -> dict:
+    """CSR, ISR, sum of costs, makespan, SPL and success rate from positions alone."""
+    n, r, t1, _ = positions.shape
+    g = sc.goals_per_robot
+    length = leg_lengths(sc, corner_cutting)  # (N, R, G)
+    success = np.zeros((n, r, g), bool)
+    taken = np.zeros((n, r, g), np.int64)
+    on_goal = np.zeros((n, r), bool)
+    cost = np.full((n, r), -1, np.int64)
+    for e in range(n):
+        for i in range(r):
+            leg, start, failed = 0, 0, False
+            for t in range(1, t1):
+                if leg == g or failed:
+                    break
+                if not present[e, i, t]:
+                    failed = True
+                    taken[e, i, leg] = t - start
+                    break
+                if tuple(positions[e, i, t]) == tuple(sc.goals[e, i, leg]):
+                    taken[e, i, leg] = t - start
+                    success[e, i, leg] = t - start <= 3 * length[e, i, leg]
+                    failed = not success[e, i, leg]
+                    leg, start = leg + 1, t
+            if leg < g and not failed:
+                taken[e, i, leg] = t1 - 1 - start
+            home = tuple(sc.goals[e, i, -1])
+            if success[e, i].all() and present[e, i, -1] and tuple(positions[e, i, -1]) == home:
+                on_goal[e, i] = True
+                t = t1 - 1
+                while t > start and tuple(positions[e, i, t - 1]) == home:
+                    t -= 1
+                cost[e, i] = t
+    solved = on_goal.all(1)
+    return {
+        "csr": float(solved.mean()),
+        "isr": float(on_goal.mean()),
+        "sum_of_costs": float(cost[solved].sum(1).mean()) if solved.any() else None,
+        "makespan": float(cost[solved].max(1).mean()) if solved.any() else None,
+        "solved_episodes": int(solved.sum()),
+        "spl": metrics.spl(success, length, taken),
+        "success_rate": metrics.success_rate(success),
+    }
+
+
+def team_metrics(on_goal: np.ndarray, goal_time: np.ndarray) -> dict:
+    """The simulator's CSR, ISR, sum of costs and makespan (the same rules as
+    :func:`path_metrics`) from each robot's end state ``(N, R)`` and last arrival step."""
+    solved = on_goal.all(1)
+    return {
+        "csr": float(solved.mean()),
+        "isr": float(on_goal.mean()),
+        "sum_of_costs": float(goal_time[solved].sum(1).mean()) if solved.any() else None,
+        "makespan": float(goal_time[solved].max(1).mean()) if solved.any() else None,
+        "solved_episodes": int(solved.sum()),
+    }
