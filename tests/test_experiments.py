@@ -427,10 +427,12 @@ def test_e8_tiny_resumes_and_is_in_the_report(tmp_path, monkeypatch):
     from d2m2n.experiments.reproduce import _e8_headline, _e8_lines
 
     res = e8.run_e8(tmp_path, episodes=2, sizes=(16, 32), teams=(2,), progress=False)
-    assert len(res["points"]) == 2 * 3  # complex 16, 32; mapf 32
-    by = {(p["family"], p["size"], p["collisions"]): p for p in res["points"]}
+    assert len(res["points"]) == 3 * 3  # complex 16, 32; mapf 32; each under three rules
+    by = {(p["family"], p["size"], p["rule"]): p for p in res["points"]}
     assert set(by[("complex", 16, "ignore")]["agents"]) == set(e8.AGENTS)
-    p = by[("mapf", 32, "block")]
+    assert by[("complex", 16, "pibt")]["collisions"] == "block"
+    assert by[("complex", 16, "pibt")]["agents"]["expert"]["csr"] == 1.0  # 2 robots always pass
+    p = by[("mapf", 32, "freeze")]
     assert set(p["agents"]) == set(e8.AGENTS)
     from d2m2n.checkpoints import load_memory
 
@@ -445,7 +447,8 @@ def test_e8_tiny_resumes_and_is_in_the_report(tmp_path, monkeypatch):
     assert "blocked_per_robot_step" in p["agents"]["oracle"]
     assert p["agents"]["expert"]["spl"] <= 1.0
     assert (tmp_path / "e8.png").stat().st_size > 10_000
-    assert "| mapf | 32 | 2 | block |" in (tmp_path / "e8.md").read_text()
+    assert "| mapf | 32 | 2 | freeze |" in (tmp_path / "e8.md").read_text()
+    assert "| mapf | 32 | 2 | pibt |" in (tmp_path / "e8.md").read_text()
     monkeypatch.setattr(e8, "run_point", lambda *a, **k: pytest.fail("a done point reran"))
     again = e8.run_e8(tmp_path, episodes=2, sizes=(16, 32), teams=(2,), progress=False)
     assert again["points"] == res["points"]
@@ -462,7 +465,7 @@ def test_e8_tiny_resumes_and_is_in_the_report(tmp_path, monkeypatch):
     one = e8.run_e8(tmp_path / "w1", episodes=2, **small)
     two = e8.run_e8(tmp_path / "w2", episodes=2, workers=2, **{**small, "teams": (2, 3)})
     assert [p for p in two["points"] if p["robots"] == 2] == one["points"]
-    assert [p["robots"] for p in two["points"]] == [2, 2, 3, 3]
+    assert [p["robots"] for p in two["points"]] == [2, 2, 2, 3, 3, 3]
     if importlib.util.find_spec("ray"):  # the same sweep on a 2-CPU embedded Ray cluster
         three = e8.run_e8(tmp_path / "ray", episodes=2, ray="local", workers=2, **small)
         assert three["points"] == one["points"]

@@ -149,20 +149,21 @@ class Scripted:
 
 @pytest.mark.parametrize("sim", [simulate, simulate_reference])
 def test_blocking_stops_swaps_and_shared_cells_and_counts_the_waits(sim):
-    """Blocked: two robots never swap cells or move into one cell; each wait is counted; with
-    collisions ignored they pass through each other."""
+    """Blocked under the freeze rule: two robots never swap cells or move into one cell; each
+    wait is counted; with collisions ignored they pass through each other."""
     g = np.zeros((1, 3, 6), np.uint8)
     east, west = 2, 3
     # swap: robots at (1, 2) and (1, 3) head for each other's cell
     swap = Scenarios(g, np.array([[[1, 2], [1, 3]]]), np.array([[[[1, 5]], [[1, 0]]]]))
-    res = sim(swap, Scripted([east, west]), WorldConfig(collisions="block"), record_paths=True)
+    freeze = WorldConfig(collisions="block", coordination="none")
+    res = sim(swap, Scripted([east, west]), freeze, record_paths=True)
     assert (res.paths[0, :, -1] == [[1, 2], [1, 3]]).all()  # neither ever moved
     assert not res.success.any() and res.blocked == res.correct.size == 2 * 3 * 3
     free = sim(swap, Scripted([east, west]), WorldConfig(), record_paths=True)
     assert free.success.all() and free.blocked == 0
     # vertex conflict: both step into (1, 2); robot 0 moves first, robot 1 waits
     meet = Scenarios(g, np.array([[[1, 1], [1, 3]]]), np.array([[[[1, 2]], [[1, 0]]]]))
-    res = sim(meet, Scripted([east, west]), WorldConfig(collisions="block"), record_paths=True)
+    res = sim(meet, Scripted([east, west]), freeze, record_paths=True)
     assert res.paths[0, :, 1].tolist() == [[1, 2], [1, 3]]
     assert res.success[0, 0, 0] and res.blocked >= 1
 

@@ -676,6 +676,23 @@ def bench_sim_cmd(
     typer.echo(summary(res))
 
 
+@bench_app.command("coordination")
+def bench_coordination_cmd(
+    quick: Annotated[bool, Opt("--quick", help="2 episodes instead of 8.")] = False,
+    agent: Annotated[str, Opt(help="d2m2n, d2m2n-own, oracle, expert or magat.")] = "d2m2n",
+    size: Annotated[int, Opt(help="Map side (COMPLEX).", min=8)] = 64,
+    robots: Annotated[int, Opt(help="Robots per episode.", min=2)] = 64,
+    json_out: JsonOut = None,
+    seed: Seed = 0,
+) -> None:
+    """The coordination's share of a run's time, and batched PIBT vs the plain rule, same run."""
+    from d2m2n.bench.coordination import bench_coordination, summary
+
+    res = bench_coordination(quick=quick, agent=agent, seed=seed, size=size, robots=robots)
+    _write_json(json_out, res)
+    typer.echo(summary(res))
+
+
 @bench_app.command("vin")
 def bench_vin_cmd(
     quick: Annotated[bool, Opt("--quick", help="A quarter of the maps per size.")] = False,
@@ -899,7 +916,8 @@ def experiment_e8(
     workers: Workers = None,
     ray: RayAddress = None,
 ) -> None:
-    """E8 (beyond the paper): SPL vs map size and team size, collisions ignored and blocked."""
+    """E8 (beyond the paper): SPL vs map size and team size; collisions ignored, blocked under
+    the freeze rule, blocked with PIBT."""
     from d2m2n.experiments import e8
 
     size_list = _ints(sizes, "--sizes")
@@ -910,6 +928,44 @@ def experiment_e8(
     res = e8.run_e8(out, n, size_list, team_list, fams, maps_dir=maps, workers=k, ray=address)
     typer.echo(f"wrote {out / 'e8.json'}, {out / 'e8.md'} and {out / 'e8.png'}")
     typer.echo(e8.table(res))
+
+
+@experiment_app.command("mapf")
+def experiment_mapf(
+    out: OutDir = Path("runs/mapf"),
+    quick: Annotated[
+        bool, Opt("--quick", help="2 .scen files a map, 8 and 16 robots, Oracle and expert.")
+    ] = False,
+    maps: Annotated[
+        str | None, Opt(help="Benchmark maps, comma-separated (the four 32x32).")
+    ] = None,
+    teams: Annotated[
+        str | None, Opt(help="Robots per episode, comma-separated (8,16,32,64).")
+    ] = None,
+    scens: Annotated[
+        int | None, Opt(help=".scen files a map, one episode each (25).", min=1)
+    ] = None,
+    agents: Annotated[str | None, Opt(help="Agents, comma-separated (all).")] = None,
+    workers: Workers = None,
+    ray: RayAddress = None,
+) -> None:
+    """Whole MAPF-benchmark maps with their .scen tasks, bodies and PIBT: CSR, ISR, sum of costs."""
+    from d2m2n.experiments import mapf
+
+    def names(text, default):
+        return tuple(x.strip() for x in text.split(",") if x.strip()) if text else default
+
+    q = mapf.QUICK if quick else {}
+    kw = {
+        "maps": names(maps, mapf.MAPS),
+        "teams": _ints(teams, "--teams", 1) if teams else q.get("teams", mapf.TEAMS),
+        "scens": scens or q.get("scens", mapf.SCENS),
+        "agents": names(agents, q.get("agents", mapf.AGENTS)),
+    }
+    k, address = _sweep_opts(workers, ray)
+    res = mapf.run_mapf(out, workers=k, ray=address, **kw)
+    typer.echo(f"wrote {out / 'mapf.json'}, {out / 'mapf.md'} and {out / 'mapf.png'}")
+    typer.echo(mapf.table(res))
 
 
 @experiment_app.command("messages")
@@ -1022,7 +1078,7 @@ def demo(
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script; returns the exit code."""
     try:
-        app(args=argv, prog_name="d2m2n", standalone_mode=False)
+        rc = app(args=argv, prog_name="d2m2n", standalone_mode=False)
     except D2M2NError as e:
         print(f"d2m2n: error: {e}", file=sys.stderr)
         return 2
@@ -1040,7 +1096,7 @@ def main(argv: list[str] | None = None) -> int:
         msg = " ".join(e.format_message().split())
         print(f"d2m2n: error: {msg}", file=sys.stderr)
         return int(getattr(e, "exit_code", 2))
-    return 0
+    return rc if isinstance(rc, int) else 0  # typer.Exit(n) inside a command returns n
 
 
 try:  # Typer's parser errors (bad option, missing value, invalid choice), and click's where

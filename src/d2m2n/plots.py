@@ -315,9 +315,15 @@ def plot_dataset_samples(path: str | os.PathLike, samples: dict[str, list]) -> i
     return panels
 
 
+RULE_NAMES = {"ignore": "collisions ignored", "pibt": "bodies, PIBT", "freeze": "bodies, freeze"}
+
+
 def plot_e8(path: str | os.PathLike, result: dict) -> None:
     """E8: SPL against the team size, one panel per (map family, size); collisions ignored
-    solid, blocked dashed; the message bytes of the Oracle's map in each panel's title."""
+    solid, blocked with PIBT dashed, blocked under the freeze rule dotted; the message bytes of
+    the Oracle's map in each panel's title."""
+    from d2m2n.experiments.e8 import point_rule
+
     panels = sorted({(p["family"], p["size"]) for p in result["points"]})
     n = len(panels)
     cols = min(n, 3)
@@ -329,11 +335,11 @@ def plot_e8(path: str | os.PathLike, result: dict) -> None:
     for ax, (fam, size) in zip(axes.flat, panels, strict=False):
         pts = [p for p in result["points"] if p["family"] == fam and p["size"] == size]
         for agent in result["agents"]:
-            for col, ls in (("ignore", "-"), ("block", "--")):
+            for col, ls in (("ignore", "-"), ("pibt", "--"), ("freeze", ":")):
                 have = sorted(
                     (p["robots"], p["agents"][agent]["spl"])
                     for p in pts
-                    if p["collisions"] == col and agent in p["agents"]
+                    if point_rule(p) == col and agent in p["agents"]
                 )
                 if not have:
                     continue
@@ -344,7 +350,7 @@ def plot_e8(path: str | os.PathLike, result: dict) -> None:
                     ls,
                     color=c,
                     marker=marker,
-                    label=f"{label}, collisions {col}",
+                    label=f"{label}, {RULE_NAMES[col]}",
                 )
         ax.set_xscale("log", base=2)
         teams = sorted({p["robots"] for p in pts})
@@ -518,3 +524,34 @@ def paths_svg(
     )
     out.append("</svg>")
     atomic_write_bytes(path, "\n".join(out).encode())
+
+
+def plot_mapf(path: str | os.PathLike, result: dict) -> None:
+    """The MAPF-benchmark sweep: CSR (solid) and SPL (dashed) against the team size, one panel
+    per map."""
+    maps = list(dict.fromkeys(p["map"] for p in result["points"]))
+    fig, axes = plt.subplots(1, len(maps), figsize=(4 * len(maps), 3.8), dpi=110, squeeze=False)
+    styles = dict(AGENT_STYLE) | {"expert-freeze": ("#999999", "x", "expert, freeze rule")}
+    for ax, m in zip(axes[0], maps, strict=True):
+        pts = sorted((p for p in result["points"] if p["map"] == m), key=lambda p: p["robots"])
+        for agent in result["agents"]:
+            have = [(p["robots"], p["agents"][agent]) for p in pts if agent in p["agents"]]
+            if not have:
+                continue
+            c, marker, label = styles.get(agent, ("#333333", ".", agent))
+            xs = [k for k, _ in have]
+            ax.plot(xs, [a["csr"] for _, a in have], "-", color=c, marker=marker, label=label)
+            ax.plot(xs, [a["spl"] for _, a in have], "--", color=c, marker=marker, alpha=0.6)
+        ax.set_xscale("log", base=2)
+        teams = sorted({p["robots"] for p in pts})
+        ax.set_xticks(teams, [str(t) for t in teams])
+        ax.set_ylim(0, 1.02)
+        ax.set_title(m)
+        ax.set_xlabel("robots")
+        ax.grid(alpha=0.3)
+    axes[0, 0].set_ylabel("CSR (solid), SPL (dashed)")
+    axes[0, -1].legend(fontsize=7, loc="lower left")
+    fig.suptitle("MAPF benchmark, 32x32, collisions blocked, PIBT among robots in range 8")
+    fig.tight_layout()
+    atomic_save(path, lambda f: fig.savefig(f, format="png"))
+    plt.close(fig)

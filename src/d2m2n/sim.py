@@ -26,6 +26,7 @@ episodes are batched.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -207,6 +208,8 @@ class World:
         self.tie = np.random.default_rng([seed, TIE_STREAM]).random((n, r))
         self.coordination_bytes = 0
         self.fallbacks = 0
+        self.coordination_seconds = 0.0  # wall time of the coordination (d2m2n bench coordination)
+        self.coordination_log: list | None = None  # a list: every PIBT call's inputs go there
         self._last: StepInput | None = None
 
     def _displaced(self) -> np.ndarray:
@@ -335,6 +338,7 @@ class World:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """One joint move by PIBT: the robots' new cells ``(B, R, 2)``, whether each move is
         legal on the true map ``(B, R)`` (waits are), and the option each robot took."""
+        t0 = time.perf_counter()
         e, p, alive, acting = inp.episodes, inp.pos, inp.alive, inp.acting
         b, r = acting.shape
         prefs = np.full((b, r, 9), -np.inf)
@@ -352,6 +356,8 @@ class World:
             size = np.bincount(group[alive])[group[alive]]  # the records each robot floods
             self.coordination_bytes += int(size.sum()) * RECORD_BYTES
         taken = pibt(p, prefs, priority, alive, group, (self.h, self.w))
+        if self.coordination_log is not None:
+            self.coordination_log.append((p, prefs, priority, alive, group, taken))
         opt = np.where(alive, taken, WAIT)
         new = p + OPTIONS[opt]
         new, undone = resolve_conflicts(p, new, alive, priority)
@@ -362,6 +368,7 @@ class World:
         legal = np.ones((b, r), bool)
         legal[bb, rr] = self.moves[e[bb], p[bb, rr, 0], p[bb, rr, 1], opt[bb, rr]]
         new = np.where(legal[..., None], new, p)
+        self.coordination_seconds += time.perf_counter() - t0
         return new, legal, opt
 
     def _move_resting(self, e, inp, rb, rr, moved_to, legal) -> None:

@@ -13,8 +13,10 @@ beside the bit-packed map's size.
   16×16 model on every size), the true-map expert (an upper bound), and D2M2N and
   ``d2m2n-own`` with the default memory of each size (16×16: the shipped H = 32 one; 32×32 and
   64×64: the grid memory, one file for both, whose message grows with the map).
-- Both collision modes run on the same scenario file; with ``block`` the Oracles plan around
-  adjacent robots (their default then) and the blocked moves per robot-step are reported.
+- Three rules run on the same scenario file: collisions ignored; blocked under the freeze rule
+  (a move into a held cell waits; the Oracles plan around adjacent robots, their default then);
+  blocked with PIBT coordination among robots in range. Blocked moves per robot-step, CSR
+  (every robot of an episode on its goal at the end) and ISR are reported.
 
 Each (maps, size, team) is one task of a sweep (:mod:`d2m2n.sweep`), its points kept in
 ``out/tasks`` as they finish (a rerun skips them); then ``e8.json``, ``e8.md`` and ``e8.png``.
@@ -35,7 +37,9 @@ from d2m2n.sweep import Plan, Task, run_plan
 SIZES = (16, 32, 64)
 TEAMS = (4, 8, 16, 32)
 FAMILIES = ("complex", "mapf")
-COLLISIONS = ("ignore", "block")
+RULES = {"ignore": ("ignore", "pibt"), "freeze": ("block", "none"), "pibt": ("block", "pibt")}
+"""E8's interaction rules: (collisions, coordination) — ignored (the paper's), blocked under the
+freeze rule, blocked with PIBT coordination (:mod:`d2m2n.coordination`)."""
 MAPF_MAPS = {
     32: ("maze-32-32-4", "random-32-32-20", "room-32-32-4"),
     64: ("room-64-64-8", "random-64-64-10"),
@@ -110,8 +114,11 @@ DELTA_AGENTS = ("d2m2n", "d2m2n-own", "oracle")
 """Agents whose messages E8 also counts as incremental ones (:mod:`d2m2n.messaging`)."""
 
 
-def run_point(sc: Scenarios, size: int, collisions: str, seed: int) -> dict:
+def run_point(sc: Scenarios, size: int, rule: str, seed: int) -> dict:
+    collisions, coordination = RULES[rule]
     keep = (
+        "csr",
+        "isr",
         "spl",
         "success_rate",
         "asa",
@@ -126,7 +133,15 @@ def run_point(sc: Scenarios, size: int, collisions: str, seed: int) -> dict:
         ck = world.pop("checkpoint", "default")
         if agent in DELTA_AGENTS and world["comm_range"] > 0:
             world["messages"] = "delta"  # the same run; it also counts the incremental bytes
-        r = evaluate(sc, agent, seed=seed, collisions=collisions, checkpoint=ck, **world)
+        r = evaluate(
+            sc,
+            agent,
+            seed=seed,
+            collisions=collisions,
+            coordination=coordination,
+            checkpoint=ck,
+            **world,
+        )
         out[key] = {k: r[k] for k in keep if r.get(k) is not None}
         if "message_bytes_full" in r:
             out[key] |= {
@@ -179,6 +194,7 @@ def plan_e8(
                 "episodes": episodes,
                 "maps_dir": maps_dir,
                 "memory": memory_name(s),  # a point kept from before another memory shipped reruns
+                "rules": tuple(RULES),  # ... and one kept from before the coordination
             },
             command=command,
             result=out / "tasks" / f"{fam}-{s}-{k}.json",
@@ -219,23 +235,30 @@ def run_e8(
 
 
 def _group(
-    family: str, size: int, robots: int, episodes: int, maps_dir: Path, memory: str | None = None
+    family: str,
+    size: int,
+    robots: int,
+    episodes: int,
+    maps_dir: Path,
+    memory: str | None = None,
+    rules: tuple[str, ...] = tuple(RULES),
 ) -> list[dict]:
-    """One task: the points of one (family, size, team), every collision mode, on one scenario
-    file (``memory``: the default memory of ``size`` the D2M2N agents load, recorded)."""
+    """One task: the points of one (family, size, team), every rule, on one scenario file
+    (``memory``: the default memory of ``size`` the D2M2N agents load, recorded)."""
     sc = scenarios(family, size, robots, episodes, Path(maps_dir))
     return [
         {
             "family": family,
             "size": size,
             "robots": robots,
-            "collisions": col,
+            "rule": rule,
+            "collisions": RULES[rule][0],
             "episodes": sc.episodes,
             "bitmap_bytes": bitmap_bytes(size),
             "memory": memory,
-            "agents": run_point(sc, size, col, point_seed(family, size, robots)),
+            "agents": run_point(sc, size, rule, point_seed(family, size, robots)),
         }
-        for col in COLLISIONS
+        for rule in rules
     ]
 
 
@@ -252,6 +275,11 @@ def _result(points: list[dict], episodes: int) -> dict:
     }
 
 
+def point_rule(p: dict) -> str:
+    """A point's rule (points kept from before the coordination carry only ``collisions``)."""
+    return p.get("rule", "freeze" if p["collisions"] == "block" else "ignore")
+
+
 NAMES = {
     "d2m2n": "D2M2N",
     "d2m2n-own": "D2M2N + own map",
@@ -263,17 +291,19 @@ NAMES = {
 
 
 def table(result: dict) -> str:
-    """Markdown: one row per point, SPL (success) per agent, messages, blocked moves."""
+    """Markdown: one row per point, SPL (success; CSR with bodies) per agent, messages, blocked
+    moves."""
     agents = result["agents"]
     head = (
-        "| maps | size | robots | collisions | "
-        + " | ".join(f"{NAMES[a]} SPL (succ.)" for a in agents)
+        "| maps | size | robots | rule | "
+        + " | ".join(f"{NAMES[a]} SPL (succ.; CSR)" for a in agents)
         + " | Oracle blocked / robot-step | message bytes, whole (incremental mean): "
         + ", ".join(NAMES[a] for a in agents if a not in ("expert", "oracle-own"))
         + " | bit-packed map |"
     )
     lines = [
-        f"E8: {result['episodes_per_point']} held-out episodes per point, 7x7 view, range 8.",
+        f"E8: {result['episodes_per_point']} held-out episodes per point, 7x7 view, range 8; "
+        "rule: collisions ignored, blocked under the freeze rule, blocked with PIBT.",
         "",
         head,
         "|" + "---|" * (head.count("|") - 1),
@@ -281,7 +311,11 @@ def table(result: dict) -> str:
     for p in result["points"]:
         ag = p["agents"]
         cells = [
-            f"{ag[a]['spl']:.3f} ({ag[a]['success_rate']:.2f})" if a in ag else "—" for a in agents
+            f"{ag[a]['spl']:.3f} ({ag[a]['success_rate']:.2f}"
+            + (f"; {ag[a]['csr']:.2f})" if "csr" in ag[a] and p["collisions"] == "block" else ")")
+            if a in ag
+            else "—"
+            for a in agents
         ]
         blocked = ag["oracle"].get("blocked_per_robot_step") if p["collisions"] == "block" else None
         msgs = ", ".join(
@@ -295,7 +329,7 @@ def table(result: dict) -> str:
             if a not in ("expert", "oracle-own")
         )
         lines.append(
-            f"| {p['family']} | {p['size']} | {p['robots']} | {p['collisions']} | "
+            f"| {p['family']} | {p['size']} | {p['robots']} | {point_rule(p)} | "
             + " | ".join(cells)
             + f" | {'—' if blocked is None else f'{blocked:.3f}'} | {msgs} | {p['bitmap_bytes']} |"
         )

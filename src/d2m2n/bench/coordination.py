@@ -1,0 +1,88 @@
+"""``d2m2n bench coordination``: what the coordination costs, and its batched rule against the
+plain one-robot-at-a-time reference.
+
+An episode batch of 64 robots on 64×64 COMPLEX maps (the E8 settings: 7×7 view, range 8,
+collisions blocked, PIBT) runs once with the chosen agent; the world times its coordination (the
+option scores of robots resting on their goals, the components, PIBT, the physics check) inside
+every step, so ``share`` is the coordination's part of the whole run. Every PIBT call's inputs are
+kept, and the two rules decide them again, one after the other: :func:`d2m2n.coordination.pibt`
+over the batch against :func:`d2m2n.coordination.pibt_reference` episode by episode, which must
+give the same joint moves. The unit is robot decisions per second.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from d2m2n.agents import make_agent
+from d2m2n.coordination import pibt, pibt_reference
+from d2m2n.errors import D2M2NError
+from d2m2n.maps.scenarios import generate_scenarios
+from d2m2n.sim import World, WorldConfig, agent_choice
+
+
+def bench_coordination(
+    quick: bool = False, agent: str = "d2m2n", seed: int = 0, size: int = 64, robots: int = 64
+) -> dict:
+    """Run the benchmark; returns the JSON-ready result."""
+    if robots < 2 or size < 8:
+        raise D2M2NError("the coordination benchmark needs at least 2 robots on 8x8 maps")
+    n = 2 if quick else 8
+    sc = generate_scenarios("complex", size, n, robots=robots, seed=seed + 47)
+    cfg = WorldConfig(collisions="block")
+    policy = make_agent(agent, False, grids=sc.grids, dataset="complex", size=size)
+    world = World(sc, cfg, seed)
+    world.coordination_log = []
+    policy.reset(world.n, world.r, (world.h, world.w), cfg)
+    choose = agent_choice(policy, cfg)
+    t = time.perf_counter()
+    while world.running:
+        world.step(choose(world.observe()))
+    total = time.perf_counter() - t
+    log = world.coordination_log
+    decisions = int(sum(c[3].sum() for c in log))
+    t = time.perf_counter()
+    fast = [pibt(p, s, pr, al, g, (size, size)) for p, s, pr, al, g, _ in log]
+    t_fast = time.perf_counter() - t
+    t = time.perf_counter()
+    ref = [
+        np.stack(
+            [pibt_reference(p[e], s[e], pr[e], al[e], g[e], (size, size)) for e in range(len(p))]
+        )
+        for p, s, pr, al, g, _ in log
+    ]
+    t_ref = time.perf_counter() - t
+    same = all(np.array_equal(a, b) for a, b in zip(fast, ref, strict=True))
+    res = world.result()
+    return {
+        "what": f"coordination (PIBT), {agent}, COMPLEX {size}x{size}, {n} episodes x {robots} robots",
+        "ours": decisions / t_fast,
+        "reference": decisions / t_ref,
+        "ratio": t_ref / t_fast,
+        "unit": "robot decisions/s",
+        "share": world.coordination_seconds / total,
+        "coordination_seconds": world.coordination_seconds,
+        "run_seconds": total,
+        "steps": len(log),
+        "decisions": decisions,
+        "identical_moves": bool(same),
+        "success_rate": float(res.success.mean()),
+        "csr": float(res.on_goal.all(1).mean()),
+        "fallbacks": res.fallbacks,
+        "agent": agent,
+        "size": size,
+        "robots": robots,
+        "seed": seed,
+    }
+
+
+def summary(res: dict) -> str:
+    """The one line ``d2m2n bench coordination`` prints."""
+    return (
+        f"coordination: {100 * res['share']:.1f}% of the run ({res['coordination_seconds']:.1f} of "
+        f"{res['run_seconds']:.1f} s, {res['agent']}); batched PIBT {res['ours']:.0f} vs plain "
+        f"{res['reference']:.0f} {res['unit']}: {res['ratio']:.2f}x"
+        + ("" if res["identical_moves"] else "  (MOVES DIFFER)")
+    )
