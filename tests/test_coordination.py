@@ -158,7 +158,10 @@ def test_with_a_range_of_four_or_more_the_decentralized_rule_is_the_central_one(
         world = dict(collisions="block", comm_range=rng)
         a = simulate(sc, OracleAgent(), WorldConfig(**world), seed=1, record_paths=True)
         b = simulate(
-            sc, OracleAgent(), WorldConfig(**world, coordination="central"), seed=1,
+            sc,
+            OracleAgent(),
+            WorldConfig(**world, coordination="central"),
+            seed=1,
             record_paths=True,
         )
         np.testing.assert_array_equal(a.paths, b.paths)
@@ -186,9 +189,7 @@ def test_a_robot_resting_on_its_goal_is_pushed_aside_and_returns(sim):
     assert (0, 3) in visited  # robot 0 stepped into the pocket to let robot 1 through
     assert tuple(res.paths[0, 0, -1]) == (1, 3)
     assert check_paths(res.paths, res.present, sc).ok
-    frozen = sim(
-        sc, SimExpertAgent(sc.grids), WorldConfig(collisions="block", coordination="none")
-    )
+    frozen = sim(sc, SimExpertAgent(sc.grids), WorldConfig(collisions="block", coordination="none"))
     assert not frozen.success[0, 1].any()  # the freeze rule: robot 1 waits until it times out
 
 
@@ -288,8 +289,19 @@ def test_cli_paths_check_and_render(tmp_path):
             [sys.executable, "-m", "d2m2n", *args], capture_output=True, text=True
         )
 
-    r = cli("evaluate", "--scenarios", str(scen), "--agent", "oracle", "--collisions", "block",
-            "--paths", str(paths), "--json", str(out))
+    r = cli(
+        "evaluate",
+        "--scenarios",
+        str(scen),
+        "--agent",
+        "oracle",
+        "--collisions",
+        "block",
+        "--paths",
+        str(paths),
+        "--json",
+        str(out),
+    )
     assert r.returncode == 0, r.stderr
     res = json.loads(out.read_text())
     assert {"csr", "isr", "sum_of_costs", "makespan"} <= res.keys()

@@ -298,7 +298,8 @@ REPRODUCE_MEMORY_HELP = (
     "retrains it with its card's settings. Another memory's results in --out are refused."
 )
 AVOID_HELP = (
-    "oracle: plan around the robots in view (default: when --collisions block); "
+    "oracle: plan around the adjacent robots (default: with --collisions block --coordination "
+    "none; PIBT needs their cells in the ranking); "
     "--ignore-robots plans through them."
 )
 DATASET_HELP = (

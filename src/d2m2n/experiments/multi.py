@@ -1,7 +1,8 @@
 """E3–E5: the multi-robot task under partial observability (COMPLEX 16×16, SPEC §6).
 
 - E3: SPL against the number of robots (1–6), the communication range (4–14) and the field of
-  view (5–15), the other two at the defaults (4 robots, range 8, 7×7 field);
+  view (5–15), the other two at the defaults (4 robots, range 8, 7×7 field); and the defaults'
+  episodes once more with bodies (collisions blocked, PIBT coordination: SPL, CSR, ISR);
 - E4: SPL against the sensor noise p ∈ {0, .005, .01, .02, .05};
 - E5: SPL of each goal index 1–5 when every robot visits five goals in order.
 
@@ -150,6 +151,8 @@ def _point(
             "spl_per_goal",
             "variant",
             "parameters",
+            "csr",
+            "isr",
         )
         out[key] = {k: r[k] for k in keep if r.get(k) is not None}
         if a in MEMORY_AGENTS:
@@ -229,11 +232,15 @@ def plan_e3(
             **_world(**{sweep: v}),
         )
         points.append((f"{sweep}-{v}", kw))
+        if si == 0 and cfg == DEFAULTS:  # the paper's setting with bodies: the same episodes
+            points.append(("bodies", {**kw, "sampled_magat": False, "collisions": "block"}))
     tasks = _tasks(name, out, command, points)
+    bodies = next((t for t in tasks if t.key.endswith("/bodies")), None)
+    tasks_sweep = [t for t in tasks if t is not bodies]
 
     def finish(results: dict) -> dict:
         sweeps: dict[str, list] = {}
-        for (_, sweep, _, v), t in zip(todo, tasks, strict=True):
+        for (_, sweep, _, v), t in zip(todo, tasks_sweep, strict=True):
             old = next(
                 (
                     p["agents"]
@@ -255,6 +262,13 @@ def plan_e3(
             "memory": _memories(p["agents"] for pts in sweeps.values() for p in pts),
             "paper": PAPER["E3_defaults"],
         }
+        if bodies is not None:  # the defaults with collisions blocked and PIBT coordination
+            old = (prev or {}).get("bodies", {}).get("agents")
+            result["bodies"] = {
+                "collisions": "block",
+                "coordination": "pibt",
+                "agents": _merged(results[bodies.key], old),
+            }
         _save(out, name, result)
         return result
 

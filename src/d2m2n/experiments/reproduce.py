@@ -358,6 +358,12 @@ def headline(
                 f"| E3 SPL, {what} | {spl(a, 'd2m2n')} | {spl(a, 'd2m2n-own')} "
                 f"| {spl(a, 'magat')} | {spl(a, 'oracle')} | {pe3['d2m2n']} / {pe3['magat']} |"
             )
+        if e == "e3" and "bodies" in results.get(e, {}):
+            a = results[e]["bodies"]["agents"]
+            lines.append(
+                f"| E3 SPL, the same with bodies (collisions blocked, PIBT) | {spl(a, 'd2m2n')} "
+                f"| {spl(a, 'd2m2n-own')} | {spl(a, 'magat')} | {spl(a, 'oracle')} | — |"
+            )
     if "e4" in results:
         e4, pe4 = results["e4"]["points"][-1], results["e4"]["paper"]
         lines.append(
@@ -586,6 +592,19 @@ def _multi_lines(results: dict, suffix: str, missing: dict | None = None) -> lis
                 f"MAGAT ({m.get('variant', 'F-128')}, {m.get('parameters', '?')} parameters) acts by "
                 f"argmax; sampling from its softmax at the defaults gives SPL {ms['spl']:.3f} "
                 f"(success {ms['success_rate']:.3f}) against {m['spl']:.3f} ({m['success_rate']:.3f}).",
+            ]
+        if "bodies" in e3:
+            b = e3["bodies"]["agents"]
+            lines += [
+                "",
+                "The defaults' episodes with bodies (collisions blocked, PIBT coordination among "
+                "robots in range), SPL (CSR): "
+                + ", ".join(
+                    f"{a} {b[a]['spl']:.3f} ({b[a].get('csr', float('nan')):.2f})"
+                    for a in agents
+                    if a in b
+                )
+                + ".",
             ]
         lines += ["", f"![E3](e3{suffix}/e3{suffix}.png)", ""]
     if e4 is not None:
