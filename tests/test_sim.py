@@ -192,8 +192,10 @@ def test_oracle_avoiding_robots_plans_around_an_adjacent_one():
         assert agent.act(step(other))[0, 0] == want
         assert not agent.belief.any()
     default = OracleAgent()
+    default.reset(1, 2, (3, 6), WorldConfig(collisions="block", coordination="none"))
+    assert default.avoiding  # the freeze rule: plan around them
     default.reset(1, 2, (3, 6), WorldConfig(collisions="block"))
-    assert default.avoiding
+    assert not default.avoiding  # PIBT ranks the cells robots stand on, to push through
     default.reset(1, 2, (3, 6), WorldConfig())
     assert not default.avoiding
 
