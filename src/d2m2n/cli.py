@@ -1028,7 +1028,12 @@ def reproduce(
     workers: Workers = None,
     ray: RayAddress = None,
     skip_e8: Annotated[
-        bool, Opt("--skip-e8", help="Leave out E8 (scale), the longest part of the quick run.")
+        bool,
+        Opt(
+            "--skip-e8",
+            help="Leave out E8 (scale) and the MAPF-benchmark sweep, the longest part of the "
+            "quick run.",
+        ),
     ] = False,
 ) -> None:
     """Run E1-E8 and write report.md with every number beside the paper's (reruns skip done ones).

@@ -77,6 +77,7 @@ def plan_mapf(
     teams: tuple[int, ...] = TEAMS,
     scens: int = SCENS,
     agents: tuple[str, ...] = AGENTS,
+    command: str | None = None,
 ) -> Plan:
     """The sweep: one task per (map, team)."""
     bad = [a for a in agents if a not in AGENTS]
@@ -86,7 +87,7 @@ def plan_mapf(
 
     for m in maps:
         benchmark_files(m)  # a clear error for a map that does not ship
-    command = (
+    command = command or (
         f"d2m2n experiment mapf --out {out} --maps {','.join(maps)} --teams "
         f"{','.join(map(str, teams))} --scens {scens} --agents {','.join(agents)}"
     )

@@ -1,8 +1,8 @@
 """``d2m2n reproduce``: every experiment of the paper into one folder and one ``report.md``.
 
 E1 (memory table and drift), E2 (VIN table), E3–E5 (multi-robot curves), E6 (qualitative
-example), E7 (dataset samples), and beyond the paper E8 (scale: map and team size, collisions;
-``skip_e8`` leaves it out); the report sets each number beside the paper's, with sample
+example), E7 (dataset samples), and beyond the paper E8 (scale: map and team size, collisions)
+and the MAPF-benchmark sweep with bodies (``skip_e8`` leaves both out); the report sets each number beside the paper's, with sample
 counts and seeds, and links the figures. ``--quick`` uses the shipped checkpoints and small
 samples. The full run evaluates at the experiments' full sizes and trains every model it uses
 from scratch: E1's 18 memories and E1-WINDOWS' 16 at ``e1_budget`` seconds each (or
@@ -27,6 +27,9 @@ MULTI = ("e3", "e4", "e5", "e3-authors", "e4-authors", "e5-authors")
 """The experiments that evaluate D2M2N on a memory: E3–E5 on both floorplan styles."""
 MAGAT_USERS = ("e2", *MULTI)  # the experiments that evaluate MAGAT
 QUICK_LEAVES_OUT = ("e4-authors", "e5-authors")
+BEYOND_SCALE = ("e8", "mapf")
+"""What ``skip_e8`` leaves out: E8 and the MAPF-benchmark sweep with bodies (both beyond the
+paper, on the shipped checkpoints in the full run too)."""
 """``--quick`` runs the authors' floorplans at E3's defaults only (it must stay short)."""
 E1_BUDGET = 300.0
 """Seconds of training per E1 memory in the full run, unless steps are given."""
@@ -103,6 +106,7 @@ def train_d2m2n_models(
 
 ORDER = (
     "e8",
+    "mapf",
     "e2",
     "e3",
     "e4",
@@ -121,7 +125,9 @@ ORDER = (
 def experiments(quick: bool, skip_e8: bool = False) -> tuple[str, ...]:
     """The experiments a run makes, in :data:`ORDER`."""
     return tuple(
-        e for e in ORDER if not (quick and e in QUICK_LEAVES_OUT) and not (skip_e8 and e == "e8")
+        e
+        for e in ORDER
+        if not (quick and e in QUICK_LEAVES_OUT) and not (skip_e8 and e in BEYOND_SCALE)
     )
 
 
@@ -159,6 +165,17 @@ def plan_experiment(name: str, d: Path, settings: dict) -> Plan:
             e8.QUICK["teams"] if quick else e8.TEAMS,
             e8.FAMILIES if (maps_dir / "room-64-64-8.map").is_file() else ("complex",),
             maps_dir,
+            command=command,
+        )
+    if name == "mapf":
+        from d2m2n.experiments import mapf
+
+        q = mapf.QUICK if quick else {}
+        return mapf.plan_mapf(
+            d,
+            teams=q.get("teams", mapf.TEAMS),
+            scens=q.get("scens", mapf.SCENS),
+            agents=q.get("agents", mapf.AGENTS),
             command=command,
         )
     if name in ("e1", "e1-windows"):
@@ -520,7 +537,19 @@ def report(
         lines += _e8_lines(results["e8"])
     elif "e8" in missing:
         lines += ["## E8 — scale (beyond the paper)", "", f"Missing: {missing['e8']}.", ""]
+    if "mapf" in results or "mapf" in missing:
+        section(
+            "mapf",
+            "MAPF benchmark with bodies (beyond the paper): whole 32×32 maps, their .scen tasks",
+            lambda m: [_mapf_table(m), "![MAPF](mapf/mapf.png)", ""],
+        )
     return "\n".join(lines) + "\n"
+
+
+def _mapf_table(result: dict) -> str:
+    from d2m2n.experiments.mapf import table
+
+    return table(result)
 
 
 def _e8_lines(e8: dict) -> list[str]:
