@@ -33,6 +33,7 @@ identical joint moves.
 from __future__ import annotations
 
 import sys
+from contextlib import contextmanager
 
 import numpy as np
 from scipy.sparse import csr_matrix
@@ -80,6 +81,17 @@ def ranked_cells(
     ok = np.isfinite(s) & (tgt[..., 0] >= 0) & (tgt[..., 0] < h) & (tgt[..., 1] >= 0)
     ok &= tgt[..., 1] < w
     return order, ok
+
+
+@contextmanager
+def _deep_recursion(robots: int):
+    """Room for a push chain through every robot of an episode (PIBT recurses once a push)."""
+    limit = sys.getrecursionlimit()
+    sys.setrecursionlimit(max(limit, 4 * robots + 100))
+    try:
+        yield
+    finally:
+        sys.setrecursionlimit(limit)
 
 
 def pibt_reference(
@@ -133,14 +145,10 @@ def pibt_reference(
         nxt[i], taken[(g, cur[i])], choice[i] = cur[i], i, WAIT
         return False
 
-    limit = sys.getrecursionlimit()
-    sys.setrecursionlimit(max(limit, 4 * r + 100))
-    try:
+    with _deep_recursion(r):
         for i in sorted(cur, key=lambda i: (-priority[i], i)):
             if i not in nxt:
                 decide(i, None)
-    finally:
-        sys.setrecursionlimit(limit)
     return choice
 
 
@@ -207,14 +215,10 @@ def pibt(
         return False
 
     prio = priority.reshape(-1)[idx]
-    limit = sys.getrecursionlimit()
-    sys.setrecursionlimit(max(limit, 4 * r + 100))
-    try:
+    with _deep_recursion(r):
         for i in np.lexsort((np.arange(idx.size), -prio)).tolist():
             if nxt[i] < 0:
                 decide(i, -1)
-    finally:
-        sys.setrecursionlimit(limit)
     out.reshape(-1)[idx] = choice
     return out
 

@@ -165,13 +165,7 @@ def path_metrics(
                 while t > start and tuple(positions[e, i, t - 1]) == home:
                     t -= 1
                 cost[e, i] = t
-    solved = on_goal.all(1)
-    return {
-        "csr": float(solved.mean()),
-        "isr": float(on_goal.mean()),
-        "sum_of_costs": float(cost[solved].sum(1).mean()) if solved.any() else None,
-        "makespan": float(cost[solved].max(1).mean()) if solved.any() else None,
-        "solved_episodes": int(solved.sum()),
+    return team_metrics(on_goal, cost) | {
         "spl": metrics.spl(success, length, taken),
         "success_rate": metrics.success_rate(success),
     }

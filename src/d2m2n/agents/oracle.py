@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from d2m2n.coordination import distance_scores
-from d2m2n.expert import FIRST_OPTIMAL, expert_labels
+from d2m2n.expert import FIRST_OPTIMAL, ExpertLabels, expert_labels
 from d2m2n.sim import StepInput, WorldConfig
 from d2m2n.world import ACTIONS, allowed_moves, share_beliefs
 
@@ -47,23 +47,15 @@ def belief_scores(
 
 
 class PlanCache:
-    """The true-map expert's BFS optimal-action sets of every (episode, robot), recomputed only
-    when its goal changes (the true map never does): the same BFS, so the same actions; 7x faster
-    on COMPLEX 32x32 with 8 robots. The Oracle's belief changes on most steps while it explores,
+    """The true-map expert's BFS labels (distances, optimal sets) of every (episode, robot),
+    recomputed only when its goal changes (the true map never does): the same BFS, so the same
+    actions; 7x faster on COMPLEX 32x32 with 8 robots. The Oracle's belief changes on most steps while it explores,
     and reusing its plans gained nothing there (NOTES.md, 2026-12-17), so it plans afresh."""
 
     def __init__(self, n: int, robots: int, shape: tuple[int, int]) -> None:
         self.goals = np.full((n, robots, 2), -1, np.int64)
         self.optimal = np.zeros((n, robots, *shape), np.uint8)
         self.dist = np.zeros((n, robots, *shape), np.int16)
-
-    def lookup(
-        self, who: tuple[np.ndarray, np.ndarray], grids: np.ndarray, goals: np.ndarray, cc: bool
-    ) -> np.ndarray:
-        """Optimal sets ``(K, H, W)`` of the robots ``who`` = (episodes, robots) on the true
-        maps ``grids`` ``(N, H, W)`` of their episodes."""
-        self.refresh(who, grids, goals, cc)
-        return self.optimal[who]
 
     def refresh(self, who, grids: np.ndarray, goals: np.ndarray, cc: bool) -> None:
         """Recompute BFS for the robots ``who`` whose goal changed."""
@@ -207,28 +199,30 @@ class SimExpertAgent:
     def scores(self, step: StepInput) -> np.ndarray:
         """Option scores ``(B, R, 9)``: BFS distances on the true map."""
         out = np.zeros(step.acting.shape + (9,))
-        bi, ri = np.nonzero(step.acting)
+        bi, ri, e, goals, lab = self._labels(step)
         if bi.size:
-            e, goals = step.episodes[bi], step.goal[bi, ri]
-            if self.cache is None:
-                dist = expert_labels(self.grids[e], goals, self.corner_cutting).dist
-            else:
-                self.cache.refresh((e, ri), self.grids, goals, self.corner_cutting)
-                dist = self.cache.dist[e, ri]
             out[bi, ri] = distance_scores(
-                self.grids[e], dist, step.pos[bi, ri], goals, self.corner_cutting
+                self.grids[e], lab.dist, step.pos[bi, ri], goals, self.corner_cutting
             )
         return out
 
+    def _labels(self, step: StepInput):
+        """The acting robots ``(bi, ri)``, their episodes and goals, and their BFS labels
+        (``dist`` and ``optimal`` ``(K, H, W)``; from the cache when it is on)."""
+        bi, ri = np.nonzero(step.acting)
+        e, goals = step.episodes[bi], step.goal[bi, ri]
+        if self.cache is None:
+            lab = expert_labels(self.grids[e], goals, self.corner_cutting)
+        else:
+            self.cache.refresh((e, ri), self.grids, goals, self.corner_cutting)
+            lab = ExpertLabels(self.cache.dist[e, ri], self.cache.optimal[e, ri])
+        return bi, ri, e, goals, lab
+
     def act(self, step: StepInput) -> np.ndarray:
         out = np.zeros(step.acting.shape, np.int64)
-        bi, ri = np.nonzero(step.acting)
+        bi, ri, _, _, lab = self._labels(step)
         if bi.size:
-            e, goals = step.episodes[bi], step.goal[bi, ri]
-            if self.cache is None:
-                optimal = expert_labels(self.grids[e], goals, self.corner_cutting).optimal
-            else:
-                optimal = self.cache.lookup((e, ri), self.grids, goals, self.corner_cutting)
+            optimal = lab.optimal
             out[bi, ri] = FIRST_OPTIMAL[
                 optimal[np.arange(bi.size), step.pos[bi, ri, 0], step.pos[bi, ri, 1]]
             ]

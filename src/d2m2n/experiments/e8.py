@@ -30,7 +30,7 @@ import numpy as np
 
 from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import evaluate
-from d2m2n.io import atomic_write_bytes, atomic_write_json
+from d2m2n.experiments import save_result
 from d2m2n.maps.scenarios import Scenarios, generate_scenarios
 from d2m2n.sweep import Plan, Task, run_plan
 
@@ -206,13 +206,9 @@ def plan_e8(
     def finish(results: dict) -> dict:
         points = [p for t in tasks for p in results[t.key]]
         result = _result(points, episodes)
-        out.mkdir(parents=True, exist_ok=True)
-        atomic_write_json(out / "e8.json", result)
-        atomic_write_bytes(out / "e8.md", table(result).encode())
         from d2m2n.plots import plot_e8
 
-        plot_e8(out / "e8.png", result)
-        return result
+        return save_result(out, "e8", result, table, plot_e8)
 
     return Plan("E8", tasks, finish)
 

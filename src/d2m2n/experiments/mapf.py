@@ -21,7 +21,7 @@ from pathlib import Path
 
 from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import evaluate
-from d2m2n.io import atomic_write_bytes, atomic_write_json
+from d2m2n.experiments import save_result
 from d2m2n.sweep import Plan, Task, run_plan
 
 MAPS = ("empty-32-32", "maze-32-32-2", "maze-32-32-4", "room-32-32-4")
@@ -113,13 +113,9 @@ def plan_mapf(
             "agents": list(agents),
             "points": [results[t.key] for t in tasks],
         }
-        out.mkdir(parents=True, exist_ok=True)
-        atomic_write_json(out / "mapf.json", result)
-        atomic_write_bytes(out / "mapf.md", table(result).encode())
         from d2m2n.plots import plot_mapf
 
-        plot_mapf(out / "mapf.png", result)
-        return result
+        return save_result(out, "mapf", result, table, plot_mapf)
 
     return Plan("MAPF", tasks, finish)
 

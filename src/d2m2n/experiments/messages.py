@@ -19,8 +19,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from d2m2n.evaluation import evaluate
-from d2m2n.experiments import multi
-from d2m2n.io import atomic_write_bytes, atomic_write_json
+from d2m2n.experiments import multi, save_result
 from d2m2n.maps.scenarios import generate_scenarios
 from d2m2n.sweep import Plan, Task, run_plan
 
@@ -165,13 +164,9 @@ def plan_messages(
             "defaults": multi.DEFAULTS,
             "points": points,
         }
-        out.mkdir(parents=True, exist_ok=True)
-        atomic_write_json(out / "messages.json", result)
-        atomic_write_bytes(out / "messages.md", table(result).encode())
         from d2m2n.plots import plot_messages
 
-        plot_messages(out / "messages.png", result)
-        return result
+        return save_result(out, "messages", result, table, plot_messages)
 
     return Plan("messages", tasks, finish)
 
