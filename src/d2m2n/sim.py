@@ -16,12 +16,15 @@ Each step ``t``, for every robot ``i`` that is still in its episode:
 
 Robots that have reached their last goal stay where they are and keep observing and
 communicating; robots that failed drop out (no more messages). Inter-robot collisions are ignored
-(as in the paper); ``collisions="block"`` makes a robot wait when its target cell holds another
-robot that has not failed (robots move one after another in ascending id, so two robots never
-share a cell — a vertex conflict — and never swap cells: each would find the other still in
-place). A blocked move counts as a step of the leg and is counted (``blocked``). Noise is drawn
-from one ``numpy`` Generator per episode (spawned from the seed), so results do not depend on how
-episodes are batched.
+(as in the paper); ``collisions="block"`` gives robots bodies (no two in one cell, no swap, no two
+crossing one 2×2 square diagonally): with ``coordination="pibt"`` the agents' ranked options
+(``scores``) become one joint move by PIBT among the robots that can communicate
+(:mod:`d2m2n.coordination`), and a robot resting on its final goal may be pushed aside and plans
+its way back; with ``coordination="none"`` (the freeze rule) robots move one after another in
+ascending id and a move into a held cell, or across a diagonal just crossed, waits. A wait is a
+step of the leg; moves that waited or gave way are counted (``blocked``). Noise is drawn from one
+``numpy`` Generator per episode (spawned from the seed), so results do not depend on how episodes
+are batched.
 """
 
 from __future__ import annotations
@@ -105,7 +108,10 @@ class StepInput:
 
 
 class Agent(Protocol):
-    """The protocol every multi-robot agent implements."""
+    """The protocol every multi-robot agent implements. An agent may also define
+    ``scores(step) -> (B, R, 9)``: its ranking of the eight moves and "wait" (higher first,
+    ``-inf`` never), which robots with bodies coordinate on; without it, its action comes first
+    and "wait" second."""
 
     def reset(self, n: int, robots: int, shape: tuple[int, int], world: WorldConfig) -> None:
         """Start ``n`` episodes of ``robots`` robots on maps of ``shape`` under the rules
