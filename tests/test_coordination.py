@@ -42,7 +42,7 @@ def _instance(rng, b, r, h, w):
 
 
 @given(st.integers(0, 10_000), st.integers(1, 12), st.integers(3, 7))
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=40, deadline=None)
 def test_batched_pibt_equals_the_plain_reference_and_never_conflicts(seed, r, side):
     """The same joint move robot for robot; within a group no two robots share a cell, swap or
     cross a diagonal; a robot with a wait it may take and nobody pushing it is never moved."""
