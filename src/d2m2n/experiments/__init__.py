@@ -19,3 +19,9 @@ def save_result(
     if plot is not None:
         plot(out / f"{name}.png", result)
     return result
+
+
+def table_start(caption: str, head: str) -> list[str]:
+    """A Markdown table's first lines: its caption, a blank line, the header row ``head`` and
+    the rule under it."""
+    return [caption, "", head, "|" + "---|" * (head.count("|") - 1)]

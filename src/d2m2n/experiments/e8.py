@@ -30,7 +30,7 @@ import numpy as np
 
 from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import evaluate
-from d2m2n.experiments import save_result
+from d2m2n.experiments import save_result, table_start
 from d2m2n.maps.scenarios import Scenarios, generate_scenarios
 from d2m2n.sweep import Plan, Task, run_plan
 
@@ -297,13 +297,11 @@ def table(result: dict) -> str:
         + ", ".join(NAMES[a] for a in agents if a not in ("expert", "oracle-own"))
         + " | bit-packed map |"
     )
-    lines = [
+    lines = table_start(
         f"E8: {result['episodes_per_point']} held-out episodes per point, 7x7 view, range 8; "
         "rule: collisions ignored, blocked under the freeze rule, blocked with PIBT.",
-        "",
         head,
-        "|" + "---|" * (head.count("|") - 1),
-    ]
+    )
     for p in result["points"]:
         ag = p["agents"]
         cells = [

@@ -21,7 +21,7 @@ from pathlib import Path
 
 from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import evaluate
-from d2m2n.experiments import save_result
+from d2m2n.experiments import save_result, table_start
 from d2m2n.sweep import Plan, Task, run_plan
 
 MAPS = ("empty-32-32", "maze-32-32-2", "maze-32-32-4", "room-32-32-4")
@@ -145,13 +145,11 @@ def table(result: dict) -> str:
         + " | ".join(f"{NAMES[a]} CSR / SPL" for a in agents)
         + " | expert sum of costs / makespan |"
     )
-    lines = [
+    lines = table_start(
         f"MAPF benchmark: whole 32x32 maps, the first k tasks of each of {result['scens_per_map']} "
         ".scen files a map, collisions blocked, PIBT among robots in range 8, 7x7 view.",
-        "",
         head,
-        "|" + "---|" * (head.count("|") - 1),
-    ]
+    )
     for p in result["points"]:
         ag = p["agents"]
         cells = [f"{ag[a]['csr']:.2f} / {ag[a]['spl']:.3f}" if a in ag else "—" for a in agents]
