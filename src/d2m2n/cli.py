@@ -427,12 +427,14 @@ def check_paths_cmd(
     json_out: JsonOut = None,
 ) -> None:
     """Replay a paths file against its scenarios and the world's rules, without the simulator:
-    list every conflict and rule broken (exit 1 if any) and recompute the metrics."""
+    list every conflict and rule broken (exit 1 if any) and recompute the metrics (the corner
+    rule: the file's, unless --no-corner-cutting)."""
     from d2m2n.maps.scenarios import load_scenarios
     from d2m2n.paths import check_paths, load_paths
 
-    pos, present, _ = load_paths(paths)
-    rep = check_paths(pos, present, load_scenarios(scenarios), bodies, not no_corner_cutting)
+    pos, present, meta = load_paths(paths)
+    cc = not no_corner_cutting and meta.get("world", {}).get("corner_cutting", True)
+    rep = check_paths(pos, present, load_scenarios(scenarios), bodies, cc)
     for e, t, kind, i, j in rep.conflicts:
         typer.echo(f"episode {e} step {t}: {kind} conflict, robots {i} and {j}")
     for e, t, kind, i in rep.violations:
