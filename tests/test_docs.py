@@ -27,3 +27,17 @@ def test_the_readme_is_a_front_page_and_links_every_subject_page():
     pages = ("world", "planner", "memory", "baselines", "scale", "bodies", "results", "robustness")
     for page in pages:
         assert f"docs/{page}.md" in readme and (ROOT / "docs" / f"{page}.md").is_file()
+
+
+def test_no_file_cites_a_document_the_repository_lacks():
+    """Every rule the code follows is written in the repository's own docs: nothing cites the
+    specification or the folders beside the checkout."""
+    pattern = re.compile(r"\bSPEC\b|\.\./shared")
+    texts = [*_texts(), *((p, p.read_text()) for p in (ROOT / "tests").glob("*.py"))]
+    found = [
+        f"{p.relative_to(ROOT)}: {m.group(0)}"
+        for p, t in texts
+        if p.name != "test_docs.py"
+        for m in pattern.finditer(t)
+    ]
+    assert not found, found

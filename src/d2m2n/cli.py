@@ -664,7 +664,7 @@ def bench_expert(
 @bench_app.command("sim")
 def bench_sim_cmd(
     quick: Annotated[bool, Opt("--quick", help="40 episodes instead of 200.")] = False,
-    agent: Annotated[str, Opt(help="d2m2n (SPEC §8), oracle or expert.")] = "d2m2n",
+    agent: Annotated[str, Opt(help="d2m2n (the default; 16x16 only), oracle or expert.")] = "d2m2n",
     json_out: JsonOut = None,
     seed: Seed = 0,
     repeat: Annotated[int, Opt(help="Rounds of both loops, alternately; medians.")] = 1,

@@ -9,9 +9,9 @@ Needs the ``envs`` extra (``pip install d2m2n[envs]``). Each robot observes:
 
 Rewards: −0.01 per step, +1 for reaching a goal, −1 for moving into an obstacle. A robot
 *terminates* when it has reached its last goal or crashed, and is *truncated* when it runs out of
-steps on a leg (3 × L, SPEC §1). ``infos[agent]["neighbours"]`` lists the robots in communication
-range at that step. Episodes come from the generator (``dataset``, ``size``) or, when given, are
-drawn from ``scenarios``.
+steps on a leg (3 × L, docs/world.md). ``infos[agent]["neighbours"]`` lists the robots in
+communication range at that step. Episodes come from the generator (``dataset``, ``size``) or, when
+given, are drawn from ``scenarios``.
 """
 
 from __future__ import annotations

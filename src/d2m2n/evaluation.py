@@ -1,4 +1,4 @@
-"""Evaluation: roll an agent out on a scenario file and report SPEC §7's metrics."""
+"""Evaluation: roll an agent out on a scenario file and report its metrics (docs/world.md)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The BFS expert: distance-to-goal fields and optimal-action sets (SPEC §1).
+"""The BFS expert: distance-to-goal fields and optimal-action sets (docs/world.md).
 
 ``d(s)`` is the BFS distance from ``s`` to the goal on the true map (unit cost, 8-connected, the
 corner-cutting rule of :mod:`d2m2n.world`). The optimal set at ``s`` is ``{a : d(s+a) = d(s) - 1}``

@@ -1,4 +1,4 @@
-"""Metrics of SPEC §2 as small pure functions.
+"""The metrics of docs/world.md as small pure functions.
 
 - ASA: share of decisions whose action is in the true-map optimal set.
 - SPL: ``mean_i S_i · L_i / max(P_i, L_i)`` with ``S_i`` success within ``3 × L_i`` steps.

@@ -1,10 +1,10 @@
 """Full-observability rollouts: every robot plans on the true map, independently of the others.
 
 The single-robot setting of the paper's Table "vin_res" (E2), batched over episodes and robots.
-Rules (SPEC §1): a leg succeeds when the robot reaches its goal within ``3 × L`` steps (``L`` = BFS
-length from where the leg started); moving into an obstacle or off the map fails it; a revisited
-cell within a leg is a cyclic deadlock (same input, same action) and fails it at once. Legs run in
-order and a failed leg fails the rest. The multi-robot, partially observed world is
+Rules (docs/world.md): a leg succeeds when the robot reaches its goal within ``3 × L`` steps (``L``
+= BFS length from where the leg started); moving into an obstacle or off the map fails it; a
+revisited cell within a leg is a cyclic deadlock (same input, same action) and fails it at once.
+Legs run in order and a failed leg fails the rest. The multi-robot, partially observed world is
 :mod:`d2m2n.sim`.
 """
 

@@ -1,5 +1,6 @@
-"""The multi-robot world of SPEC §1, batched over episodes and robots (no torch, no Python objects
-per robot), with a plain per-episode, per-robot, per-step reference beside it.
+"""The multi-robot world (docs/world.md, docs/bodies.md), batched over episodes and robots (no
+torch, no Python objects per robot), with a plain per-episode, per-robot, per-step reference beside
+it.
 
 Each step ``t``, for every robot ``i`` that is still in its episode:
 

@@ -1,4 +1,4 @@
-"""The grid world of SPEC §1: conventions, the eight actions, move legality.
+"""The grid world (docs/world.md): conventions, the eight actions, move legality.
 
 ``grid[r, c]``: 1 = occupied, 0 = free; cells outside the array are occupied. Positions are
 ``(row, col)``. The eight moves always come in this index order (the authors' order)::

@@ -1,4 +1,4 @@
-"""The D2M2N agent (paper §IV, SPEC §4): Memory Maintenance + VIN, fully decentralized.
+"""The D2M2N agent (paper §IV; docs/memory.md): Memory Maintenance + VIN, fully decentralized.
 
 Every robot keeps a memory of ``C`` floats (the paper's ``H``; ``h`` in the memory's config). Each step it encodes its own observation, folds it
 into its memory, then folds in the memories its neighbours held after the previous step (their

@@ -1,13 +1,13 @@
 """Agents of the multi-robot simulator that need no learning: the Oracle and the expert.
 
-**Oracle** (paper §V-A, SPEC §4): each robot keeps the exact belief map — the OR of everything it
-has observed and every belief a neighbour has sent it (a message sent at step ``t`` is the
-sender's belief after ``t - 1``) — shares it whole, and replans every step with BFS on its belief,
-unknown cells taken as free, ties to the lowest action index. Its own cell and its goal are taken
-as free while planning (noise can mark them occupied). Without a path in its belief it takes the
-free-in-belief move that most reduces the Chebyshev distance to the goal. With
-``avoid_robots`` (default: when collisions block under the freeze rule; the coordination of
-:mod:`d2m2n.coordination` needs the robots' cells in the ranking, to push through) the robots on the 8 cells around it are
+**Oracle** (paper §V-A; docs/baselines.md): each robot keeps the exact belief map — the OR of
+everything it has observed and every belief a neighbour has sent it (a message sent at step ``t`` is
+the sender's belief after ``t - 1``) — shares it whole, and replans every step with BFS on its
+belief, unknown cells taken as free, ties to the lowest action index. Its own cell and its goal are
+taken as free while planning (noise can mark them occupied). Without a path in its belief it takes
+the free-in-belief move that most reduces the Chebyshev distance to the goal. With ``avoid_robots``
+(default: when collisions block under the freeze rule; the coordination of :mod:`d2m2n.coordination`
+needs the robots' cells in the ranking, to push through) the robots on the 8 cells around it are
 obstacles of that step's plan (never of its belief), its goal excepted. Measured on COMPLEX 32×32,
 16 robots, collisions blocked (NOTES.md, 2026-12-17): SPL 0.37 planning through robots, 0.56
 avoiding every robot in the 7×7 window, 0.65 avoiding the adjacent ones only.
@@ -49,8 +49,9 @@ def belief_scores(
 class PlanCache:
     """The true-map expert's BFS labels (distances, optimal sets) of every (episode, robot),
     recomputed only when its goal changes (the true map never does): the same BFS, so the same
-    actions; 7x faster on COMPLEX 32x32 with 8 robots. The Oracle's belief changes on most steps while it explores,
-    and reusing its plans gained nothing there (NOTES.md, 2026-12-17), so it plans afresh."""
+    actions; 7x faster on COMPLEX 32x32 with 8 robots. The Oracle's belief changes on most steps
+    while it explores, and reusing its plans gained nothing there (NOTES.md, 2026-12-17), so it
+    plans afresh."""
 
     def __init__(self, n: int, robots: int, shape: tuple[int, int]) -> None:
         self.goals = np.full((n, robots, 2), -1, np.int64)

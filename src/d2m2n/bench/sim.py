@@ -2,7 +2,7 @@
 
 Same scenarios (COMPLEX 16×16, 4 robots, the E3 defaults; ``size`` and ``robots`` for other
 scales), same agent, same run; the unit is robot-steps per second, and the two runs must give
-identical outcomes. The agent is D2M2N on the shipped checkpoints by default (SPEC §8; its memory
+identical outcomes. The agent is D2M2N on the shipped checkpoints by default (its memory
 decodes 16×16 maps); the Oracle and the expert can be timed too, at any size.
 """
 

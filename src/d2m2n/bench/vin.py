@@ -1,15 +1,15 @@
 """``d2m2n bench vin``: the VIN's inference FLOP rate against this machine's dense-matmul peak,
 measured in the same run (a roofline ratio).
 
-FLOPs of one dense forward pass of a map (SPEC §4's network, counted as defined, over the padded
-``(H+2) × (W+2)`` map): ``2 ×`` the multiply-adds of ``h`` (2→l_h, 3×3), ``r`` (l_h→1, 1×1),
-``q`` (1→l_q, 3×3) and of the ``K − 1`` feedback convolutions (1→l_q, 3×3) that run (the first
+FLOPs of one dense forward pass of a map (the network of docs/planner.md, counted as defined, over
+the padded ``(H+2) × (W+2)`` map): ``2 ×`` the multiply-adds of ``h`` (2→l_h, 3×3), ``r`` (l_h→1,
+1×1), ``q`` (1→l_q, 3×3) and of the ``K − 1`` feedback convolutions (1→l_q, 3×3) that run (the first
 iteration is ``q``'s output itself). The implementation folds ``h`` and ``r`` into one 2→1
-convolution (``VIN.reward``), which does less work than counted; at the K of real maps the
-feedback convolutions are over 90% of the count. The reference is the best ``torch.mm`` rate of
-2048×2048 float32 matrices on the same threads. Maps are held-out COMPLEX floorplans, K is the
-per-map K of ``VINAgent(k="auto")`` (the largest of the batch, so one pass serves all), in the
-agent's chunks (``VINAgent.chunk``).
+convolution (``VIN.reward``), which does less work than counted; at the K of real maps the feedback
+convolutions are over 90% of the count. The reference is the best ``torch.mm`` rate of 2048×2048
+float32 matrices on the same threads. Maps are held-out COMPLEX floorplans, K is the per-map K of
+``VINAgent(k="auto")`` (the largest of the batch, so one pass serves all), in the agent's chunks
+(``VINAgent.chunk``).
 """
 
 from __future__ import annotations

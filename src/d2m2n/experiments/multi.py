@@ -1,4 +1,4 @@
-"""E3–E5: the multi-robot task under partial observability (COMPLEX 16×16, SPEC §6).
+"""E3–E5: the multi-robot task under partial observability (COMPLEX 16×16; docs/results.md).
 
 - E3: SPL against the number of robots (1–6), the communication range (4–14) and the field of
   view (5–15), the other two at the defaults (4 robots, range 8, 7×7 field); and the defaults'

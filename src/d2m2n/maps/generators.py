@@ -1,4 +1,4 @@
-"""SIMPLE and COMPLEX map generators and the (source, goal) selection rules (SPEC §3).
+"""SIMPLE and COMPLEX map generators and the (source, goal) selection rules (docs/world.md).
 
 - **SIMPLE**: tetrominoes (I, O, T, S, Z, J, L, each in a random rotation) dropped at random,
   never overlapping, until at least 20% of the cells are occupied. No border walls (cells outside

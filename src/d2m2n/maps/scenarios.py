@@ -1,4 +1,4 @@
-"""Scenario files: the interchange format (SPEC §3), also how users bring their own maps.
+"""Scenario files: the interchange format (docs/world.md), also how users bring their own maps.
 
 An ``.npz`` with named keys:
 

@@ -1,4 +1,4 @@
-"""Memory Maintenance module (paper §IV-B, SPEC §4): encoder, decoder, aggregator, memory.
+"""Memory Maintenance module (paper §IV-B; docs/memory.md): encoder, decoder, aggregator, memory.
 
 A robot's belief of the whole ``S × S`` map is an embedding of ``C`` floats (the paper's ``H``,
 ``h`` here). Each step::
@@ -295,7 +295,7 @@ class MemoryModule(nn.Module):
         messages: torch.Tensor,
         neighbours: torch.Tensor,
     ) -> torch.Tensor:
-        """One update of SPEC §4 for a team, batched over episodes.
+        """One memory update for a team, batched over episodes.
 
         Args:
             memory: ``(B, R, C)`` each robot's ``m^{t-1}`` (also what it sends now).

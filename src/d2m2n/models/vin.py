@@ -1,4 +1,4 @@
-"""Value Iteration Network planner (paper §IV-C, SPEC §4).
+"""Value Iteration Network planner (paper §IV-C; docs/planner.md).
 
 Inputs are a belief/occupancy map and a one-hot goal channel. ``h`` (3×3, 2→l_h, bias) and ``r``
 (1×1, l_h→1) make a reward map; ``q`` (3×3, 1→l_q) and the feedback kernel ``w`` (l_q×1×3×3) run
@@ -9,7 +9,7 @@ a cell go through a linear layer to the 8 action logits. One forward pass gives 
 Two choices of this project (both measured in E2's ablation):
 
 - The map is padded with one ring of obstacles before the network: cells outside the map are
-  occupied (SPEC §1), and the convolutions' zero padding would otherwise make the outside look
+  occupied (docs/world.md), and the convolutions' zero padding would otherwise make the outside look
   like free, zero-cost space.
 - ``vi_init``: ``q`` and ``w`` start as exact value iteration — channel ``a < 8`` reads the reward
   and value at the neighbour ``s + a``, channels 8 and 9 read them at ``s`` itself (a "stay"
@@ -30,7 +30,7 @@ from torch import nn
 from d2m2n.world import ACTIONS, NUM_ACTIONS
 
 K_MARGIN = 4
-"""Value-iteration steps beyond the longest BFS distance a VIN must cover (SPEC §4): the
+"""Value-iteration steps beyond the longest BFS distance a VIN must cover (docs/planner.md): the
 trainer's choice of K, and with :data:`K_FACTOR` the per-map K of ``VINAgent(k="auto")``."""
 
 K_FACTOR = 1.5

@@ -1,4 +1,4 @@
-"""``d2m2n train d2m2n``: fine-tune the memory and the VIN jointly, end to end (SPEC §5).
+"""``d2m2n train d2m2n``: fine-tune the memory and the VIN jointly, end to end (docs/memory.md).
 
 The paper trains the two modules apart; its title says *differentiable*. Starting from the
 separately trained checkpoints, simulated teams (:class:`d2m2n.train.teams.TeamPool`: COMPLEX

@@ -1,9 +1,9 @@
 """Simulated teams for the memory's training: the embeddings it really reaches in an episode.
 
-A :class:`TeamPool` is a small batch of persistent teams walking training maps; every training
-step advances each team by one step of SPEC §4 (observation, then the neighbours' previous
-embeddings) and supervises the decoded beliefs against the exact shared beliefs. Used by
-``d2m2n train mm`` and ``d2m2n train d2m2n``.
+A :class:`TeamPool` is a small batch of persistent teams walking training maps; every training step
+advances each team by one step of the memory update (models/memory.py: observation, then the
+neighbours' previous embeddings) and supervises the decoded beliefs against the exact shared
+beliefs. Used by ``d2m2n train mm`` and ``d2m2n train d2m2n``.
 """
 
 from __future__ import annotations
@@ -36,15 +36,15 @@ class TeamStep(NamedTuple):
 class TeamPool:
     """Persistent simulated teams: the memory is trained on the embeddings it really reaches.
 
-    Each slot is a team of up to ``robots`` robots walking goal-directed paths on one map, with
-    its own field of view, communication range, team size and sensor noise drawn from the ranges
-    of the experiments (mostly the defaults). A training step advances every team by one step of
-    SPEC §4 — observation first, then the neighbours' previous embeddings in ascending id — and
-    supervises each robot's decoded belief against its exact belief: the true map on every cell
-    it has seen itself or heard of (the Oracle's belief, without the noise). Memories are kept
-    (detached) between steps and a team restarts from ``m⁰ = E(empty)`` when its lifetime ends,
-    so after a warm-up the slots cover every depth from 1 to ``length`` aggregations (the
-    sample-pool trick of neural cellular automata).
+    Each slot is a team of up to ``robots`` robots walking goal-directed paths on one map, with its
+    own field of view, communication range, team size and sensor noise drawn from the ranges of the
+    experiments (mostly the defaults). A training step advances every team by one step of the memory
+    update — observation first, then the neighbours' previous embeddings in ascending id — and
+    supervises each robot's decoded belief against its exact belief: the true map on every cell it
+    has seen itself or heard of (the Oracle's belief, without the noise). Memories are kept
+    (detached) between steps and a team restarts from ``m⁰ = E(empty)`` when its lifetime ends, so
+    after a warm-up the slots cover every depth from 1 to ``length`` aggregations (the sample-pool
+    trick of neural cellular automata).
     """
 
     FOVS = (5, 7, 9, 11, 13, 15)
