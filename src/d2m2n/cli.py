@@ -88,6 +88,7 @@ MM = functools.partial(_field_option, "train/memory.py", "TrainMMConfig")
 E2E = functools.partial(_field_option, "train/d2m2n.py", "TrainD2M2NConfig")
 MAGAT = functools.partial(_field_option, "train/magat.py", "TrainMAGATConfig")
 WORLD = functools.partial(_field_option, "sim.py", "WorldConfig")
+MAPF = functools.partial(_field_option, "experiments/mapf.py", "MapfConfig")
 
 Opt = typer.Option
 Seed = Annotated[int, Opt(help="Seed of every random draw: same seed, same result.")]
@@ -729,6 +730,11 @@ def bench_train_cmd(
 # -- experiments -----------------------------------------------------------------------------
 
 
+def _names(text: str | None) -> tuple[str, ...] | None:
+    """A comma-separated list of names (``None`` when not given)."""
+    return tuple(x.strip() for x in text.split(",") if x.strip()) if text else None
+
+
 def _ints(text: str, what: str, least: int = 4) -> tuple[int, ...]:
     try:
         vals = tuple(int(x) for x in text.split(",") if x.strip())
@@ -925,7 +931,7 @@ def experiment_e8(
 
     size_list = _ints(sizes, "--sizes")
     team_list = _ints(teams, "--teams", 1) if teams else (e8.QUICK["teams"] if quick else e8.TEAMS)
-    fams = tuple(x.strip() for x in families.split(",") if x.strip())
+    fams = _names(families)
     n = episodes or (e8.QUICK["episodes"] if quick else e8.EPISODES)
     k, address = _sweep_opts(workers, ray)
     res = e8.run_e8(out, n, size_list, team_list, fams, maps_dir=maps, workers=k, ray=address)
@@ -936,37 +942,21 @@ def experiment_e8(
 @experiment_app.command("mapf")
 def experiment_mapf(
     out: OutDir = Path("runs/mapf"),
-    quick: Annotated[
-        bool, Opt("--quick", help="2 .scen files a map, 8 and 16 robots, Oracle and expert.")
-    ] = False,
-    maps: Annotated[
-        str | None, Opt(help="Benchmark maps, comma-separated (the four 32x32).")
-    ] = None,
-    teams: Annotated[
-        str | None, Opt(help="Robots per episode, comma-separated (8,16,32,64).")
-    ] = None,
-    scens: Annotated[
-        int | None, Opt(help=".scen files a map, one episode each (25).", min=1)
-    ] = None,
-    agents: Annotated[str | None, Opt(help="Agents, comma-separated (all).")] = None,
+    quick: Quick = False,
+    maps: Annotated[str | None, MAPF("maps")] = None,
+    teams: Annotated[str | None, MAPF("teams")] = None,
+    scens: Annotated[int | None, MAPF("scens")] = None,
+    agents: Annotated[str | None, MAPF("agents")] = None,
     workers: Workers = None,
     ray: RayAddress = None,
 ) -> None:
     """Whole MAPF-benchmark maps with their .scen tasks, bodies and PIBT: CSR, ISR, sum of costs."""
     from d2m2n.experiments import mapf
 
-    def names(text, default):
-        return tuple(x.strip() for x in text.split(",") if x.strip()) if text else default
-
-    q = mapf.QUICK if quick else {}
-    kw = {
-        "maps": names(maps, mapf.MAPS),
-        "teams": _ints(teams, "--teams", 1) if teams else q.get("teams", mapf.TEAMS),
-        "scens": scens or q.get("scens", mapf.SCENS),
-        "agents": names(agents, q.get("agents", mapf.AGENTS)),
-    }
+    given = {"maps": _names(maps), "teams": teams and _ints(teams, "--teams", 1)}
+    cfg = _config(mapf.MapfConfig, quick, given | {"scens": scens, "agents": _names(agents)})
     k, address = _sweep_opts(workers, ray)
-    res = mapf.run_mapf(out, workers=k, ray=address, **kw)
+    res = mapf.run_mapf(out, cfg, workers=k, ray=address)
     typer.echo(f"wrote {out / 'mapf.json'}, {out / 'mapf.md'} and {out / 'mapf.png'}")
     typer.echo(mapf.table(res))
 

@@ -225,13 +225,15 @@ class D2M2NAgent:
             return out
         h, w = dense.shape[2:]
         pos = step.pos[bi, ri]
-        value = dense.amax(1).cpu().numpy()  # (K, H, W)
-        k = np.arange(bi.size)
-        tgt = pos[:, None, :] + ACTIONS[None]  # (K, 8, 2)
-        inside = (tgt[..., 0] >= 0) & (tgt[..., 0] < h) & (tgt[..., 1] >= 0) & (tgt[..., 1] < w)
-        nxt = value[k[:, None], tgt[..., 0].clip(0, h - 1), tgt[..., 1].clip(0, w - 1)]
-        nxt = np.where(inside, nxt, -np.inf)
-        here = value[k, pos[:, 0], pos[:, 1]]
+        cells = np.concatenate([pos[:, None, :], pos[:, None, :] + ACTIONS[None]], 1)  # (K, 9, 2)
+        inside = (cells[..., 0] >= 0) & (cells[..., 0] < h) & (cells[..., 1] >= 0)
+        inside &= cells[..., 1] < w
+        k = torch.arange(bi.size, device=dense.device)[:, None]
+        rows = torch.from_numpy(cells[..., 0].clip(0, h - 1)).to(dense.device)
+        cols = torch.from_numpy(cells[..., 1].clip(0, w - 1)).to(dense.device)
+        value = dense.permute(0, 2, 3, 1)[k, rows, cols].amax(-1).cpu().numpy()  # (K, 9)
+        value = np.where(inside, value, -np.inf)  # a cell's value: its best logit
+        here, nxt = value[:, 0], value[:, 1:]
         out[bi, ri] = rank_with_wait(logits.cpu().numpy(), here, nxt)
         return out
 

@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from d2m2n.coordination import distance_scores
-from d2m2n.expert import FIRST_OPTIMAL, ExpertLabels, expert_labels
+from d2m2n.expert import FIRST_OPTIMAL, expert_labels
 from d2m2n.sim import StepInput, WorldConfig
 from d2m2n.world import ACTIONS, allowed_moves, share_beliefs
 
@@ -200,30 +200,29 @@ class SimExpertAgent:
     def scores(self, step: StepInput) -> np.ndarray:
         """Option scores ``(B, R, 9)``: BFS distances on the true map."""
         out = np.zeros(step.acting.shape + (9,))
-        bi, ri, e, goals, lab = self._labels(step)
+        bi, ri, e, goals, dist = self._labels(step, "dist")
         if bi.size:
             out[bi, ri] = distance_scores(
-                self.grids[e], lab.dist, step.pos[bi, ri], goals, self.corner_cutting
+                self.grids[e], dist, step.pos[bi, ri], goals, self.corner_cutting
             )
         return out
 
-    def _labels(self, step: StepInput):
-        """The acting robots ``(bi, ri)``, their episodes and goals, and their BFS labels
-        (``dist`` and ``optimal`` ``(K, H, W)``; from the cache when it is on)."""
+    def _labels(self, step: StepInput, field: str):
+        """The acting robots ``(bi, ri)``, their episodes and goals, and their BFS labels'
+        ``field`` (``dist`` or ``optimal``, ``(K, H, W)``; from the cache when it is on)."""
         bi, ri = np.nonzero(step.acting)
         e, goals = step.episodes[bi], step.goal[bi, ri]
         if self.cache is None:
-            lab = expert_labels(self.grids[e], goals, self.corner_cutting)
+            labels = getattr(expert_labels(self.grids[e], goals, self.corner_cutting), field)
         else:
             self.cache.refresh((e, ri), self.grids, goals, self.corner_cutting)
-            lab = ExpertLabels(self.cache.dist[e, ri], self.cache.optimal[e, ri])
-        return bi, ri, e, goals, lab
+            labels = getattr(self.cache, field)[e, ri]
+        return bi, ri, e, goals, labels
 
     def act(self, step: StepInput) -> np.ndarray:
         out = np.zeros(step.acting.shape, np.int64)
-        bi, ri, _, _, lab = self._labels(step)
+        bi, ri, _, _, optimal = self._labels(step, "optimal")
         if bi.size:
-            optimal = lab.optimal
             out[bi, ri] = FIRST_OPTIMAL[
                 optimal[np.arange(bi.size), step.pos[bi, ri, 0], step.pos[bi, ri, 1]]
             ]

@@ -170,12 +170,10 @@ def plan_experiment(name: str, d: Path, settings: dict) -> Plan:
     if name == "mapf":
         from d2m2n.experiments import mapf
 
-        q = mapf.QUICK if quick else {}
+        cfg = mapf.MapfConfig(**(mapf.MapfConfig.QUICK if quick else {}))
         return mapf.plan_mapf(
             d,
-            teams=q.get("teams", mapf.TEAMS),
-            scens=q.get("scens", mapf.SCENS),
-            agents=q.get("agents", mapf.AGENTS),
+            cfg,
             command=command,
         )
     if name in ("e1", "e1-windows"):
