@@ -12,6 +12,7 @@ from __future__ import annotations
 import ast
 import functools
 import sys
+from dataclasses import asdict
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -67,52 +68,68 @@ OutDir = Annotated[
 
 @functools.cache
 def _fields(module: str, cls: str) -> dict[str, tuple[str, str]]:
-    """``{field: (default as written, docstring)}`` of the config class ``cls`` in ``module``."""
+    """``{field: (default as shown, docstring)}`` of the config class ``cls`` in ``module``, read
+    from the source (a default naming a constant of the module shows the constant's value)."""
     tree = ast.parse((Path(__file__).parent / module).read_text())
+    consts = {}
+    for n in (n for n in tree.body if isinstance(n, ast.Assign)):
+        for t in n.targets:  # NAME = value, and A, B = a, b
+            tup = isinstance(t, ast.Tuple)
+            pairs = zip(t.elts, n.value.elts, strict=True) if tup else [(t, n.value)]
+            consts |= {x.id: v for x, v in pairs if isinstance(x, ast.Name)}
     node = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == cls)
     out = {}
     for a, b in zip(node.body, [*node.body[1:], None], strict=True):
         if isinstance(a, ast.AnnAssign) and isinstance(a.target, ast.Name) and a.value:
+            value = a.value
+            if isinstance(value, ast.Name) and value.id in consts:
+                value = consts[value.id]
+            shown = ast.unparse(value).strip("'\"")
+            if isinstance(value, ast.Tuple):  # a comma-separated option
+                shown = ",".join(ast.unparse(e).strip("'\"") for e in value.elts) or "all"
             doc = b.value.value if isinstance(b, ast.Expr) else ""  # the string under it
-            out[a.target.id] = (ast.unparse(a.value), " ".join(str(doc).split()))
+            out[a.target.id] = (shown, " ".join(str(doc).split()))
     return out
 
 
-def _field_option(module: str, cls: str, name: str, *flags: str) -> typer.models.OptionInfo:
+def _field_option(module: str, cls: str, name: str, *flags: str, **kw) -> typer.models.OptionInfo:
     default, doc = _fields(module, cls)[name]
-    return Opt(*flags, help=doc, show_default=default)
+    return Opt(*flags, help=doc, show_default=default, **kw)
 
 
-VIN = functools.partial(_field_option, "train/vin.py", "TrainVINConfig")
-MM = functools.partial(_field_option, "train/memory.py", "TrainMMConfig")
-E2E = functools.partial(_field_option, "train/d2m2n.py", "TrainD2M2NConfig")
-MAGAT = functools.partial(_field_option, "train/magat.py", "TrainMAGATConfig")
-WORLD = functools.partial(_field_option, "sim.py", "WorldConfig")
-MAPF = functools.partial(_field_option, "experiments/mapf.py", "MapfConfig")
+def _configured(module: str, cls: str) -> functools.partial:
+    """The option maker of the config ``cls`` in ``module``: ``C("field", *flags)``."""
+    return functools.partial(_field_option, module, cls)
 
-Opt = typer.Option
+
+VIN = _configured("train/vin.py", "TrainVINConfig")
+MM = _configured("train/memory.py", "TrainMMConfig")
+E2E = _configured("train/d2m2n.py", "TrainD2M2NConfig")
+MAGAT = _configured("train/magat.py", "TrainMAGATConfig")
+WORLD = _configured("sim.py", "WorldConfig")
+EVAL = _configured("evaluation.py", "EvaluateConfig")
+EMEM = _configured("memory_eval.py", "EvaluateMemoryConfig")
+E1 = _configured("experiments/e1.py", "E1Config")
+E2 = _configured("experiments/e2.py", "E2Config")
+MULTI = _configured("experiments/multi.py", "MultiConfig")
+E6 = _configured("experiments/e6.py", "E6Config")
+E7 = _configured("experiments/e7.py", "E7Config")
+E8 = _configured("experiments/e8.py", "E8Config")
+MAPF = _configured("experiments/mapf.py", "MapfConfig")
+MSG = _configured("experiments/messages.py", "MessagesConfig")
+REPRO = _configured("experiments/reproduce.py", "ReproduceConfig")
+
 Seed = Annotated[int, Opt(help="Seed of every random draw: same seed, same result.")]
 Device = Annotated[str, Opt(help="cpu or cuda (cuda:N).")]
 Quick = Annotated[bool, Opt("--quick", help="A small run on the shipped checkpoints or tiny data.")]
 Budget = Annotated[float | None, Opt(help="Stop after this many training seconds.")]
-RESUME_HELP = "Continue the interrupted run in --out from its saved state (same options)."
-MEMORY_HELP = (
-    "d2m2n, d2m2n-own: memory checkpoint, 'default' for the shipped one of the map size (16x16: "
-    "H=32; 32x32 and 64x64: the grid memory), 'max' for the 16x16 one with the max aggregator "
-    "(no drift), 'max128' for the max-aggregator memory at H=128, 'grid' for the grid memory "
-    "(an embedding laid out on the map, any size divisible by 4); see docs/memory.md."
-)
-AGENTS_HELP = (
-    "Comma-separated agents to run (default: all); the other agents' results already in --out "
-    "for the same --episodes are kept (e.g. after retraining one model)."
-)
-Resume = Annotated[bool, Opt("--resume", help=RESUME_HELP)]
+Resume = Annotated[
+    bool, Opt("--resume", help="Continue the interrupted run in --out from its saved state.")
+]
 JsonOut = Annotated[
     Path | None, Opt("--json", help="Write the results here.", callback=_file_target)
 ]
 NoCornerCutting = Annotated[bool, Opt("--no-corner-cutting", help="Diagonals need free sides.")]
-Memory = Annotated[str, Opt(help=MEMORY_HELP)]
-Agents = Annotated[str | None, Opt(help=AGENTS_HELP)]
 Style = Annotated[Literal["project", "authors"], Opt(help="complex: whose floorplans.")]
 Workers = Annotated[
     int | None,
@@ -133,23 +150,22 @@ RayAddress = Annotated[
 ]
 
 
-def _sweep_opts(workers: int | None, ray: str | None) -> tuple[int, str | None]:
+def _sweep(workers: int | None, ray: str | None) -> dict:
     """``--workers`` (default: the cores) and ``--ray``, checked before any work."""
     import os
 
     from d2m2n.sweep import check_ray
 
     check_ray(ray)
-    return workers or os.cpu_count() or 1, ray
+    return {"workers": workers or os.cpu_count() or 1, "ray": ray}
 
 
-def _config(cls, quick: bool, given: dict, skip: tuple[str, ...] = ()):
+def _config(cls, quick: bool, given: dict):
     """``cls`` from its defaults, its ``QUICK`` preset with ``--quick``, then every option the
-    user gave (``None``: not given); checked."""
-    opts = {k: v for k, v in given.items() if v is not None and k not in skip}
-    cfg = cls(**{**(cls.QUICK if quick else {}), **opts})
-    cfg.check()
-    return cfg
+    user gave (``None``: not given; other names are the command's own); checked."""
+    from d2m2n.configs import build
+
+    return build(cls, quick, **given)
 
 
 TRAINERS = {  # module under d2m2n.train: (config class, trainer, what it writes into --out)
@@ -160,15 +176,15 @@ TRAINERS = {  # module under d2m2n.train: (config class, trainer, what it writes
 }
 
 
-def _train(module: str, given: dict, skip: tuple[str, ...] = ()) -> None:
+def _train(module: str, given: dict) -> None:
     """Build the trainer's config from the options given (``out``, ``quick`` and ``resume`` are
     the command's own), train, and print what was written (rank 0 of a torchrun job only)."""
     import importlib
 
     cls, fn, what = TRAINERS[module]
     mod = importlib.import_module(f"d2m2n.train.{module}")
-    out, quick = given["out"], given["quick"]
-    cfg = _config(getattr(mod, cls), quick, given, ("out", "quick", "resume", *skip))
+    out = given["out"]
+    cfg = _config(getattr(mod, cls), given["quick"], given)
     resume = {"resume": given["resume"]} if "resume" in given else {}
     res = getattr(mod, fn)(cfg, out=out, **resume)
     if res.card:
@@ -276,138 +292,51 @@ def labels(
 
 # -- evaluation ------------------------------------------------------------------------------
 
-AGENT_HELP = (
-    "expert (BFS on the true map), vin (with --full-observability), d2m2n (memory + VIN, "
-    "decentralized), d2m2n-own (also planning on its own map of what it saw), magat (also with "
-    "--full-observability), oracle (exact shared beliefs + BFS)."
-)
-FULL_HELP = "Every robot sees the whole map (the single-robot table E2)."
-BELIEF_HELP = (
-    "d2m2n, d2m2n-own: the VIN reads the decoded probabilities (prob) or the thresholded "
-    "belief (threshold, the default); exact is a diagnostic: the Oracle's exact belief."
-)
-REPAIR_HELP = (
-    "d2m2n, d2m2n-own: when the belief cuts the goal off, plan on the more confident decoded "
-    "walls only until a path opens (--no-repair: plan on it as it is)."
-)
-RECENT_HELP = (
-    "d2m2n: steps of its own readings a robot plans on beside its decoded memory (1: what it "
-    "sees now; default 16; d2m2n-own keeps all)."
-)
-REPRODUCE_MEMORY_HELP = (
-    "E3-E5's D2M2N memory: 'default' (H=32), 'max', 'max128' (H=128) or a path; the full run "
-    "retrains it with its card's settings. Another memory's results in --out are refused."
-)
-AVOID_HELP = (
-    "oracle: plan around the adjacent robots (default: with --collisions block --coordination "
-    "none; PIBT needs their cells in the ranking); "
-    "--ignore-robots plans through them."
-)
-DATASET_HELP = (
-    "Which shipped checkpoint 'default' means where the file does not say (MovingAI maps, your "
-    "own files)."
-)
-
 
 @app.command()
 def evaluate(
     scenarios: Annotated[
         Path, Opt(help="Scenario .npz, or a MovingAI .map (--crop N or a .scen).")
     ],
-    agent: Annotated[str, Opt(help=AGENT_HELP)] = "expert",
-    full_observability: Annotated[bool, Opt("--full-observability", help=FULL_HELP)] = False,
-    fov: Annotated[int, WORLD("fov")] = 7,
-    comm_range: Annotated[int, WORLD("comm_range")] = 8,
-    noise: Annotated[float, WORLD("noise")] = 0.0,
-    collisions: Annotated[str, WORLD("collisions")] = "ignore",
-    coordination: Annotated[str, WORLD("coordination")] = "pibt",
-    paths: Annotated[
-        Path | None,
-        Opt(help="Write every robot's position at every step here (.npz).", callback=_file_target),
-    ] = None,
-    checkpoint: Annotated[str, Opt(help="VIN or MAGAT checkpoint; default: shipped.")] = "default",
-    memory: Memory = "default",
-    belief: Annotated[str | None, Opt(help=BELIEF_HELP)] = None,
-    repair: Annotated[bool, Opt(help=REPAIR_HELP)] = True,
-    recent: Annotated[int | None, Opt(help=RECENT_HELP, min=1)] = None,
-    message_bits: Annotated[
-        int | None,
-        Opt(
-            help="d2m2n, d2m2n-own: send each of the H memory values as a code of this many "
-            "bits (1-16; default: float32), ranges fixed per memory.",
-        ),
-    ] = None,
-    messages: Annotated[
-        str,
-        Opt(
-            help="full: every message whole, every step; delta: only the blocks changed since "
-            "the sender last reached that neighbour (d2m2n, d2m2n-own, oracle; the receiver "
-            "patches its copy, so the agent acts the same and only the bytes differ).",
-        ),
-    ] = "full",
-    threshold: Annotated[
-        float | None,
-        Opt(
-            help="d2m2n, d2m2n-own: a decoded cell is planned as a wall above this probability "
-            "(default: the memory card's 'planning' entry, else 0.95).",
-        ),
-    ] = None,
-    sample: Annotated[bool, Opt("--sample", help="magat: sample its softmax.")] = False,
-    avoid_robots: Annotated[
-        bool | None, Opt("--avoid-robots/--ignore-robots", help=AVOID_HELP)
-    ] = None,
-    seed: Seed = 0,
-    json_out: JsonOut = None,
-    crop: Annotated[int | None, Opt(help="A .map: cut random windows of this side.")] = None,
-    episodes: Annotated[int, Opt(help="A .map with --crop: how many windows.")] = 200,
-    scen: Annotated[list[Path] | None, Opt(help="A .map without --crop: " + SCEN_HELP)] = None,
-    robots: Annotated[
-        int | None, Opt(help="A .map: robots per episode (with --scen: the first K tasks).")
-    ] = None,
+    agent: Annotated[str | None, EVAL("agent")] = None,
+    full_observability: Annotated[bool, EVAL("full_observability", "--full-observability")] = False,
+    fov: Annotated[int | None, WORLD("fov")] = None,
+    comm_range: Annotated[int | None, WORLD("comm_range")] = None,
+    noise: Annotated[float | None, WORLD("noise")] = None,
+    collisions: Annotated[str | None, WORLD("collisions")] = None,
+    coordination: Annotated[str | None, WORLD("coordination")] = None,
     no_corner_cutting: NoCornerCutting = False,
-    dataset: Annotated[Dataset | None, Opt(help=DATASET_HELP)] = None,
-    device: Device = "cpu",
+    paths: Annotated[Path | None, EVAL("paths", callback=_file_target)] = None,
+    checkpoint: Annotated[str | None, EVAL("checkpoint")] = None,
+    memory: Annotated[str | None, EVAL("memory")] = None,
+    belief: Annotated[str | None, EVAL("belief")] = None,
+    repair: Annotated[bool | None, EVAL("repair", "--repair/--no-repair")] = None,
+    recent: Annotated[int | None, EVAL("recent")] = None,
+    message_bits: Annotated[int | None, EVAL("message_bits")] = None,
+    messages: Annotated[str | None, EVAL("messages")] = None,
+    threshold: Annotated[float | None, EVAL("threshold")] = None,
+    sample: Annotated[bool, EVAL("sample", "--sample")] = False,
+    avoid_robots: Annotated[bool | None, EVAL("avoid_robots", "--avoid-robots/--ignore-robots")] = (
+        None
+    ),
+    seed: Annotated[int | None, EVAL("seed")] = None,
+    crop: Annotated[int | None, EVAL("crop")] = None,
+    episodes: Annotated[int | None, EVAL("episodes")] = None,
+    scen: Annotated[list[Path] | None, EVAL("scen")] = None,
+    robots: Annotated[int | None, EVAL("robots")] = None,
+    dataset: Annotated[Dataset | None, EVAL("dataset")] = None,
+    device: Annotated[str | None, EVAL("device")] = None,
+    json_out: JsonOut = None,
 ) -> None:
     """Roll an agent out on scenarios and report ASA, SPL and success rate."""
-    from d2m2n.agents import AGENTS
-    from d2m2n.agents.d2m2n import BELIEFS
+    from d2m2n.evaluation import EvaluateConfig, summary_line
     from d2m2n.evaluation import evaluate as run
-    from d2m2n.evaluation import summary_line
-    from d2m2n.maps.movingai import load_any_scenarios
     from d2m2n.sim import WorldConfig
 
-    if agent not in AGENTS:
-        raise D2M2NError(f"unknown agent {agent!r}; choose one of {', '.join(AGENTS)}")
-    WorldConfig(fov, comm_range, noise, collisions, coordination=coordination).check()
-    if belief not in (None, *BELIEFS):
-        raise D2M2NError(f"unknown belief {belief!r}; choose prob, threshold or exact")
-    sc = load_any_scenarios(scenarios, crop, episodes, seed, scen, robots)
-    res = run(
-        sc,
-        agent=agent,
-        full_observability=full_observability,
-        fov=fov,
-        comm_range=comm_range,
-        noise=noise,
-        seed=seed,
-        corner_cutting=not no_corner_cutting,
-        checkpoint=checkpoint,
-        dataset=dataset,
-        device=device,
-        collisions=collisions,
-        memory=memory,
-        belief=belief,
-        sample=sample,
-        repair=repair,
-        recent=recent,
-        avoid_robots=avoid_robots,
-        message_bits=message_bits,
-        messages=messages,
-        threshold=threshold,
-        coordination=coordination,
-        paths=None if paths is None else str(paths),
-    )
-    res["scenarios"] = str(scenarios)
+    given = dict(locals()) | {"scen": scen and tuple(map(str, scen)), "paths": paths and str(paths)}
+    world = _config(WorldConfig, False, given | {"corner_cutting": not no_corner_cutting})
+    cfg = _config(EvaluateConfig, False, given)
+    res = run(cfg.scenarios(scenarios), config=cfg, world=world) | {"scenarios": str(scenarios)}
     _write_json(json_out, res)
     typer.echo(summary_line(res))
 
@@ -431,22 +360,14 @@ def check_paths_cmd(
     list every conflict and rule broken (exit 1 if any) and recompute the metrics (the corner
     rule: the file's, unless --no-corner-cutting)."""
     from d2m2n.maps.scenarios import load_scenarios
-    from d2m2n.paths import check_paths, load_paths
+    from d2m2n.paths import check_paths, load_paths, report_lines
 
     pos, present, meta = load_paths(paths)
     cc = not no_corner_cutting and meta.get("world", {}).get("corner_cutting", True)
     rep = check_paths(pos, present, load_scenarios(scenarios), bodies, cc)
-    for e, t, kind, i, j in rep.conflicts:
-        typer.echo(f"episode {e} step {t}: {kind} conflict, robots {i} and {j}")
-    for e, t, kind, i in rep.violations:
-        typer.echo(f"episode {e} step {t}: robot {i} {kind}")
     m = rep.metrics
     _write_json(json_out, m | {"conflicts": len(rep.conflicts), "violations": len(rep.violations)})
-    typer.echo(
-        f"{len(rep.conflicts)} conflicts, {len(rep.violations)} rule violations; csr {m['csr']:.4f}"
-        f"  isr {m['isr']:.4f}  spl {m['spl']:.4f}  sum of costs {m['sum_of_costs']}  makespan "
-        f"{m['makespan']} ({m['solved_episodes']} solved episodes)"
-    )
+    typer.echo(report_lines(rep))
     if not rep.ok:
         raise typer.Exit(1)
 
@@ -473,46 +394,17 @@ def render(
 @app.command("evaluate-memory")
 def evaluate_memory_cmd(
     maps: Annotated[Path, Opt(help="Scenario .npz whose grids are the (held-out) maps.")],
-    checkpoint: Annotated[
-        str,
-        Opt(
-            help="Memory: a path, default (the shipped one for the maps' size; with --protocol "
-            "windows or subsets the one trained on those views), max, max128, windows or grid."
-        ),
-    ] = "default",
-    seed: Seed = 0,
-    fov: Annotated[int, WORLD("fov")] = 7,
-    protocol: Annotated[
-        Literal["walks", "windows", "subsets"],
-        Opt(
-            help="Views: walks (what robots see along walks, plus the drift curve), windows "
-            "(random rectangles of the map) or subsets (random cells): the paper's E1."
-        ),
-    ] = "walks",
-    drift: Annotated[
-        int,
-        Opt(
-            help="walks: aggregations of the drift curve (100: E1's; 300: an episode on a "
-            "32x32 or 64x64 map)."
-        ),
-    ] = 100,
+    checkpoint: Annotated[str | None, EMEM("checkpoint")] = None,
+    seed: Annotated[int | None, EMEM("seed")] = None,
+    fov: Annotated[int | None, EMEM("fov")] = None,
+    protocol: Annotated[str | None, EMEM("protocol")] = None,
+    drift: Annotated[int | None, EMEM("drift")] = None,
     json_out: JsonOut = None,
 ) -> None:
     """Reconstruction of OR-ed views (accuracy, obstacle IoU); with walks the drift curve too."""
-    from d2m2n.checkpoints import load_memory
-    from d2m2n.maps.scenarios import load_scenarios
-    from d2m2n.memory_eval import evaluate_memory, summary_lines
-    from d2m2n.world import check_fov
+    from d2m2n.memory_eval import EvaluateMemoryConfig, summary_lines
 
-    check_fov(fov)
-    sc = load_scenarios(maps)
-    if sc.grids.shape[1] != sc.grids.shape[2]:
-        raise D2M2NError(f"{maps}: the memory needs square maps, got {sc.grids.shape[1:]}")
-    if checkpoint == "default" and protocol != "walks":
-        checkpoint = protocol  # the memory trained on those views
-    model, _, path = load_memory(checkpoint, sc.grids.shape[1])
-    res = evaluate_memory(model, sc.grids, seed=seed, fov=fov, protocol=protocol, drift=drift)
-    res["checkpoint"] = str(path)
+    res = _config(EvaluateMemoryConfig, False, locals()).run(maps)
     _write_json(json_out, res)
     typer.echo(summary_lines(res))
 
@@ -548,7 +440,7 @@ def train_vin_cmd(
     """
     given = dict(locals())
     given |= {"vi_init": False if no_vi_init else None, "augment": False if no_augment else None}
-    _train("vin", given, ("no_vi_init", "no_augment"))
+    _train("vin", given)
 
 
 @train_app.command("mm")
@@ -730,116 +622,55 @@ def bench_train_cmd(
 # -- experiments -----------------------------------------------------------------------------
 
 
-def _names(text: str | None) -> tuple[str, ...] | None:
-    """A comma-separated list of names (``None`` when not given)."""
-    return tuple(x.strip() for x in text.split(",") if x.strip()) if text else None
-
-
-def _ints(text: str, what: str, least: int = 4) -> tuple[int, ...]:
-    try:
-        vals = tuple(int(x) for x in text.split(",") if x.strip())
-    except ValueError:
-        raise D2M2NError(f"{what} must be comma-separated integers, got {text!r}") from None
-    if not vals or min(vals) < least:
-        raise D2M2NError(f"{what} must be integers >= {least}, got {text!r}")
-    return vals
-
-
 @experiment_app.command("e1")
 def experiment_e1(
     out: OutDir = Path("runs/e1"),
-    budget: Annotated[float, Opt(help="Training seconds per size x H cell.")] = 300.0,
-    steps: Annotated[
-        int | None,
-        Opt(
-            help="Train each cell this many optimizer steps instead of --budget seconds (the "
-            "same memories on any machine, however loaded).",
-            min=1,
-        ),
-    ] = None,
-    sizes: Annotated[str, Opt(help="Comma-separated map sizes.")] = "12,16,20,24",
-    hs: Annotated[str, Opt("--hs", help="Comma-separated embedding sizes H.")] = ("16,32,64,128"),
-    maps: Annotated[int, Opt(help="Held-out maps per size.")] = 500,
-    train_maps: Annotated[int, Opt(help="Training maps per cell.")] = 20_000,
-    quick: Annotated[
-        bool,
-        Opt(
-            "--quick",
-            help="Shipped memories only: the 16x16 H=32 one (walks), the 16 and 24 H=32 ones "
-            "trained on random windows (windows).",
-        ),
-    ] = False,
-    protocol: Annotated[
-        Literal["walks", "windows", "subsets"],
-        Opt(
-            help="walks: pairs of robots' views and the drift (e1.json); windows or subsets: the "
-            "paper's protocol, memories trained on its views (e1-windows.json, ...)."
-        ),
-    ] = "walks",
+    budget: Annotated[float | None, E1("budget")] = None,
+    steps: Annotated[int | None, E1("steps")] = None,
+    sizes: Annotated[str | None, E1("sizes")] = None,
+    hs: Annotated[str | None, E1("hs", "--hs")] = None,
+    maps: Annotated[int | None, E1("maps")] = None,
+    train_maps: Annotated[int | None, E1("train_maps")] = None,
+    quick: Annotated[bool, E1("quick", "--quick")] = False,
+    protocol: Annotated[str | None, E1("protocol")] = None,
+    device: Annotated[str | None, E1("device")] = None,
     workers: Workers = None,
     ray: RayAddress = None,
 ) -> None:
     """E1: memory reconstruction per size x H (paper Table "mm_res") and the drift curve."""
-    from d2m2n.experiments.e1 import run_e1
+    from d2m2n.experiments import e1
 
-    sz, hh = _ints(sizes, "--sizes"), _ints(hs, "--hs")
-    if budget <= 0 or maps < 1 or train_maps < 10:
-        raise D2M2NError("--budget must be positive, --maps >= 1 and --train-maps >= 10")
-    n, address = _sweep_opts(workers, ray)
-    run_e1(
-        out,
-        budget=budget,
-        steps=steps,
-        sizes=sz,
-        hs=hh,
-        quick=quick,
-        maps=maps,
-        train_maps=train_maps,
-        workers=n,
-        ray=address,
-        protocol=protocol,
-    )
-    from d2m2n.experiments.e1 import result_name
-
-    stem = out / result_name(protocol)
+    cfg = _config(e1.E1Config, False, locals())
+    e1.run_e1(out, **asdict(cfg), **_sweep(workers, ray))
+    stem = out / e1.result_name(cfg.protocol)
     typer.echo(stem.with_suffix(".md").read_text())
-    drift = f" and {out / 'e1-drift.png'}" if protocol == "walks" else ""
+    drift = f" and {out / 'e1-drift.png'}" if cfg.protocol == "walks" else ""
     typer.echo(f"wrote {stem}.json, {stem}.md{drift}")
 
 
 @experiment_app.command("e2")
 def experiment_e2(
     out: OutDir = Path("runs/e2"),
-    quick: Annotated[bool, Opt("--quick", help="200 episodes a cell, shipped models.")] = False,
-    maps: Annotated[Path | None, Opt(help="Folder of MovingAI .map files.")] = Path(
-        "data/movingai"
-    ),
-    episodes: Annotated[int | None, Opt(help="Episodes per cell (200 quick, 1000).", min=1)] = None,
-    states: Annotated[
-        int | None, Opt(help="States per cell (20 000 quick, 200 000).", min=1)
-    ] = None,
+    quick: Annotated[bool, E2("quick", "--quick")] = False,
+    maps: Annotated[str | None, E2("maps")] = None,
+    episodes: Annotated[int | None, E2("episodes")] = None,
+    states: Annotated[int | None, E2("states")] = None,
+    device: Annotated[str | None, E2("device")] = None,
     workers: Workers = None,
     ray: RayAddress = None,
 ) -> None:
     """E2: the VIN and MAGAT alone under full observability (paper Table "vin_res")."""
-    from d2m2n.experiments.e2 import missed, run_e2
+    from d2m2n.experiments.e2 import E2Config, missed, run_e2
 
-    maps_dir = maps if maps is not None and maps.is_dir() else None
-    n, address = _sweep_opts(workers, ray)
-    res = run_e2(
-        out,
-        quick=quick,
-        maps_dir=maps_dir,
-        episodes=episodes,
-        states=states,
-        workers=n,
-        ray=address,
-    )
+    cfg = _config(E2Config, quick, locals())
+    maps_dir = Path(cfg.maps) if cfg.maps and Path(cfg.maps).is_dir() else None
+    kw = {"episodes": cfg.episodes, "states": cfg.states, "device": cfg.device}
+    res = run_e2(out, cfg.quick, maps_dir=maps_dir, **kw, **_sweep(workers, ray))
     typer.echo((out / "e2.md").read_text())
     typer.echo(f"wrote {out / 'e2.json'} and {out / 'e2.md'}; below target: {missed(res)}")
 
 
-MULTI = {
+MULTI_DOCS = {
     "e3": "E3: SPL vs robots (1-6), communication range (4-14), field of view (5-15).",
     "e4": "E4: SPL vs sensor noise p in {0, .005, .01, .02, .05}.",
     "e5": "E5: five goals per robot, SPL of each goal index.",
@@ -851,61 +682,48 @@ def _register_multi(name: str, doc: str) -> None:
 
     def command(
         out: OutDir = Path(f"runs/{name}"),
-        episodes: Annotated[int, Opt(help="Held-out episodes per point.", min=1)] = 500,
-        agents: Agents = None,
-        memory: Memory = "default",
-        style: Style = "project",
+        episodes: Annotated[int | None, MULTI("episodes", min=1)] = None,
+        agents: Annotated[str | None, MULTI("agents")] = None,
+        memory: Annotated[str | None, MULTI("memory")] = None,
+        style: Annotated[str | None, MULTI("style")] = None,
         workers: Workers = None,
         ray: RayAddress = None,
     ) -> None:
-        from d2m2n.checkpoints import choose_memory
         from d2m2n.experiments import multi
 
-        chosen = choose_memory(memory)  # a wrong --memory fails now, not after the first point
-        picked = [a.strip() for a in agents.split(",") if a.strip()] if agents else None
+        cfg = _config(multi.MultiConfig, False, locals())
         run = getattr(multi, f"run_{name}")
-        models = multi.memory_models(chosen)
-        n, address = _sweep_opts(workers, ray)
-        res = run(
-            out,
-            episodes=episodes,
-            agents=picked,
-            models=models,
-            style=style,
-            workers=n,
-            ray=address,
-        )
-        stem = out / multi.result_name(name, style)
+        kw = {"agents": list(cfg.agents) or None, "models": multi.memory_models(cfg.memory)}
+        res = run(out, cfg.episodes, style=cfg.style, **kw, **_sweep(workers, ray))
+        stem = out / multi.result_name(name, cfg.style)
         typer.echo(f"wrote {stem}.json and {stem}.png (agents: {', '.join(res['agents'])})")
 
     command.__doc__ = doc
     experiment_app.command(name)(command)
 
 
-for _name, _doc in MULTI.items():
+for _name, _doc in MULTI_DOCS.items():
     _register_multi(_name, _doc)
 
 
 @experiment_app.command("e6")
 def experiment_e6(
-    out: OutDir = Path("runs/e6"),
-    seed: Annotated[int, Opt(help="First scenario seed to try.")] = 0,
+    out: OutDir = Path("runs/e6"), seed: Annotated[int | None, E6("seed")] = None
 ) -> None:
     """E6: the paper's qualitative example (fig_example) from a real D2M2N run."""
-    from d2m2n.experiments.e6 import run_e6, summary
+    from d2m2n.experiments.e6 import E6Config, run_e6, summary
 
-    typer.echo(summary(run_e6(out, seed=seed), out))
+    typer.echo(summary(run_e6(out, **asdict(_config(E6Config, False, locals()))), out))
 
 
 @experiment_app.command("e7")
 def experiment_e7(
-    out: OutDir = Path("runs/e7"),
-    seed: Annotated[int, Opt(help="Seed of the samples (+ size per panel).")] = 6_000_001,
+    out: OutDir = Path("runs/e7"), seed: Annotated[int | None, E7("seed")] = None
 ) -> None:
     """E7: SIMPLE and COMPLEX samples at 12/16/20/24 with start and goal (paper fig_2dataset)."""
-    from d2m2n.experiments.e7 import run_e7
+    from d2m2n.experiments.e7 import E7Config, run_e7
 
-    res = run_e7(out, seed=seed)
+    res = run_e7(out, **asdict(_config(E7Config, False, locals())))
     typer.echo(f"wrote {out / 'e7.png'} ({res['panels']} panels) and {out / 'e7.json'}")
 
 
@@ -913,15 +731,13 @@ def experiment_e7(
 def experiment_e8(
     out: OutDir = Path("runs/e8"),
     quick: Annotated[
-        bool, Opt("--quick", help="Teams 4, 8, 16 and 10 episodes a point (under 15 minutes).")
-    ] = False,
-    episodes: Annotated[int | None, Opt(help="Episodes per point (10 quick, 100).", min=1)] = None,
-    sizes: Annotated[str, Opt(help="Map sides, comma-separated.")] = "16,32,64",
-    teams: Annotated[str | None, Opt(help="Team sizes, comma-separated (4,8,16,32).")] = None,
-    families: Annotated[str, Opt(help="complex and/or mapf, comma-separated.")] = "complex,mapf",
-    maps: Annotated[Path, Opt(help="Folder of the MAPF-benchmark .map files.")] = Path(
-        "data/movingai"
-    ),
+        bool, Opt("--quick", help="The QUICK preset: teams 4, 8, 16, 10 episodes.")
+    ] = (False),
+    episodes: Annotated[int | None, E8("episodes")] = None,
+    sizes: Annotated[str | None, E8("sizes")] = None,
+    teams: Annotated[str | None, E8("teams")] = None,
+    families: Annotated[str | None, E8("families")] = None,
+    maps: Annotated[str | None, E8("maps")] = None,
     workers: Workers = None,
     ray: RayAddress = None,
 ) -> None:
@@ -929,12 +745,10 @@ def experiment_e8(
     the freeze rule, blocked with PIBT."""
     from d2m2n.experiments import e8
 
-    size_list = _ints(sizes, "--sizes")
-    team_list = _ints(teams, "--teams", 1) if teams else (e8.QUICK["teams"] if quick else e8.TEAMS)
-    fams = _names(families)
-    n = episodes or (e8.QUICK["episodes"] if quick else e8.EPISODES)
-    k, address = _sweep_opts(workers, ray)
-    res = e8.run_e8(out, n, size_list, team_list, fams, maps_dir=maps, workers=k, ray=address)
+    c = _config(e8.E8Config, quick, locals())
+    res = e8.run_e8(
+        out, c.episodes, c.sizes, c.teams, c.families, maps_dir=Path(c.maps), **_sweep(workers, ray)
+    )
     typer.echo(f"wrote {out / 'e8.json'}, {out / 'e8.md'} and {out / 'e8.png'}")
     typer.echo(e8.table(res))
 
@@ -953,10 +767,7 @@ def experiment_mapf(
     """Whole MAPF-benchmark maps with their .scen tasks, bodies and PIBT: CSR, ISR, sum of costs."""
     from d2m2n.experiments import mapf
 
-    given = {"maps": _names(maps), "teams": teams and _ints(teams, "--teams", 1)}
-    cfg = _config(mapf.MapfConfig, quick, given | {"scens": scens, "agents": _names(agents)})
-    k, address = _sweep_opts(workers, ray)
-    res = mapf.run_mapf(out, cfg, workers=k, ray=address)
+    res = mapf.run_mapf(out, _config(mapf.MapfConfig, quick, locals()), **_sweep(workers, ray))
     typer.echo(f"wrote {out / 'mapf.json'}, {out / 'mapf.md'} and {out / 'mapf.png'}")
     typer.echo(mapf.table(res))
 
@@ -964,43 +775,20 @@ def experiment_mapf(
 @experiment_app.command("messages")
 def experiment_messages(
     out: OutDir = Path("runs/messages"),
-    episodes: Annotated[int, Opt(help="Held-out episodes (E3's defaults file).", min=1)] = 500,
-    bits: Annotated[str, Opt(help="Bits per memory value, comma-separated (1-16).")] = (
-        "1,2,3,4,6,8,16"
-    ),
-    memory: Memory = "default",
-    style: Style = "project",
-    sizes: Annotated[
-        str,
-        Opt(
-            help="Map sizes, comma-separated: 16 (E3's defaults, --memory), 32 (COMPLEX, 8 "
-            "robots) and 64 (whole MAPF-benchmark maps, 16 robots), E8's points with the "
-            "default memory of their size."
-        ),
-    ] = "16",
+    episodes: Annotated[int | None, MSG("episodes")] = None,
+    bits: Annotated[str | None, MSG("bits")] = None,
+    memory: Annotated[str | None, MSG("memory")] = None,
+    style: Annotated[str | None, MSG("style")] = None,
+    sizes: Annotated[str | None, MSG("sizes")] = None,
     workers: Workers = None,
     ray: RayAddress = None,
 ) -> None:
     """Beyond the paper: D2M2N's SPL against bytes per message (quantised memories) beside the
     Oracle's bit-packed map, at E3's defaults and at E8's larger maps."""
-    from d2m2n.checkpoints import choose_memory
-    from d2m2n.experiments.messages import run_messages, table
+    from d2m2n.experiments.messages import MessagesConfig, run_messages, table
 
-    chosen = _ints(bits, "--bits", 1)
-    if max(chosen) > 16:
-        raise D2M2NError(f"--bits must be 1..16, got {bits!r}")
-    choose_memory(memory)  # a wrong --memory fails now
-    n, address = _sweep_opts(workers, ray)
-    res = run_messages(
-        out,
-        episodes,
-        chosen,
-        style,
-        memory,
-        workers=n,
-        ray=address,
-        sizes=_ints(sizes, "--sizes", 16),
-    )
+    cfg = _config(MessagesConfig, False, locals())
+    res = run_messages(out, **asdict(cfg), **_sweep(workers, ray))
     typer.echo(table(res))
     typer.echo(f"wrote {out / 'messages.json'}, {out / 'messages.md'} and {out / 'messages.png'}")
 
@@ -1008,50 +796,25 @@ def experiment_messages(
 @app.command()
 def reproduce(
     out: OutDir = Path("runs/reproduce"),
-    quick: Annotated[bool, Opt("--quick", help="Shipped checkpoints, small samples.")] = False,
-    episodes: Annotated[int | None, Opt(help="Episodes a point (100 quick, 500).", min=1)] = None,
-    e1_budget: Annotated[float, Opt(help="Full run: seconds per E1 memory.", min=1)] = 300.0,
-    e1_steps: Annotated[
-        int | None,
-        Opt(help="Full run: optimizer steps per E1 memory instead of --e1-budget.", min=1),
-    ] = None,
-    device: Annotated[str, Opt(help="Full run: where models train (cpu, cuda).")] = "cpu",
-    memory: Annotated[str, Opt(help=REPRODUCE_MEMORY_HELP)] = "default",
+    quick: Annotated[bool, REPRO("quick", "--quick")] = False,
+    episodes: Annotated[int | None, REPRO("episodes")] = None,
+    e1_budget: Annotated[float | None, REPRO("e1_budget")] = None,
+    e1_steps: Annotated[int | None, REPRO("e1_steps")] = None,
+    device: Annotated[str | None, REPRO("device")] = None,
+    memory: Annotated[str | None, REPRO("memory")] = None,
+    skip_e8: Annotated[bool, REPRO("skip_e8", "--skip-e8")] = False,
     workers: Workers = None,
     ray: RayAddress = None,
-    skip_e8: Annotated[
-        bool,
-        Opt(
-            "--skip-e8",
-            help="Leave out E8 (scale) and the MAPF-benchmark sweep, the longest part of the "
-            "quick run.",
-        ),
-    ] = False,
 ) -> None:
     """Run E1-E8 and write report.md with every number beside the paper's (reruns skip done ones).
 
     The full run (no --quick) trains every model it uses from scratch with the shipped models'
     settings (E1's memories, E2's VIN seeds, every MAGAT, E3-E5's VIN and memory; resumable);
     the summary table (headline.md) is printed at the end."""
-    from d2m2n.checkpoints import choose_memory
-    from d2m2n.experiments.reproduce import run_reproduce
-    from d2m2n.train.common import resolve_device
+    from d2m2n.experiments.reproduce import ReproduceConfig, run_reproduce
 
-    resolve_device(device)
-    chosen = choose_memory(memory)  # a wrong --memory fails now, not after E1 and E2
-    workers, ray = _sweep_opts(workers, ray)
-    run_reproduce(
-        out,
-        quick=quick,
-        episodes=episodes,
-        e1_budget=e1_budget,
-        e1_steps=e1_steps,
-        device=device,
-        memory=chosen,
-        workers=workers,
-        skip_e8=skip_e8,
-        ray=ray,
-    )
+    cfg = _config(ReproduceConfig, False, locals())
+    run_reproduce(out, **asdict(cfg), **_sweep(workers, ray))
     typer.echo((out / "headline.md").read_text())
     typer.echo(f"wrote {out / 'report.md'} (E1-E8, figures beside it) and {out / 'headline.md'}")
 
@@ -1065,7 +828,7 @@ def demo(
     map_file: Annotated[
         Path | None, Opt("--map", help="A scenario .npz or a MovingAI .map.")
     ] = None,
-    memory: Memory = "default",
+    memory: Annotated[str, EVAL("memory")] = "default",
 ) -> None:
     """The main job: a COMPLEX scenario, the agents that exist so far, a table and a picture."""
     from d2m2n.demo import run_demo

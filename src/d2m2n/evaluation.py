@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 import time
-from dataclasses import asdict
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+from typing import ClassVar
 
 from d2m2n import metrics
 from d2m2n.agents import make_agent
+from d2m2n.configs import check_message_bits, flag
+from d2m2n.errors import D2M2NError
 from d2m2n.maps.scenarios import Scenarios, validate
 from d2m2n.paths import team_metrics
 from d2m2n.rollout import RolloutResult, rollout_full_observability
@@ -36,46 +40,144 @@ def summarize(sc: Scenarios, res: RolloutResult | SimResult) -> dict:
     return out
 
 
+@dataclass(frozen=True)
+class EvaluateConfig:
+    """What ``d2m2n evaluate`` runs beside the world's rules (:class:`d2m2n.sim.WorldConfig`):
+    the agent and its options, and how a MovingAI ``.map`` becomes scenarios."""
+
+    agent: str = "expert"
+    """expert (BFS on the true map), vin (with --full-observability), d2m2n (memory + VIN,
+    decentralized), d2m2n-own (also planning on its own map of what it saw), magat (also with
+    --full-observability), oracle (exact shared beliefs + BFS), oracle-own (the Oracle without
+    communication)."""
+    full_observability: bool = False
+    """Every robot sees the whole map (the single-robot table E2)."""
+    checkpoint: str = "default"
+    """VIN or MAGAT checkpoint: a path, or default (the shipped one of the map size)."""
+    memory: str = "default"
+    """d2m2n, d2m2n-own: memory checkpoint, 'default' for the shipped one of the map size
+    (16x16: H=32; 32x32 and 64x64: the grid memory), 'max' (the max aggregator, no drift),
+    'max128' (the max aggregator at H=128), 'grid' (an embedding laid out on the map, any size
+    divisible by 4), or a path; see docs/memory.md."""
+    belief: str | None = None
+    """d2m2n, d2m2n-own: the VIN reads the decoded probabilities (prob) or the thresholded
+    belief (threshold, the default); exact is a diagnostic: the Oracle's exact belief."""
+    repair: bool = True
+    """d2m2n, d2m2n-own: when the belief cuts the goal off, plan on the more confident decoded
+    walls only until a path opens (--no-repair: plan on it as it is)."""
+    recent: int | None = None
+    """d2m2n: steps of its own readings a robot plans on beside its decoded memory (1: what it
+    sees now; default 16; d2m2n-own keeps all)."""
+    message_bits: int | None = None
+    """d2m2n, d2m2n-own: send each of the H memory values as a code of this many bits (1-16;
+    default: float32), ranges fixed per memory."""
+    messages: str = "full"
+    """full: every message whole, every step; delta: only the blocks changed since the sender
+    last reached that neighbour (d2m2n, d2m2n-own, oracle; the receiver patches its copy, so the
+    agent acts the same and only the bytes differ)."""
+    threshold: float | None = None
+    """d2m2n, d2m2n-own: a decoded cell is planned as a wall above this probability (default:
+    the memory card's 'planning' entry, else 0.95)."""
+    sample: bool = False
+    """magat: sample its softmax."""
+    avoid_robots: bool | None = None
+    """oracle: plan around the adjacent robots (default: with --collisions block
+    --coordination none; PIBT needs their cells in the ranking); --ignore-robots plans through
+    them."""
+    seed: int = 0
+    """Seed of every random draw: same seed, same result."""
+    dataset: str | None = None
+    """Which shipped checkpoint 'default' means where the file does not say (simple or complex;
+    MovingAI maps, your own files)."""
+    device: str = "cpu"
+    """cpu or cuda (cuda:N)."""
+    paths: str | None = None
+    """Write every robot's position at every step here (.npz)."""
+    crop: int | None = None
+    """A .map: cut random windows of this side."""
+    episodes: int = 200
+    """A .map with --crop: how many windows."""
+    scen: tuple[str, ...] = ()
+    """A .map without --crop: MovingAI .scen file(s) (repeat the option for several); with
+    --robots K each gives one K-robot episode from its first K tasks of nonzero length, else
+    every task is a single-robot episode."""
+    robots: int | None = None
+    """A .map: robots per episode (with --scen: the first K tasks)."""
+
+    QUICK: ClassVar[dict] = {}
+    SOURCE: ClassVar[tuple[str, ...]] = ("crop", "episodes", "scen", "robots")
+    """The fields that say how a .map becomes scenarios (:meth:`scenarios`)."""
+
+    def check(self) -> None:
+        from d2m2n.agents import check_agent
+        from d2m2n.agents.d2m2n import BELIEFS
+        from d2m2n.messaging import check_messages
+
+        check_agent(self.agent)
+        if self.belief not in (None, *BELIEFS):
+            raise D2M2NError(f"unknown belief {self.belief!r}; choose one of {', '.join(BELIEFS)}")
+        if self.threshold is not None and not 0.0 < self.threshold < 1.0:
+            raise D2M2NError(
+                f"{flag('threshold')} is a probability in (0, 1), got {self.threshold}"
+            )
+        check_message_bits(self.message_bits)
+        check_messages(self.messages)
+
+    def scenarios(self, path: Path) -> Scenarios:
+        """The scenarios of ``path``: a scenario file, or a ``.map`` read by the source fields."""
+        from d2m2n.maps.movingai import load_any_scenarios
+
+        scen = [Path(f) for f in self.scen]
+        return load_any_scenarios(path, self.crop, self.episodes, self.seed, scen, self.robots)
+
+
+WORLD_FIELDS = tuple(f.name for f in fields(WorldConfig))
+
+
 def evaluate(
     sc: Scenarios,
-    agent: str = "expert",
-    full_observability: bool = False,
-    fov: int = 7,
-    comm_range: int = 8,
-    noise: float = 0.0,
-    seed: int = 0,
-    corner_cutting: bool = True,
-    checkpoint: str = "default",
-    dataset: str | None = None,
-    device: str = "cpu",
-    collisions: str = "ignore",
-    memory: str = "default",
-    belief: str | None = None,
-    sample: bool = False,
-    repair: bool = True,
-    recent: int | None = None,
-    avoid_robots: bool | None = None,
-    message_bits: int | None = None,
-    messages: str = "full",
-    threshold: float | None = None,
-    coordination: str = "pibt",
-    paths: str | None = None,
+    agent: str | None = None,
+    *,
+    config: EvaluateConfig | None = None,
+    world: WorldConfig | None = None,
+    **options,
 ) -> dict:
-    """Evaluate ``agent`` on ``sc``; returns the JSON-ready metrics dict.
+    """Evaluate ``agent`` on ``sc``; returns the JSON-ready metrics dict. ``config`` and
+    ``world`` (defaults: :class:`EvaluateConfig`, :class:`~d2m2n.sim.WorldConfig`) with
+    ``agent`` and ``options`` (fields of either) replaced.
 
     With ``full_observability`` every robot plans on the true map on its own (the single-robot
     setting of E2, with the deadlock rule); otherwise the episodes run in the multi-robot
     simulator with fields of view, communication and noise. ``paths``: write every robot's
     position at every step there (:mod:`d2m2n.paths`).
     """
+    world = replace(
+        world or WorldConfig(), **{k: options.pop(k) for k in WORLD_FIELDS if k in options}
+    )
+    cfg = replace(
+        config or EvaluateConfig(), **options, **({} if agent is None else {"agent": agent})
+    )
+    world.check()
+    cfg.check()
+    fov, comm_range, noise = world.fov, world.comm_range, world.noise
+    collisions, corner_cutting, coordination = (
+        world.collisions,
+        world.corner_cutting,
+        world.coordination,
+    )
+    agent, full_observability, seed, paths = cfg.agent, cfg.full_observability, cfg.seed, cfg.paths
+    dataset, messages, threshold, message_bits = (
+        cfg.dataset,
+        cfg.messages,
+        cfg.threshold,
+        cfg.message_bits,
+    )
     from d2m2n import __version__
 
-    world = WorldConfig(fov, comm_range, noise, collisions, corner_cutting, coordination)
-    world.check()
-    from d2m2n.errors import D2M2NError
-
     if paths is not None and full_observability:
-        raise D2M2NError("--paths records the multi-robot world, not --full-observability")
+        raise D2M2NError(
+            f"{flag('paths')} records the multi-robot world, not {flag('full_observability')}"
+        )
     if collisions == "block" and not full_observability:
         from d2m2n.sim import check_bodies
 
@@ -85,43 +187,39 @@ def evaluate(
     h, w = sc.grids.shape[1:]
     if dataset is None and sc.meta.get("generator") in ("simple", "complex"):
         dataset = sc.meta["generator"]
-    extra_opts = {} if belief is None else {"belief": belief}
-    if recent is not None:  # else the agent's default
-        extra_opts["recent"] = recent
+    extra_opts = {} if cfg.belief is None else {"belief": cfg.belief}
+    if cfg.recent is not None:  # else the agent's default
+        extra_opts["recent"] = cfg.recent
 
     # d2m2n, d2m2n-own only: quantised messages; the planning threshold (else the card's)
-    for flag, value in (("message-bits", message_bits), ("threshold", threshold)):
+    for name, value in (("message_bits", message_bits), ("threshold", threshold)):
         if value is not None:
             if agent not in ("d2m2n", "d2m2n-own"):
-                raise D2M2NError(f"--{flag} is for d2m2n and d2m2n-own, not {agent}")
-            extra_opts[flag.replace("-", "_")] = value
-    if threshold is not None and not 0.0 < threshold < 1.0:
-        raise D2M2NError(f"--threshold is a probability in (0, 1), got {threshold}")
+                raise D2M2NError(f"{flag(name)} is for d2m2n and d2m2n-own, not {agent}")
+            extra_opts[name] = value
     if messages != "full":  # incremental messages: d2m2n, d2m2n-own and the Oracle
-        from d2m2n.messaging import check_messages
-
-        check_messages(messages)
         if agent not in ("d2m2n", "d2m2n-own", "oracle") or full_observability:
             raise D2M2NError(
-                f"--messages {messages} is for d2m2n, d2m2n-own and oracle in the multi-robot "
-                f"world, not {agent}" + (" with --full-observability" if full_observability else "")
+                f"{flag('messages')} {messages} is for d2m2n, d2m2n-own and oracle in the "
+                f"multi-robot world, not {agent}"
+                + (f" with {flag('full_observability')}" if full_observability else "")
             )
         extra_opts["messages"] = messages
     policy = make_agent(
         agent,
         full_observability,
         corner_cutting=corner_cutting,
-        checkpoint=checkpoint,
+        checkpoint=cfg.checkpoint,
         dataset=dataset,
         size=h if h == w else None,
-        device=device,
+        device=cfg.device,
         grids=sc.grids,
-        memory=memory,
+        memory=cfg.memory,
         fov=fov,
-        sample=sample,
+        sample=cfg.sample,
         seed=seed,
-        repair=repair,
-        avoid_robots=avoid_robots,
+        repair=cfg.repair,
+        avoid_robots=cfg.avoid_robots,
         **extra_opts,
     )
     t0 = time.perf_counter()
@@ -182,7 +280,7 @@ def evaluate(
             "threshold": getattr(policy, "threshold", None),
             "variant": getattr(policy, "card", {}).get("variant"),
             "parameters": getattr(policy, "card", {}).get("parameters"),
-            "sample": sample if agent == "magat" else None,
+            "sample": cfg.sample if agent == "magat" else None,
             "avoid_robots": getattr(policy, "avoiding", None),
             "version": __version__,
         }

@@ -26,10 +26,13 @@ MESSAGES = ("full", "delta")
 
 def check_messages(messages: str) -> str:
     """``messages`` if it names a kind of message, else a one-line :class:`D2M2NError`."""
+    from d2m2n.configs import flag
     from d2m2n.errors import D2M2NError
 
     if messages not in MESSAGES:
-        raise D2M2NError(f"unknown --messages {messages!r}; choose one of {', '.join(MESSAGES)}")
+        raise D2M2NError(
+            f"unknown {flag('messages')} {messages!r}; choose one of {', '.join(MESSAGES)}"
+        )
     return messages
 
 

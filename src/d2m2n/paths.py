@@ -76,6 +76,21 @@ class PathsReport:
         return not self.conflicts and not self.violations
 
 
+def report_lines(rep: PathsReport) -> str:
+    """What ``d2m2n check-paths`` prints: every conflict and violation, then the metrics."""
+    lines = [
+        f"episode {e} step {t}: {k} conflict, robots {i} and {j}" for e, t, k, i, j in rep.conflicts
+    ]
+    lines += [f"episode {e} step {t}: robot {i} {k}" for e, t, k, i in rep.violations]
+    m = rep.metrics
+    lines.append(
+        f"{len(rep.conflicts)} conflicts, {len(rep.violations)} rule violations; csr {m['csr']:.4f}"
+        f"  isr {m['isr']:.4f}  spl {m['spl']:.4f}  sum of costs {m['sum_of_costs']}  makespan "
+        f"{m['makespan']} ({m['solved_episodes']} solved episodes)"
+    )
+    return "\n".join(lines)
+
+
 def check_paths(
     positions: np.ndarray,
     present: np.ndarray,

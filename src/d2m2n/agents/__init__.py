@@ -15,6 +15,7 @@ from d2m2n.agents.expert import ExpertAgent
 from d2m2n.agents.magat import MAGATAgent
 from d2m2n.agents.oracle import OracleAgent, SimExpertAgent
 from d2m2n.agents.vin import VINAgent
+from d2m2n.configs import flag
 from d2m2n.errors import D2M2NError
 
 # Every factory takes keyword options (checkpoint, dataset, size, device, corner_cutting, grids,
@@ -34,12 +35,17 @@ SIM_AGENTS: dict[str, Callable[..., object]] = {
 AGENTS = tuple(dict.fromkeys([*FULL_AGENTS, *SIM_AGENTS]))
 
 
-def make_agent(name: str, full_observability: bool = True, **kwargs) -> object:
-    """Build the agent called ``name`` for the chosen setting; clear errors for bad names."""
+def check_agent(name: str) -> None:
+    """One line naming the agents when ``name`` is not one of them."""
     if name not in AGENTS:
         raise D2M2NError(f"unknown agent {name!r}; choose one of {', '.join(AGENTS)}")
+
+
+def make_agent(name: str, full_observability: bool = True, **kwargs) -> object:
+    """Build the agent called ``name`` for the chosen setting; clear errors for bad names."""
+    check_agent(name)
     table = FULL_AGENTS if full_observability else SIM_AGENTS
     if name not in table:
         other = "without" if full_observability else "with"
-        raise D2M2NError(f"agent {name!r} runs only {other} --full-observability")
+        raise D2M2NError(f"agent {name!r} runs only {other} {flag('full_observability')}")
     return table[name](**kwargs)

@@ -108,8 +108,6 @@ class D2M2NAgent:
         if message_bits is not None:
             from d2m2n.models.memory import MessageCodec, message_ranges
 
-            if not 1 <= message_bits <= 16:
-                raise D2M2NError(f"--message-bits must be 1..16, got {message_bits}")
             self.codec = MessageCodec(message_bits, *message_ranges(self.mm))
         self.message_bits = message_bits  # None: float32
         self.messages = messages  # full, or delta: the blocks changed since the last contact

@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from d2m2n.checkpoints import load_typed, resolve
+from d2m2n.configs import flag
 from d2m2n.errors import D2M2NError
 from d2m2n.sim import StepInput, WorldConfig
 
@@ -123,7 +124,7 @@ class MAGATAgent:
         if cfg["mode"] != mode:
             raise D2M2NError(
                 f"{path}: a MAGAT trained for {cfg['mode']!r} observations; this run needs {mode!r}"
-                + (" (use --full-observability)" if cfg["mode"] == "full" else "")
+                + (f" (use {flag('full_observability')})" if cfg["mode"] == "full" else "")
             )
         want = observation_window(mode, fov or 0, self.size or 0)
         if cfg["window"] != want:

@@ -18,11 +18,14 @@ nothing: it evaluates the shipped 16×16, H=32 checkpoint alone).
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from d2m2n.checkpoints import load_checkpoint, read_card, shipped_checkpoint
+from d2m2n.configs import command_line, flag
+from d2m2n.errors import D2M2NError
 from d2m2n.io import atomic_write_bytes, atomic_write_json
 from d2m2n.maps.generators import make_grids
 from d2m2n.memory_eval import evaluate_memory
@@ -37,6 +40,45 @@ PAPER = {
 }
 SIZES, HS = (12, 16, 20, 24), (16, 32, 64, 128)
 EVAL_SEED = 5_000_011  # evaluation maps and views, far from training seeds
+
+
+@dataclass(frozen=True)
+class E1Config:
+    """What ``d2m2n experiment e1`` runs (its options, defaults and checks)."""
+
+    budget: float = 300.0
+    """Training seconds per size x H cell."""
+    steps: int | None = None
+    """Train each cell this many optimizer steps instead of --budget seconds (the same memories
+    on any machine, however loaded)."""
+    sizes: tuple[int, ...] = SIZES
+    """Map sizes, comma-separated."""
+    hs: tuple[int, ...] = HS
+    """Embedding sizes H, comma-separated."""
+    maps: int = 500
+    """Held-out maps per size."""
+    train_maps: int = 20_000
+    """Training maps per cell."""
+    quick: bool = False
+    """Shipped memories only: the 16x16 H=32 one (walks), the 16 and 24 H=32 ones trained on
+    random windows (windows)."""
+    protocol: str = "walks"
+    """walks: pairs of robots' views and the drift (e1.json); windows or subsets: the paper's
+    protocol, memories trained on its views (e1-windows.json, ...)."""
+    device: str = "cpu"
+    """Where the memories train (cpu, cuda); they are evaluated on the CPU."""
+
+    def check(self) -> None:
+        from d2m2n.maps.views import check_protocol
+
+        check_protocol(self.protocol)
+        if self.budget <= 0 or self.maps < 1 or self.train_maps < 10:
+            raise D2M2NError(
+                f"{flag('budget')} must be positive, {flag('maps')} >= 1 and "
+                f"{flag('train_maps')} >= 10"
+            )
+        if (self.steps is not None and self.steps < 1) or min(self.sizes + self.hs) < 4:
+            raise D2M2NError(f"{flag('steps')} must be >= 1, every size and H >= 4")
 
 
 def eval_maps(size: int, n: int) -> np.ndarray:
@@ -95,18 +137,18 @@ def _train(
 
 def plan_e1(
     out: Path,
-    budget: float = 300.0,
-    sizes: tuple[int, ...] = SIZES,
-    hs: tuple[int, ...] = HS,
-    quick: bool = False,
-    maps: int = 500,
+    budget: float = E1Config.budget,
+    sizes: tuple[int, ...] = E1Config.sizes,
+    hs: tuple[int, ...] = E1Config.hs,
+    quick: bool = E1Config.quick,
+    maps: int = E1Config.maps,
     pairs: int = 2000,
     walks: int = 500,
-    train_maps: int = 20_000,
-    device: str = "cpu",
+    train_maps: int = E1Config.train_maps,
+    device: str = E1Config.device,
     command: str | None = None,
-    protocol: str = "walks",
-    steps: int | None = None,
+    protocol: str = E1Config.protocol,
+    steps: int | None = E1Config.steps,
 ) -> Plan:
     """E1 as a sweep, one task a cell (its training, then its evaluation); finishing writes
     ``e1.json``, ``e1.md`` and ``e1-drift.png`` into ``out`` (memories trained on ``device``,
@@ -114,10 +156,10 @@ def plan_e1(
     see, and the drift; the project's memories), ``windows`` or ``subsets`` (the paper's: its
     memories trained on that protocol's views; ``e1-windows.json``, …). ``steps``: train each
     memory that many optimizer steps instead of ``budget`` seconds."""
-    from d2m2n.errors import D2M2NError
-
-    if protocol not in ("walks", "windows", "subsets"):
-        raise D2M2NError(f"unknown E1 --protocol {protocol!r}; choose walks, windows or subsets")
+    cfg = E1Config(
+        budget, steps, tuple(sizes), tuple(hs), maps, train_maps, quick, protocol, device
+    )
+    cfg.check()
     stem = result_name(protocol)
     if protocol != "walks":
         cells = [(s, h, protocol) for s in sizes for h in hs]
@@ -131,13 +173,7 @@ def plan_e1(
         cells = [(s, h, "teams") for s in sizes for h in hs]
         if 16 in sizes and 32 in hs:
             cells += [(16, 32, "pairs"), (16, 32, "max")]
-    command = command or (
-        f"d2m2n experiment e1 --out {out} "
-        + (f"--steps {steps}" if steps else f"--budget {budget}")
-        + f" --sizes {','.join(map(str, sizes))} "
-        f"--hs {','.join(map(str, hs))} --maps {maps} --train-maps {train_maps} "
-        f"--protocol {protocol}" + (" --quick" if quick else "")
-    )
+    command = command or command_line("d2m2n experiment e1", cfg, out=out)
     ev = {"maps": maps, "pairs": pairs, "walks": walks, "protocol": protocol}
     tasks = []
     for size, h, recipe in cells:

@@ -15,12 +15,14 @@ from __future__ import annotations
 
 import functools
 import json
-from dataclasses import fields
+from dataclasses import dataclass, fields
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
 from d2m2n.checkpoints import load_checkpoint, shipped_checkpoint, shipped_name, training_done
+from d2m2n.configs import command_line
 from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import evaluate
 from d2m2n.io import atomic_write_bytes, atomic_write_json
@@ -47,6 +49,28 @@ AUTHORS_SEED_OFFSET = 500  # the authors'-style held-out maps: seeds of their ow
 AUTHORS_TARGET = {12: (0.995, 0.99), 16: (0.995, 0.99), 20: (0.99, 0.98), 24: (0.99, 0.98)}
 """ASA and SPL targets of the VIN on the authors' floorplans (the paper's numbers were measured
 on them)."""
+
+
+@dataclass(frozen=True)
+class E2Config:
+    """What ``d2m2n experiment e2`` runs."""
+
+    quick: bool = False
+    """Shipped models only and smaller samples (200 episodes, 20 000 states a cell)."""
+    maps: str = "data/movingai"
+    """Folder of MovingAI .map files (crops of them are one more row; none: left out)."""
+    episodes: int = 1000
+    """Episodes per cell."""
+    states: int = 200_000
+    """Labelled states per cell (the dataset-level ASA)."""
+    device: str = "cpu"
+    """Where the extra training seeds and the ablation train (cpu, cuda)."""
+
+    QUICK: ClassVar[dict] = {"episodes": 200, "states": 20_000}
+
+    def check(self) -> None:
+        if self.episodes < 1 or self.states < 1:
+            raise D2M2NError("E2 needs at least one episode and one state a cell")
 
 
 def training_hashes(card: dict) -> frozenset[str]:
@@ -169,13 +193,11 @@ def plan_e2(
     ``episodes`` and ``states`` override the evaluation sizes (200 / 20 000 quick, 1000 /
     200 000 otherwise); ``magat_dir``: train the MAGAT column from scratch there (default: the
     shipped MAGAT checkpoints)."""
-    episodes = episodes or (200 if quick else 1000)
-    states = states or (20_000 if quick else 200_000)
-    command = command or (
-        f"d2m2n experiment e2 --out {out} --episodes {episodes} --states {states}"
-        + (" --quick" if quick else "")
-        + (f" --maps {maps_dir}" if maps_dir is not None else "")
-    )
+    sizes = {**vars(E2Config()), **(E2Config.QUICK if quick else {})}
+    episodes, states = episodes or sizes["episodes"], states or sizes["states"]
+    cfg = E2Config(quick, str(maps_dir or ""), episodes, states, device)
+    cfg.check()
+    command = command or command_line("d2m2n experiment e2", cfg, out=out)
     ev = {"episodes": episodes, "states": states}
     cells = [(d, s) for d in ("simple", "complex") for s in (12, 16, 20, 24)]
 

@@ -11,6 +11,7 @@ probability of its best action, on the belief it plans with, for ``i``'s goal).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -60,7 +61,15 @@ def _pick(steps) -> tuple[int, int, int] | None:
     return None
 
 
-def run_e6(out: Path, seed: int = 0, tries: int = 50) -> dict:
+@dataclass(frozen=True)
+class E6Config:
+    """What ``d2m2n experiment e6`` runs."""
+
+    seed: int = 0
+    """First scenario seed to try (the first with a message between two robots is drawn)."""
+
+
+def run_e6(out: Path, seed: int = E6Config.seed, tries: int = 50) -> dict:
     """Writes ``e6.png`` and ``e6.json``; tries seeds from ``seed`` until one has a message."""
     for s in range(seed, seed + tries):
         sc, agent, steps = _record(s)

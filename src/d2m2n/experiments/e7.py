@@ -3,6 +3,7 @@ every size, each with its start and goal, drawn from freshly generated scenario 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 from d2m2n.io import atomic_write_json
@@ -11,6 +12,14 @@ from d2m2n.plots import plot_dataset_samples
 
 SIZES = (12, 16, 20, 24)
 SEED = 6_000_001
+
+
+@dataclass(frozen=True)
+class E7Config:
+    """What ``d2m2n experiment e7`` runs."""
+
+    seed: int = SEED
+    """Seed of the samples (+ size per panel)."""
 
 
 def run_e7(out: Path, sizes: tuple[int, ...] = SIZES, seed: int = SEED) -> dict:

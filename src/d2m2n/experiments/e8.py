@@ -24,10 +24,13 @@ Each (maps, size, team) is one task of a sweep (:mod:`d2m2n.sweep`), its points 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
+from d2m2n.configs import command_line, flag
 from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import evaluate
 from d2m2n.experiments import save_result, table_start
@@ -48,8 +51,44 @@ AGENTS = ("oracle", "oracle-own", "magat", "d2m2n", "d2m2n-own", "expert")
 MEMORY_AGENTS = ("d2m2n", "d2m2n-own")
 SEED = 8_000_029
 EPISODES = 100  # per point; the 64x64 points with 32 robots take minutes each
-QUICK = {"teams": (4, 8, 16), "episodes": 10}
 MAPS_DIR = Path("data/movingai")  # the shipped benchmark maps, from the project checkout
+
+
+@dataclass(frozen=True)
+class E8Config:
+    """What ``d2m2n experiment e8`` runs."""
+
+    episodes: int = EPISODES
+    """Episodes per point."""
+    sizes: tuple[int, ...] = SIZES
+    """Map sides, comma-separated."""
+    teams: tuple[int, ...] = TEAMS
+    """Team sizes, comma-separated."""
+    families: tuple[str, ...] = FAMILIES
+    """complex and/or mapf, comma-separated."""
+    maps: str = str(MAPS_DIR)
+    """Folder of the MAPF-benchmark .map files."""
+
+    QUICK: ClassVar[dict] = {"teams": (4, 8, 16), "episodes": 10}
+    """``--quick``: teams 4, 8, 16 and 10 episodes a point (under 15 minutes)."""
+
+    def check(self) -> None:
+        bad = [x for x in self.families if x not in FAMILIES] + [x for x in self.sizes if x < 4]
+        if bad or self.episodes < 1 or not self.teams or min(self.teams) < 1:
+            raise D2M2NError(
+                f"E8: unknown map families or sizes {bad} (families {', '.join(FAMILIES)}, "
+                "sizes >= 4), or no episodes or teams"
+            )
+        d = Path(self.maps)
+        if "mapf" in self.families and not all(
+            (d / f"{m}.map").is_file() for s in self.sizes for m in MAPF_MAPS.get(s, ())
+        ):
+            raise D2M2NError(
+                f"E8: the MAPF-benchmark maps are not in {d} (give {flag('maps')} DIR)"
+            )
+
+
+QUICK = E8Config.QUICK
 
 
 def bitmap_bytes(size: int) -> int:
@@ -164,13 +203,9 @@ def plan_e8(
 ) -> Plan:
     """E8 as a sweep: one task per (maps, size, team), both collision modes on its scenario file,
     kept in ``out/tasks``; finishing writes ``e8.json``, ``e8.md`` and ``e8.png``."""
-    bad = [x for x in families if x not in FAMILIES] + [x for x in sizes if x < 4]
-    if bad:
-        raise D2M2NError(f"E8: unknown map families or sizes {bad}; families {FAMILIES}")
-    if "mapf" in families and not all(
-        (maps_dir / f"{m}.map").is_file() for s in sizes for m in MAPF_MAPS.get(s, ())
-    ):
-        raise D2M2NError(f"E8: the MAPF-benchmark maps are not in {maps_dir} (give --maps DIR)")
+    cfg = E8Config(episodes, tuple(sizes), tuple(teams), tuple(families), str(maps_dir))
+    cfg.check()
+    maps_dir = Path(maps_dir)
     grid = [
         (fam, s, k)
         for fam in families
@@ -178,11 +213,7 @@ def plan_e8(
         for k in teams
         if fam == "complex" or s in MAPF_MAPS
     ]
-    command = command or (
-        f"d2m2n experiment e8 --out {out} --episodes {episodes} --sizes "
-        f"{','.join(map(str, sizes))} --teams {','.join(map(str, teams))} "
-        f"--families {','.join(families)} --maps {maps_dir}"
-    )
+    command = command or command_line("d2m2n experiment e8", cfg, out=out)
     tasks = [
         Task(
             f"e8/{fam}-{s}-{k}",

@@ -16,8 +16,10 @@ agent, bits) is one task of a sweep (:mod:`d2m2n.sweep`); ``messages.json``, ``m
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
+from d2m2n.configs import command_line
 from d2m2n.evaluation import evaluate
 from d2m2n.experiments import multi, save_result
 from d2m2n.maps.scenarios import generate_scenarios
@@ -91,27 +93,53 @@ def _run(
     }
 
 
+@dataclass(frozen=True)
+class MessagesConfig:
+    """What ``d2m2n experiment messages`` runs."""
+
+    episodes: int = 500
+    """Held-out episodes (E3's defaults file)."""
+    bits: tuple[int, ...] = BITS
+    """Bits per memory value, comma-separated (1-16)."""
+    memory: str = "default"
+    """The 16x16 memory (default, max, max128, grid or a path; docs/memory.md)."""
+    style: str = "project"
+    """complex: whose floorplans (project or authors)."""
+    sizes: tuple[int, ...] = (SIZE,)
+    """Map sizes, comma-separated: 16 (E3's defaults, --memory), 32 (COMPLEX, 8 robots) and 64
+    (whole MAPF-benchmark maps, 16 robots), E8's points with the default memory of their
+    size."""
+
+    def check(self) -> None:
+        from d2m2n.checkpoints import choose_memory
+        from d2m2n.configs import check_message_bits
+        from d2m2n.errors import D2M2NError
+
+        for b in self.bits:
+            check_message_bits(b, "bits")
+        bad = [s for s in self.sizes if s not in SETTINGS]
+        if bad or self.episodes < 1:
+            raise D2M2NError(
+                f"messages: sizes {bad} unknown (choose from {sorted(SETTINGS)}), or no episodes"
+            )
+        multi.result_name("e3", self.style)
+        choose_memory(self.memory)
+
+
 def plan_messages(
     out: Path,
-    episodes: int = 500,
-    bits: tuple[int, ...] = BITS,
-    style: str = "project",
-    memory: str = "default",
+    episodes: int = MessagesConfig.episodes,
+    bits: tuple[int, ...] = MessagesConfig.bits,
+    style: str = MessagesConfig.style,
+    memory: str = MessagesConfig.memory,
     command: str | None = None,
-    sizes: tuple[int, ...] = (SIZE,),
+    sizes: tuple[int, ...] = MessagesConfig.sizes,
 ) -> Plan:
     """Every (size, agent, bits) as a task; finishing writes the JSON, the table and the
     figure. ``memory`` is the 16×16 one; larger maps take their size's default memory."""
-    from d2m2n.errors import D2M2NError
-
-    bad = [s for s in sizes if s not in SETTINGS]
-    if bad:
-        raise D2M2NError(f"messages: sizes {bad} unknown; choose from {sorted(SETTINGS)}")
-    command = command or (
-        f"d2m2n experiment messages --out {out} --episodes {episodes} "
-        f"--bits {','.join(map(str, bits))} --style {style} --memory {memory} "
-        f"--sizes {','.join(map(str, sizes))}"
-    )
+    cfg = MessagesConfig(episodes, tuple(bits), str(memory), style, tuple(sizes))
+    cfg.check()
+    command = command or command_line("d2m2n experiment messages", cfg, out=out)
     c8 = multi.DEFAULTS["comm_range"]
     runs = [(s, a, b, c8) for s in sizes for a in AGENTS for b in (*bits, None)]
     runs += [(s, "oracle", None, c) for s in sizes for c in (c8, 0)]
@@ -173,14 +201,14 @@ def plan_messages(
 
 def run_messages(
     out: Path,
-    episodes: int = 500,
-    bits: tuple[int, ...] = BITS,
-    style: str = "project",
-    memory: str = "default",
+    episodes: int = MessagesConfig.episodes,
+    bits: tuple[int, ...] = MessagesConfig.bits,
+    style: str = MessagesConfig.style,
+    memory: str = MessagesConfig.memory,
     progress: bool = True,
     workers: int = 1,
     ray: str | None = None,
-    sizes: tuple[int, ...] = (SIZE,),
+    sizes: tuple[int, ...] = MessagesConfig.sizes,
 ) -> dict:
     """Run the sweep (see :func:`plan_messages`; ``workers`` / ``ray``: :mod:`d2m2n.sweep`)."""
     plan = plan_messages(out, episodes, bits, style, memory, sizes=sizes)

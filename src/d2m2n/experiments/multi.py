@@ -16,10 +16,12 @@ or the authors' (``e3-authors.json``, …, on scenario seeds of their own).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 from d2m2n.agents import SIM_AGENTS
 from d2m2n.checkpoints import MemoryChoice, choose_memory
+from d2m2n.configs import command_line
 from d2m2n.evaluation import evaluate
 from d2m2n.io import atomic_write_json
 from d2m2n.maps.scenarios import generate_scenarios
@@ -42,6 +44,29 @@ PAPER = {
     "E4": {"d2m2n": [0.66, 0.63, 0.59, 0.53, 0.42], "magat": [0.13, 0.13, 0.12, 0.11, 0.10]},
     "E5": {"d2m2n": [0.60, 0.66, 0.70, 0.74, 0.78], "magat": [0.13] * 5},
 }
+
+
+@dataclass(frozen=True)
+class MultiConfig:
+    """What ``d2m2n experiment e3`` (``e4``, ``e5``) runs."""
+
+    episodes: int = 500
+    """Held-out episodes per point."""
+    agents: tuple[str, ...] = ()
+    """Comma-separated agents to run (default: all); the other agents' results already in --out
+    for the same --episodes are kept (e.g. after retraining one model)."""
+    memory: str = "default"
+    """d2m2n, d2m2n-own: the memory (default, max, max128, grid or a path; docs/memory.md)."""
+    style: str = "project"
+    """complex: whose floorplans (project or authors)."""
+
+    def check(self) -> None:
+        from d2m2n.errors import D2M2NError
+
+        if self.episodes < 1:
+            raise D2M2NError("every point needs at least one episode")
+        result_name("e3", self.style)  # a clear error for an unknown style
+        choose_memory(self.memory)  # ... and for an unknown memory, before the first point
 
 
 def memory_models(memory: str | MemoryChoice) -> dict[str, str] | None:
@@ -168,10 +193,9 @@ def _memories(entries) -> dict[str, str]:
 
 def _command(experiment: str, out: Path, episodes: int, agents, models, style: str) -> str:
     """The command that resumes one of these experiments."""
-    cmd = f"d2m2n experiment {experiment} --out {out} --episodes {episodes} --style {style}"
-    if agents:
-        cmd += f" --agents {','.join(agents)}"
-    return cmd + (f" --memory {models['memory']}" if models else "")
+    memory = models["memory"] if models else MultiConfig.memory
+    cfg = MultiConfig(episodes, tuple(agents or ()), memory, style)
+    return command_line(f"d2m2n experiment {experiment}", cfg, out=out)
 
 
 def _tasks(name: str, out: Path, command: str, points: list[tuple[str, dict]]) -> list[Task]:
@@ -196,11 +220,11 @@ def _world(**changes) -> dict:
 
 def plan_e3(
     out: Path,
-    episodes: int = 500,
+    episodes: int = MultiConfig.episodes,
     magat_dir: Path | None = None,
     agents: list[str] | None = None,
     models: dict[str, str] | None = None,
-    style: str = "project",
+    style: str = MultiConfig.style,
     defaults_only: bool = False,
     command: str | None = None,
 ) -> Plan:
@@ -277,11 +301,11 @@ def plan_e3(
 
 def plan_e4(
     out: Path,
-    episodes: int = 500,
+    episodes: int = MultiConfig.episodes,
     magat_dir: Path | None = None,
     agents: list[str] | None = None,
     models: dict[str, str] | None = None,
-    style: str = "project",
+    style: str = MultiConfig.style,
     command: str | None = None,
 ) -> Plan:
     """E4 (sensor noise) as a sweep, one task a noise level; writes ``e4.json`` and ``e4.png``."""
@@ -331,7 +355,7 @@ def plan_e5(
     magat_dir: Path | None = None,
     agents: list[str] | None = None,
     models: dict[str, str] | None = None,
-    style: str = "project",
+    style: str = MultiConfig.style,
     command: str | None = None,
 ) -> Plan:
     """E5 (five goals per robot, SPL per goal index): one task per agent; writes ``e5.json``
@@ -369,7 +393,7 @@ def _runner(plan, doc: str):
 
     def run(
         out: Path,
-        episodes: int = 500,
+        episodes: int = MultiConfig.episodes,
         progress: bool = True,
         workers: int = 1,
         ray: str | None = None,

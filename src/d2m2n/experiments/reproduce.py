@@ -16,10 +16,13 @@ whose results file is already there and trainings whose card is complete.
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from d2m2n.checkpoints import MemoryChoice, choose_memory
+from d2m2n.configs import command_line
 from d2m2n.errors import D2M2NError
+from d2m2n.experiments.e1 import E1Config
 from d2m2n.io import atomic_write_bytes
 from d2m2n.sweep import Plan, SweepFailed, Task, run_tasks
 
@@ -31,8 +34,41 @@ BEYOND_SCALE = ("e8", "mapf")
 """What ``skip_e8`` leaves out: E8 and the MAPF-benchmark sweep with bodies (both beyond the
 paper, on the shipped checkpoints in the full run too)."""
 """``--quick`` runs the authors' floorplans at E3's defaults only (it must stay short)."""
-E1_BUDGET = 300.0
+E1_BUDGET = E1Config.budget
 """Seconds of training per E1 memory in the full run, unless steps are given."""
+
+
+@dataclass(frozen=True)
+class ReproduceConfig:
+    """What ``d2m2n reproduce`` runs."""
+
+    quick: bool = False
+    """Shipped checkpoints, small samples."""
+    episodes: int | None = None
+    """Episodes a multi-robot point (default: 100 with --quick, else 500)."""
+    e1_budget: float | None = None
+    """Full run: seconds of training per E1 memory (default: E1's --budget)."""
+    e1_steps: int | None = None
+    """Full run: optimizer steps per E1 memory instead of --e1-budget."""
+    device: str = "cpu"
+    """Full run: where models train (cpu, cuda); evaluations run on the CPU."""
+    memory: str = "default"
+    """E3-E5's D2M2N memory: 'default' (H=32), 'max', 'max128' (H=128) or a path; the full run
+    retrains it with its card's settings. Another memory's results in --out are refused."""
+    skip_e8: bool = False
+    """Leave out E8 (scale) and the MAPF-benchmark sweep, the longest part of the quick run."""
+
+    def check(self) -> None:
+        from d2m2n.train.common import resolve_device
+
+        if (
+            (self.episodes is not None and self.episodes < 1)
+            or (self.e1_budget is not None and self.e1_budget <= 0)
+            or (self.e1_steps is not None and self.e1_steps < 1)
+        ):
+            raise D2M2NError("episodes, the E1 budget and the E1 steps must be positive")
+        resolve_device(self.device)
+        choose_memory(self.memory)  # a wrong memory fails now, not after E1 and E2
 
 
 def d2m2n_model_tasks(
@@ -214,14 +250,14 @@ def resume_command(
     e1_budget: float = E1_BUDGET,
     e1_steps: int | None = None,
 ) -> str:
-    """The ``d2m2n reproduce`` command that resumes this reproduction."""
-    cmd = f"d2m2n reproduce --out {out}" + (" --quick" if quick else "")
-    cmd += f" --episodes {episodes}" if episodes else ""
-    if not quick:  # the full run's E1 training length (--quick trains nothing)
-        cmd += f" --e1-steps {e1_steps}" if e1_steps else ""
-        cmd += f" --e1-budget {e1_budget:g}" if e1_budget != E1_BUDGET and not e1_steps else ""
-    cmd += "" if memory.is_default else f" --memory {memory.value}"
-    return cmd + (" --skip-e8" if skip_e8 else "")
+    """The ``d2m2n reproduce`` command that resumes this reproduction (the E1 training length
+    only where it trains: not with ``quick``; the budget only without steps)."""
+    cfg = ReproduceConfig(quick, episodes, memory="default" if memory.is_default else memory.value)
+    if not quick:
+        cfg = replace(cfg, e1_steps=e1_steps)
+        if not e1_steps and e1_budget != E1_BUDGET:
+            cfg = replace(cfg, e1_budget=e1_budget)
+    return command_line("d2m2n reproduce", replace(cfg, skip_e8=skip_e8), out=out)
 
 
 def run_reproduce(

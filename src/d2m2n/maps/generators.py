@@ -22,6 +22,7 @@ from collections.abc import Callable
 import numpy as np
 import scipy.ndimage
 
+from d2m2n.configs import flag
 from d2m2n.errors import D2M2NError
 from d2m2n.expert import expert_labels
 
@@ -273,7 +274,7 @@ def make_grids(
         raise D2M2NError(f"map size must be between 4 and 256, got {size}")
     if dataset == "simple":
         if style != "project":
-            raise D2M2NError("--style is for complex maps (floorplans)")
+            raise D2M2NError(f"{flag('style')} is for complex maps (floorplans)")
         return simple_grids(n, size, rng)
     return complex_grids(n, size, rng, style)
 

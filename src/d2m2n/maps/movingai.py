@@ -24,6 +24,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from d2m2n.configs import flag
 from d2m2n.errors import D2M2NError
 from d2m2n.maps.generators import sample_tasks
 from d2m2n.maps.scenarios import MAX_SIDE, Scenarios, collect_scenarios
@@ -199,7 +200,7 @@ def mapf_scenarios(
     from d2m2n import __version__
 
     if robots < 1:
-        raise D2M2NError(f"--robots must be >= 1, got {robots}")
+        raise D2M2NError(f"{flag('robots')} must be >= 1, got {robots}")
     if not scens:
         raise D2M2NError("give at least one .scen file")
     starts, goals, skipped = [], [], []
@@ -218,7 +219,7 @@ def mapf_scenarios(
             tasks.append(e)
         if len(tasks) < robots:
             raise D2M2NError(
-                f"{name}: {len(tasks)} tasks of nonzero length, fewer than --robots {robots}"
+                f"{name}: {len(tasks)} tasks of nonzero length, fewer than {flag('robots')} {robots}"
             )
         for what, cells in (
             ("starts", [t.start for t in tasks]),
@@ -260,7 +261,7 @@ def load_any_scenarios(
 
     if path.suffix.lower() != ".map":
         if scen or robots is not None:
-            raise D2M2NError(f"{path}: --scen and --robots are for a MovingAI .map")
+            raise D2M2NError(f"{path}: {flag('scen')} and {flag('robots')} are for a MovingAI .map")
         return load_scenarios(path)
     grid = read_map(path)
     if crop is not None:
@@ -269,10 +270,14 @@ def load_any_scenarios(
     if not files:
         files = [path.with_suffix(path.suffix + ".scen")]
         if not files[0].is_file():
-            raise D2M2NError(f"{path}: give --crop N, or a .scen file (looked for {files[0]})")
+            raise D2M2NError(
+                f"{path}: give {flag('crop')} N, or a .scen file (looked for {files[0]})"
+            )
     if robots is None:
         if len(files) > 1:
-            raise D2M2NError("several .scen files need --robots K (one K-robot episode each)")
+            raise D2M2NError(
+                f"several .scen files need {flag('robots')} K (one K-robot episode each)"
+            )
         sc = scen_scenarios(grid, read_scen(files[0]), source=path.name)
     else:
         sc = mapf_scenarios(grid, [(f.name, read_scen(f)) for f in files], robots, path.name)

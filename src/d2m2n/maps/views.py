@@ -125,6 +125,17 @@ memory meets in an episode), random rectangular windows of the map, or random su
 cells (the paper's E1: "random subsets or windows from the COMPLEX dataset")."""
 
 
+def check_protocol(protocol: str) -> None:
+    """One line naming the protocols when ``protocol`` is not one of them."""
+    from d2m2n.configs import flag
+    from d2m2n.errors import D2M2NError
+
+    if protocol not in PROTOCOLS:
+        raise D2M2NError(
+            f"unknown {flag('protocol')} {protocol!r}; choose one of {', '.join(PROTOCOLS)}"
+        )
+
+
 def random_windows(n: int, shape: tuple[int, int], rng: np.random.Generator) -> np.ndarray:
     """``n`` random axis-aligned rectangles, bool ``(n, H, W)``: the rectangle spanned by two
     cells drawn uniformly at random (opposite corners, inclusive): from one cell to the whole

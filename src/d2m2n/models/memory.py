@@ -323,8 +323,9 @@ class MessageCodec:
     :meth:`__call__` is what a neighbour decodes."""
 
     def __init__(self, bits: int, lo: torch.Tensor, hi: torch.Tensor) -> None:
-        if not 1 <= bits <= 16:
-            raise ValueError(f"message bits must be 1..16, got {bits}")
+        from d2m2n.configs import check_message_bits
+
+        check_message_bits(bits)
         self.bits, self.lo, self.span = bits, lo, torch.clamp(hi - lo, min=1e-6)
         self.levels = float(2**bits - 1)
 

@@ -12,6 +12,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from d2m2n.configs import flag
 from d2m2n.errors import D2M2NError
 
 
@@ -28,7 +29,7 @@ def resolve_device(device: str) -> torch.device:
     if device not in ("cpu",) and not device.startswith("cuda"):
         raise D2M2NError(f"unknown device {device!r}; use cpu or cuda")
     if device.startswith("cuda") and not torch.cuda.is_available():
-        raise D2M2NError("--device cuda asked for, but no CUDA device is available")
+        raise D2M2NError(f"{flag('device')} cuda asked for, but no CUDA device is available")
     return torch.device(device)
 
 

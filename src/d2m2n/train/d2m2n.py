@@ -26,6 +26,7 @@ from tqdm import tqdm
 
 from d2m2n.agents.d2m2n import D2M2NAgent
 from d2m2n.checkpoints import save_checkpoint
+from d2m2n.configs import flag
 from d2m2n.errors import D2M2NError
 from d2m2n.expert import expert_labels
 from d2m2n.io import atomic_write_json
@@ -98,7 +99,7 @@ class TrainD2M2NConfig:
 
     def check(self) -> None:
         if self.labels not in ("true", "belief"):
-            raise D2M2NError(f"--labels must be true or belief, got {self.labels!r}")
+            raise D2M2NError(f"{flag('labels')} must be true or belief, got {self.labels!r}")
         if (
             self.steps < 1
             or self.lr <= 0
@@ -107,8 +108,8 @@ class TrainD2M2NConfig:
             or self.memory_weight < 0
         ):
             raise D2M2NError(
-                "--steps and --eval-every must be >= 1, --lr positive, --vin-lr-scale and "
-                "--memory-weight >= 0"
+                f"{flag('steps')} and {flag('eval_every')} must be >= 1, {flag('lr')} positive, "
+                f"{flag('vin_lr_scale')} and {flag('memory_weight')} >= 0"
             )
 
 

@@ -22,6 +22,7 @@ import numpy as np
 import torch
 import torch.distributed as dist
 
+from d2m2n.configs import flag
 from d2m2n.errors import D2M2NError
 from d2m2n.io import atomic_save
 
@@ -168,13 +169,13 @@ def save_state(path: Path, state: dict) -> None:
 def load_state(path: Path) -> dict:
     """Read a training state with ``weights_only=True``; one clear error if it is unusable."""
     if not path.is_file():
-        raise D2M2NError(f"--resume: no training state {path} (run without --resume first)")
+        raise D2M2NError(f"{flag('resume')}: no training state {path} (run without it first)")
     try:
         return torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # noqa: BLE001 - any unreadable or unsafe file is a user error here
         raise D2M2NError(
             f"{path}: not a readable training state ({type(e).__name__}); it is never run as "
-            "code — delete it and train without --resume"
+            f"code — delete it and train without {flag('resume')}"
         ) from None
 
 
@@ -194,7 +195,7 @@ def resume_from(
     checked against ``config``, model/optimizer/scheduler restored; returns the state."""
     path = training_state_path(out)
     if path is None:
-        raise D2M2NError("--resume needs the output folder of the interrupted run")
+        raise D2M2NError(f"{flag('resume')} needs the output folder of the interrupted run")
     from d2m2n.io import remove_stale_temps
 
     if path.parent.is_dir():

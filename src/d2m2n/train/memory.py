@@ -26,6 +26,7 @@ from torch import nn
 from tqdm import tqdm
 
 from d2m2n.checkpoints import save_checkpoint
+from d2m2n.configs import check_message_bits, flag
 from d2m2n.errors import D2M2NError
 from d2m2n.io import atomic_write_json
 from d2m2n.maps.generators import make_grids
@@ -142,28 +143,28 @@ class TrainMMConfig:
             )
         if self.blocks < 0 or (self.blocks and self.kind == "mlp"):
             raise D2M2NError(
-                f"--blocks must be >= 0 and needs --kind conv or grid, got {self.blocks} ({self.kind})"
+                f"{flag('blocks')} must be >= 0 and needs {flag('kind')} conv or grid, got "
+                f"{self.blocks} ({self.kind})"
             )
         if self.kind == "grid" and not grid_stride_ok(self.stride, self.size):
             raise D2M2NError(
-                f"--stride must be a power of 2 >= 4 that divides --size, got {self.stride} for {self.size}"
+                f"{flag('stride')} must be a power of 2 >= 4 that divides {flag('size')}, got "
+                f"{self.stride} for {self.size}"
             )
         if self.kind == "grid" and self.aggregator != "max":
-            raise D2M2NError("--kind grid takes the max aggregator (--aggregator max)")
+            raise D2M2NError(f"the grid memory takes the max aggregator ({flag('aggregator')} max)")
         if not 0.0 <= self.mix_authors <= 1.0:
-            raise D2M2NError(f"--mix-authors must be in [0, 1], got {self.mix_authors}")
-        from d2m2n.maps.views import PROTOCOLS
+            raise D2M2NError(f"{flag('mix_authors')} must be in [0, 1], got {self.mix_authors}")
+        from d2m2n.maps.views import check_protocol
 
-        if self.protocol not in PROTOCOLS:
-            raise D2M2NError(
-                f"unknown --protocol {self.protocol!r}; choose one of {', '.join(PROTOCOLS)}"
-            )
+        check_protocol(self.protocol)
         if self.protocol != "walks" and self.unroll:
-            raise D2M2NError("--unroll needs walks (--protocol walks): it unrolls a robot's views")
-        if self.message_bits is not None and not 1 <= self.message_bits <= 16:
-            raise D2M2NError(f"--message-bits must be 1..16, got {self.message_bits}")
+            raise D2M2NError(f"{flag('unroll')} needs walks: it unrolls a robot's views")
+        check_message_bits(self.message_bits)
         if self.batch < 1 or self.steps < 1:
-            raise D2M2NError(f"--batch and --steps must be >= 1, got {self.batch}, {self.steps}")
+            raise D2M2NError(
+                f"{flag('batch')} and {flag('steps')} must be >= 1, got {self.batch}, {self.steps}"
+            )
 
 
 UNROLL_DECODES = 12
@@ -412,7 +413,7 @@ def _start_from(model: MemoryModule, init: str, device) -> None:
     differ = sorted(k for k in mine if k != "size" and mine[k] != theirs.get(k))
     if differ:
         raise D2M2NError(
-            f"--init {init}: that memory differs in {', '.join(differ)} "
+            f"{flag('init')} {init}: that memory differs in {', '.join(differ)} "
             f"({', '.join(f'{k}={theirs.get(k)}' for k in differ)})"
         )
     model.load_state_dict(other.state_dict())

@@ -28,6 +28,7 @@ import torch.nn.functional as F
 from tqdm import tqdm
 
 from d2m2n.checkpoints import save_checkpoint
+from d2m2n.configs import flag
 from d2m2n.errors import D2M2NError
 from d2m2n.expert import FIRST_OPTIMAL
 from d2m2n.io import atomic_write_json
@@ -114,7 +115,7 @@ class TrainVINConfig:
         if self.preset not in PRESETS:
             raise D2M2NError(f"unknown preset {self.preset!r}; choose one of {', '.join(PRESETS)}")
         if self.states < 1 or (self.epochs is not None and self.epochs < 1):
-            raise D2M2NError("--states and --epochs must be at least 1")
+            raise D2M2NError(f"{flag('states')} and {flag('epochs')} must be at least 1")
 
     def resolved(self) -> TrainVINConfig:
         """Fill the unset fields with the preset's recipe."""
