@@ -443,7 +443,7 @@ def train_vin_cmd(
     _train("vin", given)
 
 
-@train_app.command("mm")
+@train_app.command("memory")
 def train_mm_cmd(
     out: OutDir = Path("runs/mm"),
     size: Annotated[int | None, MM("size")] = None,
@@ -484,6 +484,9 @@ def train_mm_cmd(
     Multi-process: ``torchrun --nproc_per_node=N -m d2m2n train mm ...``; rank 0 writes.
     """
     _train("memory", dict(locals()))
+
+
+train_app.command("mm", help="Old name of 'train memory' (still accepted).")(train_mm_cmd)
 
 
 @train_app.command("d2m2n")

@@ -48,7 +48,7 @@ class EvaluateConfig:
     agent: str = "expert"
     """expert (BFS on the true map), vin (with --full-observability), d2m2n (memory + VIN,
     decentralized), d2m2n-own (also planning on its own map of what it saw), magat (also with
-    --full-observability), oracle (exact shared beliefs + BFS), oracle-own (the Oracle without
+    --full-observability), oracle (exact shared beliefs + BFS; --comm-range 0: without
     communication)."""
     full_observability: bool = False
     """Every robot sees the whole map (the single-robot table E2)."""
