@@ -86,7 +86,8 @@ def _fields(module: str, cls: str) -> dict[str, tuple[str, str]]:
                 value = consts[value.id]
             shown = ast.unparse(value).strip("'\"")
             if isinstance(value, ast.Tuple):  # a comma-separated option
-                shown = ",".join(ast.unparse(e).strip("'\"") for e in value.elts) or "all"
+                elts = [consts.get(getattr(e, "id", None), e) for e in value.elts]
+                shown = ",".join(ast.unparse(e).strip("'\"") for e in elts) or "all"
             doc = b.value.value if isinstance(b, ast.Expr) else ""  # the string under it
             out[a.target.id] = (shown, " ".join(str(doc).split()))
     return out

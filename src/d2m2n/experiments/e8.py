@@ -51,7 +51,6 @@ AGENTS = ("oracle", "oracle-own", "magat", "d2m2n", "d2m2n-own", "expert")
 MEMORY_AGENTS = ("d2m2n", "d2m2n-own")
 SEED = 8_000_029
 EPISODES = 100  # per point; the 64x64 points with 32 robots take minutes each
-MAPS_DIR = Path("data/movingai")  # the shipped benchmark maps, from the project checkout
 
 
 @dataclass(frozen=True)
@@ -66,8 +65,8 @@ class E8Config:
     """Team sizes, comma-separated."""
     families: tuple[str, ...] = FAMILIES
     """complex and/or mapf, comma-separated."""
-    maps: str = str(MAPS_DIR)
-    """Folder of the MAPF-benchmark .map files."""
+    maps: str = "data/movingai"
+    """Folder of the MAPF-benchmark .map files (the shipped ones, from the project checkout)."""
 
     QUICK: ClassVar[dict] = {"teams": (4, 8, 16), "episodes": 10}
     """``--quick``: teams 4, 8, 16 and 10 episodes a point (under 15 minutes)."""
@@ -89,6 +88,7 @@ class E8Config:
 
 
 QUICK = E8Config.QUICK
+MAPS_DIR = Path(E8Config.maps)
 
 
 def bitmap_bytes(size: int) -> int:
