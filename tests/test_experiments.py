@@ -424,7 +424,6 @@ def test_e8_tiny_resumes_and_is_in_the_report(tmp_path, monkeypatch):
     message grows with the map); a rerun skips the done points; the reproduction report and
     headline show it."""
     from d2m2n.experiments import e8
-    from d2m2n.experiments.reproduce import _e8_headline, _e8_lines
 
     res = e8.run_e8(tmp_path, episodes=2, sizes=(16, 32), teams=(2,), progress=False)
     assert len(res["points"]) == 3 * 3  # complex 16, 32; mapf 32; each under three rules
@@ -455,10 +454,10 @@ def test_e8_tiny_resumes_and_is_in_the_report(tmp_path, monkeypatch):
     monkeypatch.undo()
     with pytest.raises(D2M2NError, match="unknown map families"):
         e8.run_e8(tmp_path, families=("mazes",))
-    assert not _e8_headline(res)  # no 32x32/8-robot point in this tiny run
-    rows = _e8_headline({"points": [{**by[("complex", 32, "ignore")], "robots": 8}]})
+    assert not e8.headline_rows(res)  # no 32x32/8-robot point in this tiny run
+    rows = e8.headline_rows({"points": [{**by[("complex", 32, "ignore")], "robots": 8}]})
     assert rows[0].startswith("| E8 SPL, COMPLEX 32×32, 8 robots")
-    section = "\n".join(_e8_lines(res))
+    section = "\n".join(e8.report_section(res))
     assert "## E8" in section
     # two worker processes: the same points, in the same order
     small = {"sizes": (16,), "teams": (2,), "families": ("complex",), "progress": False}

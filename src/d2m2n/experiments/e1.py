@@ -357,3 +357,42 @@ def plot_drift(path: str | os.PathLike, result: dict) -> None:
     fig.tight_layout()
     atomic_save(path, lambda f: fig.savefig(f, format="png"))
     plt.close(fig)
+
+
+REPORT_TITLES = {
+    "e1": "E1 — memory reconstruction (paper Table mm_res)",
+    "e1-windows": "E1 — the paper's protocol: pairs of random windows of the map",
+}
+
+
+def report_section(result: dict) -> list[str]:
+    """The reproduction report's section of an E1 result (walks, or the paper's protocol)."""
+    if result.get("protocol", "walks") == "walks":
+        return [e1_table(result), "![E1 drift](e1/e1-drift.png)", ""]
+    return [
+        "Memories trained on the paper's views (random rectangular windows of COMPLEX "
+        "maps, no robot teams); the walks table above is what robots meet.",
+        "",
+        e1_table(result),
+    ]
+
+
+def headline_rows(results: dict) -> list[str]:
+    """E1's rows of the headline table: 16×16 H=32 along walks, and on the paper's protocol."""
+    lines = []
+    if "e1" in results:
+        rows = results["e1"]["rows"]
+        e1 = next((r for r in rows if r["size"] == 16 and r["H"] == 32), rows[0])
+        lines.append(
+            f"| E1 memory, 16×16 H=32: pair accuracy (IoU) | {100 * e1['accuracy']:.1f}% "
+            f"({e1['iou']:.2f}) | | | | {e1.get('paper_accuracy')}% |"
+        )
+    if "e1-windows" in results:
+        for r in results["e1-windows"]["rows"]:
+            if r["H"] == 32 and r["size"] in (16, 24):
+                lines.append(
+                    f"| E1 memory, {r['size']}×{r['size']} H=32, the paper's protocol (pairs of "
+                    f"random windows) | {100 * r['accuracy']:.1f}% ({r['iou']:.2f}) | | | "
+                    f"| {r.get('paper_accuracy')}% |"
+                )
+    return lines

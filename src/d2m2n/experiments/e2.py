@@ -526,3 +526,29 @@ def missed(res: dict) -> str:
     """The cells of an E2 result below the project's target (``none`` when every one meets it)."""
     below = [f"{r['dataset']} {r['size']}" for r in res["rows"] if not r["meets_target"]]
     return ", ".join(below) or "none"
+
+
+REPORT_TITLE = "E2 — VIN, single robot, full observability (paper Table vin_res)"
+
+
+def report_section(result: dict) -> list[str]:
+    """The reproduction report's E2 section."""
+    return [e2_table(result), ""]
+
+
+def headline_rows(e2: dict) -> list[str]:
+    """E2's rows of the headline table: SIMPLE 12×12, COMPLEX 16×16 and 24×24."""
+    rows = {(r["dataset"], r["size"]): r for r in e2["rows"]}
+    lines = []
+    for ds, n in (("simple", 12), ("complex", 16), ("complex", 24)):
+        r = rows[(ds, n)]
+        m = r.get("magat")
+        paper = f"{r['paper']['spl']:.2f} / {r['paper']['magat_spl']:.2f}"
+        lines.append(
+            f"| E2 SPL, one robot sees the map, {ds.upper()} {n}×{n} "
+            f"| {r['spl']['mean']:.2f} (VIN) | — | {m['spl']:.2f} | — | {paper} |"
+            if m
+            else f"| E2 SPL, {ds.upper()} {n}×{n} | {r['spl']['mean']:.2f} (VIN) | — | — "
+            f"| — | {paper} |"
+        )
+    return lines

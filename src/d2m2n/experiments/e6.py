@@ -164,3 +164,18 @@ def summary(res: dict, out: Path) -> str:
         f"{res['false_positives']} FP of {res['known_obstacles']} known obstacles) and "
         f"{out / 'e6.json'}"
     )
+
+
+REPORT_TITLE = "E6 — qualitative example (paper fig_example)"
+
+
+def report_section(e6: dict) -> list[str]:
+    """The reproduction report's E6 section."""
+    return [
+        f"Robot {e6['robot']} at step {e6['t']} hearing robot {e6['neighbour']} (scenario "
+        f"seed {e6['seed']}): {e6['false_negatives']} missed and {e6['false_positives']} "
+        f"phantom obstacles of {e6['known_obstacles']} it knows of.",
+        "",
+        "![E6](e6/e6.png)",
+        "",
+    ]

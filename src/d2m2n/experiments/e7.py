@@ -53,3 +53,11 @@ def run_e7(out: Path, sizes: tuple[int, ...] = SIZES, seed: int = SEED) -> dict:
     result = {"experiment": "E7", "panels": panels, "samples": meta}
     atomic_write_json(out / "e7.json", result)
     return result
+
+
+REPORT_TITLE = "E7 — dataset samples (paper fig_2dataset)"
+
+
+def report_section(result: dict) -> list[str]:
+    """The reproduction report's E7 section."""
+    return ["![E7](e7/e7.png)", ""]

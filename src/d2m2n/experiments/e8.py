@@ -359,3 +359,46 @@ def table(result: dict) -> str:
             + f" | {'—' if blocked is None else f'{blocked:.3f}'} | {msgs} | {p['bitmap_bytes']} |"
         )
     return "\n".join(lines) + "\n"
+
+
+def headline_rows(e8: dict | None) -> list[str]:
+    """E8's headline rows: COMPLEX 32x32 with 8 robots and 64x64 MAPF maps with 16, collisions
+    ignored."""
+    rows = []
+    for fam, size, k, what in (
+        ("complex", 32, 8, "COMPLEX 32×32, 8 robots"),
+        ("mapf", 64, 16, "MAPF-benchmark 64×64, 16 robots"),
+    ):
+        p = next(
+            (
+                p
+                for p in (e8 or {}).get("points", [])
+                if (p["family"], p["size"], p["robots"], p["collisions"])
+                == (fam, size, k, "ignore")
+            ),
+            None,
+        )
+        if p is None:
+            continue
+        a = p["agents"]
+        spl = lambda k, a=a: f"{a[k]['spl']:.2f}" if k in a else "—"  # noqa: E731
+        rows.append(
+            f"| E8 SPL, {what} (no comm.: {spl('oracle-own')}) | {spl('d2m2n')} "
+            f"| {spl('d2m2n-own')} | {spl('magat')} | {spl('oracle')} | — |"
+        )
+    return rows
+
+
+def report_section(e8: dict) -> list[str]:
+    """The report's E8 section: its table and figure."""
+    return [
+        "## E8 — scale (beyond the paper): map size, team size, collisions",
+        "",
+        "COMPLEX floorplans and whole MAPF-benchmark maps with random tasks; D2M2N with the "
+        "default memory of each size (16×16: H=32; 32×32 and 64×64: the grid memory). Oracle, "
+        "no comm.: communication range 0.",
+        "",
+        table(e8),
+        "![E8](e8/e8.png)",
+        "",
+    ]

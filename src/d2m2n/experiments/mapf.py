@@ -205,3 +205,11 @@ def table(result: dict) -> str:
             f"| {p['map']} | {p['robots']} | {p['episodes']} | " + " | ".join(cells) + f" | {soc} |"
         )
     return "\n".join(lines) + "\n"
+
+
+REPORT_TITLE = "MAPF benchmark with bodies (beyond the paper): whole 32×32 maps, their .scen tasks"
+
+
+def report_section(result: dict) -> list[str]:
+    """The reproduction report's MAPF-benchmark section."""
+    return [table(result), "![MAPF](mapf/mapf.png)", ""]

@@ -361,19 +361,13 @@ def memory_folder(memory: MemoryChoice) -> str:
     return "mm" if memory.is_default else f"mm-{memory.name}"
 
 
-def _at_defaults(e3: dict) -> dict:
-    """E3's agents at its defaults (the robots sweep's point at the default team)."""
-    return next(
-        p["agents"] for p in e3["sweeps"]["robots"] if p["value"] == e3["defaults"]["robots"]
-    )
-
-
 def headline(
     results: dict, episodes: int, memory: str = "", missing: dict[str, str] | None = None
 ) -> str:
-    """The README's headline table: each method's key numbers beside the paper's (``memory``:
+    """The README's headline table: each experiment's key rows beside the paper's (``memory``:
     the D2M2N columns' memory, when not the default; ``missing``: experiments that did not
     finish, by name, with why — their rows are left out and named below the table)."""
+    from d2m2n.experiments import e1, e2, e8, multi
 
     def spl(res: dict, agent: str) -> str:
         v = res.get(agent)
@@ -384,71 +378,10 @@ def headline(
         f"| result (held-out) | D2M2N{tag} | D2M2N + own map{tag} | MAGAT | Oracle "
         "| paper D2M2N / MAGAT |",
         "|---|---|---|---|---|---|",
-    ]
-    if "e2" in results:
-        e2 = {(r["dataset"], r["size"]): r for r in results["e2"]["rows"]}
-        for ds, n in (("simple", 12), ("complex", 16), ("complex", 24)):
-            r = e2[(ds, n)]
-            m = r.get("magat")
-            paper = f"{r['paper']['spl']:.2f} / {r['paper']['magat_spl']:.2f}"
-            lines.append(
-                f"| E2 SPL, one robot sees the map, {ds.upper()} {n}×{n} "
-                f"| {r['spl']['mean']:.2f} (VIN) | — | {m['spl']:.2f} | — | {paper} |"
-                if m
-                else f"| E2 SPL, {ds.upper()} {n}×{n} | {r['spl']['mean']:.2f} (VIN) | — | — "
-                f"| — | {paper} |"
-            )
-    pe3 = (results.get("e3") or results.get("e3-authors") or {}).get("paper")
-    for e, what in (
-        ("e3", "4 robots, range 8, 7×7 view"),
-        ("e3-authors", "the same on the authors' floorplans"),
-    ):
-        if e in results:
-            a = _at_defaults(results[e])
-            lines.append(
-                f"| E3 SPL, {what} | {spl(a, 'd2m2n')} | {spl(a, 'd2m2n-own')} "
-                f"| {spl(a, 'magat')} | {spl(a, 'oracle')} | {pe3['d2m2n']} / {pe3['magat']} |"
-            )
-        if e == "e3" and "bodies" in results.get(e, {}):
-            a = results[e]["bodies"]["agents"]
-            lines.append(
-                f"| E3 SPL, the same with bodies (collisions blocked, PIBT) | {spl(a, 'd2m2n')} "
-                f"| {spl(a, 'd2m2n-own')} | {spl(a, 'magat')} | {spl(a, 'oracle')} | — |"
-            )
-    if "e4" in results:
-        e4, pe4 = results["e4"]["points"][-1], results["e4"]["paper"]
-        lines.append(
-            f"| E4 SPL, sensor noise p = {e4['value']} | {spl(e4['agents'], 'd2m2n')} "
-            f"| {spl(e4['agents'], 'd2m2n-own')} | {spl(e4['agents'], 'magat')} "
-            f"| {spl(e4['agents'], 'oracle')} | {pe4['d2m2n'][-1]} / {pe4['magat'][-1]} |"
-        )
-    if "e5" in results:
-        e5, pe5 = results["e5"]["results"], results["e5"]["paper"]
-        last = lambda agent: (  # noqa: E731 - SPL at the last goal of E5
-            f"{e5[agent]['spl_per_goal'][-1]:.2f}" if agent in e5 else "—"
-        )
-        g = len(pe5["d2m2n"])
-        lines.append(
-            f"| E5 SPL at goal {g} of {g} | {last('d2m2n')} | {last('d2m2n-own')} "
-            f"| {last('magat')} | {last('oracle')} | {pe5['d2m2n'][-1]} / {pe5['magat'][-1]} |"
-        )
-    if "e1" in results:
-        rows = results["e1"]["rows"]
-        e1 = next((r for r in rows if r["size"] == 16 and r["H"] == 32), rows[0])
-        lines.append(
-            f"| E1 memory, 16×16 H=32: pair accuracy (IoU) | {100 * e1['accuracy']:.1f}% "
-            f"({e1['iou']:.2f}) | | | | {e1.get('paper_accuracy')}% |"
-        )
-    if "e1-windows" in results:
-        for r in results["e1-windows"]["rows"]:
-            if r["H"] == 32 and r["size"] in (16, 24):
-                lines.append(
-                    f"| E1 memory, {r['size']}×{r['size']} H=32, the paper's protocol (pairs of "
-                    f"random windows) | {100 * r['accuracy']:.1f}% ({r['iou']:.2f}) | | | "
-                    f"| {r.get('paper_accuracy')}% |"
-                )
-    lines += [
-        *_e8_headline(results.get("e8")),
+        *(e2.headline_rows(results["e2"]) if "e2" in results else []),
+        *multi.headline_rows(results, spl),
+        *e1.headline_rows(results),
+        *e8.headline_rows(results.get("e8")),
         "",
         f"{episodes} held-out episodes per multi-robot point; `d2m2n reproduce` writes this table "
         "(`headline.md`) and the E3 figure (`e3/e3.png`).",
@@ -466,41 +399,12 @@ def _missing_lines(missing: dict[str, str] | None) -> list[str]:
     ]
 
 
-def _e8_headline(e8: dict | None) -> list[str]:
-    """E8's headline rows: COMPLEX 32x32 with 8 robots and 64x64 MAPF maps with 16, collisions
-    ignored."""
-    rows = []
-    for fam, size, k, what in (
-        ("complex", 32, 8, "COMPLEX 32×32, 8 robots"),
-        ("mapf", 64, 16, "MAPF-benchmark 64×64, 16 robots"),
-    ):
-        p = next(
-            (
-                p
-                for p in (e8 or {}).get("points", [])
-                if (p["family"], p["size"], p["robots"], p["collisions"])
-                == (fam, size, k, "ignore")
-            ),
-            None,
-        )
-        if p is None:
-            continue
-        a = p["agents"]
-        spl = lambda k, a=a: f"{a[k]['spl']:.2f}" if k in a else "—"  # noqa: E731
-        rows.append(
-            f"| E8 SPL, {what} (no comm.: {spl('oracle-own')}) | {spl('d2m2n')} "
-            f"| {spl('d2m2n-own')} | {spl('magat')} | {spl('oracle')} | — |"
-        )
-    return rows
-
-
 def report(
     results: dict, quick: bool, episodes: int, memory: str = "", missing: dict | None = None
 ) -> str:
-    """The Markdown report: each experiment's table beside the paper's, and its figures; an
+    """The Markdown report: each experiment's section (its own ``report_section``) in turn; an
     experiment in ``missing`` (did not finish) is named with why and how to resume."""
-    from d2m2n.experiments.e1 import e1_table
-    from d2m2n.experiments.e2 import e2_table
+    from d2m2n.experiments import e1, e2, e6, e7, e8, mapf, multi
 
     missing = missing or {}
     mode = "quick (shipped checkpoints, small samples)" if quick else "full (every model retrained)"
@@ -522,177 +426,16 @@ def report(
         else:
             lines.extend([f"Missing: {missing.get(name, 'not run')}.", ""])
 
-    section(
-        "e1",
-        "E1 — memory reconstruction (paper Table mm_res)",
-        lambda e1: [e1_table(e1), "![E1 drift](e1/e1-drift.png)", ""],
-    )
-    section(
-        "e1-windows",
-        "E1 — the paper's protocol: pairs of random windows of the map",
-        lambda e1: [
-            "Memories trained on the paper's views (random rectangular windows of COMPLEX "
-            "maps, no robot teams); the walks table above is what robots meet.",
-            "",
-            e1_table(e1),
-        ],
-    )
-    section(
-        "e2",
-        "E2 — VIN, single robot, full observability (paper Table vin_res)",
-        lambda e2: [e2_table(e2), ""],
-    )
-    lines += ["## E3–E5 — the multi-robot task on this project's floorplans", ""]
-    lines += _multi_lines(results, "", missing)
-    if "e3-authors" in results or "e3-authors" in missing:
-        lines += [
-            "## E3–E5 on the authors' floorplans",
-            "",
-            "The same experiments on held-out floorplans of the authors' style (docs/world.md), "
-            "most likely the maps behind the paper's numbers, on scenario seeds of their own"
-            + (" (the quick run: E3 at its defaults only)." if quick else "."),
-            "",
-        ]
-        lines += _multi_lines(results, "-authors", missing)
-    section(
-        "e6",
-        "E6 — qualitative example (paper fig_example)",
-        lambda e6: [
-            f"Robot {e6['robot']} at step {e6['t']} hearing robot {e6['neighbour']} (scenario "
-            f"seed {e6['seed']}): {e6['false_negatives']} missed and {e6['false_positives']} "
-            f"phantom obstacles of {e6['known_obstacles']} it knows of.",
-            "",
-            "![E6](e6/e6.png)",
-            "",
-        ],
-    )
-    section("e7", "E7 — dataset samples (paper fig_2dataset)", lambda e7: ["![E7](e7/e7.png)", ""])
+    for name in ("e1", "e1-windows"):
+        section(name, e1.REPORT_TITLES[name], e1.report_section)
+    section("e2", e2.REPORT_TITLE, e2.report_section)
+    lines += multi.report_block(results, quick, missing)
+    section("e6", e6.REPORT_TITLE, e6.report_section)
+    section("e7", e7.REPORT_TITLE, e7.report_section)
     if "e8" in results:
-        lines += _e8_lines(results["e8"])
+        lines += e8.report_section(results["e8"])
     elif "e8" in missing:
         lines += ["## E8 — scale (beyond the paper)", "", f"Missing: {missing['e8']}.", ""]
     if "mapf" in results or "mapf" in missing:
-        section(
-            "mapf",
-            "MAPF benchmark with bodies (beyond the paper): whole 32×32 maps, their .scen tasks",
-            lambda m: [_mapf_table(m), "![MAPF](mapf/mapf.png)", ""],
-        )
+        section("mapf", mapf.REPORT_TITLE, mapf.report_section)
     return "\n".join(lines) + "\n"
-
-
-def _mapf_table(result: dict) -> str:
-    from d2m2n.experiments.mapf import table
-
-    return table(result)
-
-
-def _e8_lines(e8: dict) -> list[str]:
-    """The report's E8 section: its table and figure."""
-    from d2m2n.experiments.e8 import table
-
-    return [
-        "## E8 — scale (beyond the paper): map size, team size, collisions",
-        "",
-        "COMPLEX floorplans and whole MAPF-benchmark maps with random tasks; D2M2N with the "
-        "default memory of each size (16×16: H=32; 32×32 and 64×64: the grid memory). Oracle, "
-        "no comm.: communication range 0.",
-        "",
-        table(e8),
-        "![E8](e8/e8.png)",
-        "",
-    ]
-
-
-def _spl3(point: dict, agent: str) -> str:
-    v = point.get(agent)
-    return "—" if v is None else f"{v['spl']:.3f}"
-
-
-def _multi_lines(results: dict, suffix: str, missing: dict | None = None) -> list[str]:
-    """The report's E3, E4 and E5 tables and figures of one floorplan style (``suffix``: ``""``
-    or ``"-authors"``); an experiment the run left out is skipped, one that did not finish
-    (``missing``) named."""
-    lines: list[str] = []
-    e3, e4, e5 = (results.get(e + suffix) for e in ("e3", "e4", "e5"))
-    lines += [
-        f"Missing: {e.upper()}: {why}."
-        for e, why in (missing or {}).items()
-        if e in (f"e3{suffix}", f"e4{suffix}", f"e5{suffix}")
-    ]
-    present = [e for e in (e3, e4, e5) if e is not None]
-    if not present:
-        return lines + [""]
-    agents = present[0]["agents"]
-    if e3 is not None:
-        lines += [
-            "### E3 — multi-robot SPL vs robots, range, field of view (paper fig_3exp)",
-            "",
-            f"Paper at the defaults: D2M2N ≈ {e3['paper']['d2m2n']}, Oracle ≈ {e3['paper']['oracle']},"
-            f" MAGAT ≈ {e3['paper']['magat']}. {e3['episodes_per_point']} episodes per point.",
-            "",
-            "| sweep | value | " + " | ".join(agents) + " |",
-            "|---|---|" + "---|" * len(agents),
-        ]
-        for name, points in e3["sweeps"].items():
-            for p in points:
-                lines.append(
-                    f"| {name} | {p['value']} | "
-                    + " | ".join(_spl3(p["agents"], a) for a in agents)
-                    + " |"
-                )
-        sampled = next(
-            (
-                p["agents"]
-                for p in e3["sweeps"]["robots"]
-                if "magat-sampled" in p["agents"] and "magat" in p["agents"]
-            ),
-            None,
-        )
-        if sampled:
-            m, ms = sampled["magat"], sampled["magat-sampled"]
-            lines += [
-                "",
-                f"MAGAT ({m.get('variant', 'F-128')}, {m.get('parameters', '?')} parameters) acts by "
-                f"argmax; sampling from its softmax at the defaults gives SPL {ms['spl']:.3f} "
-                f"(success {ms['success_rate']:.3f}) against {m['spl']:.3f} ({m['success_rate']:.3f}).",
-            ]
-        if "bodies" in e3:
-            b = e3["bodies"]["agents"]
-            lines += [
-                "",
-                "The defaults' episodes with bodies (collisions blocked, PIBT coordination among "
-                "robots in range), SPL (CSR): "
-                + ", ".join(
-                    f"{a} {b[a]['spl']:.3f} ({b[a].get('csr', float('nan')):.2f})"
-                    for a in agents
-                    if a in b
-                )
-                + ".",
-            ]
-        lines += ["", f"![E3](e3{suffix}/e3{suffix}.png)", ""]
-    if e4 is not None:
-        lines += ["### E4 — sensor noise", ""]
-        lines += [
-            "| p | " + " | ".join(agents) + " | paper D2M2N | paper MAGAT |",
-            "|---|" + "---|" * (len(agents) + 2),
-        ]
-        for k, p in enumerate(e4["points"]):
-            lines.append(
-                f"| {p['value']} | "
-                + " | ".join(_spl3(p["agents"], a) for a in agents)
-                + f" | {e4['paper']['d2m2n'][k]} | {e4['paper']['magat'][k]} |"
-            )
-        lines += ["", f"![E4](e4{suffix}/e4{suffix}.png)", ""]
-    if e5 is not None:
-        lines += ["### E5 — multiple goals (SPL per goal index)", ""]
-        lines += [
-            "| agent | " + " | ".join(str(g + 1) for g in range(e5["goals"])) + " |",
-            "|---|" + "---|" * e5["goals"],
-        ]
-        for a in agents:
-            spls = e5["results"][a]["spl_per_goal"]
-            lines.append(f"| {a} | " + " | ".join(f"{x:.3f}" for x in spls) + " |")
-        for a, ys in e5["paper"].items():
-            lines.append(f"| paper {a} | " + " | ".join(str(x) for x in ys) + " |")
-        lines += ["", f"![E5](e5{suffix}/e5{suffix}.png)", ""]
-    return lines
