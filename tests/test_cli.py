@@ -173,10 +173,34 @@ def test_bad_scenario_contents_from_the_cli(tmp_path, capsys):
     assert code == 2 and "unreachable" in err
 
 
+def _leaf_commands():
+    import typer
+
+    from d2m2n.cli import app
+
+    todo, out = [((), typer.main.get_command(app))], []
+    while todo:
+        path, cmd = todo.pop()
+        subs = getattr(cmd, "commands", None)
+        if subs:
+            todo += [((*path, name), c) for name, c in subs.items()]
+        else:
+            out.append((path, cmd))
+    return sorted(out, key=lambda pc: pc[0])
+
+
 def test_help_explains_every_option(capsys):
-    for cmd in (["generate"], ["evaluate"], ["labels"], ["bench", "expert"], ["demo"]):
-        code, out, _ = run(capsys, *cmd, "--help")
-        assert code == 0 and "--" in out
+    """Every command's --help runs, the command says what it does, and every option (and
+    argument) has a sentence of help."""
+    leaves = _leaf_commands()
+    assert len(leaves) >= 28  # generate, evaluate, ..., every trainer, benchmark and experiment
+    for path, cmd in leaves:
+        assert (cmd.help or "").strip(), path
+        for p in cmd.params:
+            assert len((getattr(p, "help", None) or "").split()) >= 2, (path, p.name)
+        code, out, _ = run(capsys, *path, "--help")
+        shown = [p.opts[0] for p in cmd.params if p.param_type_name == "option"]
+        assert code == 0 and all(flag[:13] in out for flag in shown), (path, shown)  # rich may cut
 
 
 def test_console_script_runs_as_a_process(tmp_path):

@@ -139,7 +139,6 @@ def test_e2_table_renders_rows_and_targets():
     text = e2_table({"rows": [row], "eval_seed": 1, "movingai_crops": [], "ablation": []})
     assert "| complex | 16 |" in text and "93 / 0.83" in text and "✓" in text
     assert "80.00 / 75.00 / 0.500 / 0.550 | 71 / 0.16 |" in text and "16: 123" in text
-    assert np.isfinite(stat["mean"])
 
 
 def test_e1_tiny_trains_evaluates_and_resumes(tmp_path):
@@ -444,7 +443,8 @@ def test_e8_tiny_resumes_and_is_in_the_report(tmp_path, monkeypatch):
     inc = [q["agents"]["d2m2n"]["delta_bytes"] for q in res["points"] if q["size"] == 32]
     assert max(inc) > 0 and all(x < 4 * grid.embedding_size for x in inc), inc
     assert "blocked_per_robot_step" in p["agents"]["oracle"]
-    assert p["agents"]["expert"]["spl"] <= 1.0
+    # the true-map expert plans shortest paths: exactly 1 where robots may share cells
+    assert by[("complex", 16, "ignore")]["agents"]["expert"]["spl"] == 1.0
     assert (tmp_path / "e8.png").stat().st_size > 10_000
     assert "| mapf | 32 | 2 | freeze |" in (tmp_path / "e8.md").read_text()
     assert "| mapf | 32 | 2 | pibt |" in (tmp_path / "e8.md").read_text()
@@ -514,3 +514,40 @@ def test_full_reproduce_trains_e1_by_steps_when_asked(tmp_path):
         trained = [t for t in plan_experiment(name, tmp_path, settings).tasks if t.writes]
         assert trained and all(t.kwargs["steps"] == 30_000 for t in trained)
         assert not any("budget" in t.kwargs for t in trained)
+
+
+def test_held_out_filter_drops_exactly_the_training_maps(tmp_path):
+    """The one filter between training and evaluation maps: a map is dropped when (and only
+    when) a checkpoint trained on it, whether its hashes were kept beside it or are remade from
+    its card; every shipped E2 checkpoint's kept hashes are its training maps."""
+    from d2m2n.checkpoints import read_card, shipped_checkpoint
+    from d2m2n.experiments.e2 import _drop_seen, _regenerated_hashes, maps_file, training_hashes
+    from d2m2n.maps.labels import load_map_hashes, map_hashes, save_map_hashes, unseen
+    from d2m2n.maps.scenarios import generate_scenarios
+    from d2m2n.train.vin import TrainVINConfig, training_data
+
+    cfg = TrainVINConfig(dataset="simple", size=12, states=3000, seed=5)
+    train_grids = training_data(cfg)[0].grids
+    sc = generate_scenarios("simple", 12, 40, seed=77)
+    mixed = np.concatenate([train_grids[:7], sc.grids])  # 7 seen maps among 40 unseen ones
+    assert unseen(mixed, train_grids).tolist() == [False] * 7 + [True] * 40
+    save_map_hashes(tmp_path / "vin.maps.npy", train_grids)
+    kept = load_map_hashes(tmp_path / "vin.maps.npy")
+    assert kept == frozenset(map_hashes(train_grids))
+    card = {
+        "model": "vin",
+        "training": {"dataset": "simple", "size": 12, "states": 3000, "seed": 5},
+    }
+    assert training_hashes(card) == kept  # remade from the card: the same maps
+    assert training_hashes(card, tmp_path / "vin.safetensors") == kept  # read from beside it
+    leak = type(sc)(
+        mixed,
+        np.concatenate([sc.starts[:7], sc.starts]),
+        np.concatenate([sc.goals[:7], sc.goals]),
+        sc.meta,
+    )
+    held, dropped = _drop_seen(leak, kept)
+    assert dropped == 7 and held.episodes == 40
+    path = shipped_checkpoint("vin", "simple", 16)
+    assert maps_file(path).is_file()
+    assert load_map_hashes(maps_file(path)) == frozenset(_regenerated_hashes(read_card(path)))

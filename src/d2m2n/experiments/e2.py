@@ -26,7 +26,7 @@ from d2m2n.configs import command_line
 from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import evaluate
 from d2m2n.io import atomic_write_bytes, atomic_write_json
-from d2m2n.maps.labels import LabelSet, make_labels, map_hashes, unseen
+from d2m2n.maps.labels import LabelSet, load_map_hashes, make_labels, map_hashes, unseen
 from d2m2n.maps.scenarios import Scenarios, generate_scenarios
 from d2m2n.sweep import Plan, Task, run_plan
 
@@ -73,10 +73,19 @@ class E2Config:
             raise D2M2NError("E2 needs at least one episode and one state a cell")
 
 
-def training_hashes(card: dict) -> frozenset[str]:
-    """Hashes of the maps a checkpoint (VIN or MAGAT) was trained on, regenerated from its card
+def training_hashes(card: dict, path: Path | None = None) -> frozenset[str]:
+    """Hashes of the maps a checkpoint (VIN or MAGAT) at ``path`` was trained on: the ones kept
+    beside it (``<name>.maps.npy``, written by its trainer), else regenerated from its card
     (once per card and process: both floorplan styles are checked against the same maps)."""
+    kept = maps_file(path) if path is not None else None
+    if kept is not None and kept.is_file():
+        return load_map_hashes(kept)
     return _training_hashes(json.dumps(card["training"], sort_keys=True), card["model"])
+
+
+def maps_file(checkpoint: Path) -> Path:
+    """Where the hashes of a checkpoint's training maps are kept: beside it."""
+    return Path(checkpoint).with_suffix(".maps.npy")
 
 
 @functools.cache
@@ -140,7 +149,7 @@ def evaluate_checkpoint(
     """Rollout and dataset-level metrics of one checkpoint on held-out maps (``style``: the
     floorplan style of the COMPLEX maps)."""
     model, card = load_checkpoint(path)
-    seen = training_hashes(card)
+    seen = training_hashes(card, path)
     seed = EVAL_SEED + size + (0 if style == "project" else AUTHORS_SEED_OFFSET)
     sc = generate_scenarios(dataset, size, episodes, seed=seed, style=style)
     sc, dropped = _drop_seen(sc, seen)

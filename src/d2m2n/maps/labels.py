@@ -53,6 +53,21 @@ def map_hashes(grids: np.ndarray) -> list[str]:
     ]
 
 
+def save_map_hashes(path, grids: np.ndarray) -> None:
+    """Write the hashes of ``grids`` (:func:`map_hashes`, 16 bytes a map) to ``path`` (.npy): a
+    checkpoint's training maps, kept beside it so that held-out checks need not remake them."""
+    from d2m2n.io import atomic_save
+
+    digests = np.array([bytes.fromhex(h) for h in sorted(set(map_hashes(grids)))], dtype="S16")
+    atomic_save(path, lambda f: np.save(f, digests.view(np.uint8).reshape(-1, 16)))
+
+
+def load_map_hashes(path) -> frozenset[str]:
+    """The map hashes :func:`save_map_hashes` wrote (plain array, never pickled code)."""
+    arr = np.load(path, allow_pickle=False)
+    return frozenset(bytes(row).hex() for row in arr)
+
+
 def unseen(grids: np.ndarray, seen: set[str] | frozenset[str] | np.ndarray) -> np.ndarray:
     """Mask ``(N,)`` of the maps of ``grids`` not among ``seen`` (map hashes, or maps to hash):
     the one held-out filter between training and evaluation maps."""

@@ -39,7 +39,7 @@ from d2m2n.evaluation import summarize
 from d2m2n.expert import FIRST_OPTIMAL
 from d2m2n.io import atomic_write_json
 from d2m2n.maps.generators import DATASET_RULE, make_grids, sample_tasks
-from d2m2n.maps.labels import unseen
+from d2m2n.maps.labels import save_map_hashes, unseen
 from d2m2n.maps.scenarios import Scenarios, generate_scenarios
 from d2m2n.models.magat import MAGAT, MAGATConfig, parameter_count
 from d2m2n.rollout import rollout_full_observability
@@ -299,6 +299,9 @@ def train_magat(
     gen = seed_everything(cfg.seed)
     rng = np.random.default_rng([cfg.seed, dctx.rank])
     grids = training_grids(cfg)
+    if out is not None and dctx.main:  # kept beside the checkpoint for held-out checks
+        Path(out).mkdir(parents=True, exist_ok=True)
+        save_map_hashes(Path(out) / "magat.maps.npy", grids)
     val = validation_tasks(cfg)
     grids = grids[unseen(grids, val.grids)]
     window = observation_window(cfg.mode, cfg.fov, cfg.size)

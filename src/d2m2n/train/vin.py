@@ -32,7 +32,7 @@ from d2m2n.configs import flag
 from d2m2n.errors import D2M2NError
 from d2m2n.expert import FIRST_OPTIMAL
 from d2m2n.io import atomic_write_json
-from d2m2n.maps.labels import LabelSet, concat_labels, make_labels
+from d2m2n.maps.labels import LabelSet, concat_labels, make_labels, save_map_hashes
 from d2m2n.models.vin import K_MARGIN, VIN, VINConfig
 from d2m2n.symmetry import d4, d4_bitmask
 from d2m2n.train.common import (
@@ -421,5 +421,6 @@ def _save(out, model, best_state, cfg, k, k_stats, train, test, history, metrics
     save_checkpoint(
         out / "vin.safetensors", model, _card(cfg, k, k_stats, train, test, metrics or {}, version)
     )
+    save_map_hashes(out / "vin.maps.npy", train.grids)  # for held-out checks (E2)
     model.load_state_dict(current)
     atomic_write_json(out / "history.json", history)
