@@ -264,7 +264,7 @@ def run_reproduce(
     out: Path,
     quick: bool = False,
     episodes: int | None = None,
-    e1_budget: float = E1_BUDGET,
+    e1_budget: float | None = None,
     e1_steps: int | None = None,
     progress: bool = True,
     device: str = "cpu",
@@ -290,6 +290,7 @@ def run_reproduce(
 
     memory = choose_memory(memory)
     n = episodes or (100 if quick else 500)
+    e1_budget = E1_BUDGET if e1_budget is None else e1_budget
     workers = workers or os.cpu_count() or 1
     command = resume_command(out, quick, episodes, memory, skip_e8, e1_budget, e1_steps)
     magat_dir = None if quick else out / "magat"  # the full run retrains every MAGAT
