@@ -9,7 +9,6 @@ from the source (not imported, so ``--help`` stays fast): each config owns its d
 
 from __future__ import annotations
 
-import ast
 import functools
 import sys
 from dataclasses import asdict
@@ -66,35 +65,10 @@ OutDir = Annotated[
 ]
 
 
-@functools.cache
-def _fields(module: str, cls: str) -> dict[str, tuple[str, str]]:
-    """``{field: (default as shown, docstring)}`` of the config class ``cls`` in ``module``, read
-    from the source (a default naming a constant of the module shows the constant's value)."""
-    tree = ast.parse((Path(__file__).parent / module).read_text())
-    consts = {}
-    for n in (n for n in tree.body if isinstance(n, ast.Assign)):
-        for t in n.targets:  # NAME = value, and A, B = a, b
-            tup = isinstance(t, ast.Tuple)
-            pairs = zip(t.elts, n.value.elts, strict=True) if tup else [(t, n.value)]
-            consts |= {x.id: v for x, v in pairs if isinstance(x, ast.Name)}
-    node = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == cls)
-    out = {}
-    for a, b in zip(node.body, [*node.body[1:], None], strict=True):
-        if isinstance(a, ast.AnnAssign) and isinstance(a.target, ast.Name) and a.value:
-            value = a.value
-            if isinstance(value, ast.Name) and value.id in consts:
-                value = consts[value.id]
-            shown = ast.unparse(value).strip("'\"")
-            if isinstance(value, ast.Tuple):  # a comma-separated option
-                elts = [consts.get(getattr(e, "id", None), e) for e in value.elts]
-                shown = ",".join(ast.unparse(e).strip("'\"") for e in elts) or "all"
-            doc = b.value.value if isinstance(b, ast.Expr) else ""  # the string under it
-            out[a.target.id] = (shown, " ".join(str(doc).split()))
-    return out
-
-
 def _field_option(module: str, cls: str, name: str, *flags: str, **kw) -> typer.models.OptionInfo:
-    default, doc = _fields(module, cls)[name]
+    from d2m2n.configs import documented_fields
+
+    default, doc = documented_fields(Path(__file__).parent / module, cls)[name]
     return Opt(*flags, help=doc, show_default=default, **kw)
 
 
@@ -235,25 +209,17 @@ def generate(
 ) -> None:
     """Generate a scenario file: maps, starts and goal chains obeying the dataset's rule."""
     from d2m2n.maps import scenarios as files
-    from d2m2n.maps.movingai import crop_scenarios, mapf_scenarios, read_map, read_scen
+    from d2m2n.maps.movingai import load_any_scenarios
 
     cc = not no_corner_cutting
     if scen and dataset != "mapf":
         raise D2M2NError("--scen is for mapf")
     if dataset in ("movingai", "mapf"):
-        if map_file is None:
+        if map_file is None or map_file.suffix.lower() != ".map":
             raise D2M2NError(f"{dataset} needs --map FILE.map")
-        grid = read_map(map_file)
-        if dataset == "mapf" and scen:
-            sc = mapf_scenarios(grid, [(f.name, read_scen(f)) for f in scen], robots, map_file.name)
-        else:
-            if dataset == "mapf":
-                if grid.shape[0] != grid.shape[1]:
-                    raise D2M2NError(f"{map_file}: random tasks need a square map; give --scen")
-                size = grid.shape[0]
-            sc = crop_scenarios(
-                grid, size, episodes, seed, robots, goals, rule, source=map_file.name
-            )
+        crop = None if dataset == "mapf" else size
+        opts = {"goals": goals, "rule": rule, "whole": dataset == "mapf"}
+        sc = load_any_scenarios(map_file, crop, episodes, seed, scen, robots, **opts)
         size = sc.grids.shape[1]
     else:
         sc = files.generate_scenarios(dataset, size, episodes, robots, goals, seed, cc, style)
@@ -308,7 +274,7 @@ def evaluate(
     coordination: Annotated[str | None, WORLD("coordination")] = None,
     no_corner_cutting: NoCornerCutting = False,
     paths: Annotated[Path | None, EVAL("paths", callback=_file_target)] = None,
-    checkpoint: Annotated[str | None, EVAL("checkpoint")] = None,
+    checkpoint: Annotated[str | None, EVAL("checkpoint", "--planner", "--checkpoint")] = None,
     memory: Annotated[str | None, EVAL("memory")] = None,
     belief: Annotated[str | None, EVAL("belief")] = None,
     repair: Annotated[bool | None, EVAL("repair", "--repair/--no-repair")] = None,
@@ -395,7 +361,7 @@ def render(
 @app.command("evaluate-memory")
 def evaluate_memory_cmd(
     maps: Annotated[Path, Opt(help="Scenario .npz whose grids are the (held-out) maps.")],
-    checkpoint: Annotated[str | None, EMEM("checkpoint")] = None,
+    checkpoint: Annotated[str | None, EMEM("checkpoint", "--memory", "--checkpoint")] = None,
     seed: Annotated[int | None, EMEM("seed")] = None,
     fov: Annotated[int | None, EMEM("fov")] = None,
     protocol: Annotated[str | None, EMEM("protocol")] = None,

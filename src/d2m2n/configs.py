@@ -10,8 +10,11 @@ library code names an option only through :func:`flag`, the one rule from a fiel
 
 from __future__ import annotations
 
+import ast
+import functools
 import shlex
 from dataclasses import MISSING, fields, replace
+from pathlib import Path
 from typing import Any
 
 from d2m2n.errors import D2M2NError
@@ -89,3 +92,31 @@ def check_message_bits(bits: int | None, name: str = "message_bits") -> None:
     lo, hi = MESSAGE_BITS
     if bits is not None and not lo <= bits <= hi:
         raise D2M2NError(f"{flag(name)} must be {lo}..{hi}, got {bits}")
+
+
+@functools.cache
+def documented_fields(source: Path, cls: str) -> dict[str, tuple[str, str]]:
+    """``{field: (default as shown, docstring)}`` of the config class ``cls`` in the module file
+    ``source``, read from the source, not imported (so ``--help`` stays fast); a default naming
+    a constant of the module shows the constant's value, a tuple its comma-separated items."""
+    tree = ast.parse(Path(source).read_text())
+    consts = {}
+    for n in (n for n in tree.body if isinstance(n, ast.Assign)):
+        for t in n.targets:  # NAME = value, and A, B = a, b
+            tup = isinstance(t, ast.Tuple)
+            pairs = zip(t.elts, n.value.elts, strict=True) if tup else [(t, n.value)]
+            consts |= {x.id: v for x, v in pairs if isinstance(x, ast.Name)}
+    node = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == cls)
+    out = {}
+    for a, b in zip(node.body, [*node.body[1:], None], strict=True):
+        if isinstance(a, ast.AnnAssign) and isinstance(a.target, ast.Name) and a.value:
+            value = a.value
+            if isinstance(value, ast.Name) and value.id in consts:
+                value = consts[value.id]
+            shown = ast.unparse(value).strip("'\"")
+            if isinstance(value, ast.Tuple):  # a comma-separated option
+                elts = [consts.get(getattr(e, "id", None), e) for e in value.elts]
+                shown = ",".join(ast.unparse(e).strip("'\"") for e in elts) or "all"
+            doc = b.value.value if isinstance(b, ast.Expr) else ""  # the string under it
+            out[a.target.id] = (shown, " ".join(str(doc).split()))
+    return out

@@ -53,7 +53,8 @@ class EvaluateConfig:
     full_observability: bool = False
     """Every robot sees the whole map (the single-robot table E2)."""
     checkpoint: str = "default"
-    """VIN or MAGAT checkpoint: a path, or default (the shipped one of the map size)."""
+    """The planner: a VIN or MAGAT checkpoint, a path or default (the shipped one of the map
+    size); --checkpoint is its old name, still accepted."""
     memory: str = "default"
     """d2m2n, d2m2n-own: memory checkpoint, 'default' for the shipped one of the map size
     (16x16: H=32; 32x32 and 64x64: the grid memory), 'max' (the max aggregator, no drift),

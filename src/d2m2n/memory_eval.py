@@ -35,8 +35,9 @@ class EvaluateMemoryConfig:
     """What ``d2m2n evaluate-memory`` runs."""
 
     checkpoint: str = "default"
-    """Memory: a path, default (the shipped one for the maps' size; with --protocol windows or
-    subsets the one trained on those views), max, max128, windows or grid."""
+    """The memory: a path, default (the shipped one for the maps' size; with --protocol windows
+    or subsets the one trained on those views), max, max128, windows or grid; --checkpoint is
+    its old name, still accepted."""
     seed: int = 0
     """Seed of every random draw: same seed, same result."""
     fov: int = 7

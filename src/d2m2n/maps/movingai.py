@@ -253,10 +253,15 @@ def load_any_scenarios(
     seed: int = 0,
     scen: Path | list[Path] | None = None,
     robots: int | None = None,
+    goals: int = 1,
+    rule: str = "any",
+    whole: bool = False,
 ) -> Scenarios:
-    """A scenario .npz, or a MovingAI .map: cropped into windows (``crop``), or whole with
-    ``.scen`` files — one single-robot episode per task, or with ``robots`` one ``robots``-robot
-    episode per file (:func:`mapf_scenarios`)."""
+    """A scenario .npz, or a MovingAI .map: cropped into windows (``crop``; ``whole``: the
+    whole map as one window) with random tasks (``goals`` a robot, the pair ``rule``), or whole
+    with ``.scen`` files — one single-robot episode per task, or with ``robots`` one
+    ``robots``-robot episode per file (:func:`mapf_scenarios`). The one way from a .map to
+    scenarios (``d2m2n generate`` and ``d2m2n evaluate``)."""
     from d2m2n.maps.scenarios import load_scenarios, validate
 
     if path.suffix.lower() != ".map":
@@ -264,8 +269,14 @@ def load_any_scenarios(
             raise D2M2NError(f"{path}: {flag('scen')} and {flag('robots')} are for a MovingAI .map")
         return load_scenarios(path)
     grid = read_map(path)
+    if whole and not scen:
+        if grid.shape[0] != grid.shape[1]:
+            raise D2M2NError(f"{path}: random tasks need a square map; give {flag('scen')}")
+        crop = grid.shape[0]
     if crop is not None:
-        return crop_scenarios(grid, crop, episodes, seed=seed, robots=robots or 1, source=path.name)
+        return crop_scenarios(
+            grid, crop, episodes, seed, robots or 1, goals, rule, source=path.name
+        )
     files = [scen] if isinstance(scen, Path) else list(scen or [])
     if not files:
         files = [path.with_suffix(path.suffix + ".scen")]

@@ -58,6 +58,23 @@ def cosine_lr(
     return lr * 0.5 * (1 + math.cos(math.pi * min(1.0, done)))
 
 
+def anneal(opt: torch.optim.Optimizer, step: int, steps: int, seconds: float = 0.0, budget=None):
+    """The trainers' one learning-rate schedule: every parameter group's rate set to
+    :func:`cosine_lr` of its initial rate after ``step`` of ``steps`` steps (or ``seconds`` of a
+    ``budget``, if that ends first)."""
+    for group in opt.param_groups:
+        group.setdefault("initial_lr", group["lr"])  # saved with the optimizer's state
+        group["lr"] = cosine_lr(group["initial_lr"], step, steps, seconds, budget)
+
+
+def descend(opt: torch.optim.Optimizer, loss: torch.Tensor, params, clip: float) -> None:
+    """The trainers' one optimizer step: gradients of ``loss``, clipped to norm ``clip``."""
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    torch.nn.utils.clip_grad_norm_(params, clip)
+    opt.step()
+
+
 @dataclass
 class TrainResult:
     """What every trainer returns: the trained model (best weights), its card (``{}`` on the

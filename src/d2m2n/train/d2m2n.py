@@ -37,7 +37,9 @@ from d2m2n.sim import WorldConfig, simulate
 from d2m2n.train.common import (
     NonFiniteLoss,
     TrainResult,
+    anneal,
     check_finite,
+    descend,
     resolve_device,
     seed_everything,
     set_valued_loss,
@@ -148,7 +150,6 @@ def train_d2m2n(
     else:
         vin.requires_grad_(False)
     opt = torch.optim.Adam(groups)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.steps)
     vin.train()
     mm.train()
     start_spl = _validate(agent, val)
@@ -190,11 +191,8 @@ def train_d2m2n(
             if out is not None:
                 _save(out, agent, best, cfg, history, __version__)
             raise
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(params, 1.0)
-        opt.step()
-        sched.step()
+        descend(opt, loss, params, 1.0)
+        anneal(opt, step, cfg.steps)
         train_seconds += time.perf_counter() - t0
         bar.set_postfix(plan=f"{plan.item():.3f}", belief=f"{ts.loss.item():.3f}")
         last = step == cfg.steps or (cfg.time_budget and train_seconds >= cfg.time_budget)

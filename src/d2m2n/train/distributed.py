@@ -6,7 +6,7 @@ number of optimizer steps stay those of a single-process run, so the final quali
 DDP averages the gradients, and only rank 0 validates, writes checkpoints, histories and progress
 bars. Decisions that depend on the clock (time budgets) are rank 0's, broadcast to the others.
 
-Training state (model, optimizer, scheduler, RNG states, counters) is saved with ``torch.save``
+Training state (model, optimizer with its schedule, RNG states, counters) is saved with ``torch.save``
 of plain tensors and numbers only and read back with ``torch.load(weights_only=True)``: loading
 it never runs code.
 """
@@ -189,10 +189,10 @@ def resume_from(
     config: dict,
     model: torch.nn.Module,
     optimizer: torch.optim.Optimizer,
-    scheduler=None,
 ) -> dict:
     """Load ``out/state.pt`` for ``--resume``: stale temporary files removed, the settings
-    checked against ``config``, model/optimizer/scheduler restored; returns the state."""
+    checked against ``config``, model and optimizer (with its schedule) restored; returns the
+    state."""
     path = training_state_path(out)
     if path is None:
         raise D2M2NError(f"{flag('resume')} needs the output folder of the interrupted run")
@@ -208,6 +208,4 @@ def resume_from(
         )
     model.load_state_dict(st["model"])
     optimizer.load_state_dict(st["optimizer"])
-    if scheduler is not None:
-        scheduler.load_state_dict(st["scheduler"])
     return st

@@ -48,8 +48,9 @@ from d2m2n.symmetry import d4, permute_action_bits
 from d2m2n.train.common import (
     NonFiniteLoss,
     TrainResult,
+    anneal,
     check_finite,
-    cosine_lr,
+    descend,
     seed_everything,
     set_valued_loss,
 )
@@ -373,14 +374,10 @@ def train_magat(
                 model.load_state_dict(best[1])
                 _save(out, model, cfg, history, best[2], __version__, command)
             raise
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
-        opt.step()
+        descend(opt, loss, model.parameters(), 1.0)
         done = step + 1
         seconds += time.perf_counter() - t0
-        for group in opt.param_groups:  # cosine over the steps or the time budget, which ends first
-            group["lr"] = cosine_lr(cfg.lr, step + 1, cfg.steps, seconds, cfg.time_budget)
+        anneal(opt, step + 1, cfg.steps, seconds, cfg.time_budget)  # steps or budget, first
         last = dctx.agree(
             step == cfg.steps - 1 or (cfg.time_budget is not None and seconds >= cfg.time_budget)
         )

@@ -37,8 +37,9 @@ from d2m2n.models.memory import MemoryConfig, MemoryModule, grid_stride_ok
 from d2m2n.train.common import (
     NonFiniteLoss,
     TrainResult,
+    anneal,
     check_finite,
-    cosine_lr,
+    descend,
     seed_everything,
 )
 from d2m2n.train.distributed import (
@@ -284,7 +285,6 @@ def train_mm(
         else None
     )
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.steps)
     val_rng = np.random.default_rng(cfg.seed + 1)
     val = pair_source(test, cfg.protocol, cfg.max_walk, val_rng, cfg.fov)
     val = val.pairs(512, cfg.max_walk, val_rng)
@@ -294,7 +294,7 @@ def train_mm(
     start = 0
     state_path = training_state_path(out)
     if resume:
-        st = resume_from(out, plain_config(cfg), model, opt, sched)
+        st = resume_from(out, plain_config(cfg), model, opt)
         set_rng_state(st["rng"], rng, None)
         if teams is not None:
             teams.load_state(st["teams"], device)
@@ -336,16 +336,9 @@ def train_mm(
                 model.load_state_dict(best[1])
                 _save(out, model, cfg, history, {}, __version__)
             raise
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
-        opt.step()
+        descend(opt, loss, model.parameters(), 1.0)
         train_seconds += time.perf_counter() - t0
-        if cfg.anneal_to_budget and cfg.time_budget:
-            for group in opt.param_groups:
-                group["lr"] = cosine_lr(cfg.lr, step + 1, cfg.steps, train_seconds, cfg.time_budget)
-        else:
-            sched.step()
+        anneal(opt, step + 1, cfg.steps, train_seconds, cfg.anneal_to_budget and cfg.time_budget)
         stop = dctx.agree(cfg.time_budget is not None and train_seconds >= cfg.time_budget)
         at_eval = step % cfg.eval_every == 0 or step == cfg.steps - 1 or stop
         if at_eval:
@@ -372,7 +365,6 @@ def train_mm(
                         "config": plain_config(cfg),
                         "model": model.state_dict(),
                         "optimizer": opt.state_dict(),
-                        "scheduler": sched.state_dict(),
                         "rng": rng_state(rng, None),
                         "teams": teams.state() if teams is not None else {},
                         "history": history,

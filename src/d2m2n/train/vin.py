@@ -38,7 +38,9 @@ from d2m2n.symmetry import d4, d4_bitmask
 from d2m2n.train.common import (
     NonFiniteLoss,
     TrainResult,
+    anneal,
     check_finite,
+    descend,
     optimal_mask,
     seed_everything,
     set_valued_loss,
@@ -242,7 +244,7 @@ def train_vin(
         opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
         n_items = len(tr_idx)
     steps_per_epoch = (n_items + cfg.batch - 1) // cfg.batch
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.epochs * steps_per_epoch)
+    total_steps = cfg.epochs * steps_per_epoch
     history: list[dict] = []
     best = (-1.0, float("inf"))
     best_state = {k_: v.clone() for k_, v in model.state_dict().items()}
@@ -253,7 +255,7 @@ def train_vin(
     start_epoch = 0
     state_path = training_state_path(out)
     if resume:
-        st = resume_from(out, plain_config(cfg), model, opt, sched)
+        st = resume_from(out, plain_config(cfg), model, opt)
         set_rng_state(st["rng"], rng, gen)
         history, best, best_state = st["history"], tuple(st["best"]), st["best_state"]
         start_epoch, step, train_seconds = st["epoch"], st["step"], st["train_seconds"]
@@ -328,12 +330,9 @@ def train_vin(
                         __version__,
                     )
                 raise
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.clip)
-            opt.step()
-            sched.step()
+            descend(opt, loss, model.parameters(), cfg.clip)
             step += 1
+            anneal(opt, step, total_steps)
             train_seconds += time.perf_counter() - t0
             bar.update(1)
             if step % 20 == 0:
@@ -355,7 +354,6 @@ def train_vin(
                     "config": plain_config(cfg),
                     "model": model.state_dict(),
                     "optimizer": opt.state_dict(),
-                    "scheduler": sched.state_dict(),
                     "rng": rng_state(rng, gen),
                     "history": history,
                     "best": list(best),
