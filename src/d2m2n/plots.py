@@ -59,6 +59,7 @@ AGENT_STYLE = {
     "d2m2n": ("#1f77b4", "o", "D2M2N"),
     "d2m2n-own": ("#9467bd", "D", "D2M2N + own map"),
     "oracle": ("#2ca02c", "s", "Oracle"),
+    "oracle-bayes": ("#17becf", "P", "Oracle, Bayesian grid"),
     "magat": ("#d62728", "^", "MAGAT"),
     "expert": ("#7f7f7f", "x", "expert (true map)"),
     "oracle-own": ("#8c564b", "v", "Oracle, no comm."),

@@ -3,13 +3,15 @@
 - Full observability (:class:`d2m2n.rollout.FullObservabilityPolicy`): ``expert``, ``vin``,
   ``magat`` (whole-map input).
 - The multi-robot simulator (:class:`d2m2n.sim.Agent`): ``d2m2n``, ``d2m2n-own`` (with each
-  robot's own map of what it saw), ``magat`` (ego windows, messages), ``oracle``, ``expert``.
+  robot's own map of what it saw), ``magat`` (ego windows, messages), ``oracle``, ``oracle-bayes`` (a Bayesian occupancy grid
+  under noise), ``expert``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 
+from d2m2n.agents.bayes import BayesOracleAgent
 from d2m2n.agents.d2m2n import D2M2NAgent, d2m2n_own
 from d2m2n.agents.expert import ExpertAgent
 from d2m2n.agents.magat import MAGATAgent
@@ -30,6 +32,7 @@ SIM_AGENTS: dict[str, Callable[..., object]] = {
     "d2m2n-own": d2m2n_own,
     "magat": MAGATAgent,
     "oracle": OracleAgent,
+    "oracle-bayes": BayesOracleAgent,
     "expert": SimExpertAgent,
 }
 AGENTS = tuple(dict.fromkeys([*FULL_AGENTS, *SIM_AGENTS]))

@@ -560,8 +560,10 @@ def headline_rows(results: dict, spl) -> list[str]:
             )
     if "e4" in results:
         e4, pe4 = results["e4"]["points"][-1], results["e4"]["paper"]
+        bayes = e4["agents"].get("oracle-bayes")
+        also = f" (Bayesian Oracle: {bayes['spl']:.2f})" if bayes else ""
         lines.append(
-            f"| E4 SPL, sensor noise p = {e4['value']} | {spl(e4['agents'], 'd2m2n')} "
+            f"| E4 SPL, sensor noise p = {e4['value']}{also} | {spl(e4['agents'], 'd2m2n')} "
             f"| {spl(e4['agents'], 'd2m2n-own')} | {spl(e4['agents'], 'magat')} "
             f"| {spl(e4['agents'], 'oracle')} | {pe4['d2m2n'][-1]} / {pe4['magat'][-1]} |"
         )
