@@ -413,3 +413,18 @@ def test_quantised_messages_reach_the_neighbours_and_are_counted(sc, mm12, tmp_p
 
     assert json.loads((tmp_path / "o.json").read_text())["message_bytes"] == 4
     assert main([*args, "--message-bits", "0"]) == 2
+
+
+def test_bfs_planner_plans_on_the_same_belief_without_the_vin():
+    """``d2m2n-bfs`` (``--planner bfs``): the memory and the belief pipeline of D2M2N, BFS for
+    the VIN; with the Oracle's exact belief it is the Oracle, step for step."""
+    sc16 = generate_scenarios("complex", 16, 12, robots=3, seed=5)
+    res = evaluate(sc16, "d2m2n-bfs")
+    assert res["checkpoint"] == "bfs" and res["message_bytes"] == 128
+    same = evaluate(sc16, "d2m2n", checkpoint="bfs")
+    assert same["spl"] == res["spl"]
+    exact = evaluate(sc16, "d2m2n", checkpoint="bfs", belief="exact", repair=False)
+    oracle = evaluate(sc16, "oracle")
+    assert exact["spl"] == oracle["spl"] and exact["success_rate"] == oracle["success_rate"]
+    bodies = evaluate(sc16, "d2m2n-bfs", collisions="block")
+    assert bodies["csr"] >= 0.5  # it ranks its options as the Oracle does, and PIBT moves them

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from d2m2n.agents.oracle import belief_scores, plan_on_beliefs
 from d2m2n.checkpoints import load_memory
 from d2m2n.coordination import rank_with_wait
 from d2m2n.errors import D2M2NError
@@ -85,9 +86,10 @@ class D2M2NAgent:
         check_messages(messages)
         if belief not in BELIEFS:
             raise D2M2NError(f"unknown belief {belief!r}; choose one of {', '.join(BELIEFS)}")
-        self.vin = VINAgent(checkpoint, dataset or "complex", size, device, k)
+        self.bfs = str(checkpoint) == "bfs"  # BFS on the decoded belief instead of the VIN
+        self.vin = None if self.bfs else VINAgent(checkpoint, dataset or "complex", size, device, k)
         self.mm, self.mm_card, self.memory_path = load_memory(memory, size, device)
-        self.path = self.vin.path
+        self.path = "bfs" if self.bfs else self.vin.path
         self.device = torch.device(device)
         self.belief_kind = belief
         self.trust_observation = trust_observation
@@ -207,6 +209,10 @@ class D2M2NAgent:
     @torch.no_grad()
     def act(self, step: StepInput) -> np.ndarray:
         out = np.zeros(step.acting.shape, np.int64)
+        if self.bfs:
+            bi, ri, maps, pos, goal = self._bfs_maps(step)
+            out[bi, ri] = plan_on_beliefs(maps, pos, goal, self.corner_cutting)
+            return out
         bi, ri, logits, _ = self._logits(step)
         if bi.size:
             out[bi, ri] = logits.argmax(1).cpu().numpy()
@@ -218,6 +224,10 @@ class D2M2NAgent:
         robot's cell, and "wait" above the moves into cells the VIN does not value higher
         than its own (a cell's value: its best logit)."""
         out = np.zeros(step.acting.shape + (9,))
+        if self.bfs:  # BFS distances on the belief, as the Oracle ranks its options
+            bi, ri, maps, pos, goal = self._bfs_maps(step)
+            out[bi, ri] = belief_scores(maps, pos, goal, self.corner_cutting)
+            return out
         bi, ri, logits, dense = self._logits(step)
         if bi.size == 0:
             return out
@@ -235,13 +245,21 @@ class D2M2NAgent:
         out[bi, ri] = rank_with_wait(logits.cpu().numpy(), here, nxt)
         return out
 
-    def _logits(self, step: StepInput):
-        """Update the memories from ``step``; the acting robots ``(bi, ri)``, their move logits
-        ``(K, 8)`` (moves their readings rule out at ``-inf``) and the dense ``(K, 8, H, W)``."""
+    def _bfs_maps(self, step: StepInput):
+        """``--planner bfs``: the acting robots, the walls of the maps they plan on (the VIN's
+        input, above 0.5) and their positions and goals."""
+        bi, ri, prob, cut, belief = self._planned_beliefs(step)
+        maps = (belief > 0.5).cpu().numpy().astype(np.uint8)
+        return bi, ri, maps, step.pos[bi, ri], step.goal[bi, ri]
+
+    def _planned_beliefs(self, step: StepInput):
+        """Update the memories from ``step``; the acting robots ``(bi, ri)``, their decoded
+        beliefs ``(K, H, W)``, the threshold and the map they plan on (repaired)."""
         prob = self.beliefs(step)
         bi, ri = np.nonzero(step.acting)
         if bi.size == 0:
-            return bi, ri, torch.zeros(0, 8), torch.zeros(0, 8, 1, 1)
+            empty = torch.zeros(0, *prob.shape[2:])
+            return bi, ri, empty, None, empty
         prob = prob[torch.from_numpy(bi), torch.from_numpy(ri)]  # (K, H, W)
         pos, goal = step.pos[bi, ri], step.goal[bi, ri]
         cut = self.threshold if self.belief_kind == "threshold" else None
@@ -260,6 +278,15 @@ class D2M2NAgent:
                 rb = self._planning_map(prob[todo], t, step, bi[todo], ri[todo], ties)
                 belief[todo] = rb
                 todo = todo[self._cut_off(rb, pos[todo], goal[todo])]
+        return bi, ri, prob, cut, belief
+
+    def _logits(self, step: StepInput):
+        """Update the memories from ``step``; the acting robots ``(bi, ri)``, their move logits
+        ``(K, 8)`` (moves their readings rule out at ``-inf``) and the dense ``(K, 8, H, W)``."""
+        bi, ri, prob, cut, belief = self._planned_beliefs(step)
+        if bi.size == 0:
+            return bi, ri, torch.zeros(0, 8), torch.zeros(0, 8, 1, 1)
+        pos, goal = step.pos[bi, ri], step.goal[bi, ri]
         goal_t = torch.from_numpy(goal).to(self.device)
         k = np.arange(bi.size)
         dense = self._dense_logits(step.episodes[bi], ri, belief, goal_t)
@@ -360,6 +387,12 @@ class D2M2NAgent:
             self.plan_input[te, tr] = belief[todo]
             self.plan_goal[te, tr] = goal[todo]
         return self.plan_logits[et, rt]
+
+
+def d2m2n_bfs(**kw) -> D2M2NAgent:
+    """The ``d2m2n-bfs`` agent: D2M2N planning with BFS on its decoded belief instead of the
+    VIN (``--planner bfs``): what the learned planner adds, measured beside it."""
+    return D2M2NAgent(**{**kw, "checkpoint": "bfs"})
 
 
 def d2m2n_own(**kw) -> D2M2NAgent:

@@ -36,7 +36,7 @@ SWEEPS = {
 NOISE = [0.0, 0.005, 0.01, 0.02, 0.05]
 SEED = 9_000_017  # scenario seeds, far from any training seed
 STYLE_SEED = {"project": 0, "authors": 50_000}  # added to every point's seed: maps of their own
-MEMORY_AGENTS = ("d2m2n", "d2m2n-own")  # the agents that plan with a VIN on a memory
+MEMORY_AGENTS = ("d2m2n", "d2m2n-own", "d2m2n-bfs")  # the agents that plan on a memory
 # Paper numbers (D2M2N, MAGAT); E3's figure gives no table, only D2M2N ≈ 0.66, MAGAT ≈ 0.13 and
 # Oracle ≈ D2M2N + 0.2 at the defaults.
 PAPER = {
