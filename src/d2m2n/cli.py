@@ -509,6 +509,16 @@ def train_magat_cmd(
 # -- benchmarks ------------------------------------------------------------------------------
 
 
+def _bench(name: str, json_out: Path | None, **kw) -> None:
+    """Run ``d2m2n.bench.<name>.bench_<name>(**kw)``, write its JSON, print its summary."""
+    import importlib
+
+    mod = importlib.import_module(f"d2m2n.bench.{name}")
+    res = getattr(mod, f"bench_{name}")(**kw)
+    _write_json(json_out, res)
+    typer.echo(mod.summary(res))
+
+
 @bench_app.command("expert")
 def bench_expert(
     quick: Annotated[bool, Opt("--quick", help="500 maps instead of 4000.")] = False,
@@ -516,12 +526,7 @@ def bench_expert(
     seed: Seed = 0,
 ) -> None:
     """Batched BFS expert labels vs scipy.sparse.csgraph BFS per map, same maps, same run."""
-    from d2m2n.bench.expert import bench_expert as run
-    from d2m2n.bench.expert import summary
-
-    res = run(quick=quick, seed=seed)
-    _write_json(json_out, res)
-    typer.echo(summary(res))
+    _bench("expert", json_out, quick=quick, seed=seed)
 
 
 @bench_app.command("sim")
@@ -535,11 +540,16 @@ def bench_sim_cmd(
     robots: Annotated[int, Opt(help="Robots per episode.", min=1)] = 4,
 ) -> None:
     """Batched multi-robot simulator vs the plain per-robot reference loop, same run."""
-    from d2m2n.bench.sim import bench_sim, summary
-
-    res = bench_sim(quick=quick, agent=agent, seed=seed, repeat=repeat, size=size, robots=robots)
-    _write_json(json_out, res)
-    typer.echo(summary(res))
+    _bench(
+        "sim",
+        json_out,
+        quick=quick,
+        agent=agent,
+        seed=seed,
+        repeat=repeat,
+        size=size,
+        robots=robots,
+    )
 
 
 @bench_app.command("coordination")
@@ -552,11 +562,7 @@ def bench_coordination_cmd(
     seed: Seed = 0,
 ) -> None:
     """The coordination's share of a run's time, and batched PIBT vs the plain rule, same run."""
-    from d2m2n.bench.coordination import bench_coordination, summary
-
-    res = bench_coordination(quick=quick, agent=agent, seed=seed, size=size, robots=robots)
-    _write_json(json_out, res)
-    typer.echo(summary(res))
+    _bench("coordination", json_out, quick=quick, agent=agent, seed=seed, size=size, robots=robots)
 
 
 @bench_app.command("vin")
@@ -567,11 +573,7 @@ def bench_vin_cmd(
     repeat: Annotated[int, Opt(help="Timed passes per size (the best counts).", min=1)] = 3,
 ) -> None:
     """VIN inference FLOP rate at 16/32/64 against the measured dense-matmul peak, same run."""
-    from d2m2n.bench.vin import bench_vin, summary
-
-    res = bench_vin(quick=quick, seed=seed, repeat=repeat)
-    _write_json(json_out, res)
-    typer.echo(summary(res))
+    _bench("vin", json_out, quick=quick, seed=seed, repeat=repeat)
 
 
 @bench_app.command("train")
@@ -582,11 +584,7 @@ def bench_train_cmd(
     seed: Seed = 0,
 ) -> None:
     """VIN training: project recipe vs the paper's, same data, same wall-clock budget."""
-    from d2m2n.bench.train import bench_train, summary
-
-    res = bench_train(quick=quick, budget_minutes=budget, seed=seed)
-    _write_json(json_out, res)
-    typer.echo(summary(res))
+    _bench("train", json_out, quick=quick, budget_minutes=budget, seed=seed)
 
 
 # -- experiments -----------------------------------------------------------------------------

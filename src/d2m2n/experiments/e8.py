@@ -200,9 +200,11 @@ def plan_e8(
     families: tuple[str, ...] = FAMILIES,
     maps_dir: Path = MAPS_DIR,
     command: str | None = None,
+    only: tuple[tuple[str, int, int], ...] | None = None,
 ) -> Plan:
-    """E8 as a sweep: one task per (maps, size, team), both collision modes on its scenario file,
-    kept in ``out/tasks``; finishing writes ``e8.json``, ``e8.md`` and ``e8.png``."""
+    """E8 as a sweep: one task per (maps, size, team), every rule on its scenario file, kept in
+    ``out/tasks``; finishing writes ``e8.json``, ``e8.md`` and ``e8.png``. ``only``: just these
+    (family, size, team) points of the grid (``reproduce --quick``: :data:`HEADLINE`)."""
     cfg = E8Config(episodes, tuple(sizes), tuple(teams), tuple(families), str(maps_dir))
     cfg.check()
     maps_dir = Path(maps_dir)
@@ -211,7 +213,7 @@ def plan_e8(
         for fam in families
         for s in sizes
         for k in teams
-        if fam == "complex" or s in MAPF_MAPS
+        if (fam == "complex" or s in MAPF_MAPS) and (only is None or (fam, s, k) in only)
     ]
     command = command or command_line("d2m2n experiment e8", cfg, out=out)
     tasks = [
@@ -361,14 +363,17 @@ def table(result: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+HEADLINE = {
+    ("complex", 32, 8): "COMPLEX 32×32, 8 robots",
+    ("mapf", 64, 16): "MAPF-benchmark 64×64, 16 robots",
+}
+"""E8's points in the headline table (collisions ignored); ``reproduce --quick`` runs these."""
+
+
 def headline_rows(e8: dict | None) -> list[str]:
-    """E8's headline rows: COMPLEX 32x32 with 8 robots and 64x64 MAPF maps with 16, collisions
-    ignored."""
+    """E8's headline rows (:data:`HEADLINE`), collisions ignored."""
     rows = []
-    for fam, size, k, what in (
-        ("complex", 32, 8, "COMPLEX 32×32, 8 robots"),
-        ("mapf", 64, 16, "MAPF-benchmark 64×64, 16 robots"),
-    ):
+    for (fam, size, k), what in HEADLINE.items():
         p = next(
             (
                 p
@@ -391,12 +396,19 @@ def headline_rows(e8: dict | None) -> list[str]:
 
 def report_section(e8: dict) -> list[str]:
     """The report's E8 section: its table and figure."""
+    ran = {(p["family"], p["size"], p["robots"]) for p in e8["points"]}
+    only = ran <= set(HEADLINE)
     return [
         "## E8 — scale (beyond the paper): map size, team size, collisions",
         "",
         "COMPLEX floorplans and whole MAPF-benchmark maps with random tasks; D2M2N with the "
         "default memory of each size (16×16: H=32; 32×32 and 64×64: the grid memory). Oracle, "
-        "no comm.: communication range 0.",
+        "no comm.: communication range 0."
+        + (
+            " This run: the headline's points only (every point: `d2m2n experiment e8`)."
+            if only
+            else ""
+        ),
         "",
         table(e8),
         "![E8](e8/e8.png)",

@@ -202,6 +202,7 @@ def plan_experiment(name: str, d: Path, settings: dict) -> Plan:
             e8.FAMILIES if (maps_dir / "room-64-64-8.map").is_file() else ("complex",),
             maps_dir,
             command=command,
+            only=tuple(e8.HEADLINE) if quick else None,  # quick: the headline's points
         )
     if name == "mapf":
         from d2m2n.experiments import mapf
