@@ -27,7 +27,7 @@ import math
 
 import numpy as np
 
-from d2m2n.agents.oracle import OracleAgent, robots_nearby
+from d2m2n.agents.oracle import OracleAgent
 from d2m2n.sim import StepInput, WorldConfig
 
 HEADER_BYTES = 8  # origin robot (2), step (2), window position (2 x 2)
@@ -146,14 +146,9 @@ class BayesOracleAgent(OracleAgent):
         flat = ((eb[k] * robots + i[k]) * h + rows[k, a, c]) * w + cols[k, a, c]
         np.add.at(self.evidence.reshape(-1), flat, patch[k, a, c])
 
-    def _plan_maps(self, step: StepInput):
+    def _update(self, step: StepInput) -> np.ndarray:
+        """The beliefs after ``step``: this step's readings recorded and fused, the cells above
+        probability 0.5."""
         self._record(step)
         self._fuse(step)
-        e = step.episodes
-        belief = self.occupied(e)
-        self.belief[e] = belief
-        bi, ri = np.nonzero(step.acting)
-        maps = belief[bi, ri]
-        if self.avoiding:
-            maps = maps | robots_nearby(step, bi, ri)
-        return maps, bi, ri
+        return self.occupied(step.episodes)

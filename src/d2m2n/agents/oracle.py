@@ -149,17 +149,22 @@ class OracleAgent:
     def _plan_maps(self, step: StepInput) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Update the beliefs from ``step``; the maps the acting robots ``(bi, ri)`` plan on."""
         e = step.episodes
-        prev = self.belief[e]  # (B, R, H, W): beliefs after t - 1, what neighbours send now
-        if self.links is not None:  # the bit-packed maps, a byte a block
-            packed = np.packbits(prev.reshape(*prev.shape[:2], -1), axis=-1)[..., None]
-            self.links.step(step.t, e, packed, step.neighbours)
-        belief = share_beliefs(prev, step.obs, step.neighbours)
+        belief = self._update(step)
         self.belief[e] = belief
         bi, ri = np.nonzero(step.acting)
         maps = belief[bi, ri]
         if self.avoiding:
             maps = maps | robots_nearby(step, bi, ri)
         return maps, bi, ri
+
+    def _update(self, step: StepInput) -> np.ndarray:
+        """The exact beliefs after ``step`` ``(B, R, H, W)``: the OR of the observations and of
+        the neighbours' beliefs after the previous step (their messages)."""
+        prev = self.belief[step.episodes]  # (B, R, H, W): what neighbours send now
+        if self.links is not None:  # the bit-packed maps, a byte a block
+            packed = np.packbits(prev.reshape(*prev.shape[:2], -1), axis=-1)[..., None]
+            self.links.step(step.t, step.episodes, packed, step.neighbours)
+        return share_beliefs(prev, step.obs, step.neighbours)
 
 
 def robots_nearby(step: StepInput, bi: np.ndarray, ri: np.ndarray, radius: int = 1) -> np.ndarray:
