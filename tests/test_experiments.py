@@ -438,7 +438,7 @@ def test_e8_tiny_resumes_and_is_in_the_report(tmp_path, monkeypatch):
     assert p["agents"]["d2m2n"]["message_bytes"] == 4 * grid.embedding_size > 128
     assert res["d2m2n_memory"] == {"16": "mm-complex-16", "32": "mm-grid-complex-32"}
     assert p["bitmap_bytes"] == 128 and p["agents"]["oracle"]["message_bytes"] == 128
-    assert p["agents"]["oracle-own"]["message_bytes"] == 0
+    assert p["agents"]["oracle-alone"]["message_bytes"] == 0
     assert 0 < p["agents"]["oracle"]["delta_bytes"] < 128  # incremental: what links carried
     inc = [q["agents"]["d2m2n"]["delta_bytes"] for q in res["points"] if q["size"] == 32]
     assert max(inc) > 0 and all(x < 4 * grid.embedding_size for x in inc), inc

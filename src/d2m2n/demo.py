@@ -88,17 +88,17 @@ def run_demo(
         f"{world.comm_range}:"
     )
     print(
-        f"  {'agent':<10} {'ASA':>7} {'SPL':>7} {'success':>8} {'msg bytes':>10} {'neighbours':>11}"
+        f"  {'agent':<12} {'ASA':>7} {'SPL':>7} {'success':>8} {'msg bytes':>10} {'neighbours':>11}"
     )
     for name, r in multi.items():
         print(
-            f"  {name:<10} {r['asa']:>7.3f} {r['spl']:>7.3f} {r['success_rate']:>8.3f} "
+            f"  {name:<12} {r['asa']:>7.3f} {r['spl']:>7.3f} {r['success_rate']:>8.3f} "
             f"{r['bytes_per_message']:>10d} {r['neighbours_per_step']:>11.2f}"
         )
     print("full observability, every robot plans on the true map alone:")
-    print(f"  {'agent':<10} {'ASA':>7} {'SPL':>7} {'success':>8}")
+    print(f"  {'agent':<12} {'ASA':>7} {'SPL':>7} {'success':>8}")
     for name, r in full.items():
-        print(f"  {name:<10} {r['asa']:>7.3f} {r['spl']:>7.3f} {r['success_rate']:>8.3f}")
+        print(f"  {name:<12} {r['asa']:>7.3f} {r['spl']:>7.3f} {r['success_rate']:>8.3f}")
     png = out / "episode.png"
     plot_episode(
         png,

@@ -63,7 +63,7 @@ AGENT_STYLE = {
     "oracle-bayes": ("#17becf", "P", "Oracle, Bayesian grid"),
     "magat": ("#d62728", "^", "MAGAT"),
     "expert": ("#7f7f7f", "x", "expert (true map)"),
-    "oracle-own": ("#8c564b", "v", "Oracle, no comm."),
+    "oracle-alone": ("#8c564b", "v", "Oracle, no comm."),
 }
 AXIS_LABEL = {
     "robots": "number of robots",

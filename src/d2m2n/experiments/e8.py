@@ -47,7 +47,7 @@ MAPF_MAPS = {
     32: ("maze-32-32-4", "random-32-32-20", "room-32-32-4"),
     64: ("room-64-64-8", "random-64-64-10"),
 }
-AGENTS = ("oracle", "oracle-own", "magat", "d2m2n", "d2m2n-own", "expert")
+AGENTS = ("oracle", "oracle-alone", "magat", "d2m2n", "d2m2n-own", "expert")
 MEMORY_AGENTS = ("d2m2n", "d2m2n-own")
 SEED = 8_000_029
 EPISODES = 100  # per point; the 64x64 points with 32 robots take minutes each
@@ -126,7 +126,7 @@ def _agent_runs(size: int) -> list[tuple[str, str, dict]]:
     """(result key, agent, options) of every agent at ``size``."""
     runs = [
         ("oracle", "oracle", {}),
-        ("oracle-own", "oracle", {"comm_range": 0}),
+        ("oracle-alone", "oracle", {"comm_range": 0}),
         ("magat", "magat", {"checkpoint": _magat_checkpoint()}),
         ("expert", "expert", {}),
     ]
@@ -187,9 +187,19 @@ def run_point(sc: Scenarios, size: int, rule: str, seed: int) -> dict:
                 "message_bytes": r["message_bytes_full"],
                 "delta_bytes": r["message_bytes"],
             }
-        if key == "oracle-own":
+        if key == "oracle-alone":
             out[key]["message_bytes"] = 0  # no one in range: it sends nothing
     return out
+
+
+OLD_NAMES = {"oracle-own": "oracle-alone"}
+"""Agent names of points kept from before a rename: the Oracle without communication."""
+
+
+def renamed(point: dict) -> dict:
+    """A point with its agents under their current names (:data:`OLD_NAMES`)."""
+    agents = {OLD_NAMES.get(a, a): v for a, v in point["agents"].items()}
+    return point | {"agents": agents}
 
 
 def plan_e8(
@@ -237,7 +247,7 @@ def plan_e8(
     ]
 
     def finish(results: dict) -> dict:
-        points = [p for t in tasks for p in results[t.key]]
+        points = [renamed(p) for t in tasks for p in results[t.key]]
         result = _result(points, episodes)
         from d2m2n.plots import plot_e8
 
@@ -313,7 +323,7 @@ NAMES = {
     "d2m2n": "D2M2N",
     "d2m2n-own": "D2M2N + own map",
     "oracle": "Oracle",
-    "oracle-own": "Oracle, no comm.",
+    "oracle-alone": "Oracle, no comm.",
     "magat": "MAGAT",
     "expert": "expert",
 }
@@ -322,12 +332,12 @@ NAMES = {
 def table(result: dict) -> str:
     """Markdown: one row per point, SPL (success; CSR with bodies) per agent, messages, blocked
     moves."""
-    agents = result["agents"]
+    agents = [OLD_NAMES.get(a, a) for a in result["agents"]]
     head = (
         "| maps | size | robots | rule | "
         + " | ".join(f"{NAMES[a]} SPL (succ.; CSR)" for a in agents)
         + " | Oracle blocked / robot-step | message bytes, whole (incremental mean): "
-        + ", ".join(NAMES[a] for a in agents if a not in ("expert", "oracle-own"))
+        + ", ".join(NAMES[a] for a in agents if a not in ("expert", "oracle-alone"))
         + " | bit-packed map |"
     )
     lines = table_start(
@@ -335,7 +345,7 @@ def table(result: dict) -> str:
         "rule: collisions ignored, blocked under the freeze rule, blocked with PIBT.",
         head,
     )
-    for p in result["points"]:
+    for p in map(renamed, result["points"]):
         ag = p["agents"]
         cells = [
             f"{ag[a]['spl']:.3f} ({ag[a]['success_rate']:.2f}"
@@ -353,7 +363,7 @@ def table(result: dict) -> str:
                 else "—"
             )
             for a in agents
-            if a not in ("expert", "oracle-own")
+            if a not in ("expert", "oracle-alone")
         )
         lines.append(
             f"| {p['family']} | {p['size']} | {p['robots']} | {point_rule(p)} | "
@@ -377,7 +387,7 @@ def headline_rows(e8: dict | None) -> list[str]:
         p = next(
             (
                 p
-                for p in (e8 or {}).get("points", [])
+                for p in map(renamed, (e8 or {}).get("points", []))
                 if (p["family"], p["size"], p["robots"], p["collisions"])
                 == (fam, size, k, "ignore")
             ),
@@ -388,7 +398,7 @@ def headline_rows(e8: dict | None) -> list[str]:
         a = p["agents"]
         spl = lambda k, a=a: f"{a[k]['spl']:.2f}" if k in a else "—"  # noqa: E731
         rows.append(
-            f"| E8 SPL, {what} (no comm.: {spl('oracle-own')}) | {spl('d2m2n')} "
+            f"| E8 SPL, {what} (no comm.: {spl('oracle-alone')}) | {spl('d2m2n')} "
             f"| {spl('d2m2n-own')} | {spl('magat')} | {spl('oracle')} | — |"
         )
     return rows

@@ -41,18 +41,24 @@ class MapfConfig:
         "d2m2n",
         "d2m2n-own",
         "oracle",
-        "oracle-own",
+        "oracle-alone",
         "magat",
         "expert",
         "expert-freeze",
     )
-    """Agents, comma-separated (oracle-own: range 0; expert-freeze: the expert, freeze rule)."""
+    """Agents, comma-separated (oracle-alone: range 0, no communication; expert-freeze: the
+    expert, freeze rule; oracle-own, the old name of oracle-alone, is still accepted)."""
 
     QUICK: ClassVar[dict] = {
         "scens": 2,
         "teams": (8, 16),
         "agents": ("oracle", "expert", "expert-freeze"),
     }
+
+    def __post_init__(self) -> None:
+        from d2m2n.experiments.e8 import OLD_NAMES
+
+        object.__setattr__(self, "agents", tuple(OLD_NAMES.get(a, a) for a in self.agents))
 
     def check(self) -> None:
         bad = [a for a in self.agents if a not in AGENTS]
@@ -95,7 +101,7 @@ KEEP = (
 def _runs(agent: str) -> tuple[str, dict]:
     """The evaluated agent and its options for a result key."""
     opts = {"collisions": "block", "fov": 7, "comm_range": 8, "coordination": "pibt"}
-    if agent == "oracle-own":
+    if agent == "oracle-alone":
         return "oracle", opts | {"comm_range": 0}
     if agent == "expert-freeze":
         return "expert", opts | {"coordination": "none"}
@@ -171,7 +177,7 @@ NAMES = {
     "d2m2n": "D2M2N",
     "d2m2n-own": "D2M2N + own map",
     "oracle": "Oracle",
-    "oracle-own": "Oracle, no comm.",
+    "oracle-alone": "Oracle, no comm.",
     "magat": "MAGAT",
     "expert": "expert (true map)",
     "expert-freeze": "expert, freeze rule",
