@@ -227,7 +227,7 @@ def test_demo_writes_table_and_picture(tmp_path, capsys):
         assert gif.width > 1.5 * gif.height  # the map, and the belief panels beside it
     res = json.loads((tmp_path / "demo" / "results.json").read_text())
     assert res["multi_robot"]["expert"]["spl"] == 1.0
-    assert res["multi_robot"]["d2m2n"]["bytes_per_message"] == 128  # H = 32 float32
+    assert res["multi_robot"]["d2m2n"]["bytes_per_message"] == 128  # H = 128 at 8 bits
     assert res["full_observability"]["vin"]["spl"] >= 0.9 and "oracle" in res["multi_robot"]
     assert res["multi_robot"]["magat"]["bytes_per_message"] == 512  # F = 128 float32
     assert "magat" in res["full_observability"] and "magat" in out

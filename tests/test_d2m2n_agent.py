@@ -191,8 +191,10 @@ def test_thresholds_come_from_the_memory_card_unless_given():
 
     _, card, _ = load_memory("max128", 16)
     tuned = card["planning"]
-    assert D2M2NAgent(size=16).threshold == THRESHOLDS["threshold"]  # no calibration on the card
-    assert d2m2n_own(size=16).threshold == THRESHOLDS["own_threshold"]
+    paper = D2M2NAgent(size=16, memory="paper")
+    assert paper.threshold == THRESHOLDS["threshold"]  # no calibration on the card
+    assert d2m2n_own(size=16, memory="paper").threshold == THRESHOLDS["own_threshold"]
+    assert D2M2NAgent(size=16).threshold == tuned["threshold"]  # the default: max128's card
     assert D2M2NAgent(size=16, memory="max128").threshold == tuned["threshold"]
     assert d2m2n_own(size=16, memory="max128").threshold == tuned["own_threshold"]
     assert D2M2NAgent(size=16, memory="max128", threshold=0.6).threshold == 0.6
@@ -428,3 +430,19 @@ def test_bfs_planner_plans_on_the_same_belief_without_the_vin():
     assert exact["spl"] == oracle["spl"] and exact["success_rate"] == oracle["success_rate"]
     bodies = evaluate(sc16, "d2m2n-bfs", collisions="block")
     assert bodies["csr"] >= 0.5  # it ranks its options as the Oracle does, and PIBT moves them
+
+
+def test_the_default_memory_sends_at_most_the_papers_message_and_paper_names_h32():
+    """At 16x16 the default memory is the best whose whole message is at most the paper's H=32
+    float32 one (128 bytes): H=128 at 8 bits a value; ``--memory paper`` is the paper's."""
+    from d2m2n.checkpoints import default_message_bits, load_memory
+
+    default = D2M2NAgent(memory="default", dataset="complex", size=16)
+    paper = D2M2NAgent(memory="paper", dataset="complex", size=16)
+    assert default.message_bytes() <= 128 == paper.message_bytes()
+    assert default.mm.embedding_size == 128 and default.message_bits == 8
+    assert paper.mm.embedding_size == 32 and paper.message_bits is None  # float32
+    assert load_memory("paper", 16)[2].name == "mm-complex-16.safetensors"
+    assert default_message_bits("default", 32) is None  # the grid memory: float32
+    sc16 = generate_scenarios("complex", 16, 4, robots=3, seed=8)
+    assert evaluate(sc16, "d2m2n-paper")["memory"].endswith("mm-complex-16.safetensors")

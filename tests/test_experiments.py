@@ -301,7 +301,7 @@ def test_full_reproduction_retrains_e3_to_e5_s_vin_and_memory_as_shipped(tmp_pat
     import d2m2n.train.memory as tmm
     import d2m2n.train.vin as tvin
     from d2m2n.checkpoints import read_card, shipped_checkpoint
-    from d2m2n.experiments.reproduce import train_d2m2n_models
+    from d2m2n.experiments.reproduce import by_steps, train_d2m2n_models
 
     calls = []
 
@@ -320,21 +320,29 @@ def test_full_reproduction_retrains_e3_to_e5_s_vin_and_memory_as_shipped(tmp_pat
     paths = train_d2m2n_models(tmp_path, progress=False, device="cuda")
     assert paths == {
         "vin": str(tmp_path / "vin/vin.safetensors"),
-        "memory": str(tmp_path / "mm/mm.safetensors"),
+        "memory": str(tmp_path / "mm-default/mm.safetensors"),  # the default: H=128, 8 bits
+        "paper": str(tmp_path / "mm/mm.safetensors"),  # the paper's H=32 memory, its own row
     }
-    for model, cfg in calls:  # the shipped card's settings, field for field, on the device asked
-        shipped = read_card(shipped_checkpoint(model, "complex", 16))["training"]
+    sources = [("vin", "default"), ("mm", "default"), ("mm", "paper")]
+    for (_, cfg), (kind, memory) in zip(calls, sources, strict=True):
+        # the shipped card's settings, field for field, on the device asked; a time budget
+        # replaced by the steps the shipped run made within it
+        card = read_card(shipped_checkpoint(kind, "complex", 16, memory=memory))
+        shipped = by_steps(card)
+        if card["training"].get("time_budget"):
+            assert shipped["steps"] == card["metrics"]["steps"] and shipped["time_budget"] is None
         assert {k: getattr(cfg, k) for k in shipped if k != "device"} == {
             k: v for k, v in shipped.items() if k != "device"
         }
         assert cfg.device == "cuda"
-    assert [m for m, _ in calls] == ["vin", "mm"]
-    assert train_d2m2n_models(tmp_path, progress=False) == paths and len(calls) == 2  # kept
+    assert [m for m, _ in calls] == ["vin", "mm", "mm"] and calls[1][1].h == 128
+    assert calls[2][1].h == 32
+    assert train_d2m2n_models(tmp_path, progress=False) == paths and len(calls) == 3  # kept
     # another memory: retrained with the settings on its own card, into its own folder
-    other = train_d2m2n_models(tmp_path, progress=False, memory="max128")
-    assert other == {**paths, "memory": str(tmp_path / "mm-max128/mm.safetensors")}
-    shipped = read_card(shipped_checkpoint("mm", "complex", 16, memory="max128"))["training"]
-    assert [m for m, _ in calls] == ["vin", "mm", "mm"] and shipped["h"] == 128
+    other = train_d2m2n_models(tmp_path, progress=False, memory="max")
+    assert other == {**paths, "memory": str(tmp_path / "mm-max/mm.safetensors")}
+    shipped = by_steps(read_card(shipped_checkpoint("mm", "complex", 16, memory="max")))
+    assert [m for m, _ in calls] == ["vin", "mm", "mm", "mm"] and shipped["aggregator"] == "max"
     assert {k: getattr(calls[-1][1], k) for k in shipped if k != "device"} == {
         k: v for k, v in shipped.items() if k != "device"
     }
@@ -436,7 +444,7 @@ def test_e8_tiny_resumes_and_is_in_the_report(tmp_path, monkeypatch):
 
     grid = load_memory("default", 32)[0]
     assert p["agents"]["d2m2n"]["message_bytes"] == 4 * grid.embedding_size > 128
-    assert res["d2m2n_memory"] == {"16": "mm-complex-16", "32": "mm-grid-complex-32"}
+    assert res["d2m2n_memory"] == {"16": "mm-max128-complex-16", "32": "mm-grid-complex-32"}
     assert p["bitmap_bytes"] == 128 and p["agents"]["oracle"]["message_bytes"] == 128
     assert p["agents"]["oracle-alone"]["message_bytes"] == 0
     assert 0 < p["agents"]["oracle"]["delta_bytes"] < 128  # incremental: what links carried

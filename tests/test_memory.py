@@ -316,7 +316,7 @@ def test_shipped_memories_load_by_name_and_the_max_one_does_not_drift():
     from d2m2n.checkpoints import load_memory
     from d2m2n.errors import D2M2NError
 
-    mlp, card, _ = load_memory("default", 16)
+    mlp, card, _ = load_memory("paper", 16)
     mx, mcard, path = load_memory("max", 16)
     assert card["config"].get("aggregator", "mlp") == "mlp"  # cards from before the option
     assert mcard["config"]["aggregator"] == "max" and path.name == "mm-max-complex-16.safetensors"

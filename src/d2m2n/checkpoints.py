@@ -121,14 +121,15 @@ def load_checkpoint(path: str | os.PathLike, device: str = "cpu") -> tuple[nn.Mo
 
 
 NAMED_MEMORIES = {
+    "paper": "mm",
     "max": "mm-max",
     "max128": "mm-max128",
     "windows": "mm-windows",
     "subsets": "mm-subsets",
     "grid": "mm-grid",
 }
-"""Memories beside the default, by ``--memory`` name: the max aggregator at H = 32 and at
-H = 128 (docs/memory.md), E1's memories trained on the paper's views, random windows of the
+"""Memories by ``--memory`` name: ``paper``, the paper's setting (H = 32, the mean aggregator,
+float32 messages: 128 bytes), the max aggregator at H = 32 and at H = 128 (docs/memory.md), E1's memories trained on the paper's views, random windows of the
 map (shipped at 16×16 and 24×24, H = 32) or random subsets of its cells (none shipped), and the
 grid memory (its embedding laid out on the map, one file for every size its stride divides)."""
 
@@ -136,6 +137,19 @@ GRID_MEMORY = "mm-grid-complex-32"
 """The shipped grid memory (trained on 32×32 maps); ``--memory grid`` at any size it divides,
 and the default memory at the sizes of :data:`GRID_DEFAULT_SIZES`."""
 GRID_DEFAULT_SIZES = (32, 64)
+DEFAULT_MEMORY = {16: ("max128", 8)}
+"""The default memory where it is not the grid memory: at 16×16 the best whose whole message is
+at most the paper's (H = 32 float32 values, 128 bytes): the H = 128 max-aggregator memory with
+8-bit values (128 bytes; docs/memory.md). Other sizes: the ``mm-complex-{size}`` file."""
+
+
+def default_message_bits(memory: str, size: int) -> int | None:
+    """Bits a value of the memory ``memory`` is sent at by default: the default memory's at its
+    size (:data:`DEFAULT_MEMORY`), else ``None`` (float32)."""
+    if str(memory) != "default" or size not in DEFAULT_MEMORY:
+        return None
+    return DEFAULT_MEMORY[size][1]
+
 
 KINDS = ("vin", "mm", "magat-ego", "magat-full")
 """What a shipped checkpoint can be: the VIN, a memory, MAGAT on ego windows or on whole maps."""
@@ -154,6 +168,8 @@ def shipped_name(
     if kind == "mm":
         if memory == "grid" or (memory == "default" and size in GRID_DEFAULT_SIZES):
             return GRID_MEMORY
+        if memory == "default" and size in DEFAULT_MEMORY:
+            memory = DEFAULT_MEMORY[size][0]
         return f"{NAMED_MEMORIES.get(memory, 'mm')}-complex-{size}"
     if kind == "magat-full":
         return f"magat-full-{dataset}-{size}"

@@ -57,7 +57,8 @@ class EvaluateConfig:
     size); --checkpoint is its old name, still accepted."""
     memory: str = "default"
     """d2m2n, d2m2n-own: memory checkpoint, 'default' for the shipped one of the map size
-    (16x16: H=32; 32x32 and 64x64: the grid memory), 'max' (the max aggregator, no drift),
+    (16x16: H=128 at 8 bits a value, 128-byte messages; 32x32 and 64x64: the grid memory),
+    'paper' (the paper's H=32, float32), 'max' (the max aggregator, no drift),
     'max128' (the max aggregator at H=128), 'grid' (an embedding laid out on the map, any size
     divisible by 4), or a path; see docs/memory.md."""
     belief: str | None = None

@@ -59,6 +59,7 @@ AGENT_STYLE = {
     "d2m2n": ("#1f77b4", "o", "D2M2N"),
     "d2m2n-own": ("#9467bd", "D", "D2M2N + own map"),
     "d2m2n-bfs": ("#aec7e8", "o", "D2M2N, BFS for the VIN"),
+    "d2m2n-paper": ("#1f77b4", "*", "D2M2N, the paper's H=32 memory"),
     "oracle": ("#2ca02c", "s", "Oracle"),
     "oracle-bayes": ("#17becf", "P", "Oracle, Bayesian grid"),
     "magat": ("#d62728", "^", "MAGAT"),

@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from d2m2n.agents.bayes import BayesOracleAgent
-from d2m2n.agents.d2m2n import D2M2NAgent, d2m2n_bfs, d2m2n_own
+from d2m2n.agents.d2m2n import D2M2NAgent, d2m2n_bfs, d2m2n_own, d2m2n_paper
 from d2m2n.agents.expert import ExpertAgent
 from d2m2n.agents.magat import MAGATAgent
 from d2m2n.agents.oracle import OracleAgent, SimExpertAgent
@@ -31,6 +31,7 @@ SIM_AGENTS: dict[str, Callable[..., object]] = {
     "d2m2n": D2M2NAgent,
     "d2m2n-own": d2m2n_own,
     "d2m2n-bfs": d2m2n_bfs,
+    "d2m2n-paper": d2m2n_paper,
     "magat": MAGATAgent,
     "oracle": OracleAgent,
     "oracle-bayes": BayesOracleAgent,

@@ -32,7 +32,7 @@ import numpy as np
 import torch
 
 from d2m2n.agents.oracle import belief_scores, plan_on_beliefs
-from d2m2n.checkpoints import load_memory
+from d2m2n.checkpoints import default_message_bits, load_memory
 from d2m2n.coordination import rank_with_wait
 from d2m2n.errors import D2M2NError
 from d2m2n.expert import reachable
@@ -53,6 +53,18 @@ docstring); ``d2m2n-own`` keeps all of them."""
 REPAIR_THRESHOLDS = (0.9, 0.97, 0.99, 0.999, float("inf"))
 """``repair``: the thresholds tried in turn on a robot whose belief cuts its goal off; ``inf``
 keeps no decoded wall (only the robot's own readings)."""
+
+
+_RANGES: dict[str, tuple] = {}
+
+
+def _ranges(path: str, mm):
+    """The quantiser's ranges of the memory at ``path`` (calibrated once per process)."""
+    from d2m2n.models.memory import message_ranges
+
+    if path not in _RANGES:
+        _RANGES[path] = message_ranges(mm)
+    return _RANGES[path]
 
 
 class D2M2NAgent:
@@ -107,10 +119,12 @@ class D2M2NAgent:
             raise D2M2NError(f"recent must be at least 1 step (what it sees now), got {recent}")
         self.recent = None if own_map else recent or RECENT  # None: every reading of the episode
         self.codec = None  # messages as C float32, or quantised to message_bits bits a value
+        if message_bits is None:  # the default memory's own (8 bits at 16x16), else float32
+            message_bits = default_message_bits(memory, size)
         if message_bits is not None:
-            from d2m2n.models.memory import MessageCodec, message_ranges
+            from d2m2n.models.memory import MessageCodec
 
-            self.codec = MessageCodec(message_bits, *message_ranges(self.mm))
+            self.codec = MessageCodec(message_bits, *_ranges(str(self.memory_path), self.mm))
         self.message_bits = message_bits  # None: float32
         self.messages = messages  # full, or delta: the blocks changed since the last contact
         self.links = None
@@ -393,6 +407,13 @@ def d2m2n_bfs(**kw) -> D2M2NAgent:
     """The ``d2m2n-bfs`` agent: D2M2N planning with BFS on its decoded belief instead of the
     VIN (``--planner bfs``): what the learned planner adds, measured beside it."""
     return D2M2NAgent(**{**kw, "checkpoint": "bfs"})
+
+
+def d2m2n_paper(**kw) -> D2M2NAgent:
+    """The ``d2m2n-paper`` agent: D2M2N on the paper's memory setting (H = 32, float32
+    messages: ``--memory paper``), the row E3–E5 keep beside the default memory."""
+    memory = kw.get("memory", "default")
+    return D2M2NAgent(**{**kw, "memory": "paper" if str(memory) == "default" else memory})
 
 
 def d2m2n_own(**kw) -> D2M2NAgent:

@@ -238,7 +238,7 @@ def _cell(
     if there and made with those options and that length), evaluated with ``protocol``'s views
     on the held-out maps of its size."""
     if recipe == "shipped":
-        path = shipped_checkpoint("mm", "complex", 16)
+        path = shipped_checkpoint("mm", "complex", 16, memory="paper")  # E1's H=32
     elif recipe.startswith("shipped-"):
         path = shipped_checkpoint("mm", "complex", size, memory=recipe.split("-", 1)[1])
     else:

@@ -11,7 +11,7 @@ beside the bit-packed map's size.
 - Agents: the Oracle (exact shared map), the Oracle without communication (range 0: each robot
   its own exact map; what messages add is the difference), MAGAT (ego windows; the shipped
   16×16 model on every size), the true-map expert (an upper bound), and D2M2N and
-  ``d2m2n-own`` with the default memory of each size (16×16: the shipped H = 32 one; 32×32 and
+  ``d2m2n-own`` with the default memory of each size (16×16: H = 128 at 8 bits a value; 32×32 and
   64×64: the grid memory, one file for both, whose message grows with the map).
 - Three rules run on the same scenario file: collisions ignored; blocked under the freeze rule
   (a move into a held cell waits; the Oracles plan around adjacent robots, their default then);
@@ -412,7 +412,8 @@ def report_section(e8: dict) -> list[str]:
         "## E8 — scale (beyond the paper): map size, team size, collisions",
         "",
         "COMPLEX floorplans and whole MAPF-benchmark maps with random tasks; D2M2N with the "
-        "default memory of each size (16×16: H=32; 32×32 and 64×64: the grid memory). Oracle, "
+        "default memory of each size (16×16: H=128 at 8 bits; 32×32 and 64×64: the grid memory). "
+        "Oracle, "
         "no comm.: communication range 0."
         + (
             " This run: the headline's points only (every point: `d2m2n experiment e8`)."

@@ -101,8 +101,9 @@ class MessagesConfig:
     """Held-out episodes (E3's defaults file)."""
     bits: tuple[int, ...] = BITS
     """Bits per memory value, comma-separated (1-16)."""
-    memory: str = "default"
-    """The 16x16 memory (default, max, max128, grid or a path; docs/memory.md)."""
+    memory: str = "paper"
+    """The 16x16 memory (paper: the paper's H=32 one; default, max, max128, grid or a path;
+    docs/memory.md)."""
     style: str = "project"
     """complex: whose floorplans (project or authors)."""
     sizes: tuple[int, ...] = (SIZE,)

@@ -36,7 +36,7 @@ SWEEPS = {
 NOISE = [0.0, 0.005, 0.01, 0.02, 0.05]
 SEED = 9_000_017  # scenario seeds, far from any training seed
 STYLE_SEED = {"project": 0, "authors": 50_000}  # added to every point's seed: maps of their own
-MEMORY_AGENTS = ("d2m2n", "d2m2n-own", "d2m2n-bfs")  # the agents that plan on a memory
+MEMORY_AGENTS = ("d2m2n", "d2m2n-own", "d2m2n-bfs")  # the agents that plan on --memory
 # Paper numbers (D2M2N, MAGAT); E3's figure gives no table, only D2M2N ≈ 0.66, MAGAT ≈ 0.13 and
 # Oracle ≈ D2M2N + 0.2 at the defaults.
 PAPER = {
@@ -146,6 +146,8 @@ def _point(
         ck, mem = "default", "default"
         if models is not None and a in MEMORY_AGENTS:  # --memory, or the full run's retrained ones
             ck, mem = models["vin"], models["memory"]
+        if a == "d2m2n-paper":  # the paper's memory (the full run's retrained one)
+            ck, mem = (models or {}).get("vin", "default"), (models or {}).get("paper", "paper")
         if a == "magat":
             from d2m2n.checkpoints import SHIPPED, shipped_name
             from d2m2n.experiments.recipes import magat_checkpoint
@@ -180,7 +182,7 @@ def _point(
             "isr",
         )
         out[key] = {k: r[k] for k in keep if r.get(k) is not None}
-        if a in MEMORY_AGENTS:
+        if a in (*MEMORY_AGENTS, "d2m2n-paper"):
             out[key]["memory"] = str(mem)
     return out
 
@@ -548,8 +550,9 @@ def headline_rows(results: dict, spl) -> list[str]:
     ):
         if e in results:
             a = at_defaults(results[e])
+            also = f" (paper's H=32 memory: {spl(a, 'd2m2n-paper')})" if "d2m2n-paper" in a else ""
             lines.append(
-                f"| E3 SPL, {what} | {spl(a, 'd2m2n')} | {spl(a, 'd2m2n-own')} "
+                f"| E3 SPL, {what}{also} | {spl(a, 'd2m2n')} | {spl(a, 'd2m2n-own')} "
                 f"| {spl(a, 'magat')} | {spl(a, 'oracle')} | {pe3['d2m2n']} / {pe3['magat']} |"
             )
         if e == "e3" and "bodies" in results.get(e, {}):

@@ -53,7 +53,8 @@ class ReproduceConfig:
     device: str = "cpu"
     """Full run: where models train (cpu, cuda); evaluations run on the CPU."""
     memory: str = "default"
-    """E3-E5's D2M2N memory: 'default' (H=32), 'max', 'max128' (H=128) or a path; the full run
+    """E3-E5's D2M2N memory: 'default' (H=128 at 8 bits a value, 128-byte messages), 'paper'
+    (H=32 float32, the paper's; always its own row too), 'max', 'max128' or a path; the full run
     retrains it with its card's settings. Another memory's results in --out are refused."""
     skip_e8: bool = False
     """Leave out E8 (scale) and the MAPF-benchmark sweep, the longest part of the quick run."""
@@ -78,24 +79,27 @@ def d2m2n_model_tasks(
     command: str = "",
     progress: bool = False,
 ) -> tuple[list[Task], dict[str, str]]:
-    """The trainings of the VIN and the memory E3–E5's D2M2N uses (COMPLEX 16×16) into
-    ``root/vin`` and ``root/mm`` (``root/mm-<name>`` for a memory other than the default), with
-    the training settings on the cards of the shipped VIN and of ``memory``: the tasks of those
-    not done yet (a complete card), and the paths of both as ``{"vin": ..., "memory": ...}``."""
+    """The trainings of the VIN and the memories E3–E5's D2M2N uses (COMPLEX 16×16) into
+    ``root/vin``, ``root/mm-<name>`` (``memory``) and ``root/mm`` (the paper's H=32 memory, its
+    own row), with the training settings on the shipped checkpoints' cards: the tasks of those
+    not done yet (a complete card), and their paths as ``{"vin", "memory", "paper"}``."""
     from d2m2n.checkpoints import read_card, shipped_checkpoint, training_done
 
-    memory = choose_memory(memory)
-    jobs = (
+    memory, paper = choose_memory(memory), choose_memory("paper")
+    jobs = [
         ("vin", "vin", "vin", shipped_checkpoint("vin", "complex", 16)),
         ("memory", "mm", memory_folder(memory), memory.path),
-    )
+    ]
+    if memory.path != paper.path:  # the paper's H=32 memory: its own row in E3-E5
+        jobs.append(("paper", "mm", memory_folder(paper), paper.path))
     tasks, paths = [], {}
     for key, model, folder, source in jobs:
         d = Path(root) / folder
         paths[key] = str(d / f"{model}.safetensors")
         if training_done(d / f"{model}.json"):
             continue
-        settings = read_card(source).get("training")
+        card = read_card(source)
+        settings = by_steps(card)
         if settings is None:
             raise D2M2NError(
                 f"{source}: its card records no training settings to retrain it from "
@@ -113,6 +117,18 @@ def d2m2n_model_tasks(
             )
         )
     return tasks, paths
+
+
+def by_steps(card: dict) -> dict | None:
+    """A card's training settings to retrain it from, with a time budget replaced by the
+    optimizer steps the run made within it: on a loaded machine (or one paused) a budget buys
+    fewer steps, and the retrained model falls short of its twin (a full run's 16×16 memory made
+    9 680 of the shipped 37 198 steps in its 1800 s, 2026-12-21)."""
+    settings = card.get("training")
+    steps = card.get("metrics", {}).get("steps")
+    if settings is None or not settings.get("time_budget") or not steps:
+        return settings
+    return {**settings, "steps": int(steps), "time_budget": None}
 
 
 def train_model(out: Path, model: str, settings: dict, device: str, progress: bool) -> str:
@@ -359,8 +375,9 @@ def _check_memory(out: Path, memory: MemoryChoice, quick: bool) -> None:
 
 
 def memory_folder(memory: MemoryChoice) -> str:
-    """Where under ``models/`` the full run retrains the memory ``memory``."""
-    return "mm" if memory.is_default else f"mm-{memory.name}"
+    """Where under ``models/`` the full run retrains the memory ``memory``: ``mm`` for the
+    paper's H=32 one, else ``mm-<name>``."""
+    return "mm" if memory.path == choose_memory("paper").path else f"mm-{memory.name}"
 
 
 def headline(
@@ -415,7 +432,7 @@ def report(
         "",
         f"Mode: {mode}; "
         f"{episodes} held-out episodes per multi-robot point; E3–E5's D2M2N agents on the "
-        f"memory {memory or 'default (H=32)'}. Settings this project fixed where "
+        f"memory {memory or 'default (H=128, 8 bits a value)'}. Settings this project fixed where "
         "the paper is silent are listed in README.md; raw numbers in each experiment's JSON.",
         *_missing_lines(missing),
         "",

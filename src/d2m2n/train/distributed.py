@@ -207,5 +207,8 @@ def resume_from(
             f"{path}: saved by a run with other settings; resume with the same options"
         )
     model.load_state_dict(st["model"])
+    configured = [g["lr"] for g in optimizer.param_groups]  # the rates the run was built with
     optimizer.load_state_dict(st["optimizer"])
+    for group, lr in zip(optimizer.param_groups, configured, strict=True):
+        group.setdefault("initial_lr", lr)  # states saved before the schedule kept it
     return st
