@@ -47,9 +47,10 @@ class EvaluateConfig:
 
     agent: str = "expert"
     """expert (BFS on the true map), vin (with --full-observability), d2m2n (memory + VIN,
-    decentralized), d2m2n-own (also planning on its own map of what it saw), magat (also with
+    decentralized), d2m2n-own (also planning on its own map of what it saw), d2m2n-bfs (BFS on
+    its decoded belief), d2m2n-paper (on the paper's H=32 memory), magat (also with
     --full-observability), oracle (exact shared beliefs + BFS; --comm-range 0: without
-    communication)."""
+    communication), oracle-bayes (a Bayesian occupancy grid under noise)."""
     full_observability: bool = False
     """Every robot sees the whole map (the single-robot table E2)."""
     checkpoint: str = "default"
