@@ -17,6 +17,7 @@ from typing import Annotated, Literal
 
 import typer
 
+from d2m2n.configs import build
 from d2m2n.errors import D2M2NError
 from d2m2n.sweep import SweepFailed
 
@@ -135,14 +136,6 @@ def _sweep(workers: int | None, ray: str | None) -> dict:
     return {"workers": workers or os.cpu_count() or 1, "ray": ray}
 
 
-def _config(cls, quick: bool, given: dict):
-    """``cls`` from its defaults, its ``QUICK`` preset with ``--quick``, then every option the
-    user gave (``None``: not given; other names are the command's own); checked."""
-    from d2m2n.configs import build
-
-    return build(cls, quick, **given)
-
-
 TRAINERS = {  # module under d2m2n.train: (config class, trainer, what it writes into --out)
     "vin": ("TrainVINConfig", "train_vin", "vin.safetensors"),
     "memory": ("TrainMMConfig", "train_mm", "mm.safetensors"),
@@ -159,7 +152,7 @@ def _train(module: str, given: dict) -> None:
     cls, fn, what = TRAINERS[module]
     mod = importlib.import_module(f"d2m2n.train.{module}")
     out = given["out"]
-    cfg = _config(getattr(mod, cls), given["quick"], given)
+    cfg = build(getattr(mod, cls), given["quick"], **given)
     resume = {"resume": given["resume"]} if "resume" in given else {}
     res = getattr(mod, fn)(cfg, out=out, **resume)
     if res.card:
@@ -301,8 +294,8 @@ def evaluate(
     from d2m2n.sim import WorldConfig
 
     given = dict(locals()) | {"scen": scen and tuple(map(str, scen)), "paths": paths and str(paths)}
-    world = _config(WorldConfig, False, given | {"corner_cutting": not no_corner_cutting})
-    cfg = _config(EvaluateConfig, False, given)
+    world = build(WorldConfig, False, **given | {"corner_cutting": not no_corner_cutting})
+    cfg = build(EvaluateConfig, False, **given)
     res = run(cfg.scenarios(scenarios), config=cfg, world=world) | {"scenarios": str(scenarios)}
     _write_json(json_out, res)
     typer.echo(summary_line(res))
@@ -371,7 +364,7 @@ def evaluate_memory_cmd(
     """Reconstruction of OR-ed views (accuracy, obstacle IoU); with walks the drift curve too."""
     from d2m2n.memory_eval import EvaluateMemoryConfig, summary_lines
 
-    res = _config(EvaluateMemoryConfig, False, locals()).run(maps)
+    res = build(EvaluateMemoryConfig, False, **locals()).run(maps)
     _write_json(json_out, res)
     typer.echo(summary_lines(res))
 
@@ -608,7 +601,7 @@ def experiment_e1(
     """E1: memory reconstruction per size x H (paper Table "mm_res") and the drift curve."""
     from d2m2n.experiments import e1
 
-    cfg = _config(e1.E1Config, False, locals())
+    cfg = build(e1.E1Config, False, **locals())
     e1.run_e1(out, **asdict(cfg), **_sweep(workers, ray))
     stem = out / e1.result_name(cfg.protocol)
     typer.echo(stem.with_suffix(".md").read_text())
@@ -630,7 +623,7 @@ def experiment_e2(
     """E2: the VIN and MAGAT alone under full observability (paper Table "vin_res")."""
     from d2m2n.experiments.e2 import E2Config, missed, run_e2
 
-    cfg = _config(E2Config, quick, locals())
+    cfg = build(E2Config, quick, **locals())
     maps_dir = Path(cfg.maps) if cfg.maps and Path(cfg.maps).is_dir() else None
     kw = {"episodes": cfg.episodes, "states": cfg.states, "device": cfg.device}
     res = run_e2(out, cfg.quick, maps_dir=maps_dir, **kw, **_sweep(workers, ray))
@@ -659,7 +652,7 @@ def _register_multi(name: str, doc: str) -> None:
     ) -> None:
         from d2m2n.experiments import multi
 
-        cfg = _config(multi.MultiConfig, False, locals())
+        cfg = build(multi.MultiConfig, False, **locals())
         run = getattr(multi, f"run_{name}")
         kw = {"agents": list(cfg.agents) or None, "models": multi.memory_models(cfg.memory)}
         res = run(out, cfg.episodes, style=cfg.style, **kw, **_sweep(workers, ray))
@@ -681,7 +674,7 @@ def experiment_e6(
     """E6: the paper's qualitative example (fig_example) from a real D2M2N run."""
     from d2m2n.experiments.e6 import E6Config, run_e6, summary
 
-    typer.echo(summary(run_e6(out, **asdict(_config(E6Config, False, locals()))), out))
+    typer.echo(summary(run_e6(out, **asdict(build(E6Config, False, **locals()))), out))
 
 
 @experiment_app.command("e7")
@@ -691,16 +684,14 @@ def experiment_e7(
     """E7: SIMPLE and COMPLEX samples at 12/16/20/24 with start and goal (paper fig_2dataset)."""
     from d2m2n.experiments.e7 import E7Config, run_e7
 
-    res = run_e7(out, **asdict(_config(E7Config, False, locals())))
+    res = run_e7(out, **asdict(build(E7Config, False, **locals())))
     typer.echo(f"wrote {out / 'e7.png'} ({res['panels']} panels) and {out / 'e7.json'}")
 
 
 @experiment_app.command("e8")
 def experiment_e8(
     out: OutDir = Path("runs/e8"),
-    quick: Annotated[
-        bool, Opt("--quick", help="The QUICK preset: teams 4, 8, 16, 10 episodes.")
-    ] = (False),
+    quick: Quick = False,
     episodes: Annotated[int | None, E8("episodes")] = None,
     sizes: Annotated[str | None, E8("sizes")] = None,
     teams: Annotated[str | None, E8("teams")] = None,
@@ -713,7 +704,7 @@ def experiment_e8(
     the freeze rule, blocked with PIBT."""
     from d2m2n.experiments import e8
 
-    c = _config(e8.E8Config, quick, locals())
+    c = build(e8.E8Config, quick, **locals())
     res = e8.run_e8(
         out, c.episodes, c.sizes, c.teams, c.families, maps_dir=Path(c.maps), **_sweep(workers, ray)
     )
@@ -735,7 +726,7 @@ def experiment_mapf(
     """Whole MAPF-benchmark maps with their .scen tasks, bodies and PIBT: CSR, ISR, sum of costs."""
     from d2m2n.experiments import mapf
 
-    res = mapf.run_mapf(out, _config(mapf.MapfConfig, quick, locals()), **_sweep(workers, ray))
+    res = mapf.run_mapf(out, build(mapf.MapfConfig, quick, **locals()), **_sweep(workers, ray))
     typer.echo(f"wrote {out / 'mapf.json'}, {out / 'mapf.md'} and {out / 'mapf.png'}")
     typer.echo(mapf.table(res))
 
@@ -755,7 +746,7 @@ def experiment_messages(
     Oracle's bit-packed map, at E3's defaults and at E8's larger maps."""
     from d2m2n.experiments.messages import MessagesConfig, run_messages, table
 
-    cfg = _config(MessagesConfig, False, locals())
+    cfg = build(MessagesConfig, False, **locals())
     res = run_messages(out, **asdict(cfg), **_sweep(workers, ray))
     typer.echo(table(res))
     typer.echo(f"wrote {out / 'messages.json'}, {out / 'messages.md'} and {out / 'messages.png'}")
@@ -781,7 +772,7 @@ def reproduce(
     the summary table (headline.md) is printed at the end."""
     from d2m2n.experiments.reproduce import ReproduceConfig, run_reproduce
 
-    cfg = _config(ReproduceConfig, False, locals())
+    cfg = build(ReproduceConfig, False, **locals())
     run_reproduce(out, **asdict(cfg), **_sweep(workers, ray))
     typer.echo((out / "headline.md").read_text())
     typer.echo(f"wrote {out / 'report.md'} (E1-E8, figures beside it) and {out / 'headline.md'}")

@@ -107,7 +107,6 @@ class EvaluateConfig:
     robots: int | None = None
     """A .map: robots per episode (with --scen: the first K tasks)."""
 
-    QUICK: ClassVar[dict] = {}
     SOURCE: ClassVar[tuple[str, ...]] = ("crop", "episodes", "scen", "robots")
     """The fields that say how a .map becomes scenarios (:meth:`scenarios`)."""
 

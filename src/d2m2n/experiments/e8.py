@@ -69,7 +69,7 @@ class E8Config:
     """Folder of the MAPF-benchmark .map files (the shipped ones, from the project checkout)."""
 
     QUICK: ClassVar[dict] = {"teams": (4, 8, 16), "episodes": 10}
-    """``--quick``: teams 4, 8, 16 and 10 episodes a point (under 15 minutes)."""
+    """``--quick``: teams 4, 8, 16 and 10 episodes a point."""
 
     def check(self) -> None:
         bad = [x for x in self.families if x not in FAMILIES] + [x for x in self.sizes if x < 4]
