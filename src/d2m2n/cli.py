@@ -1,20 +1,18 @@
 """The ``d2m2n`` command: parses options, calls library functions, prints.
 
-Every user mistake ends as one line ``d2m2n: error: …`` on stderr and exit code 2, and every
-``--out`` / ``--json`` target is checked before any work (:func:`d2m2n.io.check_output`).
-Training options take their help and defaults from the training configs' field docstrings, read
-from the source (not imported, so ``--help`` stays fast): each config owns its defaults, its
-``check()`` and its ``--quick`` preset; an option left out means the config's default.
+Every user mistake ends as one line ``d2m2n: error: …`` on stderr and exit code 2; every
+``--out`` / ``--json`` target is checked before any work. Options take their help and defaults
+from the commands' configs (:mod:`d2m2n.configs`); an option left out is the config's default.
 """
 
 from __future__ import annotations
 
 import functools
 import sys
-from dataclasses import asdict
 from pathlib import Path
 from typing import Annotated, Literal
 
+import click
 import typer
 
 from d2m2n.configs import build
@@ -31,11 +29,13 @@ app = typer.Typer(
 )
 bench_app = typer.Typer(help="Benchmarks: ours against a reference, measured in the same run.")
 app.add_typer(bench_app, name="bench")
-train_app = typer.Typer(help="Train a model; checkpoints are safetensors plus a JSON card.")
-app.add_typer(train_app, name="train")
-experiment_app = typer.Typer(
-    help="The paper's experiments, one command each: results file + table."
+train_app = typer.Typer(
+    help="Train a model; checkpoints are safetensors plus a JSON card. On several processes: "
+    "torchrun --nproc_per_node=N -m d2m2n train MODEL ... (gloo on CPU, nccl on CUDA) splits "
+    "every batch over the processes; rank 0 writes."
 )
+app.add_typer(train_app, name="train")
+experiment_app = typer.Typer(help="The paper's experiments, one command each: results + table.")
 app.add_typer(experiment_app, name="experiment")
 
 
@@ -66,10 +66,14 @@ OutDir = Annotated[
 ]
 
 
-def _field_option(module: str, cls: str, name: str, *flags: str, **kw) -> typer.models.OptionInfo:
+def _field_option(module: str, cls: str, name: str, *flags: str, argument: bool = False, **kw):
+    """The option (or argument) of config field ``name``: its docstring the help, its default
+    the one shown."""
     from d2m2n.configs import documented_fields
 
     default, doc = documented_fields(Path(__file__).parent / module, cls)[name]
+    if argument:
+        return typer.Argument(help=doc, **kw)
     return Opt(*flags, help=doc, show_default=default, **kw)
 
 
@@ -94,11 +98,13 @@ E8 = _configured("experiments/e8.py", "E8Config")
 MAPF = _configured("experiments/mapf.py", "MapfConfig")
 MSG = _configured("experiments/messages.py", "MessagesConfig")
 REPRO = _configured("experiments/reproduce.py", "ReproduceConfig")
+GEN = _configured("maps/scenarios.py", "GenerateConfig")
+LABELS = _configured("maps/labels.py", "LabelsConfig")
+DEMO = _configured("demo.py", "DemoConfig")
+SWEEP = _configured("sweep.py", "SweepConfig")
 
 Seed = Annotated[int, Opt(help="Seed of every random draw: same seed, same result.")]
-Device = Annotated[str, Opt(help="cpu or cuda (cuda:N).")]
 Quick = Annotated[bool, Opt("--quick", help="A small run on the shipped checkpoints or tiny data.")]
-Budget = Annotated[float | None, Opt(help="Stop after this many training seconds.")]
 Resume = Annotated[
     bool, Opt("--resume", help="Continue the interrupted run in --out from its saved state.")
 ]
@@ -106,57 +112,37 @@ JsonOut = Annotated[
     Path | None, Opt("--json", help="Write the results here.", callback=_file_target)
 ]
 NoCornerCutting = Annotated[bool, Opt("--no-corner-cutting", help="Diagonals need free sides.")]
-Style = Annotated[Literal["project", "authors"], Opt(help="complex: whose floorplans.")]
-Workers = Annotated[
-    int | None,
-    Opt(
-        help="Tasks (experiment points, trainings) side by side in local processes, each on "
-        "cores/N threads (default: one per core; 1: one after another in this process).",
-        min=1,
-    ),
-]
-RayAddress = Annotated[
-    str | None,
-    Opt(
-        "--ray",
-        help="Run the tasks on Ray (pip install 'd2m2n\\[cluster]'): 'local' starts an embedded "
-        "cluster of --workers CPUs, 'auto' joins one started with 'ray start', or host:port. "
-        "One CPU a task; see docs/cluster.md.",
-    ),
-]
+Workers = Annotated[int | None, SWEEP("workers", min=1)]
+RayAddress = Annotated[str | None, SWEEP("ray", "--ray")]
 
 
-def _sweep(workers: int | None, ray: str | None) -> dict:
+def _sweep(given: dict) -> dict:
     """``--workers`` (default: the cores) and ``--ray``, checked before any work."""
-    import os
+    from d2m2n.sweep import SweepConfig
 
-    from d2m2n.sweep import check_ray
-
-    check_ray(ray)
-    return {"workers": workers or os.cpu_count() or 1, "ray": ray}
-
-
-TRAINERS = {  # module under d2m2n.train: (config class, trainer, what it writes into --out)
-    "vin": ("TrainVINConfig", "train_vin", "vin.safetensors"),
-    "memory": ("TrainMMConfig", "train_mm", "mm.safetensors"),
-    "d2m2n": ("TrainD2M2NConfig", "train_d2m2n", "vin.safetensors and mm.safetensors"),
-    "magat": ("TrainMAGATConfig", "train_magat", "magat.safetensors"),
-}
+    return build(SweepConfig, False, **given).options()
 
 
 def _train(module: str, given: dict) -> None:
-    """Build the trainer's config from the options given (``out``, ``quick`` and ``resume`` are
-    the command's own), train, and print what was written (rank 0 of a torchrun job only)."""
+    """Train, and print what was written (rank 0 of a torchrun job only)."""
+    from d2m2n.train import run_trainer
+
+    res, what = run_trainer(module, given)
+    if res.card:
+        typer.echo(f"wrote {what} in {given['out']}: {res.summary}")
+
+
+def _run(maker: functools.partial, given: dict, *lead) -> None:
+    """Build the config of ``maker`` from the command's options (``--quick``: its preset), run
+    its module's ``command`` into ``--out`` (on ``--workers`` / ``--ray`` where the command has
+    them) and print what it returns."""
     import importlib
 
-    cls, fn, what = TRAINERS[module]
-    mod = importlib.import_module(f"d2m2n.train.{module}")
-    out = given["out"]
-    cfg = build(getattr(mod, cls), given["quick"], **given)
-    resume = {"resume": given["resume"]} if "resume" in given else {}
-    res = getattr(mod, fn)(cfg, out=out, **resume)
-    if res.card:
-        typer.echo(f"wrote {what} in {out}: {res.summary}")
+    module, cls = maker.args
+    mod = importlib.import_module("d2m2n." + module.removesuffix(".py").replace("/", "."))
+    cfg = build(getattr(mod, cls), given.get("quick", False), **given)
+    sweep = _sweep(given) if "workers" in given else {}
+    typer.echo(mod.command(*lead, cfg, given["out"], **sweep))
 
 
 def _write_json(path: Path | None, obj: dict) -> None:
@@ -168,86 +154,42 @@ def _write_json(path: Path | None, obj: dict) -> None:
 
 # -- data ------------------------------------------------------------------------------------
 
-GEN_HELP = (
-    "simple (tetrominoes), complex (floorplans), movingai (crops of --map) or mapf (the whole "
-    "--map: one --robots episode per --scen file, its first tasks, as the MAPF benchmark does; "
-    "without --scen, --episodes episodes of random tasks)."
-)
-SCEN_HELP = (
-    "MovingAI .scen file(s) of the .map (repeat the option for several); with --robots K each "
-    "gives one K-robot episode from its first K tasks of nonzero length, else every task is a "
-    "single-robot episode."
-)
-
 
 @app.command()
 def generate(
     dataset: Annotated[
-        Literal["simple", "complex", "movingai", "mapf"], typer.Argument(help=GEN_HELP)
+        Literal["simple", "complex", "movingai", "mapf"], GEN("dataset", argument=True)
     ],
     out: Annotated[Path, Opt(help="Scenario file to write (.npz).", callback=_file_target)],
-    size: Annotated[int, Opt(help="Map side length (12, 16, 20, 24 in the paper).")] = 16,
-    episodes: Annotated[int, Opt(help="Number of episodes (maps).")] = 1000,
-    robots: Annotated[int, Opt(help="Robots per episode (distinct starts).")] = 1,
-    goals: Annotated[int, Opt(help="Goals per robot, visited in order.")] = 1,
-    seed: Seed = 0,
-    stats: Annotated[bool, Opt("--stats", help="Print occupancy and path spreads.")] = False,
-    map_file: Annotated[Path | None, Opt("--map", help="MovingAI .map (movingai, mapf).")] = None,
-    scen: Annotated[list[Path] | None, Opt(help=SCEN_HELP)] = None,
-    rule: Annotated[
-        Literal["simple", "complex", "any"], Opt(help="movingai's and mapf's pair rule.")
-    ] = "any",
+    size: Annotated[int | None, GEN("size")] = None,
+    episodes: Annotated[int | None, GEN("episodes")] = None,
+    robots: Annotated[int | None, GEN("robots")] = None,
+    goals: Annotated[int | None, GEN("goals")] = None,
+    seed: Annotated[int | None, GEN("seed")] = None,
+    stats: Annotated[bool, GEN("stats", "--stats")] = False,
+    map_file: Annotated[Path | None, GEN("map_file", "--map")] = None,
+    scen: Annotated[list[Path] | None, GEN("scen")] = None,
+    rule: Annotated[Literal["simple", "complex", "any"] | None, GEN("rule")] = None,
     no_corner_cutting: NoCornerCutting = False,
-    style: Style = "project",
+    style: Annotated[Literal["project", "authors"] | None, GEN("style")] = None,
 ) -> None:
     """Generate a scenario file: maps, starts and goal chains obeying the dataset's rule."""
-    from d2m2n.maps import scenarios as files
-    from d2m2n.maps.movingai import load_any_scenarios
-
-    cc = not no_corner_cutting
-    if scen and dataset != "mapf":
-        raise D2M2NError("--scen is for mapf")
-    if dataset in ("movingai", "mapf"):
-        if map_file is None or map_file.suffix.lower() != ".map":
-            raise D2M2NError(f"{dataset} needs --map FILE.map")
-        crop = None if dataset == "mapf" else size
-        opts = {"goals": goals, "rule": rule, "whole": dataset == "mapf"}
-        sc = load_any_scenarios(map_file, crop, episodes, seed, scen, robots, **opts)
-        size = sc.grids.shape[1]
-    else:
-        sc = files.generate_scenarios(dataset, size, episodes, robots, goals, seed, cc, style)
-    files.save_scenarios(out, sc)
-    typer.echo(
-        f"wrote {out}: {sc.episodes} episodes, {sc.robots} robot(s), "
-        f"{sc.goals_per_robot} goal(s), {size}x{size}"
-    )
-    if stats:
-        typer.echo(files.format_stats(files.scenario_stats(sc, cc)))
+    _run(GEN, dict(locals(), corner_cutting=not no_corner_cutting))
 
 
 @app.command()
 def labels(
-    dataset: Annotated[Dataset, typer.Argument(help="simple or complex.")],
+    dataset: Annotated[Dataset, LABELS("dataset", argument=True)],
     out: OutDir,
-    size: Annotated[int, Opt(help="Map side length.")] = 16,
-    states: Annotated[int, Opt(help="Labelled states (train + test).")] = 1_500_000,
-    seed: Seed = 0,
-    goals_per_map: Annotated[int, Opt(help="Goals labelled per map.")] = 2,
-    test_fraction: Annotated[float, Opt(help="Share of maps held out (5:1 = 1/6).")] = (1 / 6),
-    style: Style = "project",
+    size: Annotated[int | None, LABELS("size")] = None,
+    states: Annotated[int | None, LABELS("states")] = None,
+    seed: Annotated[int | None, LABELS("seed")] = None,
+    goals_per_map: Annotated[int | None, LABELS("goals_per_map")] = None,
+    test_fraction: Annotated[float | None, LABELS("test_fraction")] = None,
+    style: Annotated[Literal["project", "authors"] | None, LABELS("style")] = None,
 ) -> None:
     """Dense expert-label dataset: every free cell of each (map, goal), train/test split by map."""
-    from d2m2n.maps.labels import make_labels, save_labels
-
-    train, test = make_labels(
-        dataset, size, states, seed, test_fraction, goals_per_map, progress=True, style=style
-    )
-    save_labels(out / "train.npz", train)
-    save_labels(out / "test.npz", test)
-    typer.echo(
-        f"wrote {out}/train.npz ({train.states} states, {len(train.grids)} maps) and "
-        f"{out}/test.npz ({test.states} states, {len(test.grids)} maps)"
-    )
+    _run(LABELS, locals())
 
 
 # -- evaluation ------------------------------------------------------------------------------
@@ -255,9 +197,7 @@ def labels(
 
 @app.command()
 def evaluate(
-    scenarios: Annotated[
-        Path, Opt(help="Scenario .npz, or a MovingAI .map (--crop N or a .scen).")
-    ],
+    scenarios: Annotated[Path, Opt(help="Scenario .npz, or a .map (--crop N or a .scen).")],
     agent: Annotated[str | None, EVAL("agent")] = None,
     full_observability: Annotated[bool, EVAL("full_observability", "--full-observability")] = False,
     fov: Annotated[int | None, WORLD("fov")] = None,
@@ -293,8 +233,8 @@ def evaluate(
     from d2m2n.evaluation import evaluate as run
     from d2m2n.sim import WorldConfig
 
-    given = dict(locals()) | {"scen": scen and tuple(map(str, scen)), "paths": paths and str(paths)}
-    world = build(WorldConfig, False, **given | {"corner_cutting": not no_corner_cutting})
+    given = dict(locals(), corner_cutting=not no_corner_cutting)
+    world = build(WorldConfig, False, **given)
     cfg = build(EvaluateConfig, False, **given)
     res = run(cfg.scenarios(scenarios), config=cfg, world=world) | {"scenarios": str(scenarios)}
     _write_json(json_out, res)
@@ -309,10 +249,7 @@ PathsScenarios = Annotated[Path, Opt(help="The scenario file the paths were run 
 def check_paths_cmd(
     paths: PathsFile,
     scenarios: PathsScenarios,
-    bodies: Annotated[
-        bool,
-        Opt("--bodies/--no-bodies", help="Robots may not collide (the --collisions block rule)."),
-    ] = True,
+    bodies: Annotated[bool, Opt("--bodies/--no-bodies", help="Robots may not collide.")] = True,
     no_corner_cutting: NoCornerCutting = False,
     json_out: JsonOut = None,
 ) -> None:
@@ -386,18 +323,14 @@ def train_vin_cmd(
     no_augment: Annotated[bool, Opt("--no-augment", help="No D4 augmentation.")] = False,
     mix_simple: Annotated[float | None, VIN("mix_simple")] = None,
     mix_authors: Annotated[float | None, VIN("mix_authors")] = None,
-    seed: Seed = 0,
-    time_budget: Budget = None,
-    device: Device = "cpu",
+    seed: Annotated[int | None, VIN("seed")] = None,
+    time_budget: Annotated[float | None, VIN("time_budget")] = None,
+    device: Annotated[str | None, VIN("device")] = None,
     quick: Quick = False,
     resume: Resume = False,
 ) -> None:
     """Train the VIN planner on expert labels of generated maps (writes vin.safetensors, its
-    card and history.json into --out).
-
-    Multi-process: ``torchrun --nproc_per_node=N -m d2m2n train vin ...`` (gloo on CPU, nccl
-    on CUDA) splits every batch over the processes; rank 0 writes.
-    """
+    card and history.json into --out)."""
     given = dict(locals())
     given |= {"vi_init": False if no_vi_init else None, "augment": False if no_augment else None}
     _train("vin", given)
@@ -432,17 +365,14 @@ def train_mm_cmd(
     init: Annotated[str | None, MM("init")] = None,
     message_bits: Annotated[int | None, MM("message_bits")] = None,
     anneal_to_budget: Annotated[bool, MM("anneal_to_budget", "--anneal-to-budget")] = False,
-    seed: Seed = 0,
-    time_budget: Budget = None,
-    device: Device = "cpu",
+    seed: Annotated[int | None, MM("seed")] = None,
+    time_budget: Annotated[float | None, MM("time_budget")] = None,
+    device: Annotated[str | None, MM("device")] = None,
     quick: Quick = False,
     resume: Resume = False,
 ) -> None:
     """Train the Memory Maintenance module (encoder, decoder, aggregator) on OR-ed views (writes
-    mm.safetensors, its card and history.json into --out).
-
-    Multi-process: ``torchrun --nproc_per_node=N -m d2m2n train mm ...``; rank 0 writes.
-    """
+    mm.safetensors, its card and history.json into --out)."""
     _train("memory", dict(locals()))
 
 
@@ -461,9 +391,9 @@ def train_d2m2n_cmd(
     vin_lr_scale: Annotated[float | None, E2E("vin_lr_scale")] = None,
     labels: Annotated[str | None, E2E("labels")] = None,
     eval_every: Annotated[int | None, E2E("eval_every")] = None,
-    seed: Seed = 0,
-    time_budget: Budget = None,
-    device: Device = "cpu",
+    seed: Annotated[int | None, E2E("seed")] = None,
+    time_budget: Annotated[float | None, E2E("time_budget")] = None,
+    device: Annotated[str | None, E2E("device")] = None,
     quick: Quick = False,
 ) -> None:
     """Fine-tune the memory and the VIN jointly, end to end, on simulated multi-robot teams
@@ -482,32 +412,30 @@ def train_magat_cmd(
     steps: Annotated[int | None, MAGAT("steps")] = None,
     dagger_every: Annotated[int | None, MAGAT("dagger_every")] = None,
     robots: Annotated[int | None, MAGAT("robots")] = None,
-    lr: Annotated[float | None, Opt(help="Adam learning rate (cosine schedule).")] = None,
-    seed: Seed = 0,
-    time_budget: Budget = None,
-    device: Device = "cpu",
+    lr: Annotated[float | None, MAGAT("lr")] = None,
+    seed: Annotated[int | None, MAGAT("seed")] = None,
+    time_budget: Annotated[float | None, MAGAT("time_budget")] = None,
+    device: Annotated[str | None, MAGAT("device")] = None,
     quick: Quick = False,
     resume: Resume = False,
 ) -> None:
     """Train the MAGAT baseline by imitation of BFS with on-policy relabelling (DAgger; writes
-    magat.safetensors, its card and history.json into --out).
-
-    Multi-process: ``torchrun --nproc_per_node=N -m d2m2n train magat ...``; each process
-    collects its own rounds and trains its share of every batch; rank 0 writes. ``--resume``
-    re-collects the snapshot buffer.
-    """
+    magat.safetensors, its card and history.json into --out; under torchrun each process
+    collects its own rounds; --resume re-collects the snapshot buffer)."""
     _train("magat", dict(locals()))
 
 
 # -- benchmarks ------------------------------------------------------------------------------
 
 
-def _bench(name: str, json_out: Path | None, **kw) -> None:
-    """Run ``d2m2n.bench.<name>.bench_<name>(**kw)``, write its JSON, print its summary."""
+def _bench(name: str, given: dict) -> None:
+    """Run ``d2m2n.bench.<name>.bench_<name>`` on the command's options (``--json``: where its
+    result goes), write its JSON, print its summary."""
     import importlib
 
     mod = importlib.import_module(f"d2m2n.bench.{name}")
-    res = getattr(mod, f"bench_{name}")(**kw)
+    json_out = given.pop("json_out")
+    res = getattr(mod, f"bench_{name}")(**given)
     _write_json(json_out, res)
     typer.echo(mod.summary(res))
 
@@ -519,7 +447,7 @@ def bench_expert(
     seed: Seed = 0,
 ) -> None:
     """Batched BFS expert labels vs scipy.sparse.csgraph BFS per map, same maps, same run."""
-    _bench("expert", json_out, quick=quick, seed=seed)
+    _bench("expert", dict(locals()))
 
 
 @bench_app.command("sim")
@@ -533,16 +461,7 @@ def bench_sim_cmd(
     robots: Annotated[int, Opt(help="Robots per episode.", min=1)] = 4,
 ) -> None:
     """Batched multi-robot simulator vs the plain per-robot reference loop, same run."""
-    _bench(
-        "sim",
-        json_out,
-        quick=quick,
-        agent=agent,
-        seed=seed,
-        repeat=repeat,
-        size=size,
-        robots=robots,
-    )
+    _bench("sim", dict(locals()))
 
 
 @bench_app.command("coordination")
@@ -555,7 +474,7 @@ def bench_coordination_cmd(
     seed: Seed = 0,
 ) -> None:
     """The coordination's share of a run's time, and batched PIBT vs the plain rule, same run."""
-    _bench("coordination", json_out, quick=quick, agent=agent, seed=seed, size=size, robots=robots)
+    _bench("coordination", dict(locals()))
 
 
 @bench_app.command("vin")
@@ -566,18 +485,20 @@ def bench_vin_cmd(
     repeat: Annotated[int, Opt(help="Timed passes per size (the best counts).", min=1)] = 3,
 ) -> None:
     """VIN inference FLOP rate at 16/32/64 against the measured dense-matmul peak, same run."""
-    _bench("vin", json_out, quick=quick, seed=seed, repeat=repeat)
+    _bench("vin", dict(locals()))
 
 
 @bench_app.command("train")
 def bench_train_cmd(
     quick: Annotated[bool, Opt("--quick", help="3 minutes per recipe, not 30.")] = False,
-    budget: Annotated[float | None, Opt(help="Minutes per recipe (overrides --quick).")] = None,
+    budget_minutes: Annotated[
+        float | None, Opt("--budget", help="Minutes per recipe (overrides --quick).")
+    ] = None,
     json_out: JsonOut = None,
     seed: Seed = 0,
 ) -> None:
     """VIN training: project recipe vs the paper's, same data, same wall-clock budget."""
-    _bench("train", json_out, quick=quick, budget_minutes=budget, seed=seed)
+    _bench("train", dict(locals()))
 
 
 # -- experiments -----------------------------------------------------------------------------
@@ -599,14 +520,7 @@ def experiment_e1(
     ray: RayAddress = None,
 ) -> None:
     """E1: memory reconstruction per size x H (paper Table "mm_res") and the drift curve."""
-    from d2m2n.experiments import e1
-
-    cfg = build(e1.E1Config, False, **locals())
-    e1.run_e1(out, **asdict(cfg), **_sweep(workers, ray))
-    stem = out / e1.result_name(cfg.protocol)
-    typer.echo(stem.with_suffix(".md").read_text())
-    drift = f" and {out / 'e1-drift.png'}" if cfg.protocol == "walks" else ""
-    typer.echo(f"wrote {stem}.json, {stem}.md{drift}")
+    _run(E1, locals())
 
 
 @experiment_app.command("e2")
@@ -621,14 +535,7 @@ def experiment_e2(
     ray: RayAddress = None,
 ) -> None:
     """E2: the VIN and MAGAT alone under full observability (paper Table "vin_res")."""
-    from d2m2n.experiments.e2 import E2Config, missed, run_e2
-
-    cfg = build(E2Config, quick, **locals())
-    maps_dir = Path(cfg.maps) if cfg.maps and Path(cfg.maps).is_dir() else None
-    kw = {"episodes": cfg.episodes, "states": cfg.states, "device": cfg.device}
-    res = run_e2(out, cfg.quick, maps_dir=maps_dir, **kw, **_sweep(workers, ray))
-    typer.echo((out / "e2.md").read_text())
-    typer.echo(f"wrote {out / 'e2.json'} and {out / 'e2.md'}; below target: {missed(res)}")
+    _run(E2, locals())
 
 
 MULTI_DOCS = {
@@ -650,14 +557,7 @@ def _register_multi(name: str, doc: str) -> None:
         workers: Workers = None,
         ray: RayAddress = None,
     ) -> None:
-        from d2m2n.experiments import multi
-
-        cfg = build(multi.MultiConfig, False, **locals())
-        run = getattr(multi, f"run_{name}")
-        kw = {"agents": list(cfg.agents) or None, "models": multi.memory_models(cfg.memory)}
-        res = run(out, cfg.episodes, style=cfg.style, **kw, **_sweep(workers, ray))
-        stem = out / multi.result_name(name, cfg.style)
-        typer.echo(f"wrote {stem}.json and {stem}.png (agents: {', '.join(res['agents'])})")
+        _run(MULTI, locals(), name)
 
     command.__doc__ = doc
     experiment_app.command(name)(command)
@@ -672,9 +572,7 @@ def experiment_e6(
     out: OutDir = Path("runs/e6"), seed: Annotated[int | None, E6("seed")] = None
 ) -> None:
     """E6: the paper's qualitative example (fig_example) from a real D2M2N run."""
-    from d2m2n.experiments.e6 import E6Config, run_e6, summary
-
-    typer.echo(summary(run_e6(out, **asdict(build(E6Config, False, **locals()))), out))
+    _run(E6, locals())
 
 
 @experiment_app.command("e7")
@@ -682,10 +580,7 @@ def experiment_e7(
     out: OutDir = Path("runs/e7"), seed: Annotated[int | None, E7("seed")] = None
 ) -> None:
     """E7: SIMPLE and COMPLEX samples at 12/16/20/24 with start and goal (paper fig_2dataset)."""
-    from d2m2n.experiments.e7 import E7Config, run_e7
-
-    res = run_e7(out, **asdict(build(E7Config, False, **locals())))
-    typer.echo(f"wrote {out / 'e7.png'} ({res['panels']} panels) and {out / 'e7.json'}")
+    _run(E7, locals())
 
 
 @experiment_app.command("e8")
@@ -702,14 +597,7 @@ def experiment_e8(
 ) -> None:
     """E8 (beyond the paper): SPL vs map size and team size; collisions ignored, blocked under
     the freeze rule, blocked with PIBT."""
-    from d2m2n.experiments import e8
-
-    c = build(e8.E8Config, quick, **locals())
-    res = e8.run_e8(
-        out, c.episodes, c.sizes, c.teams, c.families, maps_dir=Path(c.maps), **_sweep(workers, ray)
-    )
-    typer.echo(f"wrote {out / 'e8.json'}, {out / 'e8.md'} and {out / 'e8.png'}")
-    typer.echo(e8.table(res))
+    _run(E8, locals())
 
 
 @experiment_app.command("mapf")
@@ -724,11 +612,7 @@ def experiment_mapf(
     ray: RayAddress = None,
 ) -> None:
     """Whole MAPF-benchmark maps with their .scen tasks, bodies and PIBT: CSR, ISR, sum of costs."""
-    from d2m2n.experiments import mapf
-
-    res = mapf.run_mapf(out, build(mapf.MapfConfig, quick, **locals()), **_sweep(workers, ray))
-    typer.echo(f"wrote {out / 'mapf.json'}, {out / 'mapf.md'} and {out / 'mapf.png'}")
-    typer.echo(mapf.table(res))
+    _run(MAPF, locals())
 
 
 @experiment_app.command("messages")
@@ -744,12 +628,7 @@ def experiment_messages(
 ) -> None:
     """Beyond the paper: D2M2N's SPL against bytes per message (quantised memories) beside the
     Oracle's bit-packed map, at E3's defaults and at E8's larger maps."""
-    from d2m2n.experiments.messages import MessagesConfig, run_messages, table
-
-    cfg = build(MessagesConfig, False, **locals())
-    res = run_messages(out, **asdict(cfg), **_sweep(workers, ray))
-    typer.echo(table(res))
-    typer.echo(f"wrote {out / 'messages.json'}, {out / 'messages.md'} and {out / 'messages.png'}")
+    _run(MSG, locals())
 
 
 @app.command()
@@ -770,29 +649,20 @@ def reproduce(
     The full run (no --quick) trains every model it uses from scratch with the shipped models'
     settings (E1's memories, E2's VIN seeds, every MAGAT, E3-E5's VIN and memory; resumable);
     the summary table (headline.md) is printed at the end."""
-    from d2m2n.experiments.reproduce import ReproduceConfig, run_reproduce
-
-    cfg = build(ReproduceConfig, False, **locals())
-    run_reproduce(out, **asdict(cfg), **_sweep(workers, ray))
-    typer.echo((out / "headline.md").read_text())
-    typer.echo(f"wrote {out / 'report.md'} (E1-E8, figures beside it) and {out / 'headline.md'}")
+    _run(REPRO, locals())
 
 
 @app.command()
 def demo(
     out: OutDir = Path("d2m2n-demo"),
-    seed: Annotated[int, Opt(help="Seed of the scenario.")] = 0,
-    robots: Annotated[int, Opt(help="Number of robots.")] = 4,
-    size: Annotated[int, Opt(help="Map side length.")] = 16,
-    map_file: Annotated[
-        Path | None, Opt("--map", help="A scenario .npz or a MovingAI .map.")
-    ] = None,
-    memory: Annotated[str, EVAL("memory")] = "default",
+    seed: Annotated[int | None, DEMO("seed")] = None,
+    robots: Annotated[int | None, DEMO("robots")] = None,
+    size: Annotated[int | None, DEMO("size")] = None,
+    map_file: Annotated[Path | None, DEMO("map_file", "--map")] = None,
+    memory: Annotated[str | None, EVAL("memory")] = None,
 ) -> None:
     """The main job: a COMPLEX scenario, the agents that exist so far, a table and a picture."""
-    from d2m2n.demo import run_demo
-
-    run_demo(out, seed=seed, robots=robots, size=size, map_file=map_file, memory=memory)
+    _run(DEMO, locals())
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -819,12 +689,8 @@ def main(argv: list[str] | None = None) -> int:
     return rc if isinstance(rc, int) else 0  # typer.Exit(n) inside a command returns n
 
 
-try:  # Typer's parser errors (bad option, missing value, invalid choice), and click's where
-    import click  # Typer still uses click
-
-    _PARSER_ERRORS: tuple = (typer.exceptions.TyperException, click.ClickException)
-except ImportError:
-    _PARSER_ERRORS = (typer.exceptions.TyperException,)
+# Typer's parser errors (bad option, missing value, invalid choice) and click's, under it
+_PARSER_ERRORS = (typer.exceptions.TyperException, click.ClickException)
 
 
 if __name__ == "__main__":

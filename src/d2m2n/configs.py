@@ -47,12 +47,23 @@ def _parse(name: str, value: Any, default: Any) -> Any:
     return parts
 
 
+def _plain(value: Any) -> Any:
+    """A path as text, a repeated option (a list) as a tuple: what a frozen config holds."""
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, list):
+        return tuple(map(_plain, value))
+    return value
+
+
 def build(cls, quick: bool = False, base=None, /, **given):
     """``cls`` from its defaults (or ``base``), its ``QUICK`` preset when ``quick``, then every
-    field given that is not ``None`` (comma-separated text for tuple fields), checked. Names
+    field given that is not ``None`` (comma-separated text for tuple fields, paths as text,
+    lists as tuples), checked. Names
     that are not fields of ``cls`` are ignored (the command's own options: ``out``, ...)."""
     known = {f.name: _default(f) for f in fields(cls)}
-    opts = {k: _parse(k, v, known[k]) for k, v in given.items() if k in known and v is not None}
+    given = {k: _plain(v) for k, v in given.items() if k in known and v is not None}
+    opts = {k: _parse(k, v, known[k]) for k, v in given.items()}
     preset = getattr(cls, "QUICK", {}) if quick else {}
     if quick and "quick" in known:
         preset = {**preset, "quick": True}

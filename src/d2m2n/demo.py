@@ -8,6 +8,7 @@ episode, with every robot's decoded belief beside the map.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -21,12 +22,29 @@ from d2m2n.rollout import rollout_full_observability
 from d2m2n.sim import World, WorldConfig, simulate
 
 
-def _demo_scenario(seed: int, robots: int, size: int, map_file: Path | None) -> Scenarios:
+@dataclass(frozen=True)
+class DemoConfig:
+    """What ``d2m2n demo`` runs."""
+
+    seed: int = 0
+    """Seed of the scenario."""
+    robots: int = 4
+    """Number of robots."""
+    size: int = 16
+    """Map side length."""
+    map_file: str | None = None
+    """A scenario .npz or a MovingAI .map."""
+    memory: str = "default"
+    """D2M2N's memory module, as --memory of evaluate."""
+
+
+def _demo_scenario(seed: int, robots: int, size: int, map_file: str | Path | None) -> Scenarios:
     if map_file is None:
         return generate_scenarios("complex", size, 1, robots=robots, seed=seed)
     from d2m2n.maps.movingai import crop_scenarios, read_map
     from d2m2n.maps.scenarios import load_scenarios
 
+    map_file = Path(map_file)
     if map_file.suffix.lower() == ".map":
         return crop_scenarios(
             read_map(map_file), size, 1, seed=seed, robots=robots, source=map_file.name
@@ -35,17 +53,22 @@ def _demo_scenario(seed: int, robots: int, size: int, map_file: Path | None) -> 
     return Scenarios(sc.grids[:1], sc.starts[:1], sc.goals[:1], sc.meta)
 
 
-def run_demo(
-    out: Path,
-    seed: int = 0,
-    robots: int = 4,
-    size: int = 16,
-    map_file: Path | None = None,
-    memory: str = "default",
-) -> dict:
-    """Run the demo into ``out``; prints the tables and returns the results (``memory``: the
-    memory module of D2M2N and d2m2n-own, as ``--memory`` of ``evaluate``)."""
-    sc = _demo_scenario(seed, robots, size, map_file)
+def command(cfg: DemoConfig, out: Path) -> str:
+    """``d2m2n demo``: run ``cfg`` into ``out`` (prints the tables as it goes); returns what was
+    written."""
+    frames = run_demo(out, cfg)["frames"]
+    return (
+        f"wrote {out / 'episode.png'}, {out / 'episode.gif'} ({frames} frames, orange lines: "
+        "robots in communication range; right: each robot's decoded belief, red/blue dots: "
+        f"lost/phantom obstacles), {out / 'results.json'}, {out / 'scenario.npz'}"
+    )
+
+
+def run_demo(out: Path, cfg: DemoConfig = DemoConfig()) -> dict:
+    """Run the demo into ``out``; prints the tables and returns the results (``frames``: the
+    animation's)."""
+    seed, memory = cfg.seed, cfg.memory
+    sc = _demo_scenario(seed, cfg.robots, cfg.size, cfg.map_file)
     out.mkdir(parents=True, exist_ok=True)
     save_scenarios(out / "scenario.npz", sc)
     h, w = sc.grids.shape[1:]
@@ -117,12 +140,7 @@ def run_demo(
         "meta": sc.meta,
     }
     atomic_write_json(out / "results.json", results)
-    print(
-        f"wrote {png}, {gif} ({frames} frames, orange lines: robots in communication range; "
-        "right: each robot's decoded belief, red/blue dots: lost/phantom obstacles), "
-        f"{out / 'results.json'}, {out / 'scenario.npz'}"
-    )
-    return results
+    return results | {"frames": frames}
 
 
 def _run_recording_beliefs(sc: Scenarios, agent, world: WorldConfig, seed: int):

@@ -40,6 +40,28 @@ RETRIES = 1
 
 
 @dataclass(frozen=True)
+class SweepConfig:
+    """Where a command's tasks run (``--workers``, ``--ray``)."""
+
+    workers: int | None = None
+    """Tasks (experiment points, trainings) side by side in local processes, each on cores/N
+    threads (default: one per core; 1: one after another in this process)."""
+    ray: str | None = None
+    """Run the tasks on Ray (pip install 'd2m2n\\[cluster]'): 'local' starts an embedded cluster
+    of --workers CPUs, 'auto' joins one started with 'ray start', or host:port. One CPU a task;
+    see docs/cluster.md."""
+
+    def check(self) -> None:
+        if self.workers is not None and self.workers < 1:
+            raise D2M2NError(f"--workers must be at least 1, got {self.workers}")
+        check_ray(self.ray)
+
+    def options(self) -> dict:
+        """``workers`` (default: the cores) and ``ray``, as :func:`run_plan` takes them."""
+        return {"workers": self.workers or os.cpu_count() or 1, "ray": self.ray}
+
+
+@dataclass(frozen=True)
 class Task:
     """One unit of a sweep: ``fn(**kwargs)`` returns a JSON-able result.
 

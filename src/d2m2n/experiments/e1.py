@@ -396,3 +396,13 @@ def headline_rows(results: dict) -> list[str]:
                     f"| {r.get('paper_accuracy')}% |"
                 )
     return lines
+
+
+def command(cfg: E1Config, out: Path, **sweep) -> str:
+    """``d2m2n experiment e1``: run ``cfg`` into ``out``; returns the table and what was written."""
+    from dataclasses import asdict
+
+    run_e1(out, **asdict(cfg), **sweep)
+    stem = out / result_name(cfg.protocol)
+    drift = f" and {out / 'e1-drift.png'}" if cfg.protocol == "walks" else ""
+    return f"{stem.with_suffix('.md').read_text()}\nwrote {stem}.json, {stem}.md{drift}"

@@ -561,3 +561,13 @@ def headline_rows(e2: dict) -> list[str]:
             f"| — | {paper} |"
         )
     return lines
+
+
+def command(cfg: E2Config, out: Path, **sweep) -> str:
+    """``d2m2n experiment e2``: run ``cfg`` into ``out``; returns the table and what was written
+    (``maps``: a folder that does not exist leaves the MovingAI row out)."""
+    maps_dir = Path(cfg.maps) if cfg.maps and Path(cfg.maps).is_dir() else None
+    kw = {"episodes": cfg.episodes, "states": cfg.states, "device": cfg.device}
+    res = run_e2(out, cfg.quick, maps_dir=maps_dir, **kw, **sweep)
+    wrote = f"wrote {out / 'e2.json'} and {out / 'e2.md'}; below target: {missed(res)}"
+    return f"{(out / 'e2.md').read_text()}\n{wrote}"

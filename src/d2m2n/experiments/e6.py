@@ -179,3 +179,8 @@ def report_section(e6: dict) -> list[str]:
         "![E6](e6/e6.png)",
         "",
     ]
+
+
+def command(cfg: E6Config, out: Path) -> str:
+    """``d2m2n experiment e6``: run ``cfg`` into ``out``; returns what was written."""
+    return summary(run_e6(out, cfg.seed), out)

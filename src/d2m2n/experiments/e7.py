@@ -61,3 +61,11 @@ REPORT_TITLE = "E7 — dataset samples (paper fig_2dataset)"
 def report_section(result: dict) -> list[str]:
     """The reproduction report's E7 section."""
     return ["![E7](e7/e7.png)", ""]
+
+
+def command(cfg: E7Config, out: Path) -> str:
+    """``d2m2n experiment e7``: run ``cfg`` into ``out``; returns what was written."""
+    from dataclasses import asdict
+
+    res = run_e7(out, **asdict(cfg))
+    return f"wrote {out / 'e7.png'} ({res['panels']} panels) and {out / 'e7.json'}"

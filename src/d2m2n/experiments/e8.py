@@ -425,3 +425,10 @@ def report_section(e8: dict) -> list[str]:
         "![E8](e8/e8.png)",
         "",
     ]
+
+
+def command(cfg: E8Config, out: Path, **sweep) -> str:
+    """``d2m2n experiment e8``: run ``cfg`` into ``out``; returns what was written and the table."""
+    c = cfg
+    res = run_e8(out, c.episodes, c.sizes, c.teams, c.families, maps_dir=Path(c.maps), **sweep)
+    return f"wrote {out / 'e8.json'}, {out / 'e8.md'} and {out / 'e8.png'}\n{table(res)}"

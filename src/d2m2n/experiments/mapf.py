@@ -219,3 +219,10 @@ REPORT_TITLE = "MAPF benchmark with bodies (beyond the paper): whole 32×32 maps
 def report_section(result: dict) -> list[str]:
     """The reproduction report's MAPF-benchmark section."""
     return [table(result), "![MAPF](mapf/mapf.png)", ""]
+
+
+def command(cfg: MapfConfig, out: Path, **sweep) -> str:
+    """``d2m2n experiment mapf``: run ``cfg`` into ``out``; returns what was written and the
+    table."""
+    res = run_mapf(out, cfg, **sweep)
+    return f"wrote {out / 'mapf.json'}, {out / 'mapf.md'} and {out / 'mapf.png'}\n{table(res)}"

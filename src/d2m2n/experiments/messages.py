@@ -247,3 +247,13 @@ def table(result: dict) -> str:
             + f" | {p['spl']:.3f} | {p['success_rate']:.3f} |"
         )
     return "\n".join(lines) + "\n"
+
+
+def command(cfg: MessagesConfig, out: Path, **sweep) -> str:
+    """``d2m2n experiment messages``: run ``cfg`` into ``out``; returns the table and what was
+    written."""
+    from dataclasses import asdict
+
+    res = run_messages(out, **asdict(cfg), **sweep)
+    files = f"{out / 'messages.json'}, {out / 'messages.md'} and {out / 'messages.png'}"
+    return f"{table(res)}\nwrote {files}"

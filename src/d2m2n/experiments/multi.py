@@ -581,3 +581,13 @@ def headline_rows(results: dict, spl) -> list[str]:
             f"| {last('magat')} | {last('oracle')} | {pe5['d2m2n'][-1]} / {pe5['magat'][-1]} |"
         )
     return lines
+
+
+def command(name: str, cfg: MultiConfig, out: Path, **sweep) -> str:
+    """``d2m2n experiment e3|e4|e5`` (``name``): run ``cfg`` into ``out``; returns what was
+    written."""
+    run = {"e3": run_e3, "e4": run_e4, "e5": run_e5}[name]
+    kw = {"agents": list(cfg.agents) or None, "models": memory_models(cfg.memory)}
+    res = run(out, cfg.episodes, style=cfg.style, **kw, **sweep)
+    stem = out / result_name(name, cfg.style)
+    return f"wrote {stem}.json and {stem}.png (agents: {', '.join(res['agents'])})"

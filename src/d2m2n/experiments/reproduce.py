@@ -458,3 +458,12 @@ def report(
     if "mapf" in results or "mapf" in missing:
         section("mapf", mapf.REPORT_TITLE, mapf.report_section)
     return "\n".join(lines) + "\n"
+
+
+def command(cfg: ReproduceConfig, out: Path, **sweep) -> str:
+    """``d2m2n reproduce``: run ``cfg`` into ``out``; returns the headline and what was written."""
+    from dataclasses import asdict
+
+    run_reproduce(out, **asdict(cfg), **sweep)
+    wrote = f"wrote {out / 'report.md'} (E1-E8, figures beside it) and {out / 'headline.md'}"
+    return f"{(out / 'headline.md').read_text()}\n{wrote}"

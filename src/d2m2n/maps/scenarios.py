@@ -96,6 +96,80 @@ def generate_scenarios(
     )
 
 
+DATASETS = ("simple", "complex", "movingai", "mapf")
+"""What ``d2m2n generate`` makes: the paper's two generators, crops of a .map, a whole .map."""
+
+
+@dataclass(frozen=True)
+class GenerateConfig:
+    """What ``d2m2n generate`` makes."""
+
+    dataset: str = "complex"
+    """simple (tetrominoes), complex (floorplans), movingai (crops of --map) or mapf (the whole
+    --map: one --robots episode per --scen file, its first tasks, as the MAPF benchmark does;
+    without --scen, --episodes episodes of random tasks)."""
+    size: int = 16
+    """Map side length (12, 16, 20, 24 in the paper)."""
+    episodes: int = 1000
+    """Number of episodes (maps)."""
+    robots: int = 1
+    """Robots per episode (distinct starts)."""
+    goals: int = 1
+    """Goals per robot, visited in order."""
+    seed: int = 0
+    """Seed of every random draw: same seed, same result."""
+    map_file: str | None = None
+    """MovingAI .map (movingai, mapf)."""
+    scen: tuple[str, ...] = ()
+    """MovingAI .scen file(s) of the .map (repeat the option for several); with --robots K each
+    gives one K-robot episode from its first K tasks of nonzero length, else every task is a
+    single-robot episode."""
+    rule: str = "any"
+    """movingai's and mapf's pair rule (simple, complex, any)."""
+    corner_cutting: bool = True
+    """Diagonals may pass an occupied side (off: both sides free)."""
+    style: str = "project"
+    """complex: whose floorplans (project, authors)."""
+    stats: bool = False
+    """Print occupancy and path spreads."""
+
+    def check(self) -> None:
+        if self.dataset not in DATASETS:
+            raise D2M2NError(f"unknown dataset {self.dataset!r}; choose from {', '.join(DATASETS)}")
+        if self.scen and self.dataset != "mapf":
+            raise D2M2NError("--scen is for mapf")
+        if self.dataset in ("movingai", "mapf") and not str(self.map_file or "").lower().endswith(
+            ".map"
+        ):
+            raise D2M2NError(f"{self.dataset} needs --map FILE.map")
+
+    def make(self) -> Scenarios:
+        """The scenarios this config describes."""
+        if self.dataset not in ("movingai", "mapf"):
+            args = (self.episodes, self.robots, self.goals, self.seed, self.corner_cutting)
+            return generate_scenarios(self.dataset, self.size, *args, self.style)
+        from d2m2n.maps.movingai import load_any_scenarios
+
+        crop = None if self.dataset == "mapf" else self.size
+        scen = [Path(s) for s in self.scen]
+        opts = {"goals": self.goals, "rule": self.rule, "whole": self.dataset == "mapf"}
+        return load_any_scenarios(
+            Path(self.map_file), crop, self.episodes, self.seed, scen, self.robots, **opts
+        )
+
+
+def command(cfg: GenerateConfig, out: Path) -> str:
+    """``d2m2n generate``: write ``cfg``'s scenarios to ``out``; returns what was written."""
+    sc = cfg.make()
+    save_scenarios(out, sc)
+    h, w = sc.grids.shape[1:]
+    text = (
+        f"wrote {out}: {sc.episodes} episodes, {sc.robots} robot(s), "
+        f"{sc.goals_per_robot} goal(s), {h}x{w}"
+    )
+    return text + ("\n" + format_stats(scenario_stats(sc, cfg.corner_cutting)) if cfg.stats else "")
+
+
 def collect_scenarios(draw, episodes: int, meta: dict, error: str, tries: int = 1000) -> Scenarios:
     """Call ``draw(need) -> (grids, starts, goals, ok)`` until ``episodes`` episodes are kept.
 

@@ -100,6 +100,7 @@ class TrainMAGATConfig:
     batch: int = 64
     """Snapshots per step."""
     lr: float = 1e-3
+    """Adam learning rate (cosine schedule)."""
     weight_decay: float = 1e-5
     augment: bool = True
     """D4 rotations/reflections of whole snapshots."""
@@ -108,9 +109,11 @@ class TrainMAGATConfig:
     val_episodes: int = 200
     """Validation tasks (multi: 4 robots, range 8)."""
     seed: int = 0
+    """Seed of maps, tasks, rounds and initialisation."""
     time_budget: float | None = None
     """Stop after this many seconds (training and collection; validation not counted)."""
     device: str = "cpu"
+    """cpu or cuda."""
 
     QUICK: ClassVar[dict] = {
         "steps": 60,
