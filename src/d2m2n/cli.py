@@ -208,6 +208,7 @@ def evaluate(
     no_corner_cutting: NoCornerCutting = False,
     paths: Annotated[Path | None, EVAL("paths", callback=_file_target)] = None,
     checkpoint: Annotated[str | None, EVAL("checkpoint", "--planner", "--checkpoint")] = None,
+    planning: Annotated[str | None, EVAL("planning")] = None,
     memory: Annotated[str | None, EVAL("memory")] = None,
     belief: Annotated[str | None, EVAL("belief")] = None,
     repair: Annotated[bool | None, EVAL("repair", "--repair/--no-repair")] = None,

@@ -56,6 +56,10 @@ class EvaluateConfig:
     checkpoint: str = "default"
     """The planner: a VIN or MAGAT checkpoint, a path or default (the shipped one of the map
     size); --checkpoint is its old name, still accepted."""
+    planning: str = "auto"
+    """vin, d2m2n, d2m2n-own: full (the VIN over the whole map), local (the VIN in a 17x17
+    window around the robot toward a sub-goal on a BFS shortest path of the planning map) or
+    auto (local on maps with a side above 64, full otherwise); see docs/planner.md."""
     memory: str = "default"
     """d2m2n, d2m2n-own: memory checkpoint, 'default' for the shipped one of the map size
     (16x16: H=128 at 8 bits a value, 128-byte messages; 32x32 and 64x64: the grid memory),
@@ -114,8 +118,10 @@ class EvaluateConfig:
         from d2m2n.agents import check_agent
         from d2m2n.agents.d2m2n import BELIEFS
         from d2m2n.messaging import check_messages
+        from d2m2n.planning import check_planning
 
         check_agent(self.agent)
+        check_planning(self.planning)
         if self.belief not in (None, *BELIEFS):
             raise D2M2NError(f"unknown belief {self.belief!r}; choose one of {', '.join(BELIEFS)}")
         if self.threshold is not None and not 0.0 < self.threshold < 1.0:
@@ -212,6 +218,7 @@ def evaluate(
         full_observability,
         corner_cutting=corner_cutting,
         checkpoint=cfg.checkpoint,
+        planning=cfg.planning,
         dataset=dataset,
         size=h if h == w else None,
         device=cfg.device,

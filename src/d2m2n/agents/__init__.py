@@ -16,7 +16,7 @@ from d2m2n.agents.d2m2n import D2M2NAgent, d2m2n_bfs, d2m2n_own, d2m2n_paper
 from d2m2n.agents.expert import ExpertAgent
 from d2m2n.agents.magat import MAGATAgent
 from d2m2n.agents.oracle import OracleAgent, SimExpertAgent
-from d2m2n.agents.vin import VINAgent
+from d2m2n.agents.vin import vin_agent
 from d2m2n.configs import flag
 from d2m2n.errors import D2M2NError
 
@@ -24,7 +24,7 @@ from d2m2n.errors import D2M2NError
 # ...) and ignores those it does not use.
 FULL_AGENTS: dict[str, Callable[..., object]] = {
     "expert": ExpertAgent,
-    "vin": VINAgent,
+    "vin": vin_agent,
     "magat": MAGATAgent,
 }
 SIM_AGENTS: dict[str, Callable[..., object]] = {

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 
 import numpy as np
@@ -11,11 +12,15 @@ from d2m2n.checkpoints import load_typed, resolve
 from d2m2n.errors import D2M2NError
 from d2m2n.expert import expert_labels
 from d2m2n.models.vin import K_FACTOR, K_MARGIN
+from d2m2n.planning import RADIUS, LocalPlanner, check_planning, uses_window
 
 CHUNK_CELLS = 32_768
 """Padded cells per forward pass when K is sized per map (other map sizes than the checkpoint's):
 past that the ``(B, l_q, H+2, W+2)`` Q-maps leave the cache (one thread, 2026-12-17: 64×64 maps
 6–8 GFLOP/s at 1–8 maps a pass, 2.7 at 16; 32×32 about 7 at 16–32, 3.1 at 64; NOTES.md)."""
+
+FIELD_CACHE = 4096
+"""Far fields a :class:`LocalVINAgent` keeps (one per map and goal planned; cleared when full)."""
 
 
 class VINAgent:
@@ -110,3 +115,62 @@ class VINAgent:
     def act(self, grids: np.ndarray, pos: np.ndarray, goals: np.ndarray) -> np.ndarray:
         """Actions ``(B,)`` at positions ``pos`` ``(B, 2)``."""
         return self.plan(grids, goals)[np.arange(len(pos)), pos[:, 0], pos[:, 1]]
+
+
+class LocalVINAgent:
+    """The VIN planned in a window around the robot, toward a sub-goal on a shortest path of the
+    whole map (:mod:`d2m2n.planning`), under full observability: the far field once per (map,
+    goal), the window every step. ``radius``: the window's half side."""
+
+    def __init__(
+        self,
+        checkpoint: str | Path = "default",
+        dataset: str | None = None,
+        size: int | None = None,
+        device: str = "cpu",
+        radius: int = RADIUS,
+        corner_cutting: bool = True,
+        **_: object,
+    ) -> None:
+        side = 2 * radius + 1  # the shipped VIN of the window's size
+        self.vin = VINAgent(checkpoint, dataset or "complex", side, device)
+        self.path, self.card = self.vin.path, self.vin.card
+        self.planner = LocalPlanner(self.vin.model, radius, corner_cutting)
+        self.device = self.vin.device
+        self._fields: dict[bytes, np.ndarray] = {}  # (map, goal) -> optimal moves, this leg's
+
+    def _far_fields(self, grids: np.ndarray, goals: np.ndarray) -> np.ndarray:
+        keys = [
+            hashlib.blake2b(
+                g.tobytes() + np.asarray(q, np.int64).tobytes(), digest_size=16
+            ).digest()
+            for g, q in zip(grids, goals, strict=True)
+        ]
+        todo = [i for i, key in enumerate(keys) if key not in self._fields]
+        if todo:
+            if len(self._fields) > FIELD_CACHE:
+                self._fields.clear()
+            maps = torch.from_numpy(np.asarray(grids[todo], np.float32))
+            for i, f in zip(todo, self.planner.far_field(maps, goals[todo]), strict=True):
+                self._fields[keys[i]] = f
+        return np.stack([self._fields[key] for key in keys])
+
+    def act(self, grids: np.ndarray, pos: np.ndarray, goals: np.ndarray) -> np.ndarray:
+        """Actions ``(B,)`` at positions ``pos`` ``(B, 2)``."""
+        grids, goals = np.asarray(grids), np.asarray(goals, np.int64)
+        if len(grids) == 0:
+            return np.zeros(0, np.int64)
+        optimal = self._far_fields(grids, goals)
+        maps = torch.from_numpy(grids.astype(np.float32)).to(self.device)
+        logits = self.planner.near_logits(maps, goals, pos, optimal)[:, :, 1, 1]
+        return logits.argmax(1).cpu().numpy()
+
+
+def vin_agent(planning: str = "auto", grids: np.ndarray | None = None, **kw) -> object:
+    """The ``vin`` agent: the full-map VIN, or the local planner on large maps (``planning``,
+    :data:`d2m2n.planning.PLANNINGS`)."""
+    check_planning(planning)
+    shape = np.shape(grids)[1:] if grids is not None else (kw.get("size") or 16,) * 2
+    if uses_window(planning, shape):
+        return LocalVINAgent(**kw)
+    return VINAgent(**kw | {"size": kw.get("size") or max(shape)})  # H != W: the longer side
