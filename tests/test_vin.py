@@ -10,22 +10,10 @@ from d2m2n.evaluation import evaluate
 from d2m2n.expert import expert_labels
 from d2m2n.maps.generators import make_grids
 from d2m2n.maps.scenarios import generate_scenarios
-from d2m2n.models.vin import VIN, VINConfig
+from d2m2n.models.vin import VIN, VINConfig, exact_reward_
 from d2m2n.train import vin as train_mod
 from d2m2n.train.common import NonFiniteLoss
 from d2m2n.train.vin import TrainVINConfig, train_vin
-
-
-def _exact_reward(model: VIN) -> None:
-    """Hand-set the reward network to r = -1 on free cells, -100 on obstacles, 0 at the goal."""
-    with torch.no_grad():
-        model.h.weight.zero_()
-        model.h.bias.zero_()
-        model.h.weight[0, 0, 1, 1] = 1.0  # channel 0: occupancy
-        model.h.weight[1, 1, 1, 1] = 1.0  # channel 1: goal
-        model.h.bias[2] = 1.0  # channel 2: constant
-        model.r.weight.zero_()
-        model.r.weight[0, :3, 0, 0] = torch.tensor([-99.0, 1.0, -1.0])
 
 
 def test_vi_initialised_vin_is_exact_value_iteration():
@@ -33,7 +21,7 @@ def test_vi_initialised_vin_is_exact_value_iteration():
     goals = np.array([np.argwhere(x == 0)[9] for x in g])
     lab = expert_labels(g, goals)
     model = VIN(VINConfig(k=int(lab.dist.max()) + 1))
-    _exact_reward(model)
+    exact_reward_(model)
     with torch.no_grad():
         out = model.forward_maps(torch.tensor(g, dtype=torch.float32), torch.tensor(goals))
     mask = lab.dist > 0
@@ -181,7 +169,7 @@ def test_k_auto_sizes_value_iteration_per_map(tmp_path):
     goals = np.array([np.argwhere(x == 0)[0] for x in g])
     lab = expert_labels(g, goals)
     model = VIN(VINConfig(k=12))
-    _exact_reward(model)
+    exact_reward_(model)
     path = tmp_path / "v.safetensors"
     save_checkpoint(path, model, {"model": "vin", "config": model.cfg.to_dict(), "size": 16})
     fixed, auto = VINAgent(str(path), size=16), VINAgent(str(path), size=16, k="auto")

@@ -135,8 +135,8 @@ grid memory (its embedding laid out on the map, one file for every size its stri
 
 GRID_MEMORY = "mm-grid-complex-32"
 """The shipped grid memory (trained on 32×32 maps); ``--memory grid`` at any size it divides,
-and the default memory at the sizes of :data:`GRID_DEFAULT_SIZES`."""
-GRID_DEFAULT_SIZES = (32, 64)
+and the default memory from :data:`GRID_DEFAULT_FROM` a side up."""
+GRID_DEFAULT_FROM = 32
 DEFAULT_MEMORY = {16: ("max128", 8)}
 """The default memory where it is not the grid memory: at 16×16 the best whose whole message is
 at most the paper's (H = 32 float32 values, 128 bytes): the H = 128 max-aggregator memory with
@@ -166,7 +166,7 @@ def shipped_name(
     if kind == "vin":
         return f"vin-{dataset}-{vin_size(dataset, size)}"
     if kind == "mm":
-        if memory == "grid" or (memory == "default" and size in GRID_DEFAULT_SIZES):
+        if memory == "grid" or (memory == "default" and size >= GRID_DEFAULT_FROM):
             return GRID_MEMORY
         if memory == "default" and size in DEFAULT_MEMORY:
             memory = DEFAULT_MEMORY[size][0]
@@ -246,19 +246,24 @@ def load_typed(path: Path, model: str, device: str = "cpu") -> tuple[nn.Module, 
     return net, card
 
 
-def load_memory(memory: str | os.PathLike, size: int, device: str = "cpu"):
+def load_memory(memory: str | os.PathLike, size: int | tuple[int, int], device: str = "cpu"):
     """The memory module ``memory`` (``default``, a shipped name or a path) for ``size``×``size``
-    maps: its model, card and path."""
-    path = resolve(memory, "mm", "complex", size, option="--memory")
+    (or ``(H, W)``) maps: its model, card and path."""
+    h, w = (size, size) if isinstance(size, int) else size
+    path = resolve(memory, "mm", "complex", max(h, w) if h != w else h, option="--memory")
     model, card = load_typed(path, "mm", device)
     cfg = card["config"]
-    if cfg.get("kind") == "grid" and size % int(cfg.get("stride", 4)) == 0:
-        return model.resized(size), card, path  # fully convolutional: any size its stride divides
-    if int(card["config"]["size"]) != size:
-        raise D2M2NError(
-            f"{path}: memory for {card['config']['size']}x{card['config']['size']} maps, "
-            f"scenarios are {size}x{size}"
+    stride = int(cfg.get("stride", 4))
+    if cfg.get("kind") == "grid" and h % stride == 0 and w % stride == 0:
+        return model.resized((h, w)), card, path  # fully convolutional: any sides it divides
+    if model.cfg.shape != (h, w):
+        a, b = model.cfg.shape
+        why = (
+            f" (a grid memory needs sides divisible by {stride})"
+            if cfg.get("kind") == "grid"
+            else ""
         )
+        raise D2M2NError(f"{path}: memory for {a}x{b} maps, scenarios are {h}x{w}{why}")
     return model, card, path
 
 

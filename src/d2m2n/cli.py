@@ -162,6 +162,7 @@ def generate(
     ],
     out: Annotated[Path, Opt(help="Scenario file to write (.npz).", callback=_file_target)],
     size: Annotated[int | None, GEN("size")] = None,
+    width: Annotated[int | None, GEN("width")] = None,
     episodes: Annotated[int | None, GEN("episodes")] = None,
     robots: Annotated[int | None, GEN("robots")] = None,
     goals: Annotated[int | None, GEN("goals")] = None,

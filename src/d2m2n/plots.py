@@ -26,6 +26,14 @@ def draw_grid(ax, grid: np.ndarray) -> None:
     ax.tick_params(which="both", length=0, labelbottom=False, labelleft=False)
 
 
+def figure_size(shape: tuple[int, int], side: float = 5.2) -> tuple[float, float]:
+    """Inches of a one-map figure: ``side`` square, the longer side stretched for a map of
+    another aspect (at most 2.5 times)."""
+    h, w = shape[:2]
+    stretch = min(2.5, max(h, w) / min(h, w))
+    return (side * stretch, side) if w >= h else (side, side * stretch)
+
+
 def plot_episode(
     path: str | os.PathLike,
     grid: np.ndarray,
@@ -35,7 +43,7 @@ def plot_episode(
     title: str = "",
 ) -> None:
     """One episode: map, each robot's start (circle), goals (numbered squares), path."""
-    fig, ax = plt.subplots(figsize=(5.2, 5.2), dpi=120)
+    fig, ax = plt.subplots(figsize=figure_size(grid.shape), dpi=120)
     draw_grid(ax, grid)
     for k, s in enumerate(starts):
         col = ROBOT_COLOURS[k % len(ROBOT_COLOURS)]

@@ -30,12 +30,14 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from d2m2n.agents.oracle import belief_scores, plan_on_beliefs
 from d2m2n.checkpoints import default_message_bits, load_memory
 from d2m2n.coordination import rank_with_wait
 from d2m2n.errors import D2M2NError
 from d2m2n.expert import reachable
+from d2m2n.planning import RADIUS, LocalPlanner, check_planning, uses_window
 from d2m2n.sim import StepInput, WorldConfig
 from d2m2n.world import ACTIONS, allowed_moves, share_beliefs
 
@@ -88,19 +90,34 @@ class D2M2NAgent:
         recent: int | None = None,
         message_bits: int | None = None,
         messages: str = "full",
+        planning: str = "auto",
+        grids: np.ndarray | None = None,
         **_: object,
     ) -> None:
         from d2m2n.agents.vin import VINAgent
         from d2m2n.messaging import check_messages
 
-        if size is None:
-            raise D2M2NError("the D2M2N agent needs square maps")
+        if grids is not None:
+            shape = tuple(int(x) for x in np.shape(grids)[1:])
+        elif size is not None:
+            shape = (size, size)
+        else:
+            raise D2M2NError("the D2M2N agent needs the map size (or the maps)")
+        side = shape[0] if shape[0] == shape[1] else max(shape)
+        check_planning(planning)
         check_messages(messages)
         if belief not in BELIEFS:
             raise D2M2NError(f"unknown belief {belief!r}; choose one of {', '.join(BELIEFS)}")
         self.bfs = str(checkpoint) == "bfs"  # BFS on the decoded belief instead of the VIN
-        self.vin = None if self.bfs else VINAgent(checkpoint, dataset or "complex", size, device, k)
-        self.mm, self.mm_card, self.memory_path = load_memory(memory, size, device)
+        self.local = None  # the VIN in a window around each robot (d2m2n.planning), or None
+        self.vin = None
+        if not self.bfs and uses_window(planning, shape):
+            self.vin = VINAgent(checkpoint, dataset or "complex", 2 * RADIUS + 1, device, k)
+            self.local = LocalPlanner(self.vin.model, RADIUS, corner_cutting)
+        elif not self.bfs:
+            self.vin = VINAgent(checkpoint, dataset or "complex", side, device, k)
+        self.planning = "local" if self.local is not None else "full"
+        self.mm, self.mm_card, self.memory_path = load_memory(memory, shape, device)
         self.path = "bfs" if self.bfs else self.vin.path
         self.device = torch.device(device)
         self.belief_kind = belief
@@ -120,7 +137,7 @@ class D2M2NAgent:
         self.recent = None if own_map else recent or RECENT  # None: every reading of the episode
         self.codec = None  # messages as C float32, or quantised to message_bits bits a value
         if message_bits is None:  # the default memory's own (8 bits at 16x16), else float32
-            message_bits = default_message_bits(memory, size)
+            message_bits = default_message_bits(memory, side)
         if message_bits is not None:
             from d2m2n.models.memory import MessageCodec
 
@@ -134,9 +151,9 @@ class D2M2NAgent:
     def reset(
         self, n: int, robots: int, shape: tuple[int, int], world: WorldConfig | None = None
     ) -> None:
-        size = self.mm.cfg.size
-        if tuple(shape) != (size, size):
-            raise D2M2NError(f"memory module is for {size}x{size} maps, got {shape}")
+        if tuple(shape) != self.mm.cfg.shape:
+            h, w = self.mm.cfg.shape
+            raise D2M2NError(f"memory module is for {h}x{w} maps, got {shape[0]}x{shape[1]}")
         with torch.no_grad():
             m0 = self.mm.initial(1, self.device)  # (1, C)
         self.memory = m0.expand(n * robots, -1).reshape(n, robots, -1).clone()
@@ -151,9 +168,11 @@ class D2M2NAgent:
         self.past_obs = np.zeros((n, robots, t, *shape), np.uint8)
         # The VIN's last input and dense logits per robot: an unchanged input (belief and goal)
         # gives the same logits everywhere, so they are read off at the new cell, not recomputed.
-        self.plan_input = torch.full((n, robots, *shape), -1.0, device=self.device)
-        self.plan_goal = torch.full((n, robots, 2), -1, dtype=torch.long, device=self.device)
-        self.plan_logits = torch.zeros((n, robots, 8, *shape), device=self.device)
+        # (The local planner's window is recomputed every step: it moves with the robot.)
+        cached = (n, robots) if self.local is None else (0, 0)
+        self.plan_input = torch.full((*cached, *shape), -1.0, device=self.device)
+        self.plan_goal = torch.full((*cached, 2), -1, dtype=torch.long, device=self.device)
+        self.plan_logits = torch.zeros((*cached, 8, *shape), device=self.device)
         if self.messages == "delta":
             from d2m2n.messaging import DeltaLinks
 
@@ -242,18 +261,16 @@ class D2M2NAgent:
             bi, ri, maps, pos, goal = self._bfs_maps(step)
             out[bi, ri] = belief_scores(maps, pos, goal, self.corner_cutting)
             return out
-        bi, ri, logits, dense = self._logits(step)
+        bi, ri, logits, near = self._logits(step)
         if bi.size == 0:
             return out
-        h, w = dense.shape[2:]
+        h, w = self.mm.cfg.shape
         pos = step.pos[bi, ri]
         cells = np.concatenate([pos[:, None, :], pos[:, None, :] + ACTIONS[None]], 1)  # (K, 9, 2)
         inside = (cells[..., 0] >= 0) & (cells[..., 0] < h) & (cells[..., 1] >= 0)
         inside &= cells[..., 1] < w
-        k = torch.arange(bi.size, device=dense.device)[:, None]
-        rows = torch.from_numpy(cells[..., 0].clip(0, h - 1)).to(dense.device)
-        cols = torch.from_numpy(cells[..., 1].clip(0, w - 1)).to(dense.device)
-        value = dense.permute(0, 2, 3, 1)[k, rows, cols].amax(-1).cpu().numpy()  # (K, 9)
+        offsets = np.concatenate([[[0, 0]], ACTIONS]) + 1  # the 9 cells in the 3x3 block
+        value = near.amax(1)[:, offsets[:, 0], offsets[:, 1]].cpu().numpy()  # (K, 9)
         value = np.where(inside, value, -np.inf)  # a cell's value: its best logit
         here, nxt = value[:, 0], value[:, 1:]
         out[bi, ri] = rank_with_wait(logits.cpu().numpy(), here, nxt)
@@ -296,15 +313,26 @@ class D2M2NAgent:
 
     def _logits(self, step: StepInput):
         """Update the memories from ``step``; the acting robots ``(bi, ri)``, their move logits
-        ``(K, 8)`` (moves their readings rule out at ``-inf``) and the dense ``(K, 8, H, W)``."""
+        ``(K, 8)`` (moves their readings rule out at ``-inf``) and the VIN's logits in the 3×3
+        block around each robot ``(K, 8, 3, 3)`` (outside the map: ``-inf``)."""
         bi, ri, prob, cut, belief = self._planned_beliefs(step)
         if bi.size == 0:
-            return bi, ri, torch.zeros(0, 8), torch.zeros(0, 8, 1, 1)
+            return bi, ri, torch.zeros(0, 8), torch.zeros(0, 8, 3, 3)
         pos, goal = step.pos[bi, ri], step.goal[bi, ri]
-        goal_t = torch.from_numpy(goal).to(self.device)
         k = np.arange(bi.size)
-        dense = self._dense_logits(step.episodes[bi], ri, belief, goal_t)
-        logits = dense[k, :, pos[:, 0], pos[:, 1]]  # (K, 8)
+        if self.local is not None:
+            near = self.local.near_logits(belief, goal, pos)
+        else:
+            goal_t = torch.from_numpy(goal).to(self.device)
+            dense = self._dense_logits(step.episodes[bi], ri, belief, goal_t)
+            near = F.pad(dense, (1, 1, 1, 1), value=-torch.inf)  # (K, 8, H+2, W+2)
+            span = torch.arange(3, device=dense.device)
+            p = torch.from_numpy(pos).to(dense.device)
+            rows = (p[:, 0, None] + span)[:, :, None]
+            cols = (p[:, 1, None] + span)[:, None, :]
+            kk = torch.arange(bi.size, device=dense.device)[:, None, None]
+            near = near.permute(0, 2, 3, 1)[kk, rows, cols].permute(0, 3, 1, 2)  # (K, 8, 3, 3)
+        logits = near[:, :, 1, 1].clone()  # (K, 8)
         if self.trust_observation:
             legal = np.zeros((bi.size, 8), bool)
             for occupied in self._move_masks(prob, cut, step, bi, ri):  # most cautious first
@@ -313,7 +341,7 @@ class D2M2NAgent:
                 legal[free] = ok[free]
             legal[~legal.any(1)] = True  # boxed in by its readings (noise): let the VIN choose
             logits = logits.masked_fill(torch.from_numpy(~legal).to(self.device), -torch.inf)
-        return bi, ri, logits, dense
+        return bi, ri, logits, near
 
     def _planning_map(
         self,

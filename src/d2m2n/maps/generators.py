@@ -55,12 +55,20 @@ def _rotations(cells: list[tuple[int, int]]) -> np.ndarray:
 PIECES = np.stack([_rotations(c) for c in _TETROMINOES.values()])  # (7 shapes, 4 rots, 4, 2)
 
 
+def shape_of(size: int | tuple[int, int]) -> tuple[int, int]:
+    """``(H, W)`` of a map side (square) or a ``(height, width)`` pair."""
+    h, w = (size, size) if np.ndim(size) == 0 else size
+    return int(h), int(w)
+
+
 def simple_grids(
-    n: int, size: int, rng: np.random.Generator, occupancy: float = 0.20
+    n: int, size: int | tuple[int, int], rng: np.random.Generator, occupancy: float = 0.20
 ) -> np.ndarray:
-    """``n`` SIMPLE maps ``(n, size, size)`` uint8, all placed in one batched loop."""
-    grids = np.zeros((n, size, size), dtype=bool)
-    target = int(np.ceil(occupancy * size * size))
+    """``n`` SIMPLE maps ``(n, H, W)`` uint8 (``size``: a side or ``(H, W)``), all placed in
+    one batched loop."""
+    h, w = shape_of(size)
+    grids = np.zeros((n, h, w), dtype=bool)
+    target = int(np.ceil(occupancy * h * w))
     active = np.arange(n)
     for _ in range(100 * target):  # generous bound; each round places a piece in most maps
         if active.size == 0:
@@ -68,8 +76,8 @@ def simple_grids(
         k = active.size
         offs = PIECES[rng.integers(0, 7, k), rng.integers(0, 4, k)]  # (k, 4, 2)
         ext = offs.max(1)  # (k, 2)
-        r0 = rng.integers(0, size - ext[:, 0])  # (k,)
-        c0 = rng.integers(0, size - ext[:, 1])
+        r0 = rng.integers(0, h - ext[:, 0])  # (k,)
+        c0 = rng.integers(0, w - ext[:, 1])
         rows = offs[..., 0] + r0[:, None]  # (k, 4)
         cols = offs[..., 1] + c0[:, None]
         ok = ~grids[active[:, None], rows, cols].any(1)  # no overlap with earlier pieces
@@ -89,12 +97,12 @@ _FILL_MAX_AREA = 9
 _SECOND_DOOR_P = 0.15
 
 
-def _floorplan(size: int, rng: np.random.Generator) -> np.ndarray:
-    """One COMPLEX map ``(size, size)`` uint8: recursive division, closets, spanning-tree doors."""
-    g = np.zeros((size, size), dtype=np.uint8)
+def _floorplan(shape: tuple[int, int], rng: np.random.Generator) -> np.ndarray:
+    """One COMPLEX map ``(H, W)`` uint8: recursive division, closets, spanning-tree doors."""
+    g = np.zeros(shape, dtype=np.uint8)
     g[0, :] = g[-1, :] = g[:, 0] = g[:, -1] = 1
     m = 2 if rng.random() < 0.75 else 3  # minimum room side
-    stack = [(1, 1, size - 2, size - 2)]  # free rectangles, inclusive corners
+    stack = [(1, 1, shape[0] - 2, shape[1] - 2)]  # free rectangles, inclusive corners
     while stack:
         r0, c0, r1, c1 = stack.pop()
         h, w = r1 - r0 + 1, c1 - c0 + 1
@@ -115,7 +123,7 @@ def _floorplan(size: int, rng: np.random.Generator) -> np.ndarray:
     for a, b, cell in _door_candidates(g, rooms):
         edges.setdefault((min(a, b), max(a, b)), []).append(cell)
     alive = set(range(1, n + 1))
-    interior = (size - 2) ** 2
+    interior = (shape[0] - 2) * (shape[1] - 2)
     target = rng.uniform(*_TARGET_OCCUPANCY)
     area = np.bincount(rooms.ravel(), minlength=n + 1)
     walls = int(g[1:-1, 1:-1].sum())
@@ -182,8 +190,8 @@ def _door_candidates(g: np.ndarray, rooms: np.ndarray):
             yield int(x), int(y), (int(r), int(c))
 
 
-def _authors_floorplan(size: int, rng: np.random.Generator) -> np.ndarray:
-    """One floorplan in the style of the authors' public generator ``(size, size)`` uint8.
+def _authors_floorplan(shape: tuple[int, int], rng: np.random.Generator) -> np.ndarray:
+    """One floorplan in the style of the authors' public generator ``(H, W)`` uint8.
 
     Recursive division with straight one-cell walls running wall to wall (a region is left alone
     when both sides are at most 3, otherwise its longer side is cut, a coin flip when square, at
@@ -193,9 +201,9 @@ def _authors_floorplan(size: int, rng: np.random.Generator) -> np.ndarray:
     is kept and each later one replaces it with probability 1/3; between rooms left and right the
     last one is kept.
     """
-    g = np.zeros((size, size), dtype=np.uint8)
+    g = np.zeros(shape, dtype=np.uint8)
     g[0, :] = g[-1, :] = g[:, 0] = g[:, -1] = 1
-    stack = [(1, 1, size - 2, size - 2)]  # free rectangles, inclusive corners
+    stack = [(1, 1, shape[0] - 2, shape[1] - 2)]  # free rectangles, inclusive corners
     while stack:
         r0, c0, r1, c1 = stack.pop()
         h, w = r1 - r0 + 1, c1 - c0 + 1
@@ -215,8 +223,8 @@ def _authors_floorplan(size: int, rng: np.random.Generator) -> np.ndarray:
             stack += [(r0, c0, r1, wc - 1), (r0, wc + 1, r1, c1)]
     rooms, n = scipy.ndimage.label(g == 0)  # 4-connected rooms, labels 1..n in scan order
     doors: dict[tuple[int, int], tuple[int, int]] = {}
-    for r in range(1, size - 1):
-        for c in range(1, size - 1):
+    for r in range(1, shape[0] - 1):
+        for c in range(1, shape[1] - 1):
             if not g[r, c]:
                 continue
             a, b = int(rooms[r - 1, c]), int(rooms[r + 1, c])  # above and below
@@ -245,33 +253,41 @@ def _authors_floorplan(size: int, rng: np.random.Generator) -> np.ndarray:
     return g
 
 
+MAX_SIDE = 256
+"""The largest side the generators draw (benchmark maps and files of any size up to 4096 load)."""
+
 STYLES = ("project", "authors")
 """COMPLEX floorplan styles: this project's generator, or the authors' (module docstring)."""
 
 
 def complex_grids(
-    n: int, size: int, rng: np.random.Generator, style: str = "project"
+    n: int, size: int | tuple[int, int], rng: np.random.Generator, style: str = "project"
 ) -> np.ndarray:
-    """``n`` COMPLEX floorplans ``(n, size, size)`` uint8 of ``style``."""
-    if size < 5:
-        raise D2M2NError(f"COMPLEX maps need size >= 5, got {size}")
+    """``n`` COMPLEX floorplans ``(n, H, W)`` uint8 of ``style`` (``size``: a side or
+    ``(H, W)``)."""
+    shape = shape_of(size)
+    if min(shape) < 5:
+        raise D2M2NError(f"COMPLEX maps need sides >= 5, got {shape[0]}x{shape[1]}")
     if style not in STYLES:
         raise D2M2NError(f"unknown floorplan style {style!r}; choose one of {', '.join(STYLES)}")
     one = _floorplan if style == "project" else _authors_floorplan
-    return (
-        np.stack([one(size, rng) for _ in range(n)]) if n else np.zeros((0, size, size), np.uint8)
-    )
+    return np.stack([one(shape, rng) for _ in range(n)]) if n else np.zeros((0, *shape), np.uint8)
 
 
 def make_grids(
-    dataset: str, n: int, size: int, rng: np.random.Generator, style: str = "project"
+    dataset: str,
+    n: int,
+    size: int | tuple[int, int],
+    rng: np.random.Generator,
+    style: str = "project",
 ) -> np.ndarray:
     """``n`` maps of ``dataset`` ('simple' or 'complex', the latter of ``style``),
-    ``(n, size, size)`` uint8."""
+    ``(n, H, W)`` uint8 (``size``: a side or ``(H, W)``)."""
     if dataset not in DATASETS:
         raise D2M2NError(f"unknown dataset {dataset!r}; choose one of {', '.join(DATASETS)}")
-    if size < 4 or size > 256:
-        raise D2M2NError(f"map size must be between 4 and 256, got {size}")
+    if not all(4 <= x <= MAX_SIDE for x in shape_of(size)):
+        h, w = shape_of(size)
+        raise D2M2NError(f"map sides must be between 4 and {MAX_SIDE}, got {h}x{w}")
     if dataset == "simple":
         if style != "project":
             raise D2M2NError(f"{flag('style')} is for complex maps (floorplans)")

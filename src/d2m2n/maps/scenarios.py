@@ -24,7 +24,7 @@ import numpy as np
 from d2m2n.errors import D2M2NError
 from d2m2n.expert import expert_labels
 from d2m2n.io import atomic_save
-from d2m2n.maps.generators import DATASET_RULE, RULES, make_grids, sample_tasks
+from d2m2n.maps.generators import DATASET_RULE, RULES, make_grids, sample_tasks, shape_of
 
 MAX_SIDE = 4096  # larger maps are refused (a scenario is a grid a robot plans on, not a raster)
 MAX_BYTES = 4 << 30  # refuse files that would unpack to more than this
@@ -58,7 +58,7 @@ class Scenarios:
 
 def generate_scenarios(
     dataset: str,
-    size: int,
+    size: int | tuple[int, int],
     episodes: int,
     robots: int = 1,
     goals: int = 1,
@@ -66,8 +66,9 @@ def generate_scenarios(
     corner_cutting: bool = True,
     style: str = "project",
 ) -> Scenarios:
-    """Generate ``episodes`` maps of ``dataset`` with starts and goal chains obeying its rule
-    (``style``: the COMPLEX floorplan style, recorded in ``meta`` when not the project's)."""
+    """Generate ``episodes`` maps of ``dataset`` (``size``: a side, or ``(H, W)``) with starts
+    and goal chains obeying its rule (``style``: the COMPLEX floorplan style, recorded in
+    ``meta`` when not the project's)."""
     if episodes < 1 or robots < 1 or goals < 1:
         raise D2M2NError("episodes, robots and goals must all be at least 1")
     rng = np.random.default_rng(seed)
@@ -77,9 +78,10 @@ def generate_scenarios(
         g = make_grids(dataset, need, size, rng, style)
         return (g, *sample_tasks(g, robots, goals, rule, rng, corner_cutting))
 
+    h, w = shape_of(size)
     meta = {
         "generator": dataset,
-        "size": size,
+        "size": h if h == w else [h, w],
         "seed": seed,
         "robots": robots,
         "goals": goals,
@@ -92,7 +94,7 @@ def generate_scenarios(
         draw,
         episodes,
         meta,
-        f"could not place {robots} robots with {goals} goals each on {dataset} {size}x{size} maps",
+        f"could not place {robots} robots with {goals} goals each on {dataset} {h}x{w} maps",
     )
 
 
@@ -109,7 +111,10 @@ class GenerateConfig:
     --map: one --robots episode per --scen file, its first tasks, as the MAPF benchmark does;
     without --scen, --episodes episodes of random tasks)."""
     size: int = 16
-    """Map side length (12, 16, 20, 24 in the paper)."""
+    """Map side length (12, 16, 20, 24 in the paper; up to 256); the height when --width is
+    given."""
+    width: int | None = None
+    """simple, complex: the map's width when it differs from its height (--size)."""
     episodes: int = 1000
     """Number of episodes (maps)."""
     robots: int = 1
@@ -138,6 +143,8 @@ class GenerateConfig:
             raise D2M2NError(f"unknown dataset {self.dataset!r}; choose from {', '.join(DATASETS)}")
         if self.scen and self.dataset != "mapf":
             raise D2M2NError("--scen is for mapf")
+        if self.width is not None and self.dataset in ("movingai", "mapf"):
+            raise D2M2NError("--width is for simple and complex")
         if self.dataset in ("movingai", "mapf") and not str(self.map_file or "").lower().endswith(
             ".map"
         ):
@@ -147,7 +154,8 @@ class GenerateConfig:
         """The scenarios this config describes."""
         if self.dataset not in ("movingai", "mapf"):
             args = (self.episodes, self.robots, self.goals, self.seed, self.corner_cutting)
-            return generate_scenarios(self.dataset, self.size, *args, self.style)
+            size = self.size if self.width is None else (self.size, self.width)
+            return generate_scenarios(self.dataset, size, *args, self.style)
         from d2m2n.maps.movingai import load_any_scenarios
 
         crop = None if self.dataset == "mapf" else self.size

@@ -40,7 +40,7 @@ AGGREGATORS = ("mlp", "max")
 class MemoryConfig:
     """Architecture of a :class:`MemoryModule`; stored in every checkpoint card."""
 
-    size: int = 16  # map side S
+    size: int = 16  # map side S (the height when width is set)
     h: int = 32  # embedding size H
     kind: str = "mlp"  # encoder/decoder: mlp or conv
     hidden: int = 512  # hidden width of the mlp encoder/decoder
@@ -50,9 +50,18 @@ class MemoryConfig:
     separate_aggregators: bool = False  # observation and message aggregators apart
     aggregator: str = "mlp"  # mlp (the paper, learned) or max (element-wise, OR's algebra)
     stride: int = 4  # grid kind: map cells per embedding cell along each side (a power of 2)
+    width: int | None = None  # grid kind: the map's width where it differs from its height
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        if self.width is None:  # square: the card as before width existed
+            del d["width"]
+        return d
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(H, W)`` of the maps this memory decodes."""
+        return (self.size, self.width if self.width is not None else self.size)
 
 
 def _mlp(sizes: list[int]) -> nn.Sequential:
@@ -221,11 +230,14 @@ class MemoryModule(nn.Module):
             raise ValueError(
                 f"unknown aggregator {cfg.aggregator!r}; choose one of {', '.join(AGGREGATORS)}"
             )
-        if cfg.kind == "grid" and not grid_stride_ok(cfg.stride, cfg.size):
+        h, w = cfg.shape
+        if cfg.kind == "grid" and not all(grid_stride_ok(cfg.stride, x) for x in (h, w)):
             raise ValueError(
-                f"grid memory: stride must be a power of 2 >= {GRID_CELL} dividing the map side, "
-                f"got stride {cfg.stride} for {cfg.size}x{cfg.size}"
+                f"grid memory: stride must be a power of 2 >= {GRID_CELL} dividing the map sides, "
+                f"got stride {cfg.stride} for {h}x{w}"
             )
+        if cfg.kind != "grid" and h != w:
+            raise ValueError(f"a {cfg.kind} memory decodes square maps only, got {h}x{w}")
         if cfg.kind == "grid" and cfg.aggregator != "max":
             raise ValueError("the grid memory takes the max aggregator (aggregator='max')")
         self.cfg = cfg
@@ -255,38 +267,40 @@ class MemoryModule(nn.Module):
     def embedding_size(self) -> int:
         """``C``, the floats of one embedding (one message): ``h``, or ``h`` a block."""
         if self.cfg.kind == "grid":
-            return self.cfg.h * (self.cfg.size // self.cfg.stride) ** 2
+            h, w = self.cfg.shape
+            return self.cfg.h * (h // self.cfg.stride) * (w // self.cfg.stride)
         return self.cfg.h
 
-    def resized(self, size: int) -> MemoryModule:
-        """This memory for ``size × size`` maps, the same weights: only a ``grid`` memory,
-        whose nets are fully convolutional, and only for sizes its stride divides."""
-        if size == self.cfg.size:
+    def resized(self, size: int | tuple[int, int]) -> MemoryModule:
+        """This memory for ``size × size`` (or ``(H, W)``) maps, the same weights: only a
+        ``grid`` memory, whose nets are fully convolutional, and only for sides its stride
+        divides."""
+        h, w = (size, size) if isinstance(size, int) else size
+        if (h, w) == self.cfg.shape:
             return self
         if self.cfg.kind != "grid":
-            raise ValueError(
-                f"a {self.cfg.kind} memory decodes {self.cfg.size}x{self.cfg.size} maps only"
-            )
+            a, b = self.cfg.shape
+            raise ValueError(f"a {self.cfg.kind} memory decodes {a}x{b} maps only")
         from dataclasses import replace
 
-        other = MemoryModule(replace(self.cfg, size=size))
+        other = MemoryModule(replace(self.cfg, size=h, width=None if h == w else w))
         other.load_state_dict(self.state_dict())
         return other.to(next(self.parameters()).device).train(self.training)
 
     def encode(self, x: torch.Tensor) -> torch.Tensor:
-        """Maps ``(B, S, S)`` in [0, 1] → embeddings ``(B, C)``."""
+        """Maps ``(B, H, W)`` in [0, 1] → embeddings ``(B, C)``."""
         return self.enc(x).flatten(1)
 
     def decode(self, m: torch.Tensor) -> torch.Tensor:
-        """Embeddings ``(B, C)`` → occupancy logits ``(B, S, S)``."""
+        """Embeddings ``(B, C)`` → occupancy logits ``(B, H, W)``."""
+        h, w = self.cfg.shape
         if self.cfg.kind == "grid":
-            g = self.cfg.size // self.cfg.stride
-            m = m.view(-1, self.cfg.h, g, g)
-        return self.dec(m).reshape(-1, self.cfg.size, self.cfg.size)
+            m = m.view(-1, self.cfg.h, h // self.cfg.stride, w // self.cfg.stride)
+        return self.dec(m).reshape(-1, h, w)
 
     def initial(self, batch: int, device: torch.device | str = "cpu") -> torch.Tensor:
         """``m^0 = E(empty map)`` for ``batch`` robots, ``(B, C)``."""
-        return self.encode(torch.zeros(batch, self.cfg.size, self.cfg.size, device=device))
+        return self.encode(torch.zeros(batch, *self.cfg.shape, device=device))
 
     def step(
         self,

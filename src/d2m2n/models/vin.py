@@ -135,3 +135,18 @@ class VIN(nn.Module):
         if pos is None:
             return logits
         return logits[torch.arange(len(pos)), :, pos[:, 0], pos[:, 1]]  # (B, 8)
+
+
+def exact_reward_(model: VIN) -> VIN:
+    """Hand-set ``model``'s reward network (in place) to -1 on free cells, -100 on obstacles and
+    0 at the goal: with ``vi_init``, exact BFS value iteration — the reference a learned VIN is
+    tested against."""
+    with torch.no_grad():
+        model.h.weight.zero_()
+        model.h.bias.zero_()
+        model.h.weight[0, 0, 1, 1] = 1.0  # channel 0: occupancy
+        model.h.weight[1, 1, 1, 1] = 1.0  # channel 1: goal
+        model.h.bias[2] = 1.0  # channel 2: constant
+        model.r.weight.zero_()
+        model.r.weight[0, :3, 0, 0] = torch.tensor([-99.0, 1.0, -1.0])
+    return model

@@ -1,0 +1,128 @@
+"""The local planner (d2m2n.planning) and maps of any shape (H != W, up to 256 a side)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from d2m2n.agents import make_agent
+from d2m2n.agents.vin import LocalVINAgent, VINAgent
+from d2m2n.evaluation import evaluate
+from d2m2n.expert import expert_labels
+from d2m2n.maps.generators import make_grids
+from d2m2n.maps.scenarios import generate_scenarios, load_scenarios, save_scenarios
+from d2m2n.models.vin import VIN, VINConfig, exact_reward_
+from d2m2n.planning import LocalPlanner, subgoals, uses_window, windows
+
+
+def _tasks(grids: np.ndarray, rng: np.random.Generator, robots: int = 1):
+    """Random free (start, goal) pairs of each map that reach each other."""
+    pos, goals = [], []
+    for g in grids:
+        free = np.argwhere(g == 0)
+        while True:
+            s, t = free[rng.choice(len(free), 2, replace=False)]
+            if expert_labels(g[None], t[None]).dist[0, s[0], s[1]] > 0:
+                break
+        pos.append(s)
+        goals.append(t)
+    return np.array(pos), np.array(goals)
+
+
+def test_subgoals_walk_a_shortest_path():
+    """r optimal moves from the robot: the sub-goal is r steps nearer the goal (or the goal)."""
+    rng = np.random.default_rng(0)
+    g = make_grids("complex", 20, (24, 40), rng)
+    pos, goals = _tasks(g, rng)
+    lab = expert_labels(g, goals)
+    k = np.arange(len(g))
+    d0 = lab.dist[k, pos[:, 0], pos[:, 1]].astype(int)
+    for r in (1, 5, 30):
+        sub = subgoals(lab.optimal, pos, r)
+        assert (np.abs(sub - pos).max(1) <= r).all()  # inside the window
+        assert (lab.dist[k, sub[:, 0], sub[:, 1]] == np.maximum(d0 - r, 0)).all()
+
+
+def test_windows_crop_with_the_outside_occupied():
+    rng = np.random.default_rng(1)
+    maps = torch.from_numpy(make_grids("simple", 3, (10, 14), rng).astype(np.float32))
+    pos = np.array([[0, 0], [9, 13], [4, 7]])
+    win = windows(maps, pos, 3)
+    assert win.shape == (3, 7, 7)
+    padded = np.pad(maps.numpy(), ((0, 0), (3, 3), (3, 3)), constant_values=1.0)
+    for i, (r, c) in enumerate(pos):
+        assert np.array_equal(win[i].numpy(), padded[i, r : r + 7, c : c + 7])
+
+
+@pytest.mark.parametrize("shape", [(48, 48), (40, 72)])
+def test_local_planner_with_an_exact_vin_moves_optimally(shape):
+    """An exact VIN in the window (hand-set reward) takes an optimal move of the whole map at
+    every cell tried, however far the goal: the window holds the shortest path's prefix."""
+    rng = np.random.default_rng(2)
+    g = make_grids("complex", 24, shape, rng)
+    pos, goals = _tasks(g, rng)
+    model = VIN(VINConfig(k=12))
+    exact_reward_(model)
+    planner = LocalPlanner(model, radius=6)
+    maps = torch.from_numpy(g.astype(np.float32))
+    act = planner.near_logits(maps, goals, pos)[:, :, 1, 1].argmax(1).numpy()
+    opt = expert_labels(g, goals).optimal[np.arange(len(g)), pos[:, 0], pos[:, 1]]
+    assert ((opt >> act.astype(np.uint8)) & 1).all()
+
+
+def test_auto_plans_large_maps_locally():
+    small = np.zeros((1, 64, 64), np.uint8)
+    large = np.zeros((1, 32, 96), np.uint8)
+    assert not uses_window("auto", (64, 64)) and uses_window("auto", (32, 96))
+    assert uses_window("local", (16, 16)) and not uses_window("full", (256, 256))
+    assert isinstance(make_agent("vin", True, grids=small, dataset="complex"), VINAgent)
+    assert isinstance(make_agent("vin", True, grids=large, dataset="complex"), LocalVINAgent)
+    full = make_agent("vin", True, grids=large, dataset="complex", planning="full")
+    assert isinstance(full, VINAgent)
+
+
+def test_shipped_vin_plans_128_complex_and_non_square_maps_locally():
+    """The shipped VIN, planned locally, reaches every goal by a shortest path on held-out
+    COMPLEX maps of 128x128 and 48x112 (fresh seeds), under full observability."""
+    for size, seed in ((128, 9001), ((48, 112), 9002)):
+        sc = generate_scenarios("complex", size, 2, robots=3, seed=seed)
+        res = evaluate(sc, agent="vin", full_observability=True, dataset="complex")
+        assert res["spl"] == 1.0 and res["success_rate"] == 1.0
+
+
+def test_non_square_scenarios_round_trip_and_run_in_the_simulator(tmp_path):
+    """H != W through the generator, the file, the simulator (Oracle, expert, D2M2N with the
+    grid memory planned locally) and the figure."""
+    from d2m2n.plots import plot_episode
+    from d2m2n.sim import WorldConfig, simulate
+
+    sc = generate_scenarios("complex", (24, 52), 2, robots=3, seed=11)
+    assert sc.grids.shape == (2, 24, 52) and sc.meta["size"] == [24, 52]
+    save_scenarios(tmp_path / "s.npz", sc)
+    back = load_scenarios(tmp_path / "s.npz")
+    assert np.array_equal(back.grids, sc.grids) and np.array_equal(back.goals, sc.goals)
+    for name in ("oracle", "expert"):
+        res = evaluate(back, agent=name, collisions="block")
+        assert res["success_rate"] == 1.0, name
+    agent = make_agent("d2m2n", False, grids=back.grids, dataset="complex", planning="local")
+    assert agent.planning == "local" and agent.mm.cfg.shape == (24, 52)
+    res = simulate(back, agent, WorldConfig(), seed=0, record_paths=True)
+    assert agent.last_belief.shape[2:] == (24, 52)
+    assert res.success.mean() >= 0.5  # measured 1.0; the D2M2N agent on a 24x52 map
+    out = tmp_path / "e.png"
+    plot_episode(out, back.grids[0], back.starts[0], back.goals[0], res.paths[0])
+    assert out.stat().st_size > 1000
+
+
+def test_grid_memory_decodes_any_shape_its_stride_divides():
+    from d2m2n.checkpoints import load_memory
+    from d2m2n.errors import D2M2NError
+
+    mm, _, _ = load_memory("grid", (32, 96))
+    with torch.no_grad():
+        m = mm.encode(torch.zeros(2, 32, 96))
+        assert mm.decode(m).shape == (2, 32, 96)
+    assert m.shape[1] == mm.embedding_size == mm.cfg.h * 8 * 24
+    with pytest.raises(D2M2NError, match="divisible by 4"):
+        load_memory("grid", (30, 96))
