@@ -126,3 +126,23 @@ def test_grid_memory_decodes_any_shape_its_stride_divides():
     assert m.shape[1] == mm.embedding_size == mm.cfg.h * 8 * 24
     with pytest.raises(D2M2NError, match="divisible by 4"):
         load_memory("grid", (30, 96))
+
+
+def test_optimal_moves_are_the_expert_labels_up_to_the_start():
+    """The BFS that stops at each start gives expert_labels' masks on every cell no farther from
+    the goal than the start, zeros beyond; also on H != W and without corner cutting."""
+    from d2m2n.expert import optimal_moves
+
+    rng = np.random.default_rng(4)
+    for shape, cc in (((32, 32), True), ((20, 70), False)):
+        g = make_grids("complex", 12, shape, rng)
+        pos, goals = _tasks(g, rng)
+        lab = expert_labels(g, goals, cc)
+        got = optimal_moves(g, goals, pos, cc)
+        d0 = lab.dist[np.arange(len(g)), pos[:, 0], pos[:, 1]][:, None, None]
+        near = (lab.dist >= 0) & (lab.dist <= d0)
+        assert np.array_equal(got[near], lab.optimal[near])
+        assert not got[~near].any()
+    walled = np.ones((1, 8, 8), np.uint8)
+    walled[0, 1, 1] = walled[0, 6, 6] = 0  # the start cannot reach the goal
+    assert not optimal_moves(walled, np.array([[1, 1]]), np.array([[6, 6]])).any()

@@ -479,6 +479,19 @@ def bench_coordination_cmd(
     _bench("coordination", dict(locals()))
 
 
+@bench_app.command("plan")
+def bench_plan_cmd(
+    quick: Annotated[bool, Opt("--quick", help="1 episode instead of 2.")] = False,
+    size: Annotated[int, Opt(help="Map side (COMPLEX).", min=8)] = 256,
+    robots: Annotated[int, Opt(help="Robots per episode.", min=1)] = 32,
+    full_steps: Annotated[int, Opt(help="Steps the full-map VIN is timed on.", min=1)] = 2,
+    json_out: JsonOut = None,
+    seed: Seed = 0,
+) -> None:
+    """Planning per robot-step: the local planner against the full-map VIN, and both SPLs."""
+    _bench("plan", dict(locals()))
+
+
 @bench_app.command("vin")
 def bench_vin_cmd(
     quick: Annotated[bool, Opt("--quick", help="A quarter of the maps per size.")] = False,

@@ -205,6 +205,54 @@ def expert_labels(
     return ExpertLabels(dist, optimal)
 
 
+def optimal_moves(
+    grids: np.ndarray, goals: np.ndarray, starts: np.ndarray, corner_cutting: bool = True
+) -> np.ndarray:
+    """Optimal-action masks ``(B, H, W)`` uint8 of :func:`expert_labels` on every cell at most as
+    far from the goal as ``starts[i]`` — all a walk from the start toward the goal reads — and 0
+    beyond (and everywhere when the start cannot reach the goal). The BFS from the goal stops map
+    by map once it reaches the start and keeps no distances: what the local planner asks of every
+    robot at every step (:mod:`d2m2n.planning`), for a fraction of the work."""
+    grids, goals = _check(grids, goals)
+    starts = np.asarray(starts, np.int64)
+    b, h, w = grids.shape
+    words = (w + 63) // 64
+    out = np.zeros((b, h, w), np.uint8)
+    allow = np.stack(_allowed(_pack(grids == 0, words), corner_cutting))  # (8, B, H, words)
+    bits = np.zeros((b, h, w), dtype=bool)
+    bits[np.arange(b), goals[:, 0], goals[:, 1]] = True
+    frontier = _pack(bits, words)
+    visited = frontier.copy()
+    opt = np.zeros((NUM_ACTIONS, b, h, words), np.uint64)
+    row, word = starts[:, 0], starts[:, 1] // 64
+    bit = np.uint64(1) << (starts[:, 1] % 64).astype(np.uint64)
+    live = np.arange(b)  # the maps still searching, as indices into the batch
+    while live.size:
+        k = np.arange(live.size)
+        done = (visited[k, row, word] & bit) != 0
+        if done.any():  # reached the start: the masks of every nearer cell are final
+            for a in range(NUM_ACTIONS):
+                out[live[done]] |= _unpack(opt[a, done], w) << np.uint8(a)
+        reach = [
+            _shift(frontier, int(dr), int(dc)) & allow[a] for a, (dr, dc) in enumerate(ACTIONS)
+        ]
+        new = reach[0].copy()
+        for r_a in reach[1:]:
+            new |= r_a
+        new &= ~visited
+        keep = ~done & new.any((1, 2))  # a map with no new cell cannot reach its start: zeros
+        if not keep.all():
+            live, allow, frontier, visited = live[keep], allow[:, keep], new[keep], visited[keep]
+            opt, row, word, bit, new = opt[:, keep], row[keep], word[keep], bit[keep], new[keep]
+            reach = [r_a[keep] for r_a in reach]
+        else:
+            frontier = new
+        for a in range(NUM_ACTIONS):
+            opt[a] |= reach[a] & new
+        visited |= new
+    return out
+
+
 # --- the plain reference ------------------------------------------------------------------------
 
 

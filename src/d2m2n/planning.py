@@ -6,7 +6,9 @@ its way (docs/planner.md). The local planner keeps the VIN where it is exact and
 ``(2r+1)²`` window around the robot — and hands it a sub-goal:
 
 1. **Far field**: BFS from the goal on the planning map (walls: input > 0.5), the expert's own
-   batched kernel (:func:`d2m2n.expert.expert_labels`), giving every cell's optimal moves.
+   batched kernel, giving the optimal moves of every cell up to the robot's distance
+   (:func:`d2m2n.expert.optimal_moves`; every cell, :func:`d2m2n.expert.expert_labels`, where
+   the map stays the same for a whole leg and the field is kept).
 2. **Sub-goal**: follow those moves ``r`` steps from the robot (the goal itself when nearer).
    The prefix of a shortest path stays within ``r`` cells of the robot (a move changes a
    coordinate by at most one), so the window holds it whole.
@@ -15,8 +17,9 @@ its way (docs/planner.md). The local planner keeps the VIN where it is exact and
    the robot's cell and its neighbours. A VIN that plans the window optimally moves the robot
    onto a shortest path of the whole map: a shortest path to a cell on a shortest path is one.
 
-Cost per robot-step: one BFS over the map (milliseconds at 256×256, once per leg where the map
-does not change) and a VIN over ``(2r+1)²`` cells for ``K`` iterations, independent of the map.
+Cost per robot-step: one BFS out to the robot (about 3 ms at 256×256, once per leg where the
+map does not change) and a VIN over ``(2r+1)²`` cells for ``K`` iterations, independent of the
+map.
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from d2m2n.expert import expert_labels
+from d2m2n.expert import expert_labels, optimal_moves
 from d2m2n.models.vin import K_FACTOR, K_MARGIN
 from d2m2n.world import ACTIONS
 
@@ -111,12 +114,20 @@ class LocalPlanner:
         self.corner_cutting = corner_cutting
         self.k = math.ceil(K_FACTOR * (radius + 1)) + K_MARGIN
 
-    def far_field(self, maps: torch.Tensor, goals: np.ndarray) -> np.ndarray:
-        """Optimal-move masks ``(K, H, W)`` toward ``goals`` on ``maps`` (walls: > 0.5)."""
+    def far_field(
+        self, maps: torch.Tensor, goals: np.ndarray, pos: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Optimal-move masks ``(K, H, W)`` toward ``goals`` on ``maps`` (walls: > 0.5): on
+        every cell, or (``pos``) on the cells no farther from the goal than the robot, all that
+        one plan reads (:func:`d2m2n.expert.optimal_moves`, a fraction of the work)."""
         walls = (maps > 0.5).cpu().numpy().astype(np.uint8)
         g = np.asarray(goals, np.int64)
         walls[np.arange(len(g)), g[:, 0], g[:, 1]] = 0
-        return expert_labels(walls, g, self.corner_cutting).optimal
+        if pos is None:
+            return expert_labels(walls, g, self.corner_cutting).optimal
+        p = np.asarray(pos, np.int64)
+        walls[np.arange(len(p)), p[:, 0], p[:, 1]] = 0
+        return optimal_moves(walls, g, p, self.corner_cutting)
 
     @torch.no_grad()
     def near_logits(
@@ -137,7 +148,7 @@ class LocalPlanner:
         if len(maps) == 0:
             return torch.zeros(0, 8, 3, 3, device=maps.device)
         if optimal is None:
-            optimal = self.far_field(maps, goals)
+            optimal = self.far_field(maps, goals, pos)
         pos, goals = np.asarray(pos, np.int64), np.asarray(goals, np.int64)
         sub = subgoals(optimal, pos, r)
         # cut off from the goal on this map: aim at the goal, as far as the window reaches
