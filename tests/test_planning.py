@@ -146,3 +146,21 @@ def test_optimal_moves_are_the_expert_labels_up_to_the_start():
     walled = np.ones((1, 8, 8), np.uint8)
     walled[0, 1, 1] = walled[0, 6, 6] = 0  # the start cannot reach the goal
     assert not optimal_moves(walled, np.array([[1, 1]]), np.array([[6, 6]])).any()
+
+
+@pytest.mark.parametrize("margin", [0, 1, 3])
+def test_labels_near_are_the_expert_labels_near_the_start(margin):
+    """labels_near: expert_labels' distances and masks on every cell at most ``margin`` farther
+    from the goal than the start, -1 / 0 beyond; the start at the goal; a start cut off."""
+    from d2m2n.expert import labels_near
+
+    rng = np.random.default_rng(5 + margin)
+    g = make_grids("complex", 10, (26, 40), rng)
+    pos, goals = _tasks(g, rng)
+    pos[0] = goals[0]
+    lab = expert_labels(g, goals)
+    got = labels_near(g, goals, pos, margin=margin)
+    d0 = lab.dist[np.arange(len(g)), pos[:, 0], pos[:, 1]][:, None, None]
+    near = (lab.dist >= 0) & (lab.dist <= d0 + margin)
+    assert np.array_equal(got.dist[near], lab.dist[near]) and (got.dist[~near] == -1).all()
+    assert np.array_equal(got.optimal[near], lab.optimal[near]) and not got.optimal[~near].any()

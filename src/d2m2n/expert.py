@@ -210,29 +210,67 @@ def optimal_moves(
 ) -> np.ndarray:
     """Optimal-action masks ``(B, H, W)`` uint8 of :func:`expert_labels` on every cell at most as
     far from the goal as ``starts[i]`` — all a walk from the start toward the goal reads — and 0
-    beyond (and everywhere when the start cannot reach the goal). The BFS from the goal stops map
-    by map once it reaches the start and keeps no distances: what the local planner asks of every
-    robot at every step (:mod:`d2m2n.planning`), for a fraction of the work."""
+    beyond (and everywhere when the start cannot reach the goal): :func:`labels_near` without
+    distances, what the local planner asks of every robot at every step (:mod:`d2m2n.planning`)."""
+    return _labels_near(grids, goals, starts, corner_cutting, 0, False).optimal
+
+
+def labels_near(
+    grids: np.ndarray,
+    goals: np.ndarray,
+    starts: np.ndarray,
+    corner_cutting: bool = True,
+    margin: int = 1,
+) -> ExpertLabels:
+    """:func:`expert_labels` on every cell at most ``margin`` farther from the goal than
+    ``starts[i]`` (``dist`` ``-1`` and ``optimal`` 0 beyond): the BFS from the goal stops map by
+    map ``margin`` levels after it reaches the start — a planner at the start reads no more
+    (its neighbours are at most one level farther), for a fraction of the work on large maps
+    (256×256, a robot halfway: about a fifth)."""
+    return _labels_near(grids, goals, starts, corner_cutting, margin, True)
+
+
+def _labels_near(grids, goals, starts, corner_cutting, margin, with_dist) -> ExpertLabels:
     grids, goals = _check(grids, goals)
     starts = np.asarray(starts, np.int64)
     b, h, w = grids.shape
     words = (w + 63) // 64
-    out = np.zeros((b, h, w), np.uint8)
+    dist = np.full((b, h, w), UNREACHABLE, np.int16)
+    optimal = np.zeros((b, h, w), np.uint8)
     allow = np.stack(_allowed(_pack(grids == 0, words), corner_cutting))  # (8, B, H, words)
     bits = np.zeros((b, h, w), dtype=bool)
     bits[np.arange(b), goals[:, 0], goals[:, 1]] = True
     frontier = _pack(bits, words)
     visited = frontier.copy()
     opt = np.zeros((NUM_ACTIONS, b, h, words), np.uint64)
+    planes = np.zeros((0, b, h, words), np.uint64)  # binary digits of the distance, packed
     row, word = starts[:, 0], starts[:, 1] // 64
     bit = np.uint64(1) << (starts[:, 1] % 64).astype(np.uint64)
+    left = np.full(b, -1)  # levels still to run once the start is reached
+    grew = np.ones(b, bool)  # the last level added cells
     live = np.arange(b)  # the maps still searching, as indices into the batch
+    level = 0
     while live.size:
-        k = np.arange(live.size)
-        done = (visited[k, row, word] & bit) != 0
-        if done.any():  # reached the start: the masks of every nearer cell are final
+        reached = (visited[np.arange(live.size), row, word] & bit) != 0
+        left = np.where(reached & (left < 0), margin, left)
+        final = reached & ((left == 0) | ~grew)  # every cell this near is labelled
+        if final.any():
+            idx = live[final]
             for a in range(NUM_ACTIONS):
-                out[live[done]] |= _unpack(opt[a, done], w) << np.uint8(a)
+                optimal[idx] |= _unpack(opt[a, final], w) << np.uint8(a)
+            if with_dist:
+                d = np.zeros((idx.size, h, w), np.int16)
+                for j in range(len(planes)):
+                    d |= _unpack(planes[j, final], w).astype(np.int16) << j
+                dist[idx] = np.where(_unpack(visited[final], w) == 1, d, UNREACHABLE)
+        keep = ~final & grew  # (a map that stopped growing short of its start keeps nothing)
+        if not keep.all():
+            live, allow, visited, opt = live[keep], allow[:, keep], visited[keep], opt[:, keep]
+            planes, frontier, row, word = planes[:, keep], frontier[keep], row[keep], word[keep]
+            bit, left = bit[keep], left[keep]
+            if not live.size:
+                break
+        level += 1
         reach = [
             _shift(frontier, int(dr), int(dc)) & allow[a] for a, (dr, dc) in enumerate(ACTIONS)
         ]
@@ -240,17 +278,19 @@ def optimal_moves(
         for r_a in reach[1:]:
             new |= r_a
         new &= ~visited
-        keep = ~done & new.any((1, 2))  # a map with no new cell cannot reach its start: zeros
-        if not keep.all():
-            live, allow, frontier, visited = live[keep], allow[:, keep], new[keep], visited[keep]
-            opt, row, word, bit, new = opt[:, keep], row[keep], word[keep], bit[keep], new[keep]
-            reach = [r_a[keep] for r_a in reach]
-        else:
-            frontier = new
         for a in range(NUM_ACTIONS):
             opt[a] |= reach[a] & new
+        if with_dist:
+            if len(planes) < level.bit_length():
+                planes = np.concatenate([planes, np.zeros((1, *new.shape), np.uint64)])
+            for j in range(level.bit_length()):
+                if level >> j & 1:
+                    planes[j] |= new
+        grew = new.any((1, 2))
         visited |= new
-    return out
+        frontier = new
+        left = np.where(left > 0, left - 1, left)
+    return ExpertLabels(dist, optimal)
 
 
 # --- the plain reference ------------------------------------------------------------------------

@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from d2m2n.coordination import distance_scores
-from d2m2n.expert import FIRST_OPTIMAL, expert_labels
+from d2m2n.expert import FIRST_OPTIMAL, expert_labels, labels_near, optimal_moves
 from d2m2n.sim import StepInput, WorldConfig
 from d2m2n.world import ACTIONS, allowed_moves, share_beliefs
 
@@ -42,7 +42,7 @@ def belief_scores(
     if len(beliefs) == 0:
         return np.zeros((0, 9))
     maps = belief_maps(beliefs, pos, goals)
-    dist = expert_labels(maps, goals, corner_cutting).dist
+    dist = labels_near(maps, goals, pos, corner_cutting, margin=1).dist  # the 9 cells read
     return distance_scores(maps, dist, pos, goals, corner_cutting)
 
 
@@ -76,7 +76,7 @@ def plan_on_beliefs(
     if k == 0:
         return np.zeros(0, np.int64)
     maps = belief_maps(beliefs, pos, goals)
-    optimal = expert_labels(maps, goals, corner_cutting).optimal
+    optimal = optimal_moves(maps, goals, pos, corner_cutting)  # exact at the robot's cell
     a = FIRST_OPTIMAL[optimal[np.arange(k), pos[:, 0], pos[:, 1]]]
     stuck = np.flatnonzero(a < 0)
     if stuck.size:
