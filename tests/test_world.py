@@ -45,3 +45,21 @@ def test_allowed_moves_matches_plain_rule():
                 for c in range(7):
                     for a in range(8):
                         assert m[b, r, c, a] == move_allowed(grids[b], r, c, a, cc)
+
+
+def test_share_beliefs_is_the_or_of_seen_and_heard():
+    """The bit-packed belief exchange against its definition, robot by robot, at odd sizes."""
+    from d2m2n.world import share_beliefs
+
+    rng = np.random.default_rng(0)
+    for b, r, h, w in ((2, 4, 16, 16), (3, 5, 13, 29), (1, 1, 7, 9)):
+        prev = rng.random((b, r, h, w)) < 0.3
+        obs = (rng.random((b, r, h, w)) < 0.1).astype(np.uint8)
+        nb = rng.random((b, r, r)) < 0.4
+        want = prev | obs.astype(bool)
+        for e in range(b):
+            for i in range(r):
+                for j in range(r):
+                    if nb[e, i, j]:
+                        want[e, i] |= prev[e, j]
+        assert np.array_equal(share_beliefs(prev, obs, nb), want)

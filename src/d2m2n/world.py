@@ -88,5 +88,15 @@ def window_masks(pos: np.ndarray, shape: tuple[int, int], fov: int | np.ndarray)
 def share_beliefs(prev: np.ndarray, obs: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
     """The exact belief update: ``prev`` ``(B, R, H, W)`` OR the observations OR what each robot
     hears (``neighbours[b, i, j]``: ``i`` hears ``j``'s belief after the previous step)."""
-    received = (neighbours[..., None, None] & prev[:, None]).any(2)  # (B, R, H, W)
+    b, r, h, w = prev.shape
+    if r == 1 or not neighbours.any():
+        return prev | obs.astype(bool)
+    # bit-packed, 64 cells a word: (B, R, R, words) instead of (B, R, R, H, W) booleans
+    n = h * w
+    bits = np.zeros((b, r, -(-n // 64) * 8), np.uint8)
+    bits[..., : -(-n // 8)] = np.packbits(prev.reshape(b, r, n), axis=-1)
+    words = bits.view(np.uint64)  # (B, R, words)
+    heard = np.where(neighbours[..., None], words[:, None], np.uint64(0))  # (B, R, R, words)
+    got = np.bitwise_or.reduce(heard, axis=2).view(np.uint8)  # (B, R, bytes)
+    received = np.unpackbits(got, axis=-1, count=n).reshape(b, r, h, w).astype(bool)
     return prev | obs.astype(bool) | received
