@@ -607,6 +607,8 @@ def experiment_e8(
     teams: Annotated[str | None, E8("teams")] = None,
     families: Annotated[str | None, E8("families")] = None,
     maps: Annotated[str | None, E8("maps")] = None,
+    large_teams: Annotated[str | None, E8("large_teams")] = None,
+    large_episodes: Annotated[int | None, E8("large_episodes")] = None,
     workers: Workers = None,
     ray: RayAddress = None,
 ) -> None:

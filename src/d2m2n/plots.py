@@ -395,6 +395,59 @@ def plot_e8(path: str | os.PathLike, result: dict) -> None:
     plt.close(fig)
 
 
+def plot_e8_scale(path: str | os.PathLike, result: dict, robots: int | None = None) -> None:
+    """E8 against the map size, teams of ``robots`` (default: the team run at the most sizes,
+    the larger on a tie): SPL (left) and the agent's time per
+    robot-step (right: planning, memory, messages and the world's step),
+    collisions ignored solid, blocked with PIBT dashed; COMPLEX circles, benchmark maps squares."""
+    from d2m2n.experiments.e8 import point_rule
+
+    if robots is None:
+        at = {
+            k: len({p["size"] for p in result["points"] if p["robots"] == k})
+            for k in {p["robots"] for p in result["points"]}
+        }
+        robots = max(at, key=lambda k: (at[k], k))
+    pts = [p for p in result["points"] if p["robots"] == robots]
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.6), dpi=110)
+    for agent in result["agents"]:
+        c, _, label = AGENT_STYLE.get(agent, ("#333333", ".", agent))
+        for rule, ls in (("ignore", "-"), ("pibt", "--")):
+            for fam, marker in (("complex", "o"), ("mapf", "s")):
+                have = sorted(
+                    (p["size"], p["agents"][agent])
+                    for p in pts
+                    if point_rule(p) == rule and p["family"] == fam and agent in p["agents"]
+                )
+                if not have:
+                    continue
+                xs = [x for x, _ in have]
+                name = f"{label}, {RULE_NAMES[rule]}" if fam == "complex" else None
+                left.plot(xs, [a["spl"] for _, a in have], ls, color=c, marker=marker, label=name)
+                ms = [
+                    1e3 * a["wall_seconds"] / max(a["robot_steps"], 1)
+                    if "wall_seconds" in a
+                    else np.nan
+                    for _, a in have
+                ]
+                right.plot(xs, ms, ls, color=c, marker=marker)
+    for ax in (left, right):
+        ax.set_xscale("log", base=2)
+        sizes = sorted({p["size"] for p in pts})
+        ax.set_xticks(sizes, [str(x) for x in sizes])
+        ax.set_xlabel("map side")
+        ax.grid(alpha=0.3)
+    left.set_ylim(0, 1.02)
+    left.set_ylabel("SPL")
+    right.set_yscale("log")
+    right.set_ylabel("ms per robot-step (agent + world)")
+    left.legend(fontsize=7, loc="lower left")
+    fig.suptitle(f"E8 against the map size: {robots} robots; circles COMPLEX, squares benchmark")
+    fig.tight_layout()
+    atomic_save(path, lambda f: fig.savefig(f, format="png"))
+    plt.close(fig)
+
+
 def plot_messages(path: str | os.PathLike, result: dict) -> None:
     """SPL against bytes per message, a panel a map size: D2M2N's quantised and float32
     messages, the Oracle's bit-packed map, and the Oracle without communication (0 bytes, a
