@@ -471,11 +471,12 @@ def test_e8_tiny_resumes_and_is_in_the_report(tmp_path, monkeypatch):
     small = {"sizes": (16,), "teams": (2,), "families": ("complex",), "progress": False}
     one = e8.run_e8(tmp_path / "w1", episodes=2, **small)
     two = e8.run_e8(tmp_path / "w2", episodes=2, workers=2, **{**small, "teams": (2, 3)})
-    assert [p for p in two["points"] if p["robots"] == 2] == one["points"]
+    same = e8.without_timings  # each agent's wall seconds are measured, the rest computed
+    assert same([p for p in two["points"] if p["robots"] == 2]) == same(one["points"])
     assert [p["robots"] for p in two["points"]] == [2, 2, 2, 3, 3, 3]
     if importlib.util.find_spec("ray"):  # the same sweep on a 2-CPU embedded Ray cluster
         three = e8.run_e8(tmp_path / "ray", episodes=2, ray="local", workers=2, **small)
-        assert three["points"] == one["points"]
+        assert same(three["points"]) == same(one["points"])
     assert (
         "## E8" in section and "![E8](e8/e8.png)" in section and "| complex | 16 | 2 |" in section
     )

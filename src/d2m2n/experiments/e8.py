@@ -228,6 +228,23 @@ def run_point(sc: Scenarios, size: int, rule: str, seed: int) -> dict:
     return out
 
 
+TIMINGS = ("wall_seconds",)
+"""What a point keeps that is measured, not computed: it differs between runs of the same seeds."""
+
+
+def without_timings(points: list[dict]) -> list[dict]:
+    """``points`` with :data:`TIMINGS` left out: what the same seeds give on any machine."""
+    return [
+        p
+        | {
+            "agents": {
+                a: {k: v for k, v in m.items() if k not in TIMINGS} for a, m in p["agents"].items()
+            }
+        }
+        for p in points
+    ]
+
+
 OLD_NAMES = {"oracle-own": "oracle-alone"}
 """Agent names of points kept from before a rename: the Oracle without communication."""
 
