@@ -187,3 +187,13 @@ def test_e8_runs_large_maps_with_their_own_teams_and_benchmark_maps(tmp_path):
     assert ("complex", 128, 4, 5) not in got and len(got) == 2 + 2 * 2 * 2
     sc = e8.scenarios("mapf", 128, 3, 2)
     assert sc.grids.shape == (2, 128, 128) and sc.meta["maps"] == list(e8.MAPF_MAPS[128])
+
+
+def test_planning_is_refused_for_agents_without_a_vin():
+    from d2m2n.errors import D2M2NError
+
+    sc = generate_scenarios("complex", 16, 1, robots=2, seed=1)
+    with pytest.raises(D2M2NError, match="--planning is for vin"):
+        evaluate(sc, agent="oracle", planning="local")
+    with pytest.raises(D2M2NError, match="unknown planning"):
+        evaluate(sc, agent="d2m2n", planning="window")

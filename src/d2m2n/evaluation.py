@@ -40,6 +40,10 @@ def summarize(sc: Scenarios, res: RolloutResult | SimResult) -> dict:
     return out
 
 
+PLANNING_AGENTS = ("vin", "d2m2n", "d2m2n-own", "d2m2n-paper")
+"""The agents whose VIN plans the whole map or a window (``--planning``)."""
+
+
 @dataclass(frozen=True)
 class EvaluateConfig:
     """What ``d2m2n evaluate`` runs beside the world's rules (:class:`d2m2n.sim.WorldConfig`):
@@ -122,6 +126,10 @@ class EvaluateConfig:
 
         check_agent(self.agent)
         check_planning(self.planning)
+        if self.planning != "auto" and self.agent not in PLANNING_AGENTS:
+            raise D2M2NError(
+                f"{flag('planning')} is for {', '.join(PLANNING_AGENTS)}, not {self.agent}"
+            )
         if self.belief not in (None, *BELIEFS):
             raise D2M2NError(f"unknown belief {self.belief!r}; choose one of {', '.join(BELIEFS)}")
         if self.threshold is not None and not 0.0 < self.threshold < 1.0:
