@@ -157,9 +157,7 @@ def _write_json(path: Path | None, obj: dict) -> None:
 
 @app.command()
 def generate(
-    dataset: Annotated[
-        Literal["simple", "complex", "movingai", "mapf"], GEN("dataset", argument=True)
-    ],
+    dataset: Annotated[str, GEN("dataset", argument=True)],
     out: Annotated[Path, Opt(help="Scenario file to write (.npz).", callback=_file_target)],
     size: Annotated[int | None, GEN("size")] = None,
     width: Annotated[int | None, GEN("width")] = None,
@@ -170,9 +168,9 @@ def generate(
     stats: Annotated[bool, GEN("stats", "--stats")] = False,
     map_file: Annotated[Path | None, GEN("map_file", "--map")] = None,
     scen: Annotated[list[Path] | None, GEN("scen")] = None,
-    rule: Annotated[Literal["simple", "complex", "any"] | None, GEN("rule")] = None,
+    rule: Annotated[str | None, GEN("rule")] = None,
     no_corner_cutting: NoCornerCutting = False,
-    style: Annotated[Literal["project", "authors"] | None, GEN("style")] = None,
+    style: Annotated[str | None, GEN("style")] = None,
 ) -> None:
     """Generate a scenario file: maps, starts and goal chains obeying the dataset's rule."""
     _run(GEN, dict(locals(), corner_cutting=not no_corner_cutting))
@@ -187,7 +185,7 @@ def labels(
     seed: Annotated[int | None, LABELS("seed")] = None,
     goals_per_map: Annotated[int | None, LABELS("goals_per_map")] = None,
     test_fraction: Annotated[float | None, LABELS("test_fraction")] = None,
-    style: Annotated[Literal["project", "authors"] | None, LABELS("style")] = None,
+    style: Annotated[str | None, LABELS("style")] = None,
 ) -> None:
     """Dense expert-label dataset: every free cell of each (map, goal), train/test split by map."""
     _run(LABELS, locals())

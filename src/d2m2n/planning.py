@@ -31,6 +31,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from d2m2n.errors import D2M2NError
 from d2m2n.expert import expert_labels, optimal_moves
 from d2m2n.models.vin import K_FACTOR, K_MARGIN
 from d2m2n.world import ACTIONS
@@ -66,8 +67,6 @@ def one_thread():
 def check_planning(planning: str) -> None:
     """One line naming the choices when ``planning`` is not one of them."""
     if planning not in PLANNINGS:
-        from d2m2n.errors import D2M2NError
-
         raise D2M2NError(f"unknown planning {planning!r}; choose one of {', '.join(PLANNINGS)}")
 
 

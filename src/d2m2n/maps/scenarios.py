@@ -24,7 +24,14 @@ import numpy as np
 from d2m2n.errors import D2M2NError
 from d2m2n.expert import expert_labels
 from d2m2n.io import atomic_save
-from d2m2n.maps.generators import DATASET_RULE, RULES, make_grids, sample_tasks, shape_of
+from d2m2n.maps.generators import (
+    DATASET_RULE,
+    RULES,
+    STYLES,
+    make_grids,
+    sample_tasks,
+    shape_of,
+)
 
 MAX_SIDE = 4096  # larger maps are refused (a scenario is a grid a robot plans on, not a raster)
 MAX_BYTES = 4 << 30  # refuse files that would unpack to more than this
@@ -141,6 +148,10 @@ class GenerateConfig:
     def check(self) -> None:
         if self.dataset not in DATASETS:
             raise D2M2NError(f"unknown dataset {self.dataset!r}; choose from {', '.join(DATASETS)}")
+        if self.rule not in RULES:
+            raise D2M2NError(f"unknown pair rule {self.rule!r}; choose one of {', '.join(RULES)}")
+        if self.style not in STYLES:
+            raise D2M2NError(f"unknown style {self.style!r}; choose one of {', '.join(STYLES)}")
         if self.scen and self.dataset != "mapf":
             raise D2M2NError("--scen is for mapf")
         if self.width is not None and self.dataset in ("movingai", "mapf"):
