@@ -22,6 +22,7 @@ from collections import deque
 from typing import NamedTuple
 
 import numpy as np
+import scipy.ndimage
 import scipy.sparse
 import scipy.sparse.csgraph
 
@@ -122,33 +123,20 @@ def _allowed(free: np.ndarray, corner_cutting: bool) -> list[np.ndarray]:
 def reachable(
     grids: np.ndarray, goals: np.ndarray, starts: np.ndarray, corner_cutting: bool = True
 ) -> np.ndarray:
-    """``(B,)`` bool: can ``starts[i]`` reach ``goals[i]`` on ``grids[i]``? The flood fill of
-    :func:`expert_labels` without distances or action sets, stopped once every start is
-    reached: the same answer as ``expert_labels(...).dist[start] != UNREACHABLE``, for a
-    fraction of the work (the D2M2N agent asks it of every robot at every step)."""
+    """``(B,)`` bool: can ``starts[i]`` reach ``goals[i]`` on ``grids[i]``? The same answer as
+    ``expert_labels(...).dist[start] != UNREACHABLE`` from one connected-component labelling of
+    the free cells (``scipy.ndimage.label``; the D2M2N agent asks it of every robot at every
+    step): with corner cutting every diagonal between free cells is a move (8-connected);
+    without, a diagonal needs both sides free, so it joins nothing the sides do not (4-connected)."""
     grids, goals = _check(grids, goals)
-    b, h, w = grids.shape
-    words = (w + 63) // 64
-    allow = _allowed(_pack(grids == 0, words), corner_cutting)
-    bits = np.zeros((b, h, w), dtype=bool)
-    bits[np.arange(b), goals[:, 0], goals[:, 1]] = True
-    visited = _pack(bits, words)
-    bits[:] = False
-    bits[np.arange(b), starts[:, 0], starts[:, 1]] = True
-    start = _pack(bits, words)
-    frontier = visited
-    while True:
-        done = ((visited & start) != 0).any((1, 2))
-        if done.all():
-            return done
-        new = np.zeros_like(frontier)
-        for a, (dr, dc) in enumerate(ACTIONS):
-            new |= _shift(frontier, int(dr), int(dc)) & allow[a]
-        new &= ~visited
-        if not new.any():
-            return done
-        visited |= new
-        frontier = new
+    starts = np.asarray(starts, np.int64)
+    b = np.arange(grids.shape[0])
+    structure = np.zeros((3, 3, 3), bool)  # no link between the maps of the batch
+    structure[1] = True if corner_cutting else [[0, 1, 0], [1, 1, 1], [0, 1, 0]]
+    labels, _ = scipy.ndimage.label(grids == 0, structure)
+    at_start = labels[b, starts[:, 0], starts[:, 1]]
+    same = (starts == goals).all(1)
+    return same | ((at_start != 0) & (at_start == labels[b, goals[:, 0], goals[:, 1]]))
 
 
 def expert_labels(

@@ -37,6 +37,7 @@ from d2m2n.checkpoints import default_message_bits, load_memory
 from d2m2n.coordination import rank_with_wait
 from d2m2n.errors import D2M2NError
 from d2m2n.expert import reachable
+from d2m2n.models.grid_crops import CROPS_FROM, decode_changed
 from d2m2n.planning import RADIUS, LocalPlanner, check_planning, uses_window
 from d2m2n.sim import StepInput, WorldConfig
 from d2m2n.world import ACTIONS, allowed_moves, share_beliefs
@@ -157,6 +158,16 @@ class D2M2NAgent:
         with torch.no_grad():
             m0 = self.mm.initial(1, self.device)  # (1, C)
         self.memory = m0.expand(n * robots, -1).reshape(n, robots, -1).clone()
+        # On large maps a grid memory runs on crops (d2m2n.models.grid_crops): each view encoded
+        # around itself, and only the tiles near changed embedding cells decoded again, from
+        # the embedding the last decoded logits belong to.
+        self.crops = self.mm.cfg.kind == "grid" and min(shape) >= CROPS_FROM
+        self.m0 = m0[0] if self.crops else None
+        if self.crops:
+            with torch.no_grad():
+                logits0 = self.mm.decode(m0)[0]
+            self.decoded = self.memory.clone()
+            self.logits = logits0.expand(n, robots, *shape).clone()
         self.last_belief = np.zeros((n, robots, *shape), np.float32)
         self.exact = np.zeros((n, robots, *shape), bool)
         # Own readings of each cell over the last `recent` steps (all of them for d2m2n-own),
@@ -218,11 +229,20 @@ class D2M2NAgent:
             self.links.step(step.t, step.episodes, self._blocks(sent), step.neighbours)
         obs = torch.from_numpy(step.obs).to(self.device, torch.float32)
         adj = torch.from_numpy(step.neighbours).to(self.device)
-        new = self.mm.step(prev, obs, sent, adj)
+        new = self.mm.step(prev, obs, sent, adj, self.m0)
         alive = torch.from_numpy(step.alive).to(self.device)[..., None]
         self.memory[e] = torch.where(alive, new, prev)  # failed robots keep (and send) nothing new
         b, r = step.obs.shape[:2]
-        prob = torch.sigmoid(self.mm.decode(new.reshape(b * r, -1))).view(b, r, *obs.shape[2:])
+        flat = new.reshape(b * r, -1)
+        if self.crops:
+            shape = self.logits.shape[2:]
+            logits = decode_changed(
+                self.mm, flat, self.decoded[e].flatten(0, 1), self.logits[e].flatten(0, 1)
+            ).view(b, r, *shape)
+            self.decoded[e], self.logits[e] = new, logits
+        else:
+            logits = self.mm.decode(flat).view(b, r, *obs.shape[2:])
+        prob = torch.sigmoid(logits)
         self.last_belief[step.episodes] = prob.cpu().numpy()
         return prob
 

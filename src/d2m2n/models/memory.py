@@ -308,19 +308,34 @@ class MemoryModule(nn.Module):
         obs: torch.Tensor,
         messages: torch.Tensor,
         neighbours: torch.Tensor,
+        m0: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """One memory update for a team, batched over episodes.
 
         Args:
             memory: ``(B, R, C)`` each robot's ``m^{t-1}`` (also what it sends now).
-            obs: ``(B, R, S, S)`` observations.
+            obs: ``(B, R, H, W)`` observations.
             messages: ``(B, R, C)`` what each robot sends (normally ``memory``).
             neighbours: ``(B, R, R)`` bool, ``[b, i, j]``: ``i`` hears ``j``.
+            m0: ``(C,)`` the encoding of an empty map, given to a grid memory without
+                gradients: it then encodes each view on a crop around it, and folds all
+                messages in one gather (:mod:`d2m2n.models.grid_crops`; the same numbers).
         Returns:
             ``(B, R, C)`` the new memories ``m^t``.
         """
         b, r, h = memory.shape
-        enc = self.encode(obs.reshape(b * r, *obs.shape[2:])).view(b, r, h)
+        flat = obs.reshape(b * r, *obs.shape[2:])
+        if m0 is not None and self.cfg.kind == "grid" and not torch.is_grad_enabled():
+            from d2m2n.models.grid_crops import encode_sparse
+
+            out = torch.maximum(memory, encode_sparse(self, flat, m0).view(b, r, h))
+            e, i, j = torch.nonzero(neighbours, as_tuple=True)  # i hears j in episode e
+            if e.numel():  # the max aggregator: order-free, each message once
+                into = (e * r + i)[:, None].expand(-1, h)
+                got = messages.reshape(b * r, h)[e * r + j]
+                out = out.view(b * r, h).scatter_reduce(0, into, got, "amax")
+            return out.view(b, r, h)
+        enc = self.encode(flat).view(b, r, h)
         out = self.agg_obs(memory, enc)  # (B, R, C)
         for j in range(r):  # neighbours in ascending id
             hear = neighbours[:, :, j, None]  # (B, R, 1)
