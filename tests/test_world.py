@@ -1,6 +1,6 @@
 import numpy as np
 
-from d2m2n.world import ACTION_NAMES, ACTIONS, allowed_moves, is_free, move_allowed
+from d2m2n.world import ACTION_NAMES, ACTIONS, allowed_moves, is_free, move_allowed, moves_at
 
 
 def test_action_order_matches_the_authors():
@@ -45,6 +45,16 @@ def test_allowed_moves_matches_plain_rule():
                 for c in range(7):
                     for a in range(8):
                         assert m[b, r, c, a] == move_allowed(grids[b], r, c, a, cc)
+
+
+def test_moves_at_reads_the_whole_map_masks_at_each_position():
+    rng = np.random.default_rng(1)
+    grids = (rng.random((40, 6, 9)) < 0.35).astype(np.uint8)
+    pos = np.stack([rng.integers(0, 6, 40), rng.integers(0, 9, 40)], 1)
+    pos[:4] = [[0, 0], [5, 8], [0, 8], [5, 0]]  # the corners: outside is occupied
+    for cc in (True, False):
+        want = allowed_moves(grids, cc)[np.arange(40), pos[:, 0], pos[:, 1]]
+        np.testing.assert_array_equal(moves_at(grids, pos, cc), want)
 
 
 def test_share_beliefs_is_the_or_of_seen_and_heard():

@@ -108,6 +108,22 @@ def _shift(x: np.ndarray, dr: int, dc: int) -> np.ndarray:
     return out
 
 
+def _shifted(x: np.ndarray) -> np.ndarray:
+    """``(8, ...)``: ``_shift(x, dr, dc)`` for every action ``(dr, dc)`` of :data:`ACTIONS`,
+    each column shift made once and the row shifts written into one array."""
+    cols = {0: x, 1: _shift(x, 0, 1), -1: _shift(x, 0, -1)}
+    out = np.zeros((NUM_ACTIONS, *x.shape), x.dtype)
+    for a, (dr, dc) in enumerate(ACTIONS):
+        y = cols[int(dc)]
+        if dr > 0:
+            out[a, :, :-dr] = y[:, dr:]
+        elif dr < 0:
+            out[a, :, -dr:] = y[:, :dr]
+        else:
+            out[a] = y
+    return out
+
+
 def _allowed(free: np.ndarray, corner_cutting: bool) -> list[np.ndarray]:
     """``allow[a][s]`` (packed): the move ``s -> s+a`` passes the corner rule (``s+a`` itself is
     free: it is in the frontier). With corner cutting every move from a free cell is fine."""
@@ -155,27 +171,21 @@ def expert_labels(
     b, h, w = grids.shape
     words = (w + 63) // 64
     free = _pack(grids == 0, words)  # (B, H, words)
-    allow = _allowed(free, corner_cutting)
+    allow = np.stack(_allowed(free, corner_cutting))  # (8, B, H, words)
     goal_bits = np.zeros((b, h, w), dtype=bool)
     goal_bits[np.arange(b), goals[:, 0], goals[:, 1]] = True
     frontier = _pack(goal_bits, words)  # (B, H, words): level 0
     visited = frontier.copy()
     planes: list[np.ndarray] = []  # binary digits of the distance, packed
-    opt = [np.zeros_like(free) for _ in range(NUM_ACTIONS)]
+    opt = np.zeros_like(allow)
     level = 0
     while True:
         level += 1
-        reach = [
-            _shift(frontier, int(dr), int(dc)) & allow[a] for a, (dr, dc) in enumerate(ACTIONS)
-        ]  # reach[a][s]: s+a is on the previous level and the move is legal
-        new = reach[0].copy()
-        for r_a in reach[1:]:
-            new |= r_a
-        new &= ~visited
+        reach = _shifted(frontier) & allow  # reach[a][s]: s+a on the last level, a legal move
+        new = np.bitwise_or.reduce(reach, 0) & ~visited
         if not new.any():
             break
-        for a in range(NUM_ACTIONS):
-            opt[a] |= reach[a] & new
+        opt |= reach & new
         for j in range(level.bit_length()):
             if j == len(planes):
                 planes.append(np.zeros_like(free))
@@ -259,15 +269,9 @@ def _labels_near(grids, goals, starts, corner_cutting, margin, with_dist) -> Exp
             if not live.size:
                 break
         level += 1
-        reach = [
-            _shift(frontier, int(dr), int(dc)) & allow[a] for a, (dr, dc) in enumerate(ACTIONS)
-        ]
-        new = reach[0].copy()
-        for r_a in reach[1:]:
-            new |= r_a
-        new &= ~visited
-        for a in range(NUM_ACTIONS):
-            opt[a] |= reach[a] & new
+        reach = _shifted(frontier) & allow  # (8, live, H, words)
+        new = np.bitwise_or.reduce(reach, 0) & ~visited
+        opt |= reach & new
         if with_dist:
             if len(planes) < level.bit_length():
                 planes = np.concatenate([planes, np.zeros((1, *new.shape), np.uint64)])

@@ -69,6 +69,16 @@ def allowed_moves(grids: np.ndarray, corner_cutting: bool = True) -> np.ndarray:
     return out
 
 
+def moves_at(grids: np.ndarray, pos: np.ndarray, corner_cutting: bool = True) -> np.ndarray:
+    """``allowed_moves(grids)[k, pos[k, 0], pos[k, 1]]`` ``(K, 8)`` for maps ``(K, H, W)``,
+    read on the 3×3 block around each position alone (outside the map: occupied)."""
+    k = np.arange(len(grids))[:, None, None]
+    span = np.arange(3)
+    padded = np.pad(grids != 0, [(0, 0), (1, 1), (1, 1)], constant_values=True)
+    rows, cols = pos[:, 0, None, None] + span[:, None], pos[:, 1, None, None] + span[None, :]
+    return allowed_moves(padded[k, rows, cols], corner_cutting)[:, 1, 1]
+
+
 def check_fov(fov: int) -> None:
     """A field of view is a positive odd side ``F = 2Z + 1``; a clear error otherwise."""
     if fov < 1 or fov % 2 == 0:

@@ -40,7 +40,7 @@ from d2m2n.expert import reachable
 from d2m2n.models.grid_crops import CROPS_FROM, decode_changed
 from d2m2n.planning import RADIUS, LocalPlanner, check_planning, uses_window
 from d2m2n.sim import StepInput, WorldConfig
-from d2m2n.world import ACTIONS, allowed_moves, share_beliefs
+from d2m2n.world import ACTIONS, moves_at, share_beliefs
 
 BELIEFS = ("prob", "threshold", "exact")
 THRESHOLDS = {"threshold": 0.95, "own_threshold": 0.95}
@@ -339,7 +339,6 @@ class D2M2NAgent:
         if bi.size == 0:
             return bi, ri, torch.zeros(0, 8), torch.zeros(0, 8, 3, 3)
         pos, goal = step.pos[bi, ri], step.goal[bi, ri]
-        k = np.arange(bi.size)
         if self.local is not None:
             near = self.local.near_logits(belief, goal, pos)
         else:
@@ -356,7 +355,7 @@ class D2M2NAgent:
         if self.trust_observation:
             legal = np.zeros((bi.size, 8), bool)
             for occupied in self._move_masks(prob, cut, step, bi, ri):  # most cautious first
-                ok = allowed_moves(occupied, self.corner_cutting)[k, pos[:, 0], pos[:, 1]]
+                ok = moves_at(occupied, pos, self.corner_cutting)
                 free = ~legal.any(1) & ok.any(1)
                 legal[free] = ok[free]
             legal[~legal.any(1)] = True  # boxed in by its readings (noise): let the VIN choose
