@@ -81,8 +81,15 @@ class E8Config:
     large_episodes: int = 10
     """Episodes per point at the map sizes above 64."""
 
-    QUICK: ClassVar[dict] = {"teams": (4, 8, 16), "episodes": 10, "large_episodes": 1}
-    """``--quick``: teams 4, 8, 16 and 10 episodes a point (1 above 64 a side)."""
+    QUICK: ClassVar[dict] = {
+        "teams": (4, 16),
+        "episodes": 10,
+        "sizes": SIZES + LARGE_SIZES,
+        "large_teams": (16,),
+        "large_episodes": 1,
+    }
+    """``--quick``: every size (16 to 256); teams 4 and 16 with 10 episodes a point up to 64
+    a side, 16 robots and 1 episode above."""
 
     def check(self) -> None:
         bad = [x for x in self.families if x not in FAMILIES] + [x for x in self.sizes if x < 4]

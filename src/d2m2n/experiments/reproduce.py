@@ -214,7 +214,7 @@ def plan_experiment(name: str, d: Path, settings: dict) -> Plan:
             d,
             min(n, e8.QUICK["episodes"] if quick else e8.EPISODES),
             e8.SIZES,
-            e8.QUICK["teams"] if quick else e8.TEAMS,
+            tuple(sorted({k for _, _, k in e8.HEADLINE})) if quick else e8.TEAMS,
             e8.FAMILIES if (maps_dir / "room-64-64-8.map").is_file() else ("complex",),
             maps_dir,
             command=command,
