@@ -45,23 +45,21 @@ Dataset = Literal["simple", "complex"]  # the two generators of the paper
 # -- option pieces shared by the commands ----------------------------------------------------
 
 
-def _file_target(value: Path | None) -> Path | None:
+def _target(folder: bool):
+    """The callback checking an output file (or folder) writable before any work."""
     from d2m2n.io import check_output
 
-    return None if value is None else check_output(value)
+    return lambda value: None if value is None else check_output(value, folder=folder)
 
 
-def _folder_target(value: Path | None) -> Path | None:
-    from d2m2n.io import check_output
-
-    return None if value is None else check_output(value, folder=True)
+_file_target = _target(False)
 
 
 OutDir = Annotated[
     Path,
     Opt(
         help="Folder for what the command writes (created; checked writable before any work).",
-        callback=_folder_target,
+        callback=_target(True),
     ),
 ]
 
@@ -102,8 +100,13 @@ GEN = _configured("maps/scenarios.py", "GenerateConfig")
 LABELS = _configured("maps/labels.py", "LabelsConfig")
 DEMO = _configured("demo.py", "DemoConfig")
 SWEEP = _configured("sweep.py", "SweepConfig")
+B_EXPERT = _configured("bench/expert.py", "BenchExpertConfig")
+B_SIM = _configured("bench/sim.py", "BenchSimConfig")
+B_COORD = _configured("bench/coordination.py", "BenchCoordinationConfig")
+B_PLAN = _configured("bench/plan.py", "BenchPlanConfig")
+B_VIN = _configured("bench/vin.py", "BenchVINConfig")
+B_TRAIN = _configured("bench/train.py", "BenchTrainConfig")
 
-Seed = Annotated[int, Opt(help="Seed of every random draw: same seed, same result.")]
 Quick = Annotated[bool, Opt("--quick", help="A small run on the shipped checkpoints or tiny data.")]
 Resume = Annotated[
     bool, Opt("--resume", help="Continue the interrupted run in --out from its saved state.")
@@ -116,40 +119,24 @@ Workers = Annotated[int | None, SWEEP("workers", min=1)]
 RayAddress = Annotated[str | None, SWEEP("ray", "--ray")]
 
 
-def _sweep(given: dict) -> dict:
-    """``--workers`` (default: the cores) and ``--ray``, checked before any work."""
-    from d2m2n.sweep import SweepConfig
-
-    return build(SweepConfig, False, **given).options()
-
-
-def _train(module: str, given: dict) -> None:
-    """Train, and print what was written (rank 0 of a torchrun job only)."""
-    from d2m2n.train import run_trainer
-
-    res, what = run_trainer(module, given)
-    if res.card:
-        typer.echo(f"wrote {what} in {given['out']}: {res.summary}")
-
-
 def _run(maker: functools.partial, given: dict, *lead) -> None:
     """Build the config of ``maker`` from the command's options (``--quick``: its preset), run
-    its module's ``command`` into ``--out`` (on ``--workers`` / ``--ray`` where the command has
-    them) and print what it returns."""
+    its module's ``command`` on ``lead``, the config and where the command writes (``--out``,
+    else ``--json``; with ``--workers`` / ``--ray`` and ``--resume`` where the command has them)
+    and print what it returns (a torchrun rank that does not write returns nothing)."""
     import importlib
 
     module, cls = maker.args
     mod = importlib.import_module("d2m2n." + module.removesuffix(".py").replace("/", "."))
     cfg = build(getattr(mod, cls), given.get("quick", False), **given)
-    sweep = _sweep(given) if "workers" in given else {}
-    typer.echo(mod.command(*lead, cfg, given["out"], **sweep))
+    extra = {"resume": given["resume"]} if "resume" in given else {}
+    if "workers" in given:  # --workers (default: the cores) and --ray, checked before any work
+        from d2m2n.sweep import SweepConfig
 
-
-def _write_json(path: Path | None, obj: dict) -> None:
-    from d2m2n.io import atomic_write_json
-
-    if path is not None:
-        atomic_write_json(path, obj)
+        extra |= build(SweepConfig, False, **given).options()
+    text = mod.command(*lead, cfg, given.get("out", given.get("json_out")), **extra)
+    if text:
+        typer.echo(text)
 
 
 # -- data ------------------------------------------------------------------------------------
@@ -229,16 +216,10 @@ def evaluate(
     json_out: JsonOut = None,
 ) -> None:
     """Roll an agent out on scenarios and report ASA, SPL and success rate."""
-    from d2m2n.evaluation import EvaluateConfig, summary_line
-    from d2m2n.evaluation import evaluate as run
     from d2m2n.sim import WorldConfig
 
     given = dict(locals(), corner_cutting=not no_corner_cutting)
-    world = build(WorldConfig, False, **given)
-    cfg = build(EvaluateConfig, False, **given)
-    res = run(cfg.scenarios(scenarios), config=cfg, world=world) | {"scenarios": str(scenarios)}
-    _write_json(json_out, res)
-    typer.echo(summary_line(res))
+    _run(EVAL, given, scenarios, build(WorldConfig, False, **given))
 
 
 PathsFile = Annotated[Path, typer.Argument(help="A paths file (d2m2n evaluate --paths).")]
@@ -256,16 +237,11 @@ def check_paths_cmd(
     """Replay a paths file against its scenarios and the world's rules, without the simulator:
     list every conflict and rule broken (exit 1 if any) and recompute the metrics (the corner
     rule: the file's, unless --no-corner-cutting)."""
-    from d2m2n.maps.scenarios import load_scenarios
-    from d2m2n.paths import check_paths, load_paths, report_lines
+    from d2m2n.paths import command
 
-    pos, present, meta = load_paths(paths)
-    cc = not no_corner_cutting and meta.get("world", {}).get("corner_cutting", True)
-    rep = check_paths(pos, present, load_scenarios(scenarios), bodies, cc)
-    m = rep.metrics
-    _write_json(json_out, m | {"conflicts": len(rep.conflicts), "violations": len(rep.violations)})
-    typer.echo(report_lines(rep))
-    if not rep.ok:
+    text, ok = command(paths, scenarios, bodies, not no_corner_cutting, json_out)
+    typer.echo(text)
+    if not ok:
         raise typer.Exit(1)
 
 
@@ -299,11 +275,7 @@ def evaluate_memory_cmd(
     json_out: JsonOut = None,
 ) -> None:
     """Reconstruction of OR-ed views (accuracy, obstacle IoU); with walks the drift curve too."""
-    from d2m2n.memory_eval import EvaluateMemoryConfig, summary_lines
-
-    res = build(EvaluateMemoryConfig, False, **locals()).run(maps)
-    _write_json(json_out, res)
-    typer.echo(summary_lines(res))
+    _run(EMEM, locals(), maps)
 
 
 # -- training --------------------------------------------------------------------------------
@@ -331,9 +303,8 @@ def train_vin_cmd(
 ) -> None:
     """Train the VIN planner on expert labels of generated maps (writes vin.safetensors, its
     card and history.json into --out)."""
-    given = dict(locals())
-    given |= {"vi_init": False if no_vi_init else None, "augment": False if no_augment else None}
-    _train("vin", given)
+    off = {"vi_init": False if no_vi_init else None, "augment": False if no_augment else None}
+    _run(VIN, locals() | off)
 
 
 @train_app.command("memory")
@@ -373,7 +344,7 @@ def train_mm_cmd(
 ) -> None:
     """Train the Memory Maintenance module (encoder, decoder, aggregator) on OR-ed views (writes
     mm.safetensors, its card and history.json into --out)."""
-    _train("memory", dict(locals()))
+    _run(MM, locals())
 
 
 train_app.command("mm", help="Old name of 'train memory' (still accepted).")(train_mm_cmd)
@@ -398,7 +369,7 @@ def train_d2m2n_cmd(
 ) -> None:
     """Fine-tune the memory and the VIN jointly, end to end, on simulated multi-robot teams
     (writes vin.safetensors, mm.safetensors, their cards and history.json into --out)."""
-    _train("d2m2n", dict(locals()))
+    _run(E2E, locals())
 
 
 @train_app.command("magat")
@@ -422,96 +393,82 @@ def train_magat_cmd(
     """Train the MAGAT baseline by imitation of BFS with on-policy relabelling (DAgger; writes
     magat.safetensors, its card and history.json into --out; under torchrun each process
     collects its own rounds; --resume re-collects the snapshot buffer)."""
-    _train("magat", dict(locals()))
+    _run(MAGAT, locals())
 
 
 # -- benchmarks ------------------------------------------------------------------------------
 
 
-def _bench(name: str, given: dict) -> None:
-    """Run ``d2m2n.bench.<name>.bench_<name>`` on the command's options (``--json``: where its
-    result goes), write its JSON, print its summary."""
-    import importlib
-
-    mod = importlib.import_module(f"d2m2n.bench.{name}")
-    json_out = given.pop("json_out")
-    res = getattr(mod, f"bench_{name}")(**given)
-    _write_json(json_out, res)
-    typer.echo(mod.summary(res))
-
-
 @bench_app.command("expert")
 def bench_expert(
-    quick: Annotated[bool, Opt("--quick", help="500 maps instead of 4000.")] = False,
+    quick: Annotated[bool, B_EXPERT("quick", "--quick")] = False,
+    seed: Annotated[int | None, B_EXPERT("seed")] = None,
     json_out: JsonOut = None,
-    seed: Seed = 0,
 ) -> None:
     """Batched BFS expert labels vs scipy.sparse.csgraph BFS per map, same maps, same run."""
-    _bench("expert", dict(locals()))
+    _run(B_EXPERT, locals())
 
 
 @bench_app.command("sim")
 def bench_sim_cmd(
-    quick: Annotated[bool, Opt("--quick", help="40 episodes instead of 200.")] = False,
-    agent: Annotated[str, Opt(help="d2m2n (the default; 16x16 only), oracle or expert.")] = "d2m2n",
+    quick: Annotated[bool, B_SIM("quick", "--quick")] = False,
+    agent: Annotated[str | None, B_SIM("agent")] = None,
+    seed: Annotated[int | None, B_SIM("seed")] = None,
+    repeat: Annotated[int | None, B_SIM("repeat")] = None,
+    size: Annotated[int | None, B_SIM("size")] = None,
+    robots: Annotated[int | None, B_SIM("robots")] = None,
     json_out: JsonOut = None,
-    seed: Seed = 0,
-    repeat: Annotated[int, Opt(help="Rounds of both loops, alternately; medians.")] = 1,
-    size: Annotated[int, Opt(help="Map side (COMPLEX); d2m2n needs 16.", min=5)] = 16,
-    robots: Annotated[int, Opt(help="Robots per episode.", min=1)] = 4,
 ) -> None:
     """Batched multi-robot simulator vs the plain per-robot reference loop, same run."""
-    _bench("sim", dict(locals()))
+    _run(B_SIM, locals())
 
 
 @bench_app.command("coordination")
 def bench_coordination_cmd(
-    quick: Annotated[bool, Opt("--quick", help="2 episodes instead of 8.")] = False,
-    agent: Annotated[str, Opt(help="d2m2n, d2m2n-own, oracle, expert or magat.")] = "d2m2n",
-    size: Annotated[int, Opt(help="Map side (COMPLEX).", min=8)] = 64,
-    robots: Annotated[int, Opt(help="Robots per episode.", min=2)] = 64,
+    quick: Annotated[bool, B_COORD("quick", "--quick")] = False,
+    agent: Annotated[str | None, B_COORD("agent")] = None,
+    size: Annotated[int | None, B_COORD("size")] = None,
+    robots: Annotated[int | None, B_COORD("robots")] = None,
+    seed: Annotated[int | None, B_COORD("seed")] = None,
     json_out: JsonOut = None,
-    seed: Seed = 0,
 ) -> None:
     """The coordination's share of a run's time, and batched PIBT vs the plain rule, same run."""
-    _bench("coordination", dict(locals()))
+    _run(B_COORD, locals())
 
 
 @bench_app.command("plan")
 def bench_plan_cmd(
-    quick: Annotated[bool, Opt("--quick", help="1 episode instead of 2.")] = False,
-    size: Annotated[int, Opt(help="Map side (COMPLEX).", min=8)] = 256,
-    robots: Annotated[int, Opt(help="Robots per episode.", min=1)] = 32,
-    full_steps: Annotated[int, Opt(help="Steps the full-map VIN is timed on.", min=1)] = 2,
+    quick: Annotated[bool, B_PLAN("quick", "--quick")] = False,
+    size: Annotated[int | None, B_PLAN("size")] = None,
+    robots: Annotated[int | None, B_PLAN("robots")] = None,
+    full_steps: Annotated[int | None, B_PLAN("full_steps")] = None,
+    seed: Annotated[int | None, B_PLAN("seed")] = None,
     json_out: JsonOut = None,
-    seed: Seed = 0,
 ) -> None:
     """Planning per robot-step: the local planner against the full-map VIN, and both SPLs."""
-    _bench("plan", dict(locals()))
+    _run(B_PLAN, locals())
 
 
 @bench_app.command("vin")
 def bench_vin_cmd(
-    quick: Annotated[bool, Opt("--quick", help="A quarter of the maps per size.")] = False,
+    quick: Annotated[bool, B_VIN("quick", "--quick")] = False,
+    seed: Annotated[int | None, B_VIN("seed")] = None,
+    repeat: Annotated[int | None, B_VIN("repeat")] = None,
     json_out: JsonOut = None,
-    seed: Seed = 0,
-    repeat: Annotated[int, Opt(help="Timed passes per size (the best counts).", min=1)] = 3,
 ) -> None:
     """VIN inference FLOP rate at 16/32/64 against the measured dense-matmul peak, same run."""
-    _bench("vin", dict(locals()))
+    _run(B_VIN, locals())
 
 
 @bench_app.command("train")
 def bench_train_cmd(
-    quick: Annotated[bool, Opt("--quick", help="3 minutes per recipe, not 30.")] = False,
-    budget_minutes: Annotated[
-        float | None, Opt("--budget", help="Minutes per recipe (overrides --quick).")
-    ] = None,
+    quick: Annotated[bool, B_TRAIN("quick", "--quick")] = False,
+    budget_minutes: Annotated[float | None, B_TRAIN("budget_minutes", "--budget")] = None,
+    seed: Annotated[int | None, B_TRAIN("seed")] = None,
     json_out: JsonOut = None,
-    seed: Seed = 0,
 ) -> None:
     """VIN training: project recipe vs the paper's, same data, same wall-clock budget."""
-    _bench("train", dict(locals()))
+    _run(B_TRAIN, locals())
 
 
 # -- experiments -----------------------------------------------------------------------------

@@ -322,3 +322,16 @@ def summary_line(res: dict) -> str:
             else ""
         )
     )
+
+
+def command(scenarios: Path, world: WorldConfig, cfg: EvaluateConfig, json_out: Path | None) -> str:
+    """``d2m2n evaluate``: ``cfg`` in ``world`` on the scenario file (or ``.map``)
+    ``scenarios``; writes the metrics to ``json_out`` (if given) and returns their line."""
+    from d2m2n.io import atomic_write_json
+
+    res = evaluate(cfg.scenarios(scenarios), config=cfg, world=world) | {
+        "scenarios": str(scenarios)
+    }
+    if json_out is not None:
+        atomic_write_json(json_out, res)
+    return summary_line(res)

@@ -169,3 +169,14 @@ def summary_lines(res: dict) -> str:
         f"{last['phantoms_unlooked']:.1f} on cells never looked at"
     )
     return "\n".join(lines)
+
+
+def command(maps: Path, cfg: EvaluateMemoryConfig, json_out: Path | None) -> str:
+    """``d2m2n evaluate-memory``: ``cfg`` on the maps of ``maps``; writes the result to
+    ``json_out`` (if given) and returns its lines."""
+    from d2m2n.io import atomic_write_json
+
+    res = cfg.run(maps)
+    if json_out is not None:
+        atomic_write_json(json_out, res)
+    return summary_lines(res)

@@ -29,8 +29,8 @@ import numpy as np
 from d2m2n import metrics
 from d2m2n.coordination import conflicts
 from d2m2n.errors import D2M2NError
-from d2m2n.io import atomic_save
-from d2m2n.maps.scenarios import Scenarios, leg_lengths
+from d2m2n.io import atomic_save, atomic_write_json
+from d2m2n.maps.scenarios import Scenarios, leg_lengths, load_scenarios
 from d2m2n.world import move_allowed
 
 
@@ -197,3 +197,18 @@ def team_metrics(on_goal: np.ndarray, goal_time: np.ndarray) -> dict:
         "makespan": float(goal_time[solved].max(1).mean()) if solved.any() else None,
         "solved_episodes": int(solved.sum()),
     }
+
+
+def command(
+    paths: Path, scenarios: Path, bodies: bool, corner_cutting: bool, json_out: Path | None
+) -> tuple[str, bool]:
+    """``d2m2n check-paths``: replay the paths file ``paths`` against ``scenarios`` (the corner
+    rule: the file's, unless ``corner_cutting`` is off); writes the metrics and counts to
+    ``json_out`` (if given); returns the report's lines and whether no rule was broken."""
+    pos, present, meta = load_paths(paths)
+    cc = corner_cutting and meta.get("world", {}).get("corner_cutting", True)
+    rep = check_paths(pos, present, load_scenarios(scenarios), bodies, cc)
+    counts = {"conflicts": len(rep.conflicts), "violations": len(rep.violations)}
+    if json_out is not None:
+        atomic_write_json(json_out, rep.metrics | counts)
+    return report_lines(rep), rep.ok

@@ -13,6 +13,8 @@ give the same joint moves. The unit is robot decisions per second.
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 
@@ -23,10 +25,30 @@ from d2m2n.maps.scenarios import generate_scenarios
 from d2m2n.sim import World, WorldConfig, agent_choice
 
 
-def bench_coordination(
-    quick: bool = False, agent: str = "d2m2n", seed: int = 0, size: int = 64, robots: int = 64
-) -> dict:
-    """Run the benchmark; returns the JSON-ready result."""
+@dataclass(frozen=True)
+class BenchCoordinationConfig:
+    """What ``d2m2n bench coordination`` runs."""
+
+    quick: bool = False
+    """2 episodes instead of 8."""
+
+    agent: str = "d2m2n"
+    """d2m2n, d2m2n-own, oracle, expert or magat."""
+
+    size: int = 64
+    """Map side (COMPLEX)."""
+
+    robots: int = 64
+    """Robots per episode."""
+
+    seed: int = 0
+    """Seed of every random draw: same seed, same result."""
+
+
+def bench_coordination(cfg: BenchCoordinationConfig = BenchCoordinationConfig(), **fields) -> dict:
+    """Run the benchmark (``cfg`` with ``fields`` replaced); returns the JSON-ready result."""
+    c = replace(cfg, **fields)
+    quick, agent, seed, size, robots = c.quick, c.agent, c.seed, c.size, c.robots
     if robots < 2 or size < 8:
         raise D2M2NError("the coordination benchmark needs at least 2 robots on 8x8 maps")
     n = 2 if quick else 8
@@ -86,3 +108,11 @@ def summary(res: dict) -> str:
         f"{res['reference']:.0f} {res['unit']}: {res['ratio']:.2f}x"
         + ("" if res["identical_moves"] else "  (MOVES DIFFER)")
     )
+
+
+def command(cfg: BenchCoordinationConfig, json_out: Path | None) -> str:
+    """``d2m2n bench coordination``: the benchmark on ``cfg``; its result written to ``json_out`` (if
+    given), its summary returned."""
+    from d2m2n.bench import report
+
+    return report(bench_coordination(cfg), json_out, summary)

@@ -8,6 +8,8 @@ second. The outputs are compared cell for cell, so a fast wrong answer cannot pa
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
@@ -16,8 +18,26 @@ from d2m2n.expert import expert_labels, expert_labels_scipy
 from d2m2n.maps.generators import make_grids
 
 
-def bench_expert(quick: bool = False, seed: int = 0, size: int = 16, progress: bool = True) -> dict:
-    """Run the benchmark; returns the JSON-ready result."""
+@dataclass(frozen=True)
+class BenchExpertConfig:
+    """What ``d2m2n bench expert`` runs."""
+
+    quick: bool = False
+    """500 maps instead of 4000."""
+
+    seed: int = 0
+    """Seed of every random draw: same seed, same result."""
+
+    size: int = 16
+    """Map side (COMPLEX)."""
+
+
+def bench_expert(
+    cfg: BenchExpertConfig = BenchExpertConfig(), progress: bool = True, **fields
+) -> dict:
+    """Run the benchmark (``cfg`` with ``fields`` replaced); returns the JSON-ready result."""
+    c = replace(cfg, **fields)
+    quick, seed, size = c.quick, c.seed, c.size
     n = 500 if quick else 4000
     rng = np.random.default_rng(seed)
     grids = make_grids("complex", n, size, rng)
@@ -63,3 +83,11 @@ def summary(res: dict) -> str:
         f"{res['reference'] / 1e6:.3f} M {res['unit']}, ratio {res['ratio']:.1f}x "
         f"({res['pairs']} pairs, outputs agree: {res['agree']})"
     )
+
+
+def command(cfg: BenchExpertConfig, json_out: Path | None) -> str:
+    """``d2m2n bench expert``: the benchmark on ``cfg``; its result written to ``json_out`` (if
+    given), its summary returned."""
+    from d2m2n.bench import report
+
+    return report(bench_expert(cfg), json_out, summary)

@@ -13,6 +13,8 @@ leg: the map does not change, so its plan serves the whole leg).
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -40,14 +42,30 @@ class _Timed:
         return a
 
 
-def bench_plan(
-    quick: bool = False,
-    size: int = 256,
-    robots: int = 32,
-    seed: int = 0,
-    full_steps: int = 2,
-) -> dict:
-    """Run the benchmark; returns the JSON-ready result."""
+@dataclass(frozen=True)
+class BenchPlanConfig:
+    """What ``d2m2n bench plan`` runs."""
+
+    quick: bool = False
+    """1 episode instead of 2."""
+
+    size: int = 256
+    """Map side (COMPLEX)."""
+
+    robots: int = 32
+    """Robots per episode."""
+
+    full_steps: int = 2
+    """Steps the full-map VIN is timed on."""
+
+    seed: int = 0
+    """Seed of every random draw: same seed, same result."""
+
+
+def bench_plan(cfg: BenchPlanConfig = BenchPlanConfig(), **fields) -> dict:
+    """Run the benchmark (``cfg`` with ``fields`` replaced); returns the JSON-ready result."""
+    c = replace(cfg, **fields)
+    quick, size, robots, seed, full_steps = c.quick, c.size, c.robots, c.seed, c.full_steps
     if size < 8 or robots < 1 or full_steps < 1:
         raise D2M2NError("the planning benchmark needs 8x8 maps, a robot and a timed step")
     n = 1 if quick else 2
@@ -111,3 +129,11 @@ def summary(res: dict) -> str:
         f"{lo['ms']:.2f} ms/robot-step (SPL {lo['spl']:.3f}), full-map VIN {fu['ms']:.0f} "
         f"ms/robot-step (SPL {fu['spl']:.3f}, K={fu['k']}), ratio {res['ratio']:.0f}x"
     )
+
+
+def command(cfg: BenchPlanConfig, json_out: Path | None) -> str:
+    """``d2m2n bench plan``: the benchmark on ``cfg``; its result written to ``json_out`` (if
+    given), its summary returned."""
+    from d2m2n.bench import report
+
+    return report(bench_plan(cfg), json_out, summary)

@@ -9,6 +9,8 @@ decodes 16×16 maps); the Oracle and the expert can be timed too, at any size.
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 
@@ -18,17 +20,36 @@ from d2m2n.maps.scenarios import generate_scenarios
 from d2m2n.sim import WorldConfig, simulate, simulate_reference
 
 
-def bench_sim(
-    quick: bool = False,
-    agent: str = "d2m2n",
-    seed: int = 0,
-    repeat: int = 1,
-    size: int = 16,
-    robots: int = 4,
-) -> dict:
-    """Run the benchmark; returns the JSON-ready result. With ``repeat`` > 1 both loops run
+@dataclass(frozen=True)
+class BenchSimConfig:
+    """What ``d2m2n bench sim`` runs."""
+
+    quick: bool = False
+    """40 episodes instead of 200."""
+
+    agent: str = "d2m2n"
+    """d2m2n (the default; 16x16 only), oracle or expert."""
+
+    seed: int = 0
+    """Seed of every random draw: same seed, same result."""
+
+    repeat: int = 1
+    """Rounds of both loops, alternately; medians."""
+
+    size: int = 16
+    """Map side (COMPLEX); d2m2n needs 16."""
+
+    robots: int = 4
+    """Robots per episode."""
+
+
+def bench_sim(cfg: BenchSimConfig = BenchSimConfig(), **fields) -> dict:
+    """Run the benchmark (``cfg`` with ``fields`` replaced); returns the JSON-ready result.
+    With ``repeat`` > 1 both loops run
     that many times, alternately, and ``ours``, ``reference`` and ``ratio`` are the medians (a
     shared machine's speed drifts between runs; the two loops of one round see the same)."""
+    c = replace(cfg, **fields)
+    quick, agent, seed, repeat, size, robots = c.quick, c.agent, c.seed, c.repeat, c.size, c.robots
     if repeat < 1:
         raise D2M2NError(f"repeat must be at least 1, got {repeat}")
     if agent in ("d2m2n", "d2m2n-own") and size != 16:
@@ -84,3 +105,11 @@ def summary(res: dict) -> str:
         f"{res['reference']:.0f} {res['unit']}, ratio {res['ratio']:.1f}x{spread} "
         f"(identical outcomes: {res['identical_outcomes']})"
     )
+
+
+def command(cfg: BenchSimConfig, json_out: Path | None) -> str:
+    """``d2m2n bench sim``: the benchmark on ``cfg``; its result written to ``json_out`` (if
+    given), its summary returned."""
+    from d2m2n.bench import report
+
+    return report(bench_sim(cfg), json_out, summary)

@@ -10,6 +10,9 @@ ratio is never flattering.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, replace
+from pathlib import Path
+
 from d2m2n.maps.labels import make_labels
 from d2m2n.train.vin import TrainVINConfig, train_vin
 
@@ -23,10 +26,27 @@ def _time_to(history: list[dict], target: float) -> float | None:
     return None
 
 
+@dataclass(frozen=True)
+class BenchTrainConfig:
+    """What ``d2m2n bench train`` runs."""
+
+    quick: bool = False
+    """3 minutes per recipe, not 30."""
+
+    budget_minutes: float | None = None
+    """Minutes per recipe (overrides --quick)."""
+
+    seed: int = 0
+    """Seed of every random draw: same seed, same result."""
+
+
 def bench_train(
-    quick: bool = False, budget_minutes: float | None = None, seed: int = 0, progress: bool = True
+    cfg: BenchTrainConfig = BenchTrainConfig(), progress: bool = True, **fields
 ) -> dict:
-    """Run both recipes; returns the JSON-ready result with both learning curves."""
+    """Run both recipes (``cfg`` with ``fields`` replaced); returns the JSON-ready result with
+    both learning curves."""
+    c = replace(cfg, **fields)
+    quick, budget_minutes, seed = c.quick, c.budget_minutes, c.seed
     budget = 60.0 * (budget_minutes if budget_minutes is not None else (3.0 if quick else 30.0))
     data = make_labels("complex", 16, 1_500_000, seed=seed, progress=progress)
     every = max(2.0, budget / 200)
@@ -82,3 +102,11 @@ def summary(res: dict) -> str:
         f"{res['reference']:.0f}s; project recipe {reached} {res['ours']:.0f}s; "
         f"ratio {res['ratio']:.1f}x; time to 93%: project {t93['project']}, paper {t93['paper']}"
     )
+
+
+def command(cfg: BenchTrainConfig, json_out: Path | None) -> str:
+    """``d2m2n bench train``: the benchmark on ``cfg``; its result written to ``json_out`` (if
+    given), its summary returned."""
+    from d2m2n.bench import report
+
+    return report(bench_train(cfg), json_out, summary)

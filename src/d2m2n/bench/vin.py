@@ -15,6 +15,8 @@ float32 matrices on the same threads. Maps are held-out COMPLEX floorplans, K is
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass, replace
+from pathlib import Path
 
 import torch
 
@@ -53,9 +55,25 @@ def _time(fn, repeat: int) -> float:
     return best
 
 
-def bench_vin(quick: bool = False, seed: int = 0, repeat: int = 3) -> dict:
-    """Run the benchmark; returns the JSON-ready result (``ours``, ``reference`` and ``ratio``
-    at 64×64, and each size under ``sizes``)."""
+@dataclass(frozen=True)
+class BenchVINConfig:
+    """What ``d2m2n bench vin`` runs."""
+
+    quick: bool = False
+    """A quarter of the maps per size."""
+
+    seed: int = 0
+    """Seed of every random draw: same seed, same result."""
+
+    repeat: int = 3
+    """Timed passes per size (the best counts)."""
+
+
+def bench_vin(cfg: BenchVINConfig = BenchVINConfig(), **fields) -> dict:
+    """Run the benchmark (``cfg`` with ``fields`` replaced); returns the JSON-ready result
+    (``ours``, ``reference`` and ``ratio`` at 64×64, and each size under ``sizes``)."""
+    c = replace(cfg, **fields)
+    quick, seed, repeat = c.quick, c.seed, c.repeat
     peak = matmul_peak()
     maps_per_size = {16: 256, 32: 64, 64: 16} if not quick else {16: 64, 32: 16, 64: 4}
     sizes = {}
@@ -111,3 +129,11 @@ def summary(res: dict) -> str:
         f"{res['reference'] / 1e9:.1f} GFLOP/s, ratio {res['ratio']:.3f} ({per}; "
         f"{res['threads']} threads)"
     )
+
+
+def command(cfg: BenchVINConfig, json_out: Path | None) -> str:
+    """``d2m2n bench vin``: the benchmark on ``cfg``; its result written to ``json_out`` (if
+    given), its summary returned."""
+    from d2m2n.bench import report
+
+    return report(bench_vin(cfg), json_out, summary)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import random
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -83,6 +84,11 @@ class TrainResult:
     model: Any
     card: dict
     history: list[dict] = field(default_factory=list)
+
+    def report(self, out: Path, what: str) -> str:
+        """What ``d2m2n train …`` prints: ``what`` it wrote into ``out`` and :attr:`summary`
+        (nothing on the ranks that do not write)."""
+        return f"wrote {what} in {out}: {self.summary}" if self.card else ""
 
     @property
     def summary(self) -> str:

@@ -238,3 +238,8 @@ def _save(out: Path, agent: D2M2NAgent, best, cfg, history, version) -> None:
         save_checkpoint(out / f"{name}.safetensors", model, new_card)
         model.load_state_dict(current)
     atomic_write_json(out / "history.json", history)
+
+
+def command(cfg: TrainD2M2NConfig, out: Path) -> str:
+    """``d2m2n train d2m2n``: train ``cfg`` into ``out``; returns what was written."""
+    return train_d2m2n(cfg, out=out).report(out, "vin.safetensors and mm.safetensors")

@@ -474,3 +474,9 @@ def _save(out: Path, model, cfg, history, metrics, version, command: str | None 
         card = {"command": command, **card}
     save_checkpoint(out / "magat.safetensors", model, card)
     atomic_write_json(out / "history.json", history)
+
+
+def command(cfg: TrainMAGATConfig, out: Path, resume: bool = False) -> str:
+    """``d2m2n train magat``: train ``cfg`` into ``out`` (``resume``: from its saved state);
+    returns what was written."""
+    return train_magat(cfg, out=out, resume=resume).report(out, "magat.safetensors")

@@ -455,3 +455,9 @@ def _save(out, model, cfg, history, metrics, version) -> None:
     out.mkdir(parents=True, exist_ok=True)
     save_checkpoint(out / "mm.safetensors", model, _card(model, cfg, metrics, version))
     atomic_write_json(out / "history.json", history)
+
+
+def command(cfg: TrainMMConfig, out: Path, resume: bool = False) -> str:
+    """``d2m2n train memory``: train ``cfg`` into ``out`` (``resume``: from its saved state);
+    returns what was written."""
+    return train_mm(cfg, out=out, resume=resume).report(out, "mm.safetensors")

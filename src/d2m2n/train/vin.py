@@ -422,3 +422,9 @@ def _save(out, model, best_state, cfg, k, k_stats, train, test, history, metrics
     save_map_hashes(out / "vin.maps.npy", train.grids)  # for held-out checks (E2)
     model.load_state_dict(current)
     atomic_write_json(out / "history.json", history)
+
+
+def command(cfg: TrainVINConfig, out: Path, resume: bool = False) -> str:
+    """``d2m2n train vin``: train ``cfg`` into ``out`` (``resume``: from its saved state);
+    returns what was written."""
+    return train_vin(cfg, out=out, resume=resume).report(out, "vin.safetensors")
