@@ -166,6 +166,16 @@ def save_state(path: Path, state: dict) -> None:
     atomic_save(path, lambda f: torch.save(state, f))
 
 
+def save_training(
+    path: Path, cfg, model: torch.nn.Module, opt: torch.optim.Optimizer, history: list, **rest
+) -> None:
+    """The checkpoint step every trainer takes: settings, model, optimizer (with its schedule),
+    the validation history and the trainer's own counters ``rest`` to ``path``, atomically;
+    :func:`resume_from` reads it back."""
+    state = {"config": plain_config(cfg), "model": model.state_dict()}
+    save_state(path, state | {"optimizer": opt.state_dict(), "history": history, **rest})
+
+
 def load_state(path: Path) -> dict:
     """Read a training state with ``weights_only=True``; one clear error if it is unusable."""
     if not path.is_file():

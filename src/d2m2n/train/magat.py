@@ -57,7 +57,7 @@ from d2m2n.train.common import (
 from d2m2n.train.distributed import (
     plain_config,
     resume_from,
-    save_state,
+    save_training,
     setup,
     training_state_path,
 )
@@ -409,22 +409,20 @@ def train_magat(
             if out is not None:
                 out.mkdir(parents=True, exist_ok=True)
                 atomic_write_json(out / "history.json", history)
-                save_state(
+                save_training(
                     state_path,
-                    {
-                        "config": plain_config(cfg),
-                        "model": model.state_dict(),
-                        "optimizer": opt.state_dict(),
-                        "history": history,
-                        "step": step + 1,
-                        "snapshots_seen": buf.added,
-                        "seconds": seconds,
-                        "collect_seconds": collect_seconds,
-                        "rounds": rounds,
-                        "best_key": list(best[0]),
-                        "best_state": best[1],
-                        "best_metrics": best[2],
-                    },
+                    cfg,
+                    model,
+                    opt,
+                    history,
+                    step=step + 1,
+                    snapshots_seen=buf.added,
+                    seconds=seconds,
+                    collect_seconds=collect_seconds,
+                    rounds=rounds,
+                    best_key=list(best[0]),
+                    best_state=best[1],
+                    best_metrics=best[2],
                 )
         if last:
             break

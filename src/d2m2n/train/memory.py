@@ -46,7 +46,7 @@ from d2m2n.train.distributed import (
     plain_config,
     resume_from,
     rng_state,
-    save_state,
+    save_training,
     set_rng_state,
     setup,
     training_state_path,
@@ -359,20 +359,18 @@ def train_mm(
                 best = (iou, {k: v.detach().clone() for k, v in model.state_dict().items()})
             if out is not None:
                 atomic_write_json(out / "history.json", history)
-                save_state(
+                save_training(
                     state_path,
-                    {
-                        "config": plain_config(cfg),
-                        "model": model.state_dict(),
-                        "optimizer": opt.state_dict(),
-                        "rng": rng_state(rng, None),
-                        "teams": teams.state() if teams is not None else {},
-                        "history": history,
-                        "step": step + 1,
-                        "train_seconds": train_seconds,
-                        "best_iou": best[0],
-                        "best_state": best[1],
-                    },
+                    cfg,
+                    model,
+                    opt,
+                    history,
+                    rng=rng_state(rng, None),
+                    teams=teams.state() if teams is not None else {},
+                    step=step + 1,
+                    train_seconds=train_seconds,
+                    best_iou=best[0],
+                    best_state=best[1],
                 )
         if stop:
             break

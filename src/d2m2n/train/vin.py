@@ -49,7 +49,7 @@ from d2m2n.train.distributed import (
     plain_config,
     resume_from,
     rng_state,
-    save_state,
+    save_training,
     set_rng_state,
     setup,
     training_state_path,
@@ -348,21 +348,19 @@ def train_vin(
             bar.set_postfix(loss=f"{value:.4f}", val_asa=f"{best[0]:.4f}")
         if out is not None and dctx.main:  # the best model so far is always on disk
             _save(out, model, best_state, cfg, k, k_stats, train, test, history, None, __version__)
-            save_state(
+            save_training(
                 state_path,
-                {
-                    "config": plain_config(cfg),
-                    "model": model.state_dict(),
-                    "optimizer": opt.state_dict(),
-                    "rng": rng_state(rng, gen),
-                    "history": history,
-                    "best": list(best),
-                    "best_state": best_state,
-                    "epoch": epoch + 1,
-                    "step": step,
-                    "train_seconds": train_seconds,
-                    "next_eval": next_eval,
-                },
+                cfg,
+                model,
+                opt,
+                history,
+                rng=rng_state(rng, gen),
+                best=list(best),
+                best_state=best_state,
+                epoch=epoch + 1,
+                step=step,
+                train_seconds=train_seconds,
+                next_eval=next_eval,
             )
         if stop:
             break
