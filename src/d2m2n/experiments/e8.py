@@ -420,8 +420,11 @@ def table(result: dict) -> str:
         + ", ".join(NAMES[a] for a in agents if a not in ("expert", "oracle-alone"))
         + " | bit-packed map |"
     )
+    large = result.get("large_episodes_per_point")
     lines = table_start(
-        f"E8: {result['episodes_per_point']} held-out episodes per point, 7x7 view, range 8; "
+        f"E8: {result['episodes_per_point']} held-out episodes per point"
+        + (f" ({large} above {max(SIZES)} a side)" if large is not None else "")
+        + ", 7x7 view, range 8; "
         "rule: collisions ignored, blocked under the freeze rule, blocked with PIBT.",
         head,
     )
