@@ -3,11 +3,16 @@
 Every user mistake ends as one line ``d2m2n: error: …`` on stderr and exit code 2; every
 ``--out`` / ``--json`` target is checked before any work. Options take their help and defaults
 from the commands' configs (:mod:`d2m2n.configs`); an option left out is the config's default.
+A command whose options are fields of one config is registered by :func:`_command` from the
+fields' names (each one option, its type read from the field); the others (``generate``,
+``labels``, ``evaluate``, ``evaluate-memory``, ``check-paths``, ``render``) declare theirs as
+parameters.
 """
 
 from __future__ import annotations
 
 import functools
+import inspect
 import sys
 from pathlib import Path
 from typing import Annotated, Literal
@@ -69,7 +74,7 @@ def _field_option(module: str, cls: str, name: str, *flags: str, argument: bool 
     the one shown."""
     from d2m2n.configs import documented_fields
 
-    default, doc = documented_fields(Path(__file__).parent / module, cls)[name]
+    default, doc, _ = documented_fields(Path(__file__).parent / module, cls)[name]
     if argument:
         return typer.Argument(help=doc, **kw)
     return Opt(*flags, help=doc, show_default=default, **kw)
@@ -117,6 +122,59 @@ JsonOut = Annotated[
 NoCornerCutting = Annotated[bool, Opt("--no-corner-cutting", help="Diagonals need free sides.")]
 Workers = Annotated[int | None, SWEEP("workers", min=1)]
 RayAddress = Annotated[str | None, SWEEP("ray", "--ray")]
+
+
+def _own(name: str, annotation, default) -> inspect.Parameter:
+    """A command's own option (``--out``, ``--quick``, ...), not a config field."""
+    return inspect.Parameter(
+        name, inspect.Parameter.KEYWORD_ONLY, default=default, annotation=annotation
+    )
+
+
+def _out(default: str) -> inspect.Parameter:
+    return _own("out", OutDir, Path(default))
+
+
+_TYPES = {"int": int, "float": float, "str": str, "bool": bool}
+
+
+def _field_parameter(maker: functools.partial, spec: str) -> inspect.Parameter:
+    """The option of the config field named by ``spec`` (``field`` or ``field=--flag,--alias``):
+    its type the field's (a tuple: comma-separated text; a bool: a flag, ``--x/--no-x`` unless
+    false by default), its help the field's docstring, its shown default the field's; not given,
+    it is ``None`` and the config's default runs."""
+    from d2m2n.configs import documented_fields
+
+    module, cls = maker.args
+    name, _, flags = spec.partition("=")
+    shown, _, annotation = documented_fields(Path(__file__).parent / module, cls)[name]
+    kind = annotation.replace(" ", "").removesuffix("|None")
+    kind = str if kind.startswith("tuple[") else _TYPES[kind]
+    decls = flags.split(",") if flags else []
+    default = None
+    if kind is bool and not decls:  # off by default: a flag; else --x/--no-x
+        flag = "--" + name.replace("_", "-")
+        default = False if shown == "False" else None
+        decls = [flag if shown == "False" else f"{flag}/--no-{flag[2:]}"]
+    kind = kind if default is False else kind | None
+    return _own(name, Annotated[kind, maker(name, *decls)], default)
+
+
+def _command(group, name: str, maker, fields: str, *own, doc: str, lead=(), sweep=False) -> None:
+    """Register command ``name`` of ``group``: its own options ``own``, one option per config
+    field of ``maker`` named in ``fields`` (space-separated specs of :func:`_field_parameter`),
+    then ``--workers`` / ``--ray`` if ``sweep``; it runs :func:`_run` on them (``lead``: its
+    leading arguments)."""
+
+    def command(**given) -> None:
+        _run(maker, given, *lead)
+
+    params = [*own, *(_field_parameter(maker, spec) for spec in fields.split())]
+    if sweep:
+        params += [_own("workers", Workers, None), _own("ray", RayAddress, None)]
+    command.__signature__ = inspect.Signature(params)
+    command.__doc__ = doc
+    group.command(name)(command)
 
 
 def _run(maker: functools.partial, given: dict, *lead) -> None:
@@ -280,361 +338,200 @@ def evaluate_memory_cmd(
 
 # -- training --------------------------------------------------------------------------------
 
+QUICK, RESUME = _own("quick", Quick, False), _own("resume", Resume, False)
 
-@train_app.command("vin")
-def train_vin_cmd(
-    out: OutDir = Path("runs/vin"),
-    dataset: Annotated[Dataset | None, VIN("dataset")] = None,
-    size: Annotated[int | None, VIN("size")] = None,
-    preset: Annotated[str | None, VIN("preset")] = None,
-    states: Annotated[int | None, VIN("states")] = None,
-    epochs: Annotated[int | None, VIN("epochs")] = None,
-    lr: Annotated[float | None, VIN("lr")] = None,
-    k: Annotated[int | None, VIN("k")] = None,
-    no_vi_init: Annotated[bool, Opt("--no-vi-init", help="Random initialisation.")] = False,
-    no_augment: Annotated[bool, Opt("--no-augment", help="No D4 augmentation.")] = False,
-    mix_simple: Annotated[float | None, VIN("mix_simple")] = None,
-    mix_authors: Annotated[float | None, VIN("mix_authors")] = None,
-    seed: Annotated[int | None, VIN("seed")] = None,
-    time_budget: Annotated[float | None, VIN("time_budget")] = None,
-    device: Annotated[str | None, VIN("device")] = None,
-    quick: Quick = False,
-    resume: Resume = False,
-) -> None:
-    """Train the VIN planner on expert labels of generated maps (writes vin.safetensors, its
-    card and history.json into --out)."""
-    off = {"vi_init": False if no_vi_init else None, "augment": False if no_augment else None}
-    _run(VIN, locals() | off)
-
-
-@train_app.command("memory")
-def train_mm_cmd(
-    out: OutDir = Path("runs/mm"),
-    size: Annotated[int | None, MM("size")] = None,
-    h: Annotated[int | None, MM("h", "--H")] = None,
-    kind: Annotated[str | None, MM("kind")] = None,
-    steps: Annotated[int | None, MM("steps")] = None,
-    unroll: Annotated[int | None, MM("unroll")] = None,
-    teams: Annotated[int | None, MM("teams")] = None,
-    robots: Annotated[int | None, MM("robots")] = None,
-    hidden: Annotated[int | None, MM("hidden")] = None,
-    agg_hidden: Annotated[int | None, MM("agg_hidden")] = None,
-    blocks: Annotated[int | None, MM("blocks")] = None,
-    channels: Annotated[int | None, MM("channels")] = None,
-    stride: Annotated[int | None, MM("stride")] = None,
-    team_length: Annotated[int | None, MM("team_length")] = None,
-    max_walk: Annotated[int | None, MM("max_walk")] = None,
-    batch: Annotated[int | None, MM("batch")] = None,
-    separate_aggregators: Annotated[bool, MM("separate_aggregators", "--separate-aggregators")] = (
-        False
+_command(
+    train_app,
+    "vin",
+    VIN,
+    "dataset size preset states epochs lr k vi_init augment mix_simple mix_authors seed"
+    " time_budget device",
+    _out("runs/vin"),
+    QUICK,
+    RESUME,
+    doc="Train the VIN planner on expert labels of generated maps (writes vin.safetensors, its "
+    "card and history.json into --out).",
+)
+MEMORY_FIELDS = (
+    "size h=--H kind steps unroll teams robots hidden agg_hidden blocks channels stride"
+    " team_length max_walk batch separate_aggregators aggregator mix_authors protocol lr maps init"
+    " message_bits anneal_to_budget seed time_budget device"
+)
+for _name, _doc in (
+    (
+        "memory",
+        "Train the Memory Maintenance module (encoder, decoder, aggregator) on OR-ed views"
+        " (writes mm.safetensors, its card and history.json into --out).",
     ),
-    aggregator: Annotated[str | None, MM("aggregator")] = None,
-    mix_authors: Annotated[float | None, MM("mix_authors")] = None,
-    protocol: Annotated[str | None, MM("protocol")] = None,
-    lr: Annotated[float | None, MM("lr")] = None,
-    maps: Annotated[int | None, MM("maps")] = None,
-    init: Annotated[str | None, MM("init")] = None,
-    message_bits: Annotated[int | None, MM("message_bits")] = None,
-    anneal_to_budget: Annotated[bool, MM("anneal_to_budget", "--anneal-to-budget")] = False,
-    seed: Annotated[int | None, MM("seed")] = None,
-    time_budget: Annotated[float | None, MM("time_budget")] = None,
-    device: Annotated[str | None, MM("device")] = None,
-    quick: Quick = False,
-    resume: Resume = False,
-) -> None:
-    """Train the Memory Maintenance module (encoder, decoder, aggregator) on OR-ed views (writes
-    mm.safetensors, its card and history.json into --out)."""
-    _run(MM, locals())
-
-
-train_app.command("mm", help="Old name of 'train memory' (still accepted).")(train_mm_cmd)
-
-
-@train_app.command("d2m2n")
-def train_d2m2n_cmd(
-    out: OutDir = Path("runs/d2m2n"),
-    size: Annotated[int | None, E2E("size")] = None,
-    checkpoint: Annotated[str | None, E2E("checkpoint")] = None,
-    memory: Annotated[str | None, E2E("memory")] = None,
-    steps: Annotated[int | None, E2E("steps")] = None,
-    lr: Annotated[float | None, E2E("lr")] = None,
-    memory_weight: Annotated[float | None, E2E("memory_weight")] = None,
-    vin_lr_scale: Annotated[float | None, E2E("vin_lr_scale")] = None,
-    labels: Annotated[str | None, E2E("labels")] = None,
-    eval_every: Annotated[int | None, E2E("eval_every")] = None,
-    seed: Annotated[int | None, E2E("seed")] = None,
-    time_budget: Annotated[float | None, E2E("time_budget")] = None,
-    device: Annotated[str | None, E2E("device")] = None,
-    quick: Quick = False,
-) -> None:
-    """Fine-tune the memory and the VIN jointly, end to end, on simulated multi-robot teams
-    (writes vin.safetensors, mm.safetensors, their cards and history.json into --out)."""
-    _run(E2E, locals())
-
-
-@train_app.command("magat")
-def train_magat_cmd(
-    out: OutDir = Path("runs/magat"),
-    setting: Annotated[str | None, MAGAT("setting")] = None,
-    dataset: Annotated[Dataset | None, MAGAT("dataset")] = None,
-    size: Annotated[int | None, MAGAT("size")] = None,
-    fov: Annotated[int | None, MAGAT("fov")] = None,
-    variant: Annotated[str | None, MAGAT("variant")] = None,
-    steps: Annotated[int | None, MAGAT("steps")] = None,
-    dagger_every: Annotated[int | None, MAGAT("dagger_every")] = None,
-    robots: Annotated[int | None, MAGAT("robots")] = None,
-    lr: Annotated[float | None, MAGAT("lr")] = None,
-    seed: Annotated[int | None, MAGAT("seed")] = None,
-    time_budget: Annotated[float | None, MAGAT("time_budget")] = None,
-    device: Annotated[str | None, MAGAT("device")] = None,
-    quick: Quick = False,
-    resume: Resume = False,
-) -> None:
-    """Train the MAGAT baseline by imitation of BFS with on-policy relabelling (DAgger; writes
-    magat.safetensors, its card and history.json into --out; under torchrun each process
-    collects its own rounds; --resume re-collects the snapshot buffer)."""
-    _run(MAGAT, locals())
+    ("mm", "Old name of 'train memory' (still accepted)."),
+):
+    _command(train_app, _name, MM, MEMORY_FIELDS, _out("runs/mm"), QUICK, RESUME, doc=_doc)
+_command(
+    train_app,
+    "d2m2n",
+    E2E,
+    "size checkpoint memory steps lr memory_weight vin_lr_scale labels eval_every seed"
+    " time_budget device",
+    _out("runs/d2m2n"),
+    QUICK,
+    doc="Fine-tune the memory and the VIN jointly, end to end, on simulated multi-robot teams "
+    "(writes vin.safetensors, mm.safetensors, their cards and history.json into --out).",
+)
+_command(
+    train_app,
+    "magat",
+    MAGAT,
+    "setting dataset size fov variant steps dagger_every robots lr seed time_budget device",
+    _out("runs/magat"),
+    QUICK,
+    RESUME,
+    doc="Train the MAGAT baseline by imitation of BFS with on-policy relabelling (DAgger; writes "
+    "magat.safetensors, its card and history.json into --out; under torchrun each process "
+    "collects its own rounds; --resume re-collects the snapshot buffer).",
+)
 
 
 # -- benchmarks ------------------------------------------------------------------------------
 
-
-@bench_app.command("expert")
-def bench_expert(
-    quick: Annotated[bool, B_EXPERT("quick", "--quick")] = False,
-    seed: Annotated[int | None, B_EXPERT("seed")] = None,
-    json_out: JsonOut = None,
-) -> None:
-    """Batched BFS expert labels vs scipy.sparse.csgraph BFS per map, same maps, same run."""
-    _run(B_EXPERT, locals())
-
-
-@bench_app.command("sim")
-def bench_sim_cmd(
-    quick: Annotated[bool, B_SIM("quick", "--quick")] = False,
-    agent: Annotated[str | None, B_SIM("agent")] = None,
-    seed: Annotated[int | None, B_SIM("seed")] = None,
-    repeat: Annotated[int | None, B_SIM("repeat")] = None,
-    size: Annotated[int | None, B_SIM("size")] = None,
-    robots: Annotated[int | None, B_SIM("robots")] = None,
-    json_out: JsonOut = None,
-) -> None:
-    """Batched multi-robot simulator vs the plain per-robot reference loop, same run."""
-    _run(B_SIM, locals())
-
-
-@bench_app.command("coordination")
-def bench_coordination_cmd(
-    quick: Annotated[bool, B_COORD("quick", "--quick")] = False,
-    agent: Annotated[str | None, B_COORD("agent")] = None,
-    size: Annotated[int | None, B_COORD("size")] = None,
-    robots: Annotated[int | None, B_COORD("robots")] = None,
-    seed: Annotated[int | None, B_COORD("seed")] = None,
-    json_out: JsonOut = None,
-) -> None:
-    """The coordination's share of a run's time, and batched PIBT vs the plain rule, same run."""
-    _run(B_COORD, locals())
-
-
-@bench_app.command("plan")
-def bench_plan_cmd(
-    quick: Annotated[bool, B_PLAN("quick", "--quick")] = False,
-    size: Annotated[int | None, B_PLAN("size")] = None,
-    robots: Annotated[int | None, B_PLAN("robots")] = None,
-    full_steps: Annotated[int | None, B_PLAN("full_steps")] = None,
-    seed: Annotated[int | None, B_PLAN("seed")] = None,
-    json_out: JsonOut = None,
-) -> None:
-    """Planning per robot-step: the local planner against the full-map VIN, and both SPLs."""
-    _run(B_PLAN, locals())
-
-
-@bench_app.command("vin")
-def bench_vin_cmd(
-    quick: Annotated[bool, B_VIN("quick", "--quick")] = False,
-    seed: Annotated[int | None, B_VIN("seed")] = None,
-    repeat: Annotated[int | None, B_VIN("repeat")] = None,
-    json_out: JsonOut = None,
-) -> None:
-    """VIN inference FLOP rate at 16/32/64 against the measured dense-matmul peak, same run."""
-    _run(B_VIN, locals())
-
-
-@bench_app.command("train")
-def bench_train_cmd(
-    quick: Annotated[bool, B_TRAIN("quick", "--quick")] = False,
-    budget_minutes: Annotated[float | None, B_TRAIN("budget_minutes", "--budget")] = None,
-    seed: Annotated[int | None, B_TRAIN("seed")] = None,
-    json_out: JsonOut = None,
-) -> None:
-    """VIN training: project recipe vs the paper's, same data, same wall-clock budget."""
-    _run(B_TRAIN, locals())
+JSON = _own("json_out", JsonOut, None)
+for _name, _maker, _fields, _doc in (
+    (
+        "expert",
+        B_EXPERT,
+        "quick seed",
+        "Batched BFS expert labels vs scipy.sparse.csgraph BFS per map, same maps, same run.",
+    ),
+    (
+        "sim",
+        B_SIM,
+        "quick agent seed repeat size robots",
+        "Batched multi-robot simulator vs the plain per-robot reference loop, same run.",
+    ),
+    (
+        "coordination",
+        B_COORD,
+        "quick agent size robots seed",
+        "The coordination's share of a run's time, and batched PIBT vs the plain rule, same run.",
+    ),
+    (
+        "plan",
+        B_PLAN,
+        "quick size robots full_steps seed",
+        "Planning per robot-step: the local planner against the full-map VIN, and both SPLs.",
+    ),
+    (
+        "vin",
+        B_VIN,
+        "quick seed repeat",
+        "VIN inference FLOP rate at 16/32/64 against the measured dense-matmul peak, same run.",
+    ),
+    (
+        "train",
+        B_TRAIN,
+        "quick budget_minutes=--budget seed",
+        "VIN training: project recipe vs the paper's, same data, same wall-clock budget.",
+    ),
+):
+    _command(bench_app, _name, _maker, _fields, JSON, doc=_doc)
 
 
 # -- experiments -----------------------------------------------------------------------------
 
-
-@experiment_app.command("e1")
-def experiment_e1(
-    out: OutDir = Path("runs/e1"),
-    budget: Annotated[float | None, E1("budget")] = None,
-    steps: Annotated[int | None, E1("steps")] = None,
-    sizes: Annotated[str | None, E1("sizes")] = None,
-    hs: Annotated[str | None, E1("hs", "--hs")] = None,
-    maps: Annotated[int | None, E1("maps")] = None,
-    train_maps: Annotated[int | None, E1("train_maps")] = None,
-    quick: Annotated[bool, E1("quick", "--quick")] = False,
-    protocol: Annotated[str | None, E1("protocol")] = None,
-    device: Annotated[str | None, E1("device")] = None,
-    workers: Workers = None,
-    ray: RayAddress = None,
-) -> None:
-    """E1: memory reconstruction per size x H (paper Table "mm_res") and the drift curve."""
-    _run(E1, locals())
-
-
-@experiment_app.command("e2")
-def experiment_e2(
-    out: OutDir = Path("runs/e2"),
-    quick: Annotated[bool, E2("quick", "--quick")] = False,
-    maps: Annotated[str | None, E2("maps")] = None,
-    episodes: Annotated[int | None, E2("episodes")] = None,
-    states: Annotated[int | None, E2("states")] = None,
-    device: Annotated[str | None, E2("device")] = None,
-    workers: Workers = None,
-    ray: RayAddress = None,
-) -> None:
-    """E2: the VIN and MAGAT alone under full observability (paper Table "vin_res")."""
-    _run(E2, locals())
-
-
-MULTI_DOCS = {
-    "e3": "E3: SPL vs robots (1-6), communication range (4-14), field of view (5-15).",
-    "e4": "E4: SPL vs sensor noise p in {0, .005, .01, .02, .05}.",
-    "e5": "E5: five goals per robot, SPL of each goal index.",
-}
-
-
-def _register_multi(name: str, doc: str) -> None:
-    """E3, E4 and E5 share their options: one command each, registered here."""
-
-    def command(
-        out: OutDir = Path(f"runs/{name}"),
-        episodes: Annotated[int | None, MULTI("episodes", min=1)] = None,
-        agents: Annotated[str | None, MULTI("agents")] = None,
-        memory: Annotated[str | None, MULTI("memory")] = None,
-        style: Annotated[str | None, MULTI("style")] = None,
-        workers: Workers = None,
-        ray: RayAddress = None,
-    ) -> None:
-        _run(MULTI, locals(), name)
-
-    command.__doc__ = doc
-    experiment_app.command(name)(command)
-
-
-for _name, _doc in MULTI_DOCS.items():
-    _register_multi(_name, _doc)
-
-
-@experiment_app.command("e6")
-def experiment_e6(
-    out: OutDir = Path("runs/e6"), seed: Annotated[int | None, E6("seed")] = None
-) -> None:
-    """E6: the paper's qualitative example (fig_example) from a real D2M2N run."""
-    _run(E6, locals())
-
-
-@experiment_app.command("e7")
-def experiment_e7(
-    out: OutDir = Path("runs/e7"), seed: Annotated[int | None, E7("seed")] = None
-) -> None:
-    """E7: SIMPLE and COMPLEX samples at 12/16/20/24 with start and goal (paper fig_2dataset)."""
-    _run(E7, locals())
-
-
-@experiment_app.command("e8")
-def experiment_e8(
-    out: OutDir = Path("runs/e8"),
-    quick: Quick = False,
-    episodes: Annotated[int | None, E8("episodes")] = None,
-    sizes: Annotated[str | None, E8("sizes")] = None,
-    teams: Annotated[str | None, E8("teams")] = None,
-    families: Annotated[str | None, E8("families")] = None,
-    maps: Annotated[str | None, E8("maps")] = None,
-    large_teams: Annotated[str | None, E8("large_teams")] = None,
-    large_episodes: Annotated[int | None, E8("large_episodes")] = None,
-    workers: Workers = None,
-    ray: RayAddress = None,
-) -> None:
-    """E8 (beyond the paper): SPL vs map size and team size; collisions ignored, blocked under
-    the freeze rule, blocked with PIBT."""
-    _run(E8, locals())
-
-
-@experiment_app.command("mapf")
-def experiment_mapf(
-    out: OutDir = Path("runs/mapf"),
-    quick: Quick = False,
-    maps: Annotated[str | None, MAPF("maps")] = None,
-    teams: Annotated[str | None, MAPF("teams")] = None,
-    scens: Annotated[int | None, MAPF("scens")] = None,
-    agents: Annotated[str | None, MAPF("agents")] = None,
-    workers: Workers = None,
-    ray: RayAddress = None,
-) -> None:
-    """Whole MAPF-benchmark maps with their .scen tasks, bodies and PIBT: CSR, ISR, sum of costs."""
-    _run(MAPF, locals())
-
-
-@experiment_app.command("messages")
-def experiment_messages(
-    out: OutDir = Path("runs/messages"),
-    episodes: Annotated[int | None, MSG("episodes")] = None,
-    bits: Annotated[str | None, MSG("bits")] = None,
-    memory: Annotated[str | None, MSG("memory")] = None,
-    style: Annotated[str | None, MSG("style")] = None,
-    sizes: Annotated[str | None, MSG("sizes")] = None,
-    workers: Workers = None,
-    ray: RayAddress = None,
-) -> None:
-    """Beyond the paper: D2M2N's SPL against bytes per message (quantised memories) beside the
-    Oracle's bit-packed map, at E3's defaults and at E8's larger maps."""
-    _run(MSG, locals())
-
-
-@app.command()
-def reproduce(
-    out: OutDir = Path("runs/reproduce"),
-    quick: Annotated[bool, REPRO("quick", "--quick")] = False,
-    episodes: Annotated[int | None, REPRO("episodes")] = None,
-    e1_budget: Annotated[float | None, REPRO("e1_budget")] = None,
-    e1_steps: Annotated[int | None, REPRO("e1_steps")] = None,
-    device: Annotated[str | None, REPRO("device")] = None,
-    memory: Annotated[str | None, REPRO("memory")] = None,
-    skip_e8: Annotated[bool, REPRO("skip_e8", "--skip-e8")] = False,
-    workers: Workers = None,
-    ray: RayAddress = None,
-) -> None:
-    """Run E1-E8 and write report.md with every number beside the paper's (reruns skip done ones).
+E = experiment_app
+_command(
+    E,
+    "e1",
+    E1,
+    "budget steps sizes hs maps train_maps quick protocol device",
+    _out("runs/e1"),
+    sweep=True,
+    doc='E1: memory reconstruction per size x H (paper Table "mm_res") and the drift curve.',
+)
+_command(
+    E,
+    "e2",
+    E2,
+    "quick maps episodes states device",
+    _out("runs/e2"),
+    sweep=True,
+    doc='E2: the VIN and MAGAT alone under full observability (paper Table "vin_res").',
+)
+for _name, _doc in (
+    ("e3", "E3: SPL vs robots (1-6), communication range (4-14), field of view (5-15)."),
+    ("e4", "E4: SPL vs sensor noise p in {0, .005, .01, .02, .05}."),
+    ("e5", "E5: five goals per robot, SPL of each goal index."),
+):
+    _fields = "episodes agents memory style"
+    _command(E, _name, MULTI, _fields, _out(f"runs/{_name}"), doc=_doc, lead=(_name,), sweep=True)
+_command(
+    E,
+    "e6",
+    E6,
+    "seed",
+    _out("runs/e6"),
+    doc="E6: the paper's qualitative example (fig_example) from a real D2M2N run.",
+)
+_command(
+    E,
+    "e7",
+    E7,
+    "seed",
+    _out("runs/e7"),
+    doc="E7: SIMPLE and COMPLEX samples at 12/16/20/24 with start and goal (paper fig_2dataset).",
+)
+_command(
+    E,
+    "e8",
+    E8,
+    "episodes sizes teams families maps large_teams large_episodes",
+    _out("runs/e8"),
+    QUICK,
+    sweep=True,
+    doc="E8 (beyond the paper): SPL vs map size and team size; collisions ignored, blocked under "
+    "the freeze rule, blocked with PIBT.",
+)
+_command(
+    E,
+    "mapf",
+    MAPF,
+    "maps teams scens agents",
+    _out("runs/mapf"),
+    QUICK,
+    sweep=True,
+    doc="Whole MAPF-benchmark maps with their .scen tasks, bodies and PIBT: CSR, ISR, sum of "
+    "costs.",
+)
+_command(
+    E,
+    "messages",
+    MSG,
+    "episodes bits memory style sizes",
+    _out("runs/messages"),
+    sweep=True,
+    doc="Beyond the paper: D2M2N's SPL against bytes per message (quantised memories) beside the "
+    "Oracle's bit-packed map, at E3's defaults and at E8's larger maps.",
+)
+_command(
+    app,
+    "reproduce",
+    REPRO,
+    "quick episodes e1_budget e1_steps device memory skip_e8",
+    _out("runs/reproduce"),
+    sweep=True,
+    doc="""Run E1-E8 and write report.md with every number beside the paper's (reruns skip done ones).
 
     The full run (no --quick) trains every model it uses from scratch with the shipped models'
     settings (E1's memories, E2's VIN seeds, every MAGAT, E3-E5's VIN and memory; resumable);
-    the summary table (headline.md) is printed at the end."""
-    _run(REPRO, locals())
-
-
-@app.command()
-def demo(
-    out: OutDir = Path("d2m2n-demo"),
-    seed: Annotated[int | None, DEMO("seed")] = None,
-    robots: Annotated[int | None, DEMO("robots")] = None,
-    size: Annotated[int | None, DEMO("size")] = None,
-    map_file: Annotated[Path | None, DEMO("map_file", "--map")] = None,
-    memory: Annotated[str | None, EVAL("memory")] = None,
-) -> None:
-    """The main job: a COMPLEX scenario, the agents that exist so far, a table and a picture."""
-    _run(DEMO, locals())
+    the summary table (headline.md) is printed at the end.""",
+)
+_command(
+    app,
+    "demo",
+    DEMO,
+    "seed robots size map_file=--map memory",
+    _out("d2m2n-demo"),
+    doc="The main job: a COMPLEX scenario, the agents that exist so far, a table and a picture.",
+)
 
 
 def main(argv: list[str] | None = None) -> int:

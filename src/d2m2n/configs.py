@@ -106,10 +106,11 @@ def check_message_bits(bits: int | None, name: str = "message_bits") -> None:
 
 
 @functools.cache
-def documented_fields(source: Path, cls: str) -> dict[str, tuple[str, str]]:
-    """``{field: (default as shown, docstring)}`` of the config class ``cls`` in the module file
-    ``source``, read from the source, not imported (so ``--help`` stays fast); a default naming
-    a constant of the module shows the constant's value, a tuple its comma-separated items."""
+def documented_fields(source: Path, cls: str) -> dict[str, tuple[str, str, str]]:
+    """``{field: (default as shown, docstring, annotation)}`` of the config class ``cls`` in the
+    module file ``source``, read from the source, not imported (so ``--help`` stays fast); a
+    default naming a constant of the module shows the constant's value, a tuple its
+    comma-separated items."""
     tree = ast.parse(Path(source).read_text())
     consts = {}
     for n in (n for n in tree.body if isinstance(n, ast.Assign)):
@@ -129,5 +130,5 @@ def documented_fields(source: Path, cls: str) -> dict[str, tuple[str, str]]:
                 elts = [consts.get(getattr(e, "id", None), e) for e in value.elts]
                 shown = ",".join(ast.unparse(e).strip("'\"") for e in elts) or "all"
             doc = b.value.value if isinstance(b, ast.Expr) else ""  # the string under it
-            out[a.target.id] = (shown, " ".join(str(doc).split()))
+            out[a.target.id] = (shown, " ".join(str(doc).split()), ast.unparse(a.annotation))
     return out
