@@ -21,6 +21,7 @@ from pathlib import Path
 import torch
 
 from d2m2n.agents.vin import VINAgent
+from d2m2n.errors import D2M2NError
 from d2m2n.maps.scenarios import generate_scenarios
 
 SIZES = (16, 32, 64)
@@ -68,11 +69,16 @@ class BenchVINConfig:
     repeat: int = 3
     """Timed passes per size (the best counts)."""
 
+    def check(self) -> None:
+        if self.repeat < 1:
+            raise D2M2NError(f"repeat must be at least 1, got {self.repeat}")
+
 
 def bench_vin(cfg: BenchVINConfig = BenchVINConfig(), **fields) -> dict:
     """Run the benchmark (``cfg`` with ``fields`` replaced); returns the JSON-ready result
     (``ours``, ``reference`` and ``ratio`` at 64×64, and each size under ``sizes``)."""
     c = replace(cfg, **fields)
+    c.check()
     quick, seed, repeat = c.quick, c.seed, c.repeat
     peak = matmul_peak()
     maps_per_size = {16: 256, 32: 64, 64: 16} if not quick else {16: 64, 32: 16, 64: 4}

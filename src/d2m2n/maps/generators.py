@@ -274,6 +274,12 @@ def complex_grids(
     return np.stack([one(shape, rng) for _ in range(n)]) if n else np.zeros((0, *shape), np.uint8)
 
 
+def check_dataset(dataset: str) -> None:
+    """A map generator's name (:data:`DATASETS`); a clear error otherwise."""
+    if dataset not in DATASETS:
+        raise D2M2NError(f"unknown dataset {dataset!r}; choose one of {', '.join(DATASETS)}")
+
+
 def make_grids(
     dataset: str,
     n: int,
@@ -283,8 +289,7 @@ def make_grids(
 ) -> np.ndarray:
     """``n`` maps of ``dataset`` ('simple' or 'complex', the latter of ``style``),
     ``(n, H, W)`` uint8 (``size``: a side or ``(H, W)``)."""
-    if dataset not in DATASETS:
-        raise D2M2NError(f"unknown dataset {dataset!r}; choose one of {', '.join(DATASETS)}")
+    check_dataset(dataset)
     if not all(4 <= x <= MAX_SIDE for x in shape_of(size)):
         h, w = shape_of(size)
         raise D2M2NError(f"map sides must be between 4 and {MAX_SIDE}, got {h}x{w}")

@@ -126,8 +126,10 @@ class TrainMAGATConfig:
     """``--quick``: a tiny run that checks the pipeline."""
 
     def check(self) -> None:
+        from d2m2n.maps.generators import check_dataset
         from d2m2n.models.magat import VARIANTS
 
+        check_dataset(self.dataset)
         if self.variant not in VARIANTS:
             raise D2M2NError(
                 f"unknown MAGAT variant {self.variant!r}; choose one of {', '.join(VARIANTS)}"

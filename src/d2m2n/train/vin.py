@@ -114,6 +114,9 @@ class TrainVINConfig:
     """``--quick``: a tiny run that checks the pipeline."""
 
     def check(self) -> None:
+        from d2m2n.maps.generators import check_dataset
+
+        check_dataset(self.dataset)
         if self.preset not in PRESETS:
             raise D2M2NError(f"unknown preset {self.preset!r}; choose one of {', '.join(PRESETS)}")
         if self.states < 1 or (self.epochs is not None and self.epochs < 1):
