@@ -426,3 +426,10 @@ def test_a_bad_output_path_is_refused_before_any_work(tmp_path, capsys, scen, ar
     assert "cannot write" in lines[0] or "not a folder" in lines[0]
     assert out == ""  # nothing ran: no result line, no progress, nothing written
     assert afile.read_text() == "a file, not a folder"
+
+
+@pytest.mark.parametrize("model", ["vin", "magat"])
+def test_trainers_refuse_an_unknown_dataset_before_any_work(tmp_path, capsys, model):
+    code, _, err = run(capsys, "train", model, "--dataset", "bogus", "--out", str(tmp_path / "o"))
+    assert code == 2 and "unknown dataset 'bogus'" in err and "state/s" not in err
+    assert not any((tmp_path / "o").iterdir())  # the folder is checked writable, nothing written
