@@ -45,9 +45,9 @@ class BenchSimConfig:
 
 def bench_sim(cfg: BenchSimConfig = BenchSimConfig(), **fields) -> dict:
     """Run the benchmark (``cfg`` with ``fields`` replaced); returns the JSON-ready result.
-    With ``repeat`` > 1 both loops run
-    that many times, alternately, and ``ours``, ``reference`` and ``ratio`` are the medians (a
-    shared machine's speed drifts between runs; the two loops of one round see the same)."""
+    With ``repeat`` > 1 both loops run that many times, alternately, and ``ours``,
+    ``reference`` and ``ratio`` are the medians (a shared machine's speed drifts between runs;
+    the two loops of one round see the same)."""
     c = replace(cfg, **fields)
     quick, agent, seed, repeat, size, robots = c.quick, c.agent, c.seed, c.repeat, c.size, c.robots
     if repeat < 1:
