@@ -163,22 +163,34 @@ def test_torchrun_two_processes_other_trainers(tmp_path, trainer):
     assert card["metrics"]
 
 
-def test_magat_training_killed_and_resumed_completes(tmp_path):
-    args = ["-m", "d2m2n", "train", "magat", "--quick", "--out", str(tmp_path)]
+def test_magat_training_killed_and_resumed_ends_with_the_same_weights(tmp_path):
+    """The snapshot buffer and the RNGs are saved with the state: a resumed DAgger run collects
+    the rounds the uninterrupted one collects and ends with its weights."""
+    ref, run = tmp_path / "ref", tmp_path / "run"
+    args = ["-m", "d2m2n", "train", "magat", "--quick"]
+    r = _run([*args, "--out", str(ref)])
+    assert r.returncode == 0, r.stderr[-2000:]
     proc = subprocess.Popen(
-        [sys.executable, *args],
+        [sys.executable, *args, "--out", str(run)],
         env=ENV,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
     )
-    _wait_for(tmp_path / "state.pt", proc)
+    _wait_for(run / "state.pt", proc)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    assert load_state(tmp_path / "state.pt")["step"] == 30
-    r = _run([*args, "--resume"])
+    assert load_state(run / "state.pt")["step"] == 30
+    assert (run / "snapshots-30.npz").is_file()  # written before the state it belongs to
+    r = _run([*args, "--out", str(run), "--resume"])
     assert r.returncode == 0, r.stderr[-2000:]
-    hist = json.loads((tmp_path / "history.json").read_text())
+    hist = json.loads((run / "history.json").read_text())
     assert [h["step"] for h in hist] == [30, 60]
-    card = json.loads((tmp_path / "magat.json").read_text())
-    assert card["metrics"]["steps"] == 60
+
+    def course(h: list[dict]) -> list[dict]:  # all but the clock
+        return [{k: v for k, v in e.items() if "seconds" not in k} for e in h]
+
+    assert course(hist) == course(json.loads((ref / "history.json").read_text()))
+    a, b = load_file(ref / "magat.safetensors"), load_file(run / "magat.safetensors")
+    assert all(torch.equal(a[k], b[k]) for k in a)  # resumed == uninterrupted, bit for bit
+    assert not list(run.glob("snapshots-*.npz"))  # a complete run keeps no buffer

@@ -236,3 +236,37 @@ def test_training_is_deterministic_on_cpu(tmp_path):
     _, b = _tiny(tmp_path / "b", fov=5)
     sa, sb = a.model.state_dict(), b.model.state_dict()
     assert all(torch.equal(sa[k], sb[k]) for k in sa)
+
+
+def test_snapshot_buffer_saves_and_loads_through_a_wrapped_ring(tmp_path):
+    """A full ring (its head mid-way) reads back with the same rows, order and counters, so a
+    resumed training samples what the uninterrupted one would."""
+    from d2m2n.train.magat import SnapshotBuffer
+
+    rng = np.random.default_rng(5)
+
+    def batch(n: int, r: int):
+        return (
+            rng.integers(0, 2, (n, r, 3, 5, 5), dtype=np.uint8),
+            rng.random((n, r, r)) < 0.5,
+            rng.random((n, r)) < 0.8,
+            rng.random((n, r)) < 0.6,
+            rng.integers(0, 256, (n, r), dtype=np.uint8),
+        )
+
+    a = SnapshotBuffer(10, 3, 5)
+    a.add(*batch(7, 3))
+    a.add(*batch(6, 2))  # wraps: head 3, padded robot
+    a.save(tmp_path / "s.npz")
+    b = SnapshotBuffer(10, 3, 5)
+    b.load(tmp_path / "s.npz")
+    assert (b.size, b.head, b.added) == (a.size, a.head, a.added) == (10, 3, 13)
+    for k in SnapshotBuffer.FIELDS:
+        assert np.array_equal(getattr(a, k), getattr(b, k)), k
+    s1, s2 = np.random.default_rng(1), np.random.default_rng(1)
+    assert all(np.array_equal(x, y) for x, y in zip(a.sample(4, s1), b.sample(4, s2), strict=True))
+    half = SnapshotBuffer(10, 3, 5)  # a ring not yet full saves only its filled rows
+    half.add(*batch(4, 3))
+    half.save(tmp_path / "h.npz")
+    with np.load(tmp_path / "h.npz") as z:
+        assert z["obs"].shape[0] == 4

@@ -387,7 +387,7 @@ _command(
     RESUME,
     doc="Train the MAGAT baseline by imitation of BFS with on-policy relabelling (DAgger; writes "
     "magat.safetensors, its card and history.json into --out; under torchrun each process "
-    "collects its own rounds; --resume re-collects the snapshot buffer).",
+    "collects its own rounds; --resume restores the snapshot buffer saved beside the state).",
 )
 
 

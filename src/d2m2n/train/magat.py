@@ -37,7 +37,7 @@ from d2m2n.checkpoints import save_checkpoint
 from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import summarize
 from d2m2n.expert import FIRST_OPTIMAL
-from d2m2n.io import atomic_write_json
+from d2m2n.io import atomic_save, atomic_write_json
 from d2m2n.maps.generators import DATASET_RULE, make_grids, sample_tasks
 from d2m2n.maps.labels import save_map_hashes, unseen
 from d2m2n.maps.scenarios import Scenarios, generate_scenarios
@@ -57,7 +57,9 @@ from d2m2n.train.common import (
 from d2m2n.train.distributed import (
     plain_config,
     resume_from,
+    rng_state,
     save_training,
+    set_rng_state,
     setup,
     training_state_path,
 )
@@ -194,6 +196,34 @@ class SnapshotBuffer:
         i = rng.integers(0, self.size, n)
         return self.obs[i], self.adj[i], self.alive[i], self.acting[i], self.optimal[i]
 
+    FIELDS: ClassVar[tuple[str, ...]] = ("obs", "adj", "alive", "acting", "optimal")
+
+    def save(self, path: Path) -> None:
+        """The filled part and the counters, atomically (``np.savez``: arrays only)."""
+        n = self.size
+        arrays = {k: getattr(self, k)[:n] for k in self.FIELDS}
+        counters = np.array([self.size, self.head, self.added], np.int64)
+        atomic_save(path, lambda f: np.savez(f, counters=counters, **arrays))
+
+    def load(self, path: Path) -> None:
+        """Restore what :meth:`save` wrote (never unpickles)."""
+        with np.load(path, allow_pickle=False) as z:
+            n, head, added = (int(v) for v in z["counters"])
+            for k in self.FIELDS:
+                getattr(self, k)[:n] = z[k]
+        self.size, self.head, self.added = n, head, added
+
+
+def snapshots_path(out: Path, step: int) -> Path:
+    """The snapshot buffer saved beside the training state of ``step``."""
+    return Path(out) / f"snapshots-{step}.npz"
+
+
+def _drop_snapshots(out: Path, keep: int | None = None) -> None:
+    for p in Path(out).glob("snapshots-*.npz"):
+        if keep is None or p != snapshots_path(out, keep):
+            p.unlink(missing_ok=True)
+
 
 def collect(
     model: MAGAT | None,
@@ -289,12 +319,15 @@ def train_magat(
 ) -> TrainResult:
     """Train MAGAT; writes ``out/magat.safetensors`` (+ card) and ``out/history.json`` if given.
 
-    The training state goes to ``out/state.pt`` at every validation; ``resume=True`` continues
-    from it (same config): model, optimizer, counters, history and best checkpoint are restored,
-    the snapshot buffer (hundreds of MB) is re-collected — an expert round and an on-policy round
-    with the restored model — so a resumed run is not bit-identical to an uninterrupted one.
-    Under ``torchrun`` each rank collects its own rounds and trains its share of every batch;
-    rank 0 validates and writes. ``command`` goes into the card (default: the running command).
+    The training state goes to ``out/state.pt`` at every validation, the snapshot buffer
+    beside it (``snapshots-STEP.npz``, up to a GB; deleted when the run completes);
+    ``resume=True`` continues from them (same config): model, optimizer, RNGs, counters, history,
+    best checkpoint and buffer are restored, so a resumed run ends with the weights of an
+    uninterrupted one. Under ``torchrun`` each rank collects its own rounds and trains its share
+    of every batch; rank 0 validates and writes, and no buffer is saved: a resumed multi-process
+    run (or one whose buffer file is gone) re-collects it — an expert round and an on-policy
+    round with the restored model — and so differs from an uninterrupted one. ``command`` goes
+    into the card (default: the running command).
     """
     from d2m2n import __version__
 
@@ -322,14 +355,20 @@ def train_magat(
     rounds = 0
     start = 0
     state_path = training_state_path(out)
+    exact = False  # resumed with the saved buffer and RNGs: the uninterrupted run's course
     if resume:
         st = resume_from(out, plain_config(cfg), model, opt)
         history, start = st["history"], st["step"]
         seconds, collect_seconds, rounds = st["seconds"], st["collect_seconds"], st["rounds"]
         best = ((st["best_key"][0], st["best_key"][1]), st["best_state"], st["best_metrics"])
-        rng = np.random.default_rng([cfg.seed, dctx.rank, start])
-        gen.manual_seed(cfg.seed + start)
-        buf.added = st["snapshots_seen"]
+        exact = not dctx.active and "rng" in st and snapshots_path(out, start).is_file()
+        if exact:
+            buf.load(snapshots_path(out, start))
+            set_rng_state(st["rng"], rng, gen)
+        else:
+            rng = np.random.default_rng([cfg.seed, dctx.rank, start])
+            gen.manual_seed(cfg.seed + start)
+            buf.added = st["snapshots_seen"]
 
     def new_round(policy: MAGAT | None) -> None:
         nonlocal rounds, collect_seconds
@@ -342,9 +381,10 @@ def train_magat(
         rounds += 1
         collect_seconds += time.perf_counter() - t0
 
-    new_round(None)  # expert trajectories
-    if start:
-        new_round(model)  # and the restored model's own states
+    if not exact and start < cfg.steps:
+        new_round(None)  # expert trajectories
+        if start:
+            new_round(model)  # and the restored model's own states
     bar = tqdm(
         range(start, cfg.steps),
         initial=start,
@@ -357,7 +397,7 @@ def train_magat(
     local = len(dctx.shard(np.arange(cfg.batch)))
     for step in bar:
         t0 = time.perf_counter()
-        if step and step % cfg.dagger_every == 0 and step != start:
+        if step and step % cfg.dagger_every == 0 and (step != start or exact):
             new_round(model)
         obs, adj, alive, acting, optimal = (torch.from_numpy(x) for x in buf.sample(local, rng))
         obs = obs.to(device, torch.float32)
@@ -411,6 +451,8 @@ def train_magat(
             if out is not None:
                 out.mkdir(parents=True, exist_ok=True)
                 atomic_write_json(out / "history.json", history)
+                if not dctx.active:
+                    buf.save(snapshots_path(out, step + 1))
                 save_training(
                     state_path,
                     cfg,
@@ -425,7 +467,9 @@ def train_magat(
                     best_key=list(best[0]),
                     best_state=best[1],
                     best_metrics=best[2],
+                    rng=rng_state(rng, gen),
                 )
+                _drop_snapshots(out, keep=step + 1)
         if last:
             break
     dctx.close()
@@ -449,6 +493,8 @@ def train_magat(
     }
     if out is not None:
         _save(out, model, cfg, history, metrics, __version__, command)
+        if done >= cfg.steps:  # complete: no resume needs the buffer
+            _drop_snapshots(out)
     return TrainResult(model, _card(model, cfg, metrics, __version__), history)
 
 
