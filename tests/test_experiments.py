@@ -560,3 +560,38 @@ def test_held_out_filter_drops_exactly_the_training_maps(tmp_path):
     path = shipped_checkpoint("vin", "simple", 16)
     assert maps_file(path).is_file()
     assert load_map_hashes(maps_file(path)) == frozenset(_regenerated_hashes(read_card(path)))
+
+
+def test_full_report_sets_each_retrained_model_beside_its_shipped_twin(tmp_path):
+    from d2m2n.checkpoints import read_card, shipped_checkpoint
+    from d2m2n.experiments.reproduce import trainings_section
+
+    vin = {"model": "vin", "metrics": {"test_asa": 0.5, "train_seconds": 12.0, "steps": 7}}
+    (tmp_path / "models/vin").mkdir(parents=True)
+    (tmp_path / "models/vin/vin.json").write_text(json.dumps(vin))
+    magat = {
+        "model": "magat",
+        "training": {"dagger_every": 400},
+        "metrics": {
+            "val_success_rate": 0.25,
+            "val_spl": 0.2,
+            "val_asa": 0.75,
+            "train_seconds": 100.0,
+            "collect_seconds": 50.0,
+            "steps": 1000,
+            "rounds": 4,
+        },
+    }
+    d = tmp_path / "magat/magat-full-complex-24"
+    d.mkdir(parents=True)
+    (d / "magat.json").write_text(json.dumps(magat))
+    lines = trainings_section(tmp_path)
+    rows = {r.split(" | ")[0].lstrip("| "): r for r in lines if r.startswith("| ")}
+    shipped = read_card(shipped_checkpoint("vin", "complex", 16))["metrics"]
+    assert f"test ASA 0.500 / {shipped['test_asa']:.3f}" in rows["vin"]
+    assert f"| 7 / {shipped['steps']} | 12 |" in rows["vin"]
+    twin = read_card(shipped_checkpoint("magat-full", "complex", 24))["metrics"]
+    row = rows["magat-full-complex-24"]
+    assert f"success 0.250 / {twin['val_success_rate']:.3f}" in row and "| 150 |" in row
+    assert "| 4 (3) |" in row  # rounds at 0, 400, 800 uninterrupted: one more means a resume
+    assert "not trained" in rows["mm"] and "not trained" in rows["magat-ego-f5-complex-16"]

@@ -352,7 +352,9 @@ def run_reproduce(
             results[name] = plan.finish({t.key: sweep.results[t.key] for t in plan.tasks})
     label = memory.label
     missing = {name: f"{why} (resume: {command})" for name, why in lost.items()}
-    atomic_write_bytes(out / "report.md", report(results, quick, n, label, missing).encode())
+    trainings = None if quick else trainings_section(out, memory)
+    text = report(results, quick, n, label, missing, trainings)
+    atomic_write_bytes(out / "report.md", text.encode())
     atomic_write_bytes(out / "headline.md", headline(results, n, label, missing).encode())
     if failures:
         raise SweepFailed(failures)
@@ -372,6 +374,75 @@ def _check_memory(out: Path, memory: MemoryChoice, quick: bool) -> None:
                     f"{f} holds results made with the memory {used!r}, not {want!r}; "
                     "pass another --out"
                 )
+
+
+METRICS = {
+    "vin": (("test_asa", "test ASA"),),
+    "mm": (("val_accuracy", "pair accuracy"), ("val_iou", "IoU")),
+    "magat": (("val_success_rate", "success"), ("val_spl", "SPL"), ("val_asa", "ASA")),
+}
+"""The held-out figures of each kind's card that the trainings table sets side by side."""
+
+
+def retrained_pairs(out: Path, memory: str | MemoryChoice = "default") -> list[tuple[Path, Path]]:
+    """``(retrained card, shipped twin's card)`` for every model the full run into ``out``
+    retrains: E3–E5's VIN and memories, then every MAGAT recipe."""
+    from d2m2n.checkpoints import SHIPPED, card_path, shipped_checkpoint
+    from d2m2n.experiments.recipes import SHIPPED_RUNS
+
+    memory, paper = choose_memory(memory), choose_memory("paper")
+    models = Path(out) / "models"
+    pairs = [(models / "vin" / "vin.json", card_path(shipped_checkpoint("vin", "complex", 16)))]
+    for m in dict.fromkeys([memory, paper]):  # the paper's own row, once
+        pairs.append((models / memory_folder(m) / "mm.json", card_path(m.path)))
+    for name in SHIPPED_RUNS:
+        pairs.append((Path(out) / "magat" / name / "magat.json", SHIPPED / f"{name}.json"))
+    return pairs
+
+
+def trainings_section(out: Path, memory: str | MemoryChoice = "default") -> list[str]:
+    """The full run's retrained models beside their shipped twins: steps, seconds on the card
+    (training and collection; they include any time the process was stopped) and held-out
+    figures. For MAGAT the collection rounds too: a run resumed before DAgger's buffer was saved
+    with its state collected more rounds than an uninterrupted one."""
+    from math import ceil
+
+    from d2m2n.checkpoints import read_card
+
+    rows = []
+    for mine, twin in retrained_pairs(out, memory):
+        name = mine.parent.name
+        if not mine.is_file():
+            rows.append(f"| {name} | not trained | | | | |")
+            continue
+        a, b = json.loads(mine.read_text()), read_card(twin)
+        kind, ma, mb = a["model"], a["metrics"], b.get("metrics", {})
+        secs = ma.get("train_seconds", 0.0) + ma.get("collect_seconds", 0.0)
+        figures = ", ".join(
+            f"{label} {ma[k]:.3f} / {mb[k]:.3f}" if k in mb else f"{label} {ma[k]:.3f} / —"
+            for k, label in METRICS.get(kind, ())
+            if ma.get(k) is not None
+        )
+        rounds = ""
+        if "rounds" in ma:
+            rounds = f"{ma['rounds']} ({ceil(ma['steps'] / a['training']['dagger_every'])})"
+        rows.append(
+            f"| {name} | {ma.get('steps', '—')} / {mb.get('steps', '—')} | {secs:.0f} "
+            f"| {figures} | {rounds} | {twin.name} |"
+        )
+    return [
+        "## Retrained models beside the shipped ones",
+        "",
+        "Each model the full run uses, retrained from scratch with the settings on its shipped "
+        "twin's card (a time budget replaced by the steps it bought); figures held out, "
+        "retrained / shipped.",
+        "",
+        "| model | steps (retrained / shipped) | seconds (card) | held-out figures, retrained "
+        "/ shipped | MAGAT rounds (uninterrupted) | shipped twin |",
+        "|---|---|---|---|---|---|",
+        *rows,
+        "",
+    ]
 
 
 def memory_folder(memory: MemoryChoice) -> str:
@@ -419,10 +490,16 @@ def _missing_lines(missing: dict[str, str] | None) -> list[str]:
 
 
 def report(
-    results: dict, quick: bool, episodes: int, memory: str = "", missing: dict | None = None
+    results: dict,
+    quick: bool,
+    episodes: int,
+    memory: str = "",
+    missing: dict | None = None,
+    trainings: list[str] | None = None,
 ) -> str:
-    """The Markdown report: each experiment's section (its own ``report_section``) in turn; an
-    experiment in ``missing`` (did not finish) is named with why and how to resume."""
+    """The Markdown report: each experiment's section (its own ``report_section``) in turn,
+    after the ``trainings`` section (:func:`trainings_section`) of a full run; an experiment in
+    ``missing`` (did not finish) is named with why and how to resume."""
     from d2m2n.experiments import e1, e2, e6, e7, e8, mapf, multi
 
     missing = missing or {}
@@ -436,6 +513,7 @@ def report(
         "the paper is silent are listed in README.md; raw numbers in each experiment's JSON.",
         *_missing_lines(missing),
         "",
+        *(trainings or []),
     ]
 
     def section(name: str, title: str, body) -> None:
