@@ -149,7 +149,7 @@ def test_e1_tiny_trains_evaluates_and_resumes(tmp_path):
     (row,) = res["rows"]
     assert row["size"] == 12 and row["H"] == 8 and row["recipe"] == "teams"
     assert [d["aggregations"] for d in row["drift"]] == [1, 2, 5, 10, 20, 50, 100]
-    assert 0 <= row["accuracy"] <= 1 and row["train_seconds"] <= 10
+    assert 0 <= row["accuracy"] <= 1 and row["train_seconds"] <= 10 and row["train_steps"] >= 1
     weights = tmp_path / "models" / "12-8" / "mm.safetensors"
     stamp = weights.stat().st_mtime_ns
     again = run_e1(tmp_path, progress=False, **kw)  # reuses the trained model

@@ -257,6 +257,7 @@ def _cell(
         "recipe": recipe,
         "checkpoint": str(path),
         "train_seconds": card.get("metrics", {}).get("train_seconds"),
+        "train_steps": card.get("metrics", {}).get("steps"),  # what a budget bought
         "paper_accuracy": PAPER.get(size, {}).get(h),
         **res,
     }
