@@ -213,6 +213,10 @@ def test_reproduce_quick_at_test_scale_writes_the_report(tmp_path, monkeypatch):
     for exp in ("E1", "E2", "E3", "E4", "E5", "E6", "E7"):
         assert f"## {exp} " in report
     assert "MAGAT (F-128" in report and "| magat |" in report and "paper magat" in report
+    costs = report.split("## What each experiment cost", 1)[1].split("\n## ", 1)[0]
+    e3_tasks = len(list((tmp_path / "e3" / "tasks").glob("*.json")))
+    assert f"| E3 | {e3_tasks} |" in costs and e3_tasks > 1
+    assert "Retrained models" not in report  # the quick run retrains nothing
     head = (tmp_path / "headline.md").read_text()
     assert "| E3 SPL, 4 robots" in head and "| E2 SPL" in head and head.count("\n|") >= 8
     assert "| E3 SPL, the same on the authors' floorplans" in head

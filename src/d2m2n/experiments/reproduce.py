@@ -352,8 +352,8 @@ def run_reproduce(
             results[name] = plan.finish({t.key: sweep.results[t.key] for t in plan.tasks})
     label = memory.label
     missing = {name: f"{why} (resume: {command})" for name, why in lost.items()}
-    trainings = None if quick else trainings_section(out, memory)
-    text = report(results, quick, n, label, missing, trainings)
+    costs = ([] if quick else trainings_section(out, memory)) + task_seconds(out, names)
+    text = report(results, quick, n, label, missing, costs)
     atomic_write_bytes(out / "report.md", text.encode())
     atomic_write_bytes(out / "headline.md", headline(results, n, label, missing).encode())
     if failures:
@@ -445,6 +445,29 @@ def trainings_section(out: Path, memory: str | MemoryChoice = "default") -> list
     ]
 
 
+def task_seconds(out: Path, names: tuple[str, ...]) -> list[str]:
+    """What each experiment of a run into ``out`` cost: its tasks' own wall seconds, summed
+    (worker-seconds: two workers side by side halve the wall time) and the longest one, from
+    the result files its tasks keep (``NAME/tasks/*.json``; a task resumed after a stop counts
+    its last run)."""
+    rows = []
+    for name in names:
+        files = sorted((Path(out) / name / "tasks").glob("*.json"))
+        secs = [json.loads(f.read_text()).get("seconds") or 0.0 for f in files]
+        if secs:
+            rows.append(f"| {name.upper()} | {len(secs)} | {sum(secs):.0f} | {max(secs):.0f} |")
+    if not rows:
+        return []
+    return [
+        "## What each experiment cost",
+        "",
+        "| experiment | tasks | seconds, summed over its tasks | longest task, seconds |",
+        "|---|---|---|---|",
+        *rows,
+        "",
+    ]
+
+
 def memory_folder(memory: MemoryChoice) -> str:
     """Where under ``models/`` the full run retrains the memory ``memory``: ``mm`` for the
     paper's H=32 one, else ``mm-<name>``."""
@@ -495,11 +518,12 @@ def report(
     episodes: int,
     memory: str = "",
     missing: dict | None = None,
-    trainings: list[str] | None = None,
+    costs: list[str] | None = None,
 ) -> str:
     """The Markdown report: each experiment's section (its own ``report_section``) in turn,
-    after the ``trainings`` section (:func:`trainings_section`) of a full run; an experiment in
-    ``missing`` (did not finish) is named with why and how to resume."""
+    after the ``costs`` lines (:func:`trainings_section` in a full run,
+    :func:`task_seconds`); an experiment in ``missing`` (did not finish) is named with why and
+    how to resume."""
     from d2m2n.experiments import e1, e2, e6, e7, e8, mapf, multi
 
     missing = missing or {}
@@ -513,7 +537,7 @@ def report(
         "the paper is silent are listed in README.md; raw numbers in each experiment's JSON.",
         *_missing_lines(missing),
         "",
-        *(trainings or []),
+        *(costs or []),
     ]
 
     def section(name: str, title: str, body) -> None:
