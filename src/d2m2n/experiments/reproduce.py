@@ -83,17 +83,10 @@ def d2m2n_model_tasks(
     ``root/vin``, ``root/mm-<name>`` (``memory``) and ``root/mm`` (the paper's H=32 memory, its
     own row), with the training settings on the shipped checkpoints' cards: the tasks of those
     not done yet (a complete card), and their paths as ``{"vin", "memory", "paper"}``."""
-    from d2m2n.checkpoints import read_card, shipped_checkpoint, training_done
+    from d2m2n.checkpoints import read_card, training_done
 
-    memory, paper = choose_memory(memory), choose_memory("paper")
-    jobs = [
-        ("vin", "vin", "vin", shipped_checkpoint("vin", "complex", 16)),
-        ("memory", "mm", memory_folder(memory), memory.path),
-    ]
-    if memory.path != paper.path:  # the paper's H=32 memory: its own row in E3-E5
-        jobs.append(("paper", "mm", memory_folder(paper), paper.path))
     tasks, paths = [], {}
-    for key, model, folder, source in jobs:
+    for key, model, folder, source in model_jobs(memory):
         d = Path(root) / folder
         paths[key] = str(d / f"{model}.safetensors")
         if training_done(d / f"{model}.json"):
@@ -117,6 +110,21 @@ def d2m2n_model_tasks(
             )
         )
     return tasks, paths
+
+
+def model_jobs(memory: str | MemoryChoice = "default") -> list[tuple[str, str, str, Path]]:
+    """``(key, model, folder under models/, shipped twin)`` of E3–E5's VIN and memories: the
+    VIN, the memory ``memory`` and the paper's H=32 one (its own row in E3–E5, once)."""
+    from d2m2n.checkpoints import shipped_checkpoint
+
+    memory, paper = choose_memory(memory), choose_memory("paper")
+    jobs = [
+        ("vin", "vin", "vin", shipped_checkpoint("vin", "complex", 16)),
+        ("memory", "mm", memory_folder(memory), memory.path),
+    ]
+    if memory.path != paper.path:
+        jobs.append(("paper", "mm", memory_folder(paper), paper.path))
+    return jobs
 
 
 def by_steps(card: dict) -> dict | None:
@@ -387,14 +395,14 @@ METRICS = {
 def retrained_pairs(out: Path, memory: str | MemoryChoice = "default") -> list[tuple[Path, Path]]:
     """``(retrained card, shipped twin's card)`` for every model the full run into ``out``
     retrains: E3–E5's VIN and memories, then every MAGAT recipe."""
-    from d2m2n.checkpoints import SHIPPED, card_path, shipped_checkpoint
+    from d2m2n.checkpoints import SHIPPED, card_path
     from d2m2n.experiments.recipes import SHIPPED_RUNS
 
-    memory, paper = choose_memory(memory), choose_memory("paper")
     models = Path(out) / "models"
-    pairs = [(models / "vin" / "vin.json", card_path(shipped_checkpoint("vin", "complex", 16)))]
-    for m in dict.fromkeys([memory, paper]):  # the paper's own row, once
-        pairs.append((models / memory_folder(m) / "mm.json", card_path(m.path)))
+    pairs = [
+        (models / folder / f"{model}.json", card_path(source))
+        for _, model, folder, source in model_jobs(memory)
+    ]
     for name in SHIPPED_RUNS:
         pairs.append((Path(out) / "magat" / name / "magat.json", SHIPPED / f"{name}.json"))
     return pairs

@@ -320,7 +320,7 @@ def train_magat(
     """Train MAGAT; writes ``out/magat.safetensors`` (+ card) and ``out/history.json`` if given.
 
     The training state goes to ``out/state.pt`` at every validation, the snapshot buffer
-    beside it (``snapshots-STEP.npz``, up to a GB; deleted when the run completes);
+    beside it (``snapshots-STEP.npz``, 1.3 GB for ego F15; deleted when the run completes);
     ``resume=True`` continues from them (same config): model, optimizer, RNGs, counters, history,
     best checkpoint and buffer are restored, so a resumed run ends with the weights of an
     uninterrupted one. Under ``torchrun`` each rank collects its own rounds and trains its share
