@@ -37,12 +37,20 @@ def _torchrun(args: list[str]) -> subprocess.CompletedProcess:
     return r if r.returncode == 0 else _run(cmd)
 
 
+def _why(r: subprocess.CompletedProcess) -> str:
+    """A failed torchrun's story: the workers' own error lines (a C++ ``terminate ... what()``
+    comes long before the launcher's traceback that ends the output), then the end."""
+    keys = ("terminate", "what()", "Error", "error:", "Exception")
+    own = [line for line in r.stderr.splitlines() if any(k in line for k in keys)]
+    return "\n".join(own[:20]) + "\n...\n" + r.stderr[-1500:]
+
+
 def test_torchrun_two_processes_trains_vin_like_one(tmp_path):
     one, two = tmp_path / "one", tmp_path / "two"
     r1 = _run([*VIN_QUICK, "--out", str(one)])
     assert r1.returncode == 0, r1.stderr[-2000:]
     r2 = _torchrun([*VIN_QUICK, "--out", str(two)])
-    assert r2.returncode == 0, r2.stderr[-2000:]
+    assert r2.returncode == 0, _why(r2)
     assert r2.stdout.count("wrote ") == 1  # one writer
     model, card = load_checkpoint(two / "vin.safetensors")
     assert card["metrics"]["test_asa"] > 0.5
@@ -157,7 +165,7 @@ def test_memory_training_killed_and_resumed_ends_with_the_same_weights(tmp_path)
 @pytest.mark.parametrize("trainer", ["mm", "magat"])
 def test_torchrun_two_processes_other_trainers(tmp_path, trainer):
     r = _torchrun(["-m", "d2m2n", "train", trainer, "--quick", "--out", str(tmp_path)])
-    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.returncode == 0, _why(r)
     assert r.stdout.count("wrote ") == 1
     model, card = load_checkpoint(tmp_path / f"{trainer}.safetensors")
     assert card["metrics"]

@@ -77,7 +77,11 @@ class Dist:
         return loss * (weight * self.world / max(total, 1e-12)), float(t[0]) / max(total, 1e-12)
 
     def close(self) -> None:
+        """Leave the job: every rank meets at a barrier first, so that none tears its
+        connections down while a peer's transport still reads them (gloo aborts a process,
+        SIGABRT, whose peer vanished under it; rank 0 validates and writes after the loop)."""
         if self.active and dist.is_initialized():
+            dist.barrier()
             dist.destroy_process_group()
 
 
