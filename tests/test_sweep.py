@@ -129,3 +129,39 @@ def test_ray_local_cluster(tmp_path):
     assert not list((tmp_path / "out").glob(".d2m2n-shared-*"))  # markers removed
     (f,) = sweep.failures
     assert f.key == "dies" and f.command == "redo it"
+
+
+CHURN = """
+import gc, os
+import numpy as np
+from d2m2n.sweep import call
+
+def rss_mb():
+    return int(open("/proc/self/statm").read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+CACHE = []  # what outlives a task in a worker (caches, modules): here 1 block in 100
+
+def churn():
+    a = np.ones(2**20)  # an 8 MB block freed raises glibc's threshold for mmap
+    del a
+    xs = [np.ones(6000) for _ in range(6000)]  # 48 KB each: about 290 MB on the heap
+    CACHE.extend(xs[::100])
+    del xs
+    gc.collect()
+    return rss_mb()
+
+status, held, _ = call(churn, {})
+print(status, held, rss_mb())
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's heap")
+def test_a_finished_task_hands_its_freed_heap_back():
+    """A sweep worker lives through many tasks: what one task freed goes back to the system
+    when it ends, not kept by the allocator for the worker's life."""
+    import subprocess
+
+    r = subprocess.run([sys.executable, "-c", CHURN], capture_output=True, text=True, timeout=60)
+    status, held, after = r.stdout.split()
+    assert status == "ok", r.stderr[-2000:]
+    assert float(held) - float(after) > 100, (held, after)  # MB the task's end gave back

@@ -193,7 +193,23 @@ def call(fn: Callable[..., Any], kwargs: dict) -> tuple[str, Any, float]:
         out = "user", str(e)
     except Exception:
         out = "error", _last_lines(traceback.format_exc())
-    return *out, time.perf_counter() - t0
+    seconds = time.perf_counter() - t0
+    release_memory()
+    return *out, seconds
+
+
+def release_memory() -> None:
+    """Hand the heap a finished task freed back to the system. glibc keeps freed mid-size
+    blocks for later allocations: a long-lived worker held 5–6 GB after the full
+    reproduction's MAGAT trainings, twice that for two, on a 24 GB machine. No-op elsewhere."""
+    import ctypes
+    import gc
+
+    gc.collect()
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):  # not glibc
+        pass
 
 
 def _last_lines(tb: str, n: int = 3) -> str:
