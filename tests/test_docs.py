@@ -24,7 +24,10 @@ def test_no_figure_is_labelled_by_a_stretch_of_work_history():
 def test_the_readme_is_a_front_page_and_links_every_subject_page():
     readme = (ROOT / "README.md").read_text()
     assert len(readme.splitlines()) <= 200
-    pages = ("world", "planner", "memory", "baselines", "scale", "bodies", "results", "robustness")
+    pages = (
+        *("world", "planner", "memory", "baselines", "scale", "bodies", "results"),
+        *("robustness", "full-reproduction"),
+    )
     for page in pages:
         assert f"docs/{page}.md" in readme and (ROOT / "docs" / f"{page}.md").is_file()
 
