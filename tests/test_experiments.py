@@ -599,3 +599,16 @@ def test_full_report_sets_each_retrained_model_beside_its_shipped_twin(tmp_path)
     assert f"success 0.250 / {twin['val_success_rate']:.3f}" in row and "| 150 |" in row
     assert "| 4 (3) |" in row  # rounds at 0, 400, 800 uninterrupted: one more means a resume
     assert "not trained" in rows["mm"] and "not trained" in rows["magat-ego-f5-complex-16"]
+
+
+def test_the_full_run_finds_the_benchmark_maps_from_any_folder(tmp_path, monkeypatch):
+    """A reproduction started outside the checkout still runs E8 on the benchmark's maps (it
+    used to fall back to COMPLEX alone, silently)."""
+    from d2m2n.experiments.reproduce import plan_experiment
+
+    monkeypatch.chdir(tmp_path)
+    settings = {"quick": True, "episodes": 2, "command": "", "magat_dir": None}
+    settings |= {"device": "cpu", "models": None, "e1_budget": 300.0, "e1_steps": None}
+    tasks = plan_experiment("e8", tmp_path / "e8", settings).tasks
+    assert {t.kwargs["family"] for t in tasks} == {"complex", "mapf"}
+    assert all((t.kwargs["maps_dir"] / "room-64-64-8.map").is_file() for t in tasks)

@@ -200,10 +200,11 @@ def plan_experiment(name: str, d: Path, settings: dict) -> Plan:
     from d2m2n.experiments.e2 import plan_e2
     from d2m2n.experiments.e6 import run_e6
     from d2m2n.experiments.e7 import run_e7
+    from d2m2n.maps.movingai import checkout_maps
 
     quick, n, command = settings["quick"], settings["episodes"], settings["command"]
     magat_dir, device = settings["magat_dir"], settings["device"]
-    maps_dir = Path("data/movingai")  # the benchmark maps, from the project checkout
+    maps_dir = checkout_maps()
     if name in MULTI:
         experiment, style = multi.TASKS[name]
         kw = {"defaults_only": True} if quick and experiment == "e3" and style != "project" else {}

@@ -33,6 +33,15 @@ PASSABLE = frozenset(".GS")
 MAX_FILE_BYTES = 64 << 20
 
 
+def checkout_maps() -> Path:
+    """The benchmark maps the project's checkout keeps (``data/movingai``): under the working
+    folder when run from the checkout, else beside the source of an editable install (so a
+    reproduction started from another folder still has them), else the relative path."""
+    here = Path("data/movingai")
+    beside = Path(__file__).resolve().parents[3] / here
+    return beside if not here.is_dir() and beside.is_dir() else here
+
+
 class ScenEntry(NamedTuple):
     """One row of a ``.scen`` file, positions as ``(row, col)``."""
 
