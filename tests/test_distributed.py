@@ -169,6 +169,9 @@ def test_torchrun_two_processes_other_trainers(tmp_path, trainer):
     assert r.stdout.count("wrote ") == 1
     model, card = load_checkpoint(tmp_path / f"{trainer}.safetensors")
     assert card["metrics"]
+    # what it trained on: one thread a process here, this torch, a kernel set named
+    assert card["machine"]["threads"] == 1 and card["machine"]["torch"] == torch.__version__
+    assert card["machine"]["cpu_capability"]
 
 
 def test_magat_training_killed_and_resumed_ends_with_the_same_weights(tmp_path):

@@ -54,9 +54,25 @@ def save_checkpoint(path: str | os.PathLike, model: nn.Module, card: dict) -> No
     """Write ``model``'s weights to ``path`` (.safetensors) and ``card`` beside it, atomically."""
     path = Path(path)
     tensors = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
-    card = {"command": command_line(), **card}
+    card = {"command": command_line(), "machine": machine(), **card}
     atomic_write_bytes(path, st_save(tensors, metadata={"model": str(card.get("model", ""))}))
     atomic_write_json(card_path(path), card)
+
+
+def machine() -> dict:
+    """What a checkpoint was trained on, for its card: a run's floats depend on the kernels
+    (the CPU's instruction set) and the thread count as well as on the code and seeds, and a
+    retraining that takes another course than its twin is traced from here."""
+    import platform
+
+    import torch
+
+    return {
+        "torch": torch.__version__,
+        "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "threads": torch.get_num_threads(),
+        "platform": platform.platform(),
+    }
 
 
 def read_card(path: str | os.PathLike) -> dict:
