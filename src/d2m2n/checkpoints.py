@@ -54,7 +54,7 @@ def save_checkpoint(path: str | os.PathLike, model: nn.Module, card: dict) -> No
     """Write ``model``'s weights to ``path`` (.safetensors) and ``card`` beside it, atomically."""
     path = Path(path)
     tensors = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
-    card = {"command": command_line(), "machine": machine(), **card}
+    card = {"command": command_line(), **card, "machine": machine()}  # this run's machine
     atomic_write_bytes(path, st_save(tensors, metadata={"model": str(card.get("model", ""))}))
     atomic_write_json(card_path(path), card)
 

@@ -233,7 +233,7 @@ def _save(out: Path, agent: D2M2NAgent, best, cfg, history, version) -> None:
     ):
         current = copy.deepcopy(model.state_dict())
         model.load_state_dict(state)
-        new_card = {k: v for k, v in card.items() if k not in ("command", "machine")}
+        new_card = {k: v for k, v in card.items() if k != "command"}
         new_card["finetuned"] = meta
         save_checkpoint(out / f"{name}.safetensors", model, new_card)
         model.load_state_dict(current)
