@@ -460,9 +460,18 @@ def test_e8_tiny_resumes_and_is_in_the_report(tmp_path, monkeypatch):
     assert (tmp_path / "e8.png").stat().st_size > 10_000
     assert "| mapf | 32 | 2 | freeze |" in (tmp_path / "e8.md").read_text()
     assert "| mapf | 32 | 2 | pibt |" in (tmp_path / "e8.md").read_text()
-    monkeypatch.setattr(e8, "run_point", lambda *a, **k: pytest.fail("a done point reran"))
+    monkeypatch.setattr(e8, "run_agent", lambda *a, **k: pytest.fail("a done point reran"))
     again = e8.run_e8(tmp_path, episodes=2, sizes=(16, 32), teams=(2,), progress=False)
     assert again["points"] == res["points"]
+    monkeypatch.undo()
+    # a point stopped part way reruns only its unfinished agents, on the point's kept episodes
+    (tmp_path / "tasks" / "mapf-32-2" / "pibt-d2m2n.json").unlink()
+    ran, run_agent = [], e8.run_agent
+    monkeypatch.setattr(e8, "run_agent", lambda *a: ran.append(a[2:]) or run_agent(*a))
+    monkeypatch.setattr(e8, "scenarios", lambda *a, **k: pytest.fail("made the episodes again"))
+    again = e8.run_e8(tmp_path, episodes=2, sizes=(16, 32), teams=(2,), progress=False)
+    assert ran == [("pibt", e8.point_seed("mapf", 32, 2), "d2m2n")]
+    assert e8.without_timings(again["points"]) == e8.without_timings(res["points"])
     monkeypatch.undo()
     with pytest.raises(D2M2NError, match="unknown map families"):
         e8.run_e8(tmp_path, families=("mazes",))
@@ -612,3 +621,40 @@ def test_the_full_run_finds_the_benchmark_maps_from_any_folder(tmp_path, monkeyp
     tasks = plan_experiment("e8", tmp_path / "e8", settings).tasks
     assert {t.kwargs["family"] for t in tasks} == {"complex", "mapf"}
     assert all((t.kwargs["maps_dir"] / "room-64-64-8.map").is_file() for t in tasks)
+
+
+def test_the_experiments_find_the_benchmark_maps_from_any_folder(tmp_path, monkeypatch):
+    """``experiment e8`` and ``e2`` with their default ``--maps`` read the checkout's benchmark
+    maps from any working folder (E8 used to refuse, E2 to leave its MovingAI row out)."""
+    from d2m2n.experiments import e2, e8
+
+    monkeypatch.chdir(tmp_path)
+    e8.E8Config().check()
+    tasks = e8.plan_e8(tmp_path / "e8", 1, (64,), (4,), ("mapf",)).tasks
+    assert tasks and all((t.kwargs["maps_dir"] / "room-64-64-8.map").is_file() for t in tasks)
+    seen = {}
+
+    def run_e2(out, quick, maps_dir=None, **kw):
+        seen["maps"] = maps_dir
+        raise SystemExit
+
+    monkeypatch.setattr(e2, "run_e2", run_e2)
+    with pytest.raises(SystemExit):
+        e2.command(e2.E2Config(), tmp_path / "e2")
+    assert (seen["maps"] / "random-64-64-10.map").is_file()
+
+
+def test_e2_seed_training_resumes_from_its_state(tmp_path, monkeypatch):
+    """An extra training seed of E2 stopped part way resumes from its ``state.pt`` (it used to
+    train again from the start: the COMPLEX 24 recipe is 1.5 h of one core)."""
+    from d2m2n.experiments import e2
+    from d2m2n.train import vin
+
+    calls = []
+    monkeypatch.setattr(vin, "train_vin", lambda cfg, out, progress, resume: calls.append(resume))
+    monkeypatch.setattr(e2, "evaluate_checkpoint", lambda *a, **k: {})
+    e2._seed_cell(tmp_path / "a", 16, 1, 1, 1, "cpu")
+    (tmp_path / "b").mkdir()
+    (tmp_path / "b" / "state.pt").write_bytes(b"")
+    e2._seed_cell(tmp_path / "b", 16, 1, 1, 1, "cpu")
+    assert calls == [False, True]

@@ -27,6 +27,7 @@ from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import evaluate
 from d2m2n.io import atomic_write_bytes, atomic_write_json
 from d2m2n.maps.labels import LabelSet, load_map_hashes, make_labels, map_hashes, unseen
+from d2m2n.maps.movingai import MAPS, checkout_maps
 from d2m2n.maps.scenarios import Scenarios, generate_scenarios
 from d2m2n.sweep import Plan, Task, run_plan
 
@@ -57,8 +58,9 @@ class E2Config:
 
     quick: bool = False
     """Shipped models only and smaller samples (200 episodes, 20 000 states a cell)."""
-    maps: str = "data/movingai"
-    """Folder of MovingAI .map files (crops of them are one more row; none: left out)."""
+    maps: str = str(MAPS)
+    """Folder of MovingAI .map files, crops of them one more row (default: the checkout's, from
+    any working folder; a folder that is not there: the row left out)."""
     episodes: int = 1000
     """Episodes per cell."""
     states: int = 200_000
@@ -358,14 +360,14 @@ def _cell(
 
 def _seed_cell(out: Path, size: int, seed: int, episodes: int, states: int, device: str) -> dict:
     """The shipped COMPLEX ``size`` VIN's recipe (its card's settings, its data mixture too)
-    trained on another ``seed`` into ``out`` (kept if done), then evaluated."""
+    trained on another ``seed`` into ``out`` (kept if done, resumed if stopped), then evaluated."""
     from d2m2n.train.vin import TrainVINConfig, train_vin
 
     d = Path(out)
     if not training_done(d / "vin.json"):
         base = load_checkpoint(shipped_checkpoint("vin", "complex", size))[1]
         cfg = TrainVINConfig(**{**base["training"], "seed": seed, "device": device})
-        train_vin(cfg, out=d, progress=False)
+        train_vin(cfg, out=d, progress=False, resume=(d / "state.pt").is_file())
     return evaluate_checkpoint(d / "vin.safetensors", "complex", size, episodes, states)
 
 
@@ -566,7 +568,8 @@ def headline_rows(e2: dict) -> list[str]:
 def command(cfg: E2Config, out: Path, **sweep) -> str:
     """``d2m2n experiment e2``: run ``cfg`` into ``out``; returns the table and what was written
     (``maps``: a folder that does not exist leaves the MovingAI row out)."""
-    maps_dir = Path(cfg.maps) if cfg.maps and Path(cfg.maps).is_dir() else None
+    maps_dir = checkout_maps(cfg.maps) if cfg.maps else None
+    maps_dir = maps_dir if maps_dir is not None and maps_dir.is_dir() else None
     kw = {"episodes": cfg.episodes, "states": cfg.states, "device": cfg.device}
     res = run_e2(out, cfg.quick, maps_dir=maps_dir, **kw, **sweep)
     wrote = f"wrote {out / 'e2.json'} and {out / 'e2.md'}; below target: {missed(res)}"

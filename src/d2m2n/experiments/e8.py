@@ -18,12 +18,15 @@ beside the bit-packed map's size.
   blocked with PIBT coordination among robots in range. Blocked moves per robot-step, CSR
   (every robot of an episode on its goal at the end) and ISR are reported.
 
-Each (maps, size, team) is one task of a sweep (:mod:`d2m2n.sweep`), its points kept in
-``out/tasks`` as they finish (a rerun skips them); then ``e8.json``, ``e8.md`` and ``e8.png``.
+Each agent under each rule at each (maps, size, team) is one task of a sweep
+(:mod:`d2m2n.sweep`; the dearest, a memory agent at 64×64 with 32 robots, under an hour of one
+core), kept in ``out/tasks`` as it finishes (a rerun skips it); a point's tasks share one
+scenario file, made by the first. Then ``e8.json``, ``e8.md`` and ``e8.png``.
 """
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar
@@ -34,7 +37,8 @@ from d2m2n.configs import command_line, flag
 from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import evaluate
 from d2m2n.experiments import save_result, table_start
-from d2m2n.maps.scenarios import Scenarios, generate_scenarios
+from d2m2n.maps.movingai import MAPS, checkout_maps, crop_scenarios, read_map
+from d2m2n.maps.scenarios import Scenarios, generate_scenarios, load_scenarios, save_scenarios
 from d2m2n.sweep import Plan, Task, run_plan
 
 SIZES = (16, 32, 64)
@@ -74,8 +78,8 @@ class E8Config:
     """Team sizes, comma-separated."""
     families: tuple[str, ...] = FAMILIES
     """complex and/or mapf, comma-separated."""
-    maps: str = "data/movingai"
-    """Folder of the MAPF-benchmark .map files (the shipped ones, from the project checkout)."""
+    maps: str = str(MAPS)
+    """Folder of the MAPF-benchmark .map files (default: the checkout's, from any working folder)."""
     large_teams: tuple[int, ...] = LARGE_TEAMS
     """Team sizes at the map sizes above 64 (128, 256), comma-separated."""
     large_episodes: int = 10
@@ -99,7 +103,7 @@ class E8Config:
                 f"E8: unknown map families or sizes {bad} (families {', '.join(FAMILIES)}, "
                 "sizes >= 4), or no episodes or teams"
             )
-        d = Path(self.maps)
+        d = checkout_maps(self.maps)
         if "mapf" in self.families and not all(
             (d / f"{m}.map").is_file()
             for s in self.sizes
@@ -112,7 +116,7 @@ class E8Config:
 
 
 QUICK = E8Config.QUICK
-MAPS_DIR = Path(E8Config.maps)
+MAPS_DIR = MAPS
 
 
 def bitmap_bytes(size: int) -> int:
@@ -131,7 +135,6 @@ def scenarios(
     seed = point_seed(family, size, robots)
     if family == "complex":
         return generate_scenarios("complex", size, episodes, robots=robots, seed=seed)
-    from d2m2n.maps.movingai import crop_scenarios, read_map
 
     names = MAPF_MAPS.get(size)
     if not names:
@@ -194,44 +197,45 @@ DELTA_AGENTS = ("d2m2n", "d2m2n-own", "oracle")
 """Agents whose messages E8 also counts as incremental ones (:mod:`d2m2n.messaging`)."""
 
 
-def run_point(sc: Scenarios, size: int, rule: str, seed: int) -> dict:
+KEEP = (
+    "wall_seconds",
+    "robot_steps",
+    "csr",
+    "isr",
+    "spl",
+    "success_rate",
+    "asa",
+    "message_bytes",
+    "bytes_received_per_robot_step",
+    "blocked_per_robot_step",
+    "neighbours_per_step",
+)
+"""What a point keeps of an agent's evaluation."""
+
+
+def run_agent(sc: Scenarios, size: int, rule: str, seed: int, key: str) -> dict:
+    """The agent ``key`` of :func:`_agent_runs` on the episodes ``sc`` under ``rule``: what
+    :data:`KEEP` names of its evaluation, and its message bytes whole and incremental."""
     collisions, coordination = RULES[rule]
-    keep = (
-        "wall_seconds",
-        "robot_steps",
-        "csr",
-        "isr",
-        "spl",
-        "success_rate",
-        "asa",
-        "message_bytes",
-        "bytes_received_per_robot_step",
-        "blocked_per_robot_step",
-        "neighbours_per_step",
+    _, agent, opts = next(r for r in _agent_runs(size) if r[0] == key)
+    world = {"fov": 7, "comm_range": 8, **opts}
+    ck = world.pop("checkpoint", "default")
+    if agent in DELTA_AGENTS and world["comm_range"] > 0:
+        world["messages"] = "delta"  # the same run; it also counts the incremental bytes
+    r = evaluate(
+        sc,
+        agent,
+        seed=seed,
+        collisions=collisions,
+        coordination=coordination,
+        checkpoint=ck,
+        **world,
     )
-    out = {}
-    for key, agent, opts in _agent_runs(size):
-        world = {"fov": 7, "comm_range": 8, **opts}
-        ck = world.pop("checkpoint", "default")
-        if agent in DELTA_AGENTS and world["comm_range"] > 0:
-            world["messages"] = "delta"  # the same run; it also counts the incremental bytes
-        r = evaluate(
-            sc,
-            agent,
-            seed=seed,
-            collisions=collisions,
-            coordination=coordination,
-            checkpoint=ck,
-            **world,
-        )
-        out[key] = {k: r[k] for k in keep if r.get(k) is not None}
-        if "message_bytes_full" in r:
-            out[key] |= {
-                "message_bytes": r["message_bytes_full"],
-                "delta_bytes": r["message_bytes"],
-            }
-        if key == "oracle-alone":
-            out[key]["message_bytes"] = 0  # no one in range: it sends nothing
+    out = {k: r[k] for k in KEEP if r.get(k) is not None}
+    if "message_bytes_full" in r:
+        out |= {"message_bytes": r["message_bytes_full"], "delta_bytes": r["message_bytes"]}
+    if key == "oracle-alone":
+        out["message_bytes"] = 0  # no one in range: it sends nothing
     return out
 
 
@@ -287,7 +291,7 @@ def plan_e8(
         large_episodes,
     )
     cfg.check()
-    maps_dir = Path(maps_dir)
+    maps_dir = checkout_maps(maps_dir)
     grid = [
         (fam, s, k)
         for fam in families
@@ -296,28 +300,42 @@ def plan_e8(
         if (fam == "complex" or s in MAPF_MAPS) and (only is None or (fam, s, k) in only)
     ]
     command = command or command_line("d2m2n experiment e8", cfg, out=out)
-    tasks = [
-        Task(
-            f"e8/{fam}-{s}-{k}",
-            _group,
+    tasks: dict[tuple, Task] = {}
+    for fam, s, k in grid:
+        n = episodes if s <= max(SIZES) else large_episodes
+        point = {"family": fam, "size": s, "robots": k, "episodes": n, "maps_dir": maps_dir}
+        point["scenarios"] = out / "tasks" / f"{fam}-{s}-{k}-{n}.npz"
+        for rule in RULES:
+            for key, _, _ in _agent_runs(s):
+                # a memory agent's result kept from before another memory shipped reruns
+                memory = {"memory": memory_name(s)} if key in MEMORY_AGENTS else {}
+                tasks[fam, s, k, rule, key] = Task(
+                    f"e8/{fam}-{s}-{k}/{rule}/{key}",
+                    _agent_task,
+                    {**point, "rule": rule, "agent": key, **memory},
+                    command=command,
+                    result=out / "tasks" / f"{fam}-{s}-{k}" / f"{rule}-{key}.json",
+                    cost=s * s * k * (8 if key in MEMORY_AGENTS else 1),  # the dearest first
+                )
+
+    def finish(results: dict) -> dict:
+        points = [
             {
                 "family": fam,
                 "size": s,
                 "robots": k,
-                "episodes": episodes if s <= max(SIZES) else large_episodes,
-                "maps_dir": maps_dir,
-                "memory": memory_name(s),  # a point kept from before another memory shipped reruns
-                "rules": tuple(RULES),  # ... and one kept from before the coordination
-            },
-            command=command,
-            result=out / "tasks" / f"{fam}-{s}-{k}.json",
-            cost=s * s * k,  # the big maps and teams first
-        )
-        for fam, s, k in grid
-    ]
-
-    def finish(results: dict) -> dict:
-        points = [renamed(p) for t in tasks for p in results[t.key]]
+                "rule": rule,
+                "collisions": RULES[rule][0],
+                "episodes": tasks[fam, s, k, rule, key0].kwargs["episodes"],
+                "bitmap_bytes": bitmap_bytes(s),
+                "memory": memory_name(s),
+                "agents": {key: results[tasks[fam, s, k, rule, key].key] for key, _, _ in runs},
+            }
+            for fam, s, k in grid
+            for runs in [_agent_runs(s)]
+            for key0 in [runs[0][0]]
+            for rule in RULES
+        ]
         result = _result(points, episodes)
         from d2m2n.plots import plot_e8, plot_e8_scale
 
@@ -326,7 +344,7 @@ def plan_e8(
             plot_e8_scale(out / "e8-scale.png", result)
         return saved
 
-    return Plan("E8", tasks, finish)
+    return Plan("E8", list(tasks.values()), finish)
 
 
 def run_e8(
@@ -350,32 +368,37 @@ def run_e8(
     return run_plan(plan, workers, ray, progress)
 
 
-def _group(
+def _agent_task(
     family: str,
     size: int,
     robots: int,
     episodes: int,
     maps_dir: Path,
+    scenarios: Path,
+    rule: str,
+    agent: str,
     memory: str | None = None,
-    rules: tuple[str, ...] = tuple(RULES),
-) -> list[dict]:
-    """One task: the points of one (family, size, team), every rule, on one scenario file
-    (``memory``: the default memory of ``size`` the D2M2N agents load, recorded)."""
-    sc = scenarios(family, size, robots, episodes, Path(maps_dir))
-    return [
-        {
-            "family": family,
-            "size": size,
-            "robots": robots,
-            "rule": rule,
-            "collisions": RULES[rule][0],
-            "episodes": sc.episodes,
-            "bitmap_bytes": bitmap_bytes(size),
-            "memory": memory,
-            "agents": run_point(sc, size, rule, point_seed(family, size, robots)),
-        }
-        for rule in rules
-    ]
+) -> dict:
+    """One task: one agent under one rule at one (family, size, team), on the point's scenario
+    file, made once and kept at ``scenarios`` for the point's other tasks (``memory``: the
+    default memory of ``size`` a memory agent loads, recorded)."""
+    sc = point_scenarios(Path(scenarios), family, size, robots, episodes, Path(maps_dir))
+    return run_agent(sc, size, rule, point_seed(family, size, robots), agent)
+
+
+def point_scenarios(
+    path: Path, family: str, size: int, robots: int, episodes: int, maps_dir: Path
+) -> Scenarios:
+    """:func:`scenarios` of one point, read from ``path`` when an earlier task of the point
+    kept them there (made from the same seeds: the same episodes), else made and kept."""
+    if path.is_file():
+        with contextlib.suppress(D2M2NError):
+            return load_scenarios(path)
+    sc = scenarios(family, size, robots, episodes, maps_dir)
+    with contextlib.suppress(OSError):  # a cache only: a folder this worker cannot write
+        path.parent.mkdir(parents=True, exist_ok=True)
+        save_scenarios(path, sc)
+    return sc
 
 
 def _result(points: list[dict], episodes: int) -> dict:

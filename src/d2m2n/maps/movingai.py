@@ -33,13 +33,18 @@ PASSABLE = frozenset(".GS")
 MAX_FILE_BYTES = 64 << 20
 
 
-def checkout_maps() -> Path:
-    """The benchmark maps the project's checkout keeps (``data/movingai``): under the working
-    folder when run from the checkout, else beside the source of an editable install (so a
-    reproduction started from another folder still has them), else the relative path."""
-    here = Path("data/movingai")
-    beside = Path(__file__).resolve().parents[3] / here
-    return beside if not here.is_dir() and beside.is_dir() else here
+MAPS = Path("data/movingai")
+"""Where the project's checkout keeps the benchmark maps the experiments use (the default of
+their ``--maps``)."""
+
+
+def checkout_maps(path: str | os.PathLike = MAPS) -> Path:
+    """The benchmark maps' folder ``path``; the default, :data:`MAPS`, under the working folder
+    when run from the checkout, else beside the source of an editable install (so an experiment
+    or a reproduction started from another folder still has them), else as given."""
+    p = Path(path)
+    beside = Path(__file__).resolve().parents[3] / MAPS
+    return beside if p == MAPS and not p.is_dir() and beside.is_dir() else p
 
 
 class ScenEntry(NamedTuple):
