@@ -278,9 +278,10 @@ def plan_e8(
     large_teams: tuple[int, ...] = LARGE_TEAMS,
     large_episodes: int = E8Config.large_episodes,
 ) -> Plan:
-    """E8 as a sweep: one task per (maps, size, team), every rule on its scenario file, kept in
-    ``out/tasks``; finishing writes ``e8.json``, ``e8.md`` and ``e8.png``. ``only``: just these
-    (family, size, team) points of the grid (``reproduce --quick``: :data:`HEADLINE`)."""
+    """E8 as a sweep: one task per agent and rule at each (maps, size, team), a point's tasks on
+    one scenario file, kept in ``out/tasks``; finishing writes ``e8.json``, ``e8.md`` and
+    ``e8.png``. ``only``: just these (family, size, team) points of the grid (``reproduce
+    --quick``: :data:`HEADLINE`)."""
     cfg = E8Config(
         episodes,
         tuple(sizes),

@@ -193,8 +193,8 @@ def experiments(quick: bool, skip_e8: bool = False) -> tuple[str, ...]:
 
 def plan_experiment(name: str, d: Path, settings: dict) -> Plan:
     """The experiment ``name`` as a sweep into ``d`` with the reproduction's ``settings``: E3–E5
-    and E8 one task a point, E1 one a cell, E2 one a cell, training seed and recipe, E6 and E7
-    one task each."""
+    one task a point, E8 one an agent and rule at a point, E1 one a cell, E2 one a cell,
+    training seed and recipe, E6 and E7 one task each."""
     from d2m2n.experiments import e8, multi
     from d2m2n.experiments.e1 import plan_e1
     from d2m2n.experiments.e2 import plan_e2
