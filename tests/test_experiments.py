@@ -658,3 +658,30 @@ def test_e2_seed_training_resumes_from_its_state(tmp_path, monkeypatch):
     (tmp_path / "b" / "state.pt").write_bytes(b"")
     e2._seed_cell(tmp_path / "b", 16, 1, 1, 1, "cpu")
     assert calls == [False, True]
+
+
+def test_the_full_run_fills_its_trainings_sweep_with_the_experiments_that_need_none(
+    tmp_path, monkeypatch
+):
+    """The full run's first sweep holds every training, the dearest first, and after them the
+    tasks of E8, the MAPF sweep and E1, which use no retrained model: they fill the workers
+    the last trainings leave idle, and the experiments' sweep finds them kept."""
+    from d2m2n.experiments import reproduce
+    from d2m2n.sweep import Sweep
+
+    sweeps = []
+
+    def run_tasks(tasks, *a, **k):
+        sweeps.append(tasks)
+        return Sweep({}, [])
+
+    monkeypatch.setattr(reproduce, "run_tasks", run_tasks)
+    reproduce.run_reproduce(tmp_path, episodes=2, e1_steps=5, progress=False, workers=2)
+    first, second = ([t.key.split("/")[0] for t in s] for s in sweeps)
+    trains = first.count("train") + first.count("magat")
+    assert trains == 3 + 14 and set(first[:trains]) == {"train", "magat"}
+    assert set(first[trains:]) == {"e8", "mapf", "e1", "e1-windows"}
+    assert max(t.cost for t in sweeps[0][trains:]) < min(t.cost for t in sweeps[0][:trains])
+    assert {"e2", "e3", "e6"} <= set(second) and set(first[trains:]) <= set(second)
+    kept = {t.key: t.result for t in sweeps[1]}
+    assert all(kept[t.key] == t.result for t in sweeps[0][trains:])

@@ -31,6 +31,9 @@ MULTI = ("e3", "e4", "e5", "e3-authors", "e4-authors", "e5-authors")
 MAGAT_USERS = ("e2", *MULTI)  # the experiments that evaluate MAGAT
 QUICK_LEAVES_OUT = ("e4-authors", "e5-authors")
 BEYOND_SCALE = ("e8", "mapf")
+UNTRAINED = ("e8", "mapf", "e1", "e1-windows")
+"""The experiments that use no model the full run retrains: E8 and the MAPF sweep run the
+shipped checkpoints, E1 trains memories of its own."""
 """What ``skip_e8`` leaves out: E8 and the MAPF-benchmark sweep with bodies (both beyond the
 paper, on the shipped checkpoints in the full run too)."""
 """``--quick`` runs the authors' floorplans at E3's defaults only (it must stay short)."""
@@ -328,17 +331,6 @@ def run_reproduce(
         if done.is_file() and json.loads(done.read_text()).get("complete", True):
             results[name] = json.loads(done.read_text())
     todo = [name for name in names if name not in results]
-    # the full run first trains what the experiments use: E3-E5's VIN and memory, every MAGAT
-    models = multi.memory_models(memory) if quick else None
-    if not quick and todo:
-        tasks, models = d2m2n_model_tasks(out / "models", device, memory, command)
-        if any(e in MAGAT_USERS for e in todo):
-            tasks += recipe_tasks(magat_dir, device=device, command=command)
-        sweep = run_tasks(tasks, workers, ray, progress=progress, desc="reproduce: trainings")
-        failures += sweep.failures
-        for f in sweep.failures:
-            users = MULTI if f.key.startswith("train/") else MAGAT_USERS
-            lost |= {e: f"its training {f.key} did not finish" for e in todo if e in users}
     settings = {
         "quick": quick,
         "episodes": n,
@@ -346,9 +338,29 @@ def run_reproduce(
         "e1_steps": e1_steps,
         "device": device,
         "magat_dir": magat_dir,
-        "models": models,
+        "models": multi.memory_models(memory) if quick else None,
         "command": command,
     }
+    # the full run first trains what the experiments use: E3-E5's VIN and memory, every MAGAT
+    if not quick and todo:
+        tasks, settings["models"] = d2m2n_model_tasks(out / "models", device, memory, command)
+        if any(e in MAGAT_USERS for e in todo):
+            tasks += recipe_tasks(magat_dir, device=device, command=command)
+        # ... and where its last trainings leave a worker idle, it runs the tasks of the
+        # experiments that use no retrained model (kept: the experiments' sweep skips them)
+        tasks += [
+            replace(t, cost=t.cost * 1e-12)  # after every training
+            for name in todo
+            if name in UNTRAINED
+            for t in plan_experiment(name, out / name, settings).tasks
+            if t.result is not None
+        ]
+        sweep = run_tasks(tasks, workers, ray, progress=progress, desc="reproduce: trainings first")
+        for f in sweep.failures:  # an experiment's task is tried again with its experiment
+            users = {"train": MULTI, "magat": MAGAT_USERS}.get(f.key.split("/")[0])
+            if users:
+                failures.append(f)
+                lost |= {e: f"its training {f.key} did not finish" for e in todo if e in users}
     plans = {name: plan_experiment(name, out / name, settings) for name in todo if name not in lost}
     tasks = [t for p in plans.values() for t in p.tasks]
     sweep = run_tasks(tasks, workers, ray, progress=progress, desc="reproduce")
