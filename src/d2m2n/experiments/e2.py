@@ -27,7 +27,7 @@ from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import evaluate
 from d2m2n.io import atomic_write_bytes, atomic_write_json
 from d2m2n.maps.labels import LabelSet, load_map_hashes, make_labels, map_hashes, unseen
-from d2m2n.maps.movingai import MAPS, checkout_maps
+from d2m2n.maps.movingai import checkout_maps
 from d2m2n.maps.scenarios import Scenarios, generate_scenarios
 from d2m2n.sweep import Plan, Task, run_plan
 
@@ -58,7 +58,7 @@ class E2Config:
 
     quick: bool = False
     """Shipped models only and smaller samples (200 episodes, 20 000 states a cell)."""
-    maps: str = str(MAPS)
+    maps: str = "data/movingai"
     """Folder of MovingAI .map files, crops of them one more row (default: the checkout's, from
     any working folder; a folder that is not there: the row left out)."""
     episodes: int = 1000

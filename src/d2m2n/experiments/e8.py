@@ -78,7 +78,7 @@ class E8Config:
     """Team sizes, comma-separated."""
     families: tuple[str, ...] = FAMILIES
     """complex and/or mapf, comma-separated."""
-    maps: str = str(MAPS)
+    maps: str = "data/movingai"
     """Folder of the MAPF-benchmark .map files (default: the checkout's, from any working folder)."""
     large_teams: tuple[int, ...] = LARGE_TEAMS
     """Team sizes at the map sizes above 64 (128, 256), comma-separated."""
