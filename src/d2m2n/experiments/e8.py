@@ -320,23 +320,23 @@ def plan_e8(
                 )
 
     def finish(results: dict) -> dict:
-        points = [
-            {
-                "family": fam,
-                "size": s,
-                "robots": k,
-                "rule": rule,
-                "collisions": RULES[rule][0],
-                "episodes": tasks[fam, s, k, rule, key0].kwargs["episodes"],
-                "bitmap_bytes": bitmap_bytes(s),
-                "memory": memory_name(s),
-                "agents": {key: results[tasks[fam, s, k, rule, key].key] for key, _, _ in runs},
-            }
-            for fam, s, k in grid
-            for runs in [_agent_runs(s)]
-            for key0 in [runs[0][0]]
-            for rule in RULES
-        ]
+        points = []
+        for fam, s, k in grid:
+            for rule in RULES:
+                agents = {key: tasks[fam, s, k, rule, key] for key, _, _ in _agent_runs(s)}
+                points.append(
+                    {
+                        "family": fam,
+                        "size": s,
+                        "robots": k,
+                        "rule": rule,
+                        "collisions": RULES[rule][0],
+                        "episodes": next(iter(agents.values())).kwargs["episodes"],
+                        "bitmap_bytes": bitmap_bytes(s),
+                        "memory": memory_name(s),
+                        "agents": {key: results[t.key] for key, t in agents.items()},
+                    }
+                )
         result = _result(points, episodes)
         from d2m2n.plots import plot_e8, plot_e8_scale
 
