@@ -569,7 +569,8 @@ def command(cfg: E2Config, out: Path, **sweep) -> str:
     """``d2m2n experiment e2``: run ``cfg`` into ``out``; returns the table and what was written
     (``maps``: a folder that does not exist leaves the MovingAI row out)."""
     maps_dir = checkout_maps(cfg.maps) if cfg.maps else None
-    maps_dir = maps_dir if maps_dir is not None and maps_dir.is_dir() else None
+    if maps_dir is not None and not maps_dir.is_dir():
+        maps_dir = None
     kw = {"episodes": cfg.episodes, "states": cfg.states, "device": cfg.device}
     res = run_e2(out, cfg.quick, maps_dir=maps_dir, **kw, **sweep)
     wrote = f"wrote {out / 'e2.json'} and {out / 'e2.md'}; below target: {missed(res)}"

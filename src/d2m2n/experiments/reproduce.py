@@ -30,13 +30,13 @@ MULTI = ("e3", "e4", "e5", "e3-authors", "e4-authors", "e5-authors")
 """The experiments that evaluate D2M2N on a memory: E3–E5 on both floorplan styles."""
 MAGAT_USERS = ("e2", *MULTI)  # the experiments that evaluate MAGAT
 QUICK_LEAVES_OUT = ("e4-authors", "e5-authors")
+"""``--quick`` runs the authors' floorplans at E3's defaults only (it must stay short)."""
 BEYOND_SCALE = ("e8", "mapf")
+"""What ``skip_e8`` leaves out: E8 and the MAPF-benchmark sweep with bodies (both beyond the
+paper, on the shipped checkpoints in the full run too)."""
 UNTRAINED = ("e8", "mapf", "e1", "e1-windows")
 """The experiments that use no model the full run retrains: E8 and the MAPF sweep run the
 shipped checkpoints, E1 trains memories of its own."""
-"""What ``skip_e8`` leaves out: E8 and the MAPF-benchmark sweep with bodies (both beyond the
-paper, on the shipped checkpoints in the full run too)."""
-"""``--quick`` runs the authors' floorplans at E3's defaults only (it must stay short)."""
 E1_BUDGET = E1Config.budget
 """Seconds of training per E1 memory in the full run, unless steps are given."""
 
