@@ -480,9 +480,9 @@ def test_e8_tiny_resumes_and_is_in_the_report(tmp_path, monkeypatch):
     assert rows[0].startswith("| E8 SPL, COMPLEX 32×32, 8 robots")
     section = "\n".join(e8.report_section(res))
     assert "## E8" in section
-    # two worker processes: the same points, in the same order
+    # two worker processes: the same points, in the same order, as the one-process run's
     small = {"sizes": (16,), "teams": (2,), "families": ("complex",), "progress": False}
-    one = e8.run_e8(tmp_path / "w1", episodes=2, **small)
+    one = {"points": [p for p in res["points"] if p["size"] == 16]}  # complex 16, 2 robots
     two = e8.run_e8(tmp_path / "w2", episodes=2, workers=2, **{**small, "teams": (2, 3)})
     same = e8.without_timings  # each agent's wall seconds are measured, the rest computed
     assert same([p for p in two["points"] if p["robots"] == 2]) == same(one["points"])
