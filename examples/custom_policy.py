@@ -13,9 +13,9 @@ import numpy as np
 
 import d2m2n
 from d2m2n.envs import MultiRobotNavEnv
-from d2m2n.maps.scenarios import Scenarios, leg_lengths
 from d2m2n.metrics import spl
-from d2m2n.world import ACTIONS
+from d2m2n.world.grid import ACTIONS
+from d2m2n.world.scenarios import Scenarios, leg_lengths
 
 
 class OwnMapPolicy:

@@ -15,7 +15,7 @@ for t in "${targets[@]}"; do
   extra=()
   # COMPLEX 16 and 24: half as many SIMPLE states again, so the planner also knows scattered
   # obstacles (real-map crops: SPL 0.89 -> 1.00 on random-32-32-20), and half as many again on
-  # the authors' floorplans, so it plans their long paths (see NOTES.md, 2026-12-13 and -16)
+  # the authors' floorplans, so it plans their long paths (docs/planner.md)
   if [ "$ds-$size" = "complex-16" ] || [ "$ds-$size" = "complex-24" ]; then
     extra=(--mix-simple 0.5 --mix-authors 0.5)
   fi

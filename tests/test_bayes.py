@@ -6,7 +6,7 @@ import pytest
 import d2m2n
 from d2m2n.agents.bayes import BayesOracleAgent, evidence_weight, reading_bytes
 from d2m2n.agents.oracle import OracleAgent
-from d2m2n.sim import World, WorldConfig
+from d2m2n.world.sim import World, WorldConfig
 
 
 def _drive(sc, cfg, agents, seed=0):

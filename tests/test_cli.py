@@ -5,7 +5,7 @@ import sys
 import numpy as np
 import pytest
 
-from d2m2n.cli import main
+from d2m2n.cli.app import main
 
 
 def run(capsys, *args):
@@ -176,7 +176,7 @@ def test_bad_scenario_contents_from_the_cli(tmp_path, capsys):
 def _leaf_commands():
     import typer
 
-    from d2m2n.cli import app
+    from d2m2n.cli.app import app
 
     todo, out = [((), typer.main.get_command(app))], []
     while todo:
@@ -396,7 +396,8 @@ def test_train_d2m2n_quick_writes_both_checkpoints(tmp_path, capsys):
 
 
 def _multi(tmp_path):
-    from d2m2n.maps.scenarios import generate_scenarios, save_scenarios
+    from d2m2n.maps.generate import generate_scenarios
+    from d2m2n.world.scenarios import save_scenarios
 
     f = tmp_path / "multi.npz"
     save_scenarios(f, generate_scenarios("complex", 16, 6, robots=3, seed=4))

@@ -7,11 +7,11 @@ from dataclasses import MISSING, fields
 import pytest
 import typer
 
-from d2m2n.cli import app
+from d2m2n.cli.app import app
 from d2m2n.configs import build, command_line
 
 COMMANDS = {
-    "evaluate": ["evaluation:EvaluateConfig", "sim:WorldConfig"],
+    "evaluate": ["evaluation:EvaluateConfig", "world.sim:WorldConfig"],
     "evaluate-memory": ["memory_eval:EvaluateMemoryConfig"],
     "train vin": ["train.vin:TrainVINConfig"],
     "train memory": ["train.memory:TrainMMConfig"],
@@ -20,9 +20,9 @@ COMMANDS = {
     "train magat": ["train.magat:TrainMAGATConfig"],
     "experiment e1": ["experiments.e1:E1Config"],
     "experiment e2": ["experiments.e2:E2Config"],
-    "experiment e3": ["experiments.multi:MultiConfig"],
-    "experiment e4": ["experiments.multi:MultiConfig"],
-    "experiment e5": ["experiments.multi:MultiConfig"],
+    "experiment e3": ["experiments.e3_e5:MultiConfig"],
+    "experiment e4": ["experiments.e3_e5:MultiConfig"],
+    "experiment e5": ["experiments.e3_e5:MultiConfig"],
     "experiment e6": ["experiments.e6:E6Config"],
     "experiment e7": ["experiments.e7:E7Config"],
     "experiment e8": ["experiments.e8:E8Config"],

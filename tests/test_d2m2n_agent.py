@@ -3,12 +3,13 @@ import pytest
 
 from d2m2n.agents.d2m2n import THRESHOLDS, D2M2NAgent
 from d2m2n.checkpoints import save_checkpoint
-from d2m2n.cli import main
+from d2m2n.cli.app import main
 from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import evaluate
-from d2m2n.maps.scenarios import generate_scenarios
+from d2m2n.maps.generate import generate_scenarios
 from d2m2n.models.memory import MemoryConfig, MemoryModule
-from d2m2n.sim import World, WorldConfig, simulate, simulate_reference
+from d2m2n.world.reference import simulate_reference
+from d2m2n.world.sim import World, WorldConfig, simulate
 
 
 @pytest.fixture(scope="module")
@@ -74,7 +75,7 @@ def test_bad_options(sc, mm12, tmp_path, capsys):
     with pytest.raises(D2M2NError, match="12x12"):
         evaluate(generate_scenarios("complex", 16, 2, robots=2, seed=1), "d2m2n", memory=str(mm12))
     f = tmp_path / "s.npz"
-    from d2m2n.maps.scenarios import save_scenarios
+    from d2m2n.world.scenarios import save_scenarios
 
     save_scenarios(f, sc)
     for args in (["--belief", "maybe"], ["--memory", str(tmp_path / "none.safetensors")]):
@@ -103,8 +104,8 @@ def test_reused_plans_give_the_same_episodes(noise):
 
 def _one_robot_step():
     """One robot at (6, 1) of a free 12×12 map, its goal at (6, 10), seeing its 7×7 window."""
-    from d2m2n.sim import StepInput
-    from d2m2n.world import window_masks
+    from d2m2n.world.grid import window_masks
+    from d2m2n.world.sim import StepInput
 
     pos = np.array([[[6, 1]]])
     return StepInput(
@@ -152,7 +153,7 @@ def test_a_belief_that_cuts_the_goal_off_is_repaired(mm12, monkeypatch, wall_p):
 def test_no_repair_reaches_the_agent_from_the_cli(sc, mm12, tmp_path):
     import json
 
-    from d2m2n.maps.scenarios import save_scenarios
+    from d2m2n.world.scenarios import save_scenarios
 
     f, out = tmp_path / "s.npz", tmp_path / "o.json"
     save_scenarios(f, sc)
@@ -169,7 +170,7 @@ def test_own_map_move_mask_reads_a_tie_as_occupied(mm12, monkeypatch, readings):
     import torch
 
     from d2m2n.agents.d2m2n import d2m2n_own
-    from d2m2n.world import ACTIONS
+    from d2m2n.world.grid import ACTIONS
 
     east = [tuple(a) for a in ACTIONS.tolist()].index((0, 1))
     agent = d2m2n_own(memory=mm12, dataset="complex", size=12)
@@ -257,7 +258,7 @@ def test_recent_and_threshold_reach_the_agent_from_the_cli_and_bad_ones_are_refu
 ):
     import json
 
-    from d2m2n.maps.scenarios import save_scenarios
+    from d2m2n.world.scenarios import save_scenarios
 
     f, out = tmp_path / "s.npz", tmp_path / "o.json"
     save_scenarios(f, sc)
@@ -284,7 +285,7 @@ def test_a_robot_that_knows_its_sensor_is_noisy_asks_for_a_clearer_free_majority
     agree otherwise takes the majority's word."""
     import torch
 
-    from d2m2n.world import ACTIONS
+    from d2m2n.world.grid import ACTIONS
 
     east = [tuple(a) for a in ACTIONS.tolist()].index((0, 1))
     agent = D2M2NAgent(memory=mm12, size=12)
@@ -308,7 +309,7 @@ def test_a_cell_read_once_that_the_memory_calls_a_wall_is_not_entered(mm12, monk
     below the threshold the reading's word stands."""
     import torch
 
-    from d2m2n.world import ACTIONS
+    from d2m2n.world.grid import ACTIONS
 
     east = [tuple(a) for a in ACTIONS.tolist()].index((0, 1))
     agent = D2M2NAgent(memory=mm12, size=12, threshold=0.5)
@@ -344,7 +345,7 @@ def _capture_plan(agent, monkeypatch):
 def test_a_noisy_robot_plans_around_the_cells_its_readings_tie_on(mm12, monkeypatch, noisy):
     """Read once free and once occupied: a robot whose readings disagree more than ``NOISY``
     of the time plans around the cell (its move mask would not enter it anyway); one whose
-    readings agree otherwise plans through it (the strict majority, 2026-12-16)."""
+    readings agree otherwise plans through it (the strict majority)."""
     agent = D2M2NAgent(memory=mm12, size=12)
     agent.reset(1, 1, (12, 12))
     agent.seen[0, 0] = 3
@@ -405,7 +406,7 @@ def test_quantised_messages_reach_the_neighbours_and_are_counted(sc, mm12, tmp_p
     assert one["message_bytes"] == 1 and 0 <= one["spl"] <= 1
     with pytest.raises(D2M2NError, match="message-bits is for d2m2n"):
         evaluate(sc, "oracle", message_bits=8)
-    from d2m2n.maps.scenarios import save_scenarios
+    from d2m2n.world.scenarios import save_scenarios
 
     f = tmp_path / "s.npz"
     save_scenarios(f, sc)

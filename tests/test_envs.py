@@ -4,8 +4,8 @@ from gymnasium.utils.env_checker import check_env
 from pettingzoo.test import parallel_api_test
 
 from d2m2n.envs import MultiRobotNavEnv
-from d2m2n.expert import FIRST_OPTIMAL, expert_labels
-from d2m2n.maps.scenarios import generate_scenarios
+from d2m2n.maps.generate import generate_scenarios
+from d2m2n.world.expert import FIRST_OPTIMAL, expert_labels
 
 
 def test_pettingzoo_parallel_api():

@@ -4,8 +4,9 @@ import pytest
 from d2m2n import metrics
 from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import evaluate
-from d2m2n.maps.scenarios import Scenarios, generate_scenarios
-from d2m2n.rollout import rollout_full_observability
+from d2m2n.maps.generate import generate_scenarios
+from d2m2n.world.rollout import rollout_full_observability
+from d2m2n.world.scenarios import Scenarios
 
 KEYS = {"asa", "spl", "success_rate", "episodes", "robots", "decisions", "wall_seconds"}
 

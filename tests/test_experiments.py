@@ -5,27 +5,27 @@ import numpy as np
 import pytest
 
 from d2m2n.errors import D2M2NError
-from d2m2n.experiments import multi
+from d2m2n.experiments import e3_e5
 from d2m2n.experiments.e2 import e2_table
-from d2m2n.plots import plot_multi
+from d2m2n.experiments.e3_e5 import plot_multi
 from d2m2n.sweep import Plan
 
 
 def test_e3_e4_e5_tiny(tmp_path):
-    every = multi.agents_to_run()
+    every = e3_e5.agents_to_run()
     assert "oracle" in every and "magat" in every and "d2m2n" in every and "expert" not in every
     # the memory agents run every point in the reproduce test; here the sweeps' structure
     agents = ["oracle", "magat"]
-    r3 = multi.run_e3(tmp_path, episodes=4, progress=False, agents=agents)
+    r3 = e3_e5.run_e3(tmp_path, episodes=4, progress=False, agents=agents)
     assert [p["value"] for p in r3["sweeps"]["fov"]] == [5, 7, 9, 11, 13, 15]
     assert r3["agents"] == ["magat", "oracle"]  # in the agents' order
     sampled = [p for p in r3["sweeps"]["robots"] if "magat-sampled" in p["agents"]]
     assert [p["value"] for p in sampled] == [4]  # sampling reported once, at the defaults
     assert all("magat-sampled" not in p["agents"] for p in r3["sweeps"]["fov"])
     assert r3["sweeps"]["fov"][0]["agents"]["magat"]["parameters"] > 100_000
-    r4 = multi.run_e4(tmp_path, episodes=4, progress=False, agents=agents)
+    r4 = e3_e5.run_e4(tmp_path, episodes=4, progress=False, agents=agents)
     assert len(r4["points"]) == 5
-    r5 = multi.run_e5(tmp_path, episodes=4, progress=False, agents=agents)
+    r5 = e3_e5.run_e5(tmp_path, episodes=4, progress=False, agents=agents)
     assert len(r5["results"]["oracle"]["spl_per_goal"]) == 5
     for name in ("e3", "e4", "e5"):
         assert (tmp_path / f"{name}.png").stat().st_size > 10_000
@@ -49,9 +49,9 @@ def test_plot_multi_draws_one_line_per_agent(tmp_path, monkeypatch):
         "agents": ["oracle", "d2m2n"],
         "points": [
             {"value": v, "agents": {"oracle": {"spl": 0.5}, "d2m2n": {"spl": 0.4}}}
-            for v in multi.NOISE
+            for v in e3_e5.NOISE
         ],
-        "paper": multi.PAPER["E4"],
+        "paper": e3_e5.PAPER["E4"],
     }
     plot_multi(tmp_path / "e4.png", res)
     ax = captured["fig"].axes[0]
@@ -81,21 +81,21 @@ def test_plot_e3_three_panels_one_line_per_agent_and_e5(tmp_path, monkeypatch):
             {"value": v, "agents": {a: {"spl": 0.1 * i} for i, a in enumerate(agents)}}
             for v in values
         ]
-        for name, values in multi.SWEEPS.items()
+        for name, values in e3_e5.SWEEPS.items()
     }
     res = {
         "experiment": "E3",
         "episodes_per_point": 1,
-        "defaults": multi.DEFAULTS,
+        "defaults": e3_e5.DEFAULTS,
         "agents": agents,
         "sweeps": sweeps,
-        "paper": multi.PAPER["E3_defaults"],
+        "paper": e3_e5.PAPER["E3_defaults"],
     }
     plot_multi(tmp_path / "e3.png", res)
     axes = captured["fig"].axes
     assert len(axes) == 3
     for ax in axes:  # one line per agent + one paper marker per paper agent
-        assert len(ax.get_lines()) == len(agents) + len(multi.PAPER["E3_defaults"])
+        assert len(ax.get_lines()) == len(agents) + len(e3_e5.PAPER["E3_defaults"])
         assert ax.get_xlabel()
     labels = [t.get_text() for t in captured["fig"].legends[0].get_texts()]
     assert "MAGAT" in labels and "Oracle" in labels
@@ -105,7 +105,7 @@ def test_plot_e3_three_panels_one_line_per_agent_and_e5(tmp_path, monkeypatch):
         "goals": 5,
         "agents": agents,
         "results": {a: {"spl_per_goal": [0.5] * 5} for a in agents},
-        "paper": multi.PAPER["E5"],
+        "paper": e3_e5.PAPER["E5"],
     }
     plot_multi(tmp_path / "e5.png", res5)
     ax = captured["fig"].axes[0]
@@ -204,7 +204,7 @@ def test_e6_draws_the_qualitative_example(tmp_path):
 def test_reproduce_quick_at_test_scale_writes_the_report(tmp_path, monkeypatch):
     import shutil
 
-    from d2m2n.cli import main
+    from d2m2n.cli.app import main
     from d2m2n.experiments.reproduce import run_reproduce
 
     quick = ["reproduce", "--quick", "--episodes", "3", "--skip-e8"]  # E8: test_e8_tiny…
@@ -242,7 +242,7 @@ def test_reproduce_quick_at_test_scale_writes_the_report(tmp_path, monkeypatch):
 
     def fake(name):
         def plan(d, episodes, magat_dir, models, style, command, **kw):
-            key = multi.result_name(name, style)
+            key = e3_e5.result_name(name, style)
             seen[key] = models
             res = json.loads((tmp_path / key / f"{key}.json").read_text())
             return Plan(key, [], lambda results: res)
@@ -250,7 +250,7 @@ def test_reproduce_quick_at_test_scale_writes_the_report(tmp_path, monkeypatch):
         return plan
 
     for e in ("e3", "e4", "e5"):
-        monkeypatch.setattr(multi, f"plan_{e}", fake(e))
+        monkeypatch.setattr(e3_e5, f"plan_{e}", fake(e))
     run_reproduce(
         fresh, quick=True, episodes=3, progress=False, memory="max128", workers=1, skip_e8=True
     )
@@ -275,13 +275,13 @@ def test_reproduce_quick_at_test_scale_writes_the_report(tmp_path, monkeypatch):
 
 
 def test_rerunning_some_agents_keeps_the_others(tmp_path):
-    first = multi.run_e5(tmp_path, episodes=2, goals=2, progress=False)
-    assert first["agents"] == multi.agents_to_run()
-    again = multi.run_e5(tmp_path, episodes=2, goals=2, progress=False, agents=["oracle"])
+    first = e3_e5.run_e5(tmp_path, episodes=2, goals=2, progress=False)
+    assert first["agents"] == e3_e5.agents_to_run()
+    again = e3_e5.run_e5(tmp_path, episodes=2, goals=2, progress=False, agents=["oracle"])
     assert again["agents"] == first["agents"]
     assert again["results"]["d2m2n"] == first["results"]["d2m2n"]
     assert again["results"]["oracle"] == first["results"]["oracle"]  # deterministic
-    other = multi.run_e5(tmp_path / "x", episodes=2, goals=2, progress=False, agents=["oracle"])
+    other = e3_e5.run_e5(tmp_path / "x", episodes=2, goals=2, progress=False, agents=["oracle"])
     assert other["agents"] == ["oracle"]
 
 
@@ -359,9 +359,9 @@ def test_retrained_models_reach_only_the_memory_agents(monkeypatch):
         seen[agent] = (checkpoint, memory)
         return {"spl": 1.0}
 
-    monkeypatch.setattr(multi, "evaluate", fake_evaluate)
+    monkeypatch.setattr(e3_e5, "evaluate", fake_evaluate)
     models = {"vin": "v.safetensors", "memory": "m.safetensors"}
-    multi._point(4, 1, 2, 5, ["d2m2n", "d2m2n-own", "oracle"], models=models, fov=7, comm_range=8)
+    e3_e5._point(4, 1, 2, 5, ["d2m2n", "d2m2n-own", "oracle"], models=models, fov=7, comm_range=8)
     assert seen["d2m2n"] == seen["d2m2n-own"] == ("v.safetensors", "m.safetensors")
     assert seen["oracle"] == ("default", "default")
 
@@ -373,23 +373,23 @@ def test_memory_option_reaches_only_the_memory_agents_and_is_recorded(tmp_path, 
         seen[agent] = memory
         return {"spl": 0.5, "spl_per_goal": [0.5, 0.5]}
 
-    monkeypatch.setattr(multi, "evaluate", fake_evaluate)
+    monkeypatch.setattr(e3_e5, "evaluate", fake_evaluate)
     captured = _capture(monkeypatch)
     agents = ["d2m2n", "d2m2n-own", "oracle"]
-    models = multi.memory_models("max128")
-    res = multi.run_e5(tmp_path, 2, goals=2, progress=False, agents=agents, models=models)
+    models = e3_e5.memory_models("max128")
+    res = e3_e5.run_e5(tmp_path, 2, goals=2, progress=False, agents=agents, models=models)
     assert seen == {"d2m2n": "max128", "d2m2n-own": "max128", "oracle": "default"}
     assert res["memory"] == {"d2m2n": "max128", "d2m2n-own": "max128"}
     assert "memory" not in res["results"]["oracle"]
     labels = [t.get_text() for t in captured["fig"].axes[0].get_legend().get_texts()]
     assert "D2M2N [memory max128]" in labels and "Oracle" in labels
     # rerunning the Oracle alone keeps the memory agents' entries and what memory they used
-    again = multi.run_e5(tmp_path, 2, goals=2, progress=False, agents=["oracle"])
+    again = e3_e5.run_e5(tmp_path, 2, goals=2, progress=False, agents=["oracle"])
     assert again["memory"] == res["memory"] and seen["oracle"] == "default"
 
 
 def test_experiment_refuses_an_unknown_memory_before_running(tmp_path):
-    from d2m2n.cli import main
+    from d2m2n.cli.app import main
 
     assert main(["experiment", "e4", "--memory", "nope", "--out", str(tmp_path)]) == 2
     assert not any(tmp_path.iterdir())
@@ -401,12 +401,12 @@ def test_multi_robot_experiments_on_the_authors_floorplans_keep_their_own_files(
     from d2m2n.errors import D2M2NError
 
     made = []
-    real = multi.generate_scenarios
+    real = e3_e5.generate_scenarios
     monkeypatch.setattr(
-        multi, "generate_scenarios", lambda *a, **kw: made.append(kw) or real(*a, **kw)
+        e3_e5, "generate_scenarios", lambda *a, **kw: made.append(kw) or real(*a, **kw)
     )
-    ours = multi.run_e5(tmp_path, episodes=2, goals=2, progress=False, agents=["oracle"])
-    theirs = multi.run_e5(
+    ours = e3_e5.run_e5(tmp_path, episodes=2, goals=2, progress=False, agents=["oracle"])
+    theirs = e3_e5.run_e5(
         tmp_path, episodes=2, goals=2, progress=False, agents=["oracle"], style="authors"
     )
     assert [m["style"] for m in made] == ["project", "authors"]
@@ -417,12 +417,12 @@ def test_multi_robot_experiments_on_the_authors_floorplans_keep_their_own_files(
     assert json.loads((tmp_path / "e5.json").read_text())["results"] == ours["results"]
     assert (tmp_path / "e5-authors.png").stat().st_size > 10_000
     with pytest.raises(D2M2NError, match="style"):
-        multi.result_name("e3", "mine")
+        e3_e5.result_name("e3", "mine")
 
 
 def test_e3_at_its_defaults_only_is_the_full_sweeps_point(tmp_path):
-    full = multi.run_e3(tmp_path / "full", episodes=2, progress=False, agents=["oracle"])
-    one = multi.run_e3(tmp_path, episodes=2, progress=False, agents=["oracle"], defaults_only=True)
+    full = e3_e5.run_e3(tmp_path / "full", episodes=2, progress=False, agents=["oracle"])
+    one = e3_e5.run_e3(tmp_path, episodes=2, progress=False, agents=["oracle"], defaults_only=True)
     assert list(one["sweeps"]) == ["robots"] and len(one["sweeps"]["robots"]) == 1
     point = one["sweeps"]["robots"][0]
     assert point == next(p for p in full["sweeps"]["robots"] if p["value"] == 4)
@@ -544,8 +544,8 @@ def test_held_out_filter_drops_exactly_the_training_maps(tmp_path):
     its card; every shipped E2 checkpoint's kept hashes are its training maps."""
     from d2m2n.checkpoints import read_card, shipped_checkpoint
     from d2m2n.experiments.e2 import _drop_seen, _regenerated_hashes, maps_file, training_hashes
+    from d2m2n.maps.generate import generate_scenarios
     from d2m2n.maps.labels import load_map_hashes, map_hashes, save_map_hashes, unseen
-    from d2m2n.maps.scenarios import generate_scenarios
     from d2m2n.train.vin import TrainVINConfig, training_data
 
     cfg = TrainVINConfig(dataset="simple", size=12, states=3000, seed=5)

@@ -4,7 +4,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from d2m2n.errors import D2M2NError
-from d2m2n.expert import (
+from d2m2n.maps.generators import make_grids
+from d2m2n.world.expert import (
     FIRST_OPTIMAL,
     expert_labels,
     expert_labels_reference,
@@ -12,8 +13,7 @@ from d2m2n.expert import (
     optimal_set,
     reachable,
 )
-from d2m2n.maps.generators import make_grids
-from d2m2n.world import ACTIONS
+from d2m2n.world.grid import ACTIONS
 
 
 def _agree(grids, goals, cc):

@@ -3,9 +3,10 @@ import pytest
 import scipy.ndimage
 
 from d2m2n.errors import D2M2NError
-from d2m2n.expert import expert_labels
+from d2m2n.maps.generate import generate_scenarios, scenario_stats
 from d2m2n.maps.generators import PIECES, make_grids, sample_tasks
-from d2m2n.maps.scenarios import generate_scenarios, leg_lengths, scenario_stats
+from d2m2n.world.expert import expert_labels
+from d2m2n.world.scenarios import leg_lengths
 
 
 def test_tetromino_pieces():

@@ -102,8 +102,8 @@ def test_d2m2n_on_crops_moves_as_on_whole_maps(monkeypatch, tmp_path):
     nets) the same episode gives the same paths."""
     import d2m2n.agents.d2m2n as agent
     from d2m2n.evaluation import evaluate
-    from d2m2n.maps.scenarios import generate_scenarios
-    from d2m2n.paths import load_paths
+    from d2m2n.maps.generate import generate_scenarios
+    from d2m2n.world.paths import load_paths
 
     sc = generate_scenarios("complex", 128, 1, robots=3, seed=11)
     on = evaluate(sc, "d2m2n", seed=3, paths=tmp_path / "on.npz")

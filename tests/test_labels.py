@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 
 from d2m2n.errors import D2M2NError
-from d2m2n.expert import expert_labels
 from d2m2n.maps.labels import load_labels, make_labels, map_hashes, save_labels
+from d2m2n.world.expert import expert_labels
 
 
 def test_labels_split_by_map_and_match_the_expert(tmp_path):

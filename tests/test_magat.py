@@ -12,9 +12,9 @@ from d2m2n.agents.magat import MAGATAgent, ego_observations, full_observations
 from d2m2n.checkpoints import load_checkpoint, save_checkpoint
 from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import evaluate
-from d2m2n.maps.scenarios import generate_scenarios
+from d2m2n.maps.generate import generate_scenarios
 from d2m2n.models.magat import MAGAT, VARIANTS, MAGATConfig, parameter_count
-from d2m2n.sim import World, WorldConfig
+from d2m2n.world.sim import World, WorldConfig
 
 
 def ego_reference(obs, pos, goal, alive, fov):

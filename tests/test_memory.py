@@ -10,7 +10,7 @@ from d2m2n.memory_eval import DRIFT, drift_steps, evaluate_memory
 from d2m2n.models.memory import MemoryConfig, MemoryModule
 from d2m2n.train.memory import TrainMMConfig, train_mm
 from d2m2n.train.teams import TeamPool
-from d2m2n.world import window_masks
+from d2m2n.world.grid import window_masks
 
 
 @pytest.mark.parametrize("kind, blocks", [("mlp", 0), ("conv", 0), ("conv", 2)])
@@ -133,7 +133,7 @@ def test_grid_memory_trains_on_team_views(tmp_path):
     assert card["config"]["stride"] == 4 and model.embedding_size == 4 * 4 * 4
     first, last = res.history[0], res.history[-1]
     assert last["val_accuracy"] > first["val_accuracy"] + 0.1 and last["val_iou"] > 0.3, last
-    # measured 0.765 against the all-free 0.658, IoU 0.41 (2026-12-17)
+    # the shipped memory reads about 0.765 here against the all-free 0.658 (IoU about 0.41)
     ev = evaluate_memory(model, make_grids("complex", 20, 16, np.random.default_rng(77)), pairs=64)
     assert ev["accuracy"] > ev["all_free_accuracy"] + 0.05, ev
 
@@ -332,7 +332,7 @@ def test_shipped_memories_load_by_name_and_the_max_one_does_not_drift():
     ev = evaluate_memory(big, grids, seed=1, pairs=256, walks_n=48)
     acc = {d["aggregations"]: d["accuracy"] for d in ev["drift"]}
     iou = {d["aggregations"]: d["iou"] for d in ev["drift"]}
-    # measured 0.990 / IoU 0.98 after 100, pairs 0.992 (500 maps, 500 walks; NOTES.md, 2026-12-16)
+    # measured 0.990 / IoU 0.98 after 100, pairs 0.992 (500 maps, 500 walks)
     assert acc[100] >= 0.975 and iou[100] >= 0.93 and ev["accuracy"] >= 0.98, (acc, iou)
 
 
@@ -350,14 +350,14 @@ def test_the_shipped_grid_memory_is_the_default_at_32_and_64_and_does_not_drift(
     ev = evaluate_memory(m32, grids, seed=2, pairs=128, walks_n=32, drift=300)
     acc = {d["aggregations"]: d["accuracy"] for d in ev["drift"]}
     iou = {d["aggregations"]: d["iou"] for d in ev["drift"]}
-    # measured on this sample (2026-12-17): pairs 0.999, 0.989 / IoU 0.963 after 300 and IoU
-    # 0.964 after 100 (the target: 0.97 / 0.90 after 300); the max cannot drift
+    # on this sample the shipped memory reads pairs 0.999, 0.989 / IoU 0.963 after 300 and IoU
+    # 0.964 after 100 (the target: 0.97 / 0.90 after 300); the max cannot drift
     assert ev["accuracy"] >= 0.99 and acc[300] >= 0.975 and iou[300] >= 0.93, (acc, iou)
     assert iou[300] >= iou[100] - 0.02, iou
 
 
 def test_evaluate_memory_cli_named_checkpoint_and_wrong_size(tmp_path, capsys):
-    from d2m2n.cli import main
+    from d2m2n.cli.app import main
 
     f = tmp_path / "m.npz"
     assert main(["generate", "complex", "--size", "16", "--episodes", "12", "--out", str(f)]) == 0
@@ -434,7 +434,7 @@ def test_memory_trains_and_evaluates_on_the_papers_views(tmp_path, capsys):
         TrainMMConfig(protocol="windows", unroll=10).check()
     with pytest.raises(D2M2NError, match="unknown --protocol"):
         evaluate_memory(model, grids, protocol="rings")
-    from d2m2n.cli import main
+    from d2m2n.cli.app import main
 
     f = tmp_path / "m.npz"
     assert main(["generate", "complex", "--size", "12", "--episodes", "8", "--out", str(f)]) == 0

@@ -1,4 +1,4 @@
-"""Incremental messages (d2m2n.messaging): the batched byte count against the plain per-link
+"""Incremental messages (d2m2n.world.comms): the batched byte count against the plain per-link
 protocol, exactness of what receivers rebuild, and the agents acting the same with either."""
 
 import numpy as np
@@ -6,8 +6,8 @@ import pytest
 
 from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import evaluate
-from d2m2n.maps.scenarios import generate_scenarios
-from d2m2n.messaging import DeltaLinks, delta_reference, link_bytes
+from d2m2n.maps.generate import generate_scenarios
+from d2m2n.world.comms import DeltaLinks, delta_reference, link_bytes
 
 
 def _run(msgs, hears, initial, block_bits, batch_split=False):

@@ -4,7 +4,7 @@ import pytest
 from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import evaluate
 from d2m2n.maps.movingai import crop_scenarios, read_map, read_scen, scen_scenarios
-from d2m2n.maps.scenarios import validate
+from d2m2n.world.scenarios import validate
 
 MAP = """type octile
 height 4
@@ -77,7 +77,7 @@ def _scen(rows):
 def test_mapf_convention_first_k_tasks_length_zero_skipped(tmp_path):
     """One k-robot episode per .scen from its first k tasks; a task with start = goal is
     skipped (and counted), later tasks are never read."""
-    from d2m2n.maps.movingai import load_any_scenarios
+    from d2m2n.maps.generate import load_any_scenarios
 
     (tmp_path / "m.map").write_text(MAP)
     a = tmp_path / "a.scen"
@@ -100,7 +100,7 @@ def test_mapf_convention_first_k_tasks_length_zero_skipped(tmp_path):
 
 
 def test_mapf_tasks_on_walls_or_shared_starts_are_refused(tmp_path):
-    from d2m2n.maps.movingai import load_any_scenarios
+    from d2m2n.maps.generate import load_any_scenarios
 
     (tmp_path / "m.map").write_text(MAP)
     bad = tmp_path / "bad.scen"
@@ -119,7 +119,7 @@ def test_mapf_tasks_on_walls_or_shared_starts_are_refused(tmp_path):
 def test_shipped_benchmark_files_make_a_32_robot_episode():
     from pathlib import Path
 
-    from d2m2n.maps.movingai import load_any_scenarios
+    from d2m2n.maps.generate import load_any_scenarios
 
     data = Path(__file__).resolve().parents[1] / "data" / "movingai"
     sc = load_any_scenarios(

@@ -1,4 +1,4 @@
-"""The local planner (d2m2n.planning) and maps of any shape (H != W, up to 256 a side)."""
+"""The local planner (d2m2n.agents.planning) and maps of any shape (H != W, up to 256 a side)."""
 
 from __future__ import annotations
 
@@ -7,13 +7,14 @@ import pytest
 import torch
 
 from d2m2n.agents import make_agent
+from d2m2n.agents.planning import LocalPlanner, subgoals, uses_window, windows
 from d2m2n.agents.vin import LocalVINAgent, VINAgent
 from d2m2n.evaluation import evaluate
-from d2m2n.expert import expert_labels
+from d2m2n.maps.generate import generate_scenarios
 from d2m2n.maps.generators import make_grids
-from d2m2n.maps.scenarios import generate_scenarios, load_scenarios, save_scenarios
 from d2m2n.models.vin import VIN, VINConfig, exact_reward_
-from d2m2n.planning import LocalPlanner, subgoals, uses_window, windows
+from d2m2n.world.expert import expert_labels
+from d2m2n.world.scenarios import load_scenarios, save_scenarios
 
 
 def _tasks(grids: np.ndarray, rng: np.random.Generator, robots: int = 1):
@@ -94,8 +95,8 @@ def test_shipped_vin_plans_128_complex_and_non_square_maps_locally():
 def test_non_square_scenarios_round_trip_and_run_in_the_simulator(tmp_path):
     """H != W through the generator, the file, the simulator (Oracle, expert, D2M2N with the
     grid memory planned locally) and the figure."""
-    from d2m2n.plots import plot_episode
-    from d2m2n.sim import WorldConfig, simulate
+    from d2m2n.render import plot_episode
+    from d2m2n.world.sim import WorldConfig, simulate
 
     sc = generate_scenarios("complex", (24, 52), 2, robots=3, seed=11)
     assert sc.grids.shape == (2, 24, 52) and sc.meta["size"] == [24, 52]
@@ -131,7 +132,7 @@ def test_grid_memory_decodes_any_shape_its_stride_divides():
 def test_optimal_moves_are_the_expert_labels_up_to_the_start():
     """The BFS that stops at each start gives expert_labels' masks on every cell no farther from
     the goal than the start, zeros beyond; also on H != W and without corner cutting."""
-    from d2m2n.expert import optimal_moves
+    from d2m2n.world.expert import optimal_moves
 
     rng = np.random.default_rng(4)
     for shape, cc in (((32, 32), True), ((20, 70), False)):
@@ -152,7 +153,7 @@ def test_optimal_moves_are_the_expert_labels_up_to_the_start():
 def test_labels_near_are_the_expert_labels_near_the_start(margin):
     """labels_near: expert_labels' distances and masks on every cell at most ``margin`` farther
     from the goal than the start, -1 / 0 beyond; the start at the goal; a start cut off."""
-    from d2m2n.expert import labels_near
+    from d2m2n.world.expert import labels_near
 
     rng = np.random.default_rng(5 + margin)
     g = make_grids("complex", 10, (26, 40), rng)

@@ -12,11 +12,12 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from d2m2n.checkpoints import load_checkpoint
-from d2m2n.cli import main
+from d2m2n.cli.app import main
 from d2m2n.errors import D2M2NError
-from d2m2n.maps import scenarios as scenarios_mod
+from d2m2n.maps.generate import generate_scenarios
 from d2m2n.maps.movingai import read_map, read_scen
-from d2m2n.maps.scenarios import generate_scenarios, load_scenarios, save_scenarios
+from d2m2n.world import scenarios as scenarios_mod
+from d2m2n.world.scenarios import load_scenarios, save_scenarios
 
 # derandomized: CI sees the same examples every run (a found bug fails every run, not one in ten);
 # HYPOTHESIS_FUZZ=N explores N fresh random examples per test locally
@@ -217,8 +218,8 @@ def test_memory_training_is_deterministic_on_cpu():
 
 def test_evaluation_does_not_depend_on_batching():
     from d2m2n.agents.d2m2n import D2M2NAgent
-    from d2m2n.maps.scenarios import Scenarios
-    from d2m2n.sim import WorldConfig, simulate
+    from d2m2n.world.scenarios import Scenarios
+    from d2m2n.world.sim import WorldConfig, simulate
 
     sc = generate_scenarios("complex", 16, 8, robots=3, seed=12)
     cfg = WorldConfig(noise=0.01)

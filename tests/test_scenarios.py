@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from d2m2n.errors import D2M2NError
-from d2m2n.maps.scenarios import Scenarios, generate_scenarios, load_scenarios, save_scenarios
+from d2m2n.maps.generate import generate_scenarios
+from d2m2n.world.scenarios import Scenarios, load_scenarios, save_scenarios
 
 
 @pytest.fixture()

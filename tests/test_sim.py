@@ -5,8 +5,10 @@ from d2m2n import metrics
 from d2m2n.agents.oracle import OracleAgent, SimExpertAgent, plan_on_beliefs
 from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import evaluate
-from d2m2n.maps.scenarios import Scenarios, generate_scenarios
-from d2m2n.sim import StepInput, WorldConfig, simulate, simulate_reference
+from d2m2n.maps.generate import generate_scenarios
+from d2m2n.world.reference import simulate_reference
+from d2m2n.world.scenarios import Scenarios
+from d2m2n.world.sim import StepInput, WorldConfig, simulate
 
 
 @pytest.fixture(scope="module")

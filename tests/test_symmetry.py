@@ -1,9 +1,9 @@
 import numpy as np
 import torch
 
-from d2m2n.expert import expert_labels
 from d2m2n.maps.generators import make_grids
-from d2m2n.symmetry import ACTION_PERM, d4, d4_bitmask
+from d2m2n.world.expert import expert_labels
+from d2m2n.world.symmetry import ACTION_PERM, d4, d4_bitmask
 
 
 def test_action_permutations_are_permutations():

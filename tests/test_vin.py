@@ -7,13 +7,13 @@ import torch
 from d2m2n.checkpoints import SHIPPED, load_checkpoint, save_checkpoint
 from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import evaluate
-from d2m2n.expert import expert_labels
+from d2m2n.maps.generate import generate_scenarios
 from d2m2n.maps.generators import make_grids
-from d2m2n.maps.scenarios import generate_scenarios
 from d2m2n.models.vin import VIN, VINConfig, exact_reward_
 from d2m2n.train import vin as train_mod
 from d2m2n.train.common import NonFiniteLoss
 from d2m2n.train.vin import TrainVINConfig, train_vin
+from d2m2n.world.expert import expert_labels
 
 
 def test_vi_initialised_vin_is_exact_value_iteration():

@@ -1,6 +1,6 @@
 import numpy as np
 
-from d2m2n.world import ACTION_NAMES, ACTIONS, allowed_moves, is_free, move_allowed, moves_at
+from d2m2n.world.grid import ACTION_NAMES, ACTIONS, allowed_moves, is_free, move_allowed, moves_at
 
 
 def test_action_order_matches_the_authors():
@@ -59,7 +59,7 @@ def test_moves_at_reads_the_whole_map_masks_at_each_position():
 
 def test_share_beliefs_is_the_or_of_seen_and_heard():
     """The bit-packed belief exchange against its definition, robot by robot, at odd sizes."""
-    from d2m2n.world import share_beliefs
+    from d2m2n.world.grid import share_beliefs
 
     rng = np.random.default_rng(0)
     for b, r, h, w in ((2, 4, 16, 16), (3, 5, 13, 29), (1, 1, 7, 9)):

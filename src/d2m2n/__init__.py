@@ -18,15 +18,15 @@ from d2m2n.errors import D2M2NError
 __version__ = "0.1.0"
 
 _API = {
-    "generate_scenarios": "d2m2n.maps.scenarios",
-    "load_scenarios": "d2m2n.maps.scenarios",
-    "save_scenarios": "d2m2n.maps.scenarios",
-    "Scenarios": "d2m2n.maps.scenarios",
+    "generate_scenarios": "d2m2n.maps.generate",
+    "load_scenarios": "d2m2n.world.scenarios",
+    "save_scenarios": "d2m2n.world.scenarios",
+    "Scenarios": "d2m2n.world.scenarios",
     "make_labels": "d2m2n.maps.labels",
-    "expert_labels": "d2m2n.expert",
+    "expert_labels": "d2m2n.world.expert",
     "evaluate": "d2m2n.evaluation",
-    "simulate": "d2m2n.sim",
-    "WorldConfig": "d2m2n.sim",
+    "simulate": "d2m2n.world.sim",
+    "WorldConfig": "d2m2n.world.sim",
     "load_checkpoint": "d2m2n.checkpoints",
     "train_vin": "d2m2n.train.vin",
     "TrainVINConfig": "d2m2n.train.vin",

@@ -1,5 +1,5 @@
 import sys
 
-from d2m2n.cli import main
+from d2m2n.cli.app import main
 
 sys.exit(main())

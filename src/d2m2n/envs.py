@@ -1,4 +1,4 @@
-"""Environment APIs over the simulator core (:class:`d2m2n.sim.World`): a PettingZoo
+"""Environment APIs over the simulator core (:class:`d2m2n.world.sim.World`): a PettingZoo
 ``ParallelEnv`` for the multi-robot task and a Gymnasium single-robot env.
 
 Needs the ``envs`` extra (``pip install d2m2n[envs]``). Each robot observes:
@@ -21,8 +21,9 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from d2m2n.maps.scenarios import Scenarios, generate_scenarios
-from d2m2n.sim import StepInput, World, WorldConfig
+from d2m2n.maps.generate import generate_scenarios
+from d2m2n.world.scenarios import Scenarios
+from d2m2n.world.sim import StepInput, World, WorldConfig
 
 STEP_REWARD, GOAL_REWARD, CRASH_REWARD = -0.01, 1.0, -1.0
 

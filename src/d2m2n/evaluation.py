@@ -11,10 +11,10 @@ from d2m2n import metrics
 from d2m2n.agents import make_agent
 from d2m2n.configs import check_message_bits, flag
 from d2m2n.errors import D2M2NError
-from d2m2n.maps.scenarios import Scenarios, validate
-from d2m2n.paths import team_metrics
-from d2m2n.rollout import RolloutResult, rollout_full_observability
-from d2m2n.sim import SimResult, WorldConfig, simulate
+from d2m2n.world.paths import team_metrics
+from d2m2n.world.rollout import RolloutResult, rollout_full_observability
+from d2m2n.world.scenarios import Scenarios, validate
+from d2m2n.world.sim import SimResult, WorldConfig, simulate
 
 
 def summarize(sc: Scenarios, res: RolloutResult | SimResult) -> dict:
@@ -46,7 +46,7 @@ PLANNING_AGENTS = ("vin", "d2m2n", "d2m2n-own", "d2m2n-paper")
 
 @dataclass(frozen=True)
 class EvaluateConfig:
-    """What ``d2m2n evaluate`` runs beside the world's rules (:class:`d2m2n.sim.WorldConfig`):
+    """What ``d2m2n evaluate`` runs beside the world's rules (:class:`d2m2n.world.sim.WorldConfig`):
     the agent and its options, and how a MovingAI ``.map`` becomes scenarios."""
 
     agent: str = "expert"
@@ -121,8 +121,8 @@ class EvaluateConfig:
     def check(self) -> None:
         from d2m2n.agents import check_agent
         from d2m2n.agents.d2m2n import BELIEFS
-        from d2m2n.messaging import check_messages
-        from d2m2n.planning import check_planning
+        from d2m2n.agents.planning import check_planning
+        from d2m2n.world.comms import check_messages
 
         check_agent(self.agent)
         check_planning(self.planning)
@@ -141,7 +141,7 @@ class EvaluateConfig:
 
     def scenarios(self, path: Path) -> Scenarios:
         """The scenarios of ``path``: a scenario file, or a ``.map`` read by the source fields."""
-        from d2m2n.maps.movingai import load_any_scenarios
+        from d2m2n.maps.generate import load_any_scenarios
 
         scen = [Path(f) for f in self.scen]
         return load_any_scenarios(path, self.crop, self.episodes, self.seed, scen, self.robots)
@@ -159,13 +159,13 @@ def evaluate(
     **options,
 ) -> dict:
     """Evaluate ``agent`` on ``sc``; returns the JSON-ready metrics dict. ``config`` and
-    ``world`` (defaults: :class:`EvaluateConfig`, :class:`~d2m2n.sim.WorldConfig`) with
+    ``world`` (defaults: :class:`EvaluateConfig`, :class:`~d2m2n.world.sim.WorldConfig`) with
     ``agent`` and ``options`` (fields of either) replaced.
 
     With ``full_observability`` every robot plans on the true map on its own (the single-robot
     setting of E2, with the deadlock rule); otherwise the episodes run in the multi-robot
     simulator with fields of view, communication and noise. ``paths``: write every robot's
-    position at every step there (:mod:`d2m2n.paths`).
+    position at every step there (:mod:`d2m2n.world.paths`).
     """
     world = replace(
         world or WorldConfig(), **{k: options.pop(k) for k in WORLD_FIELDS if k in options}
@@ -195,7 +195,7 @@ def evaluate(
             f"{flag('paths')} records the multi-robot world, not {flag('full_observability')}"
         )
     if collisions == "block" and not full_observability:
-        from d2m2n.sim import check_bodies
+        from d2m2n.world.sim import check_bodies
 
         check_bodies(sc)  # before any work
     if corner_cutting != bool(sc.meta.get("corner_cutting", True)):
@@ -271,7 +271,7 @@ def evaluate(
             }
     if paths is not None:
         from d2m2n import __version__
-        from d2m2n.paths import save_paths
+        from d2m2n.world.paths import save_paths
 
         meta = {"agent": agent, "world": asdict(world), "seed": seed, "version": __version__}
         save_paths(paths, res.paths, res.present, meta)

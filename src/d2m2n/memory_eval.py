@@ -50,7 +50,7 @@ class EvaluateMemoryConfig:
     map)."""
 
     def check(self) -> None:
-        from d2m2n.world import check_fov
+        from d2m2n.world.grid import check_fov
 
         check_fov(self.fov)
         check_protocol(self.protocol)
@@ -60,7 +60,7 @@ class EvaluateMemoryConfig:
     def run(self, maps: Path) -> dict:
         """Evaluate the memory on the grids of the scenario file ``maps``."""
         from d2m2n.checkpoints import load_memory
-        from d2m2n.maps.scenarios import load_scenarios
+        from d2m2n.world.scenarios import load_scenarios
 
         grids = load_scenarios(maps).grids
         if grids.shape[1] != grids.shape[2]:

@@ -1,8 +1,8 @@
 """Agents behind two small protocols, and the names the CLI accepts.
 
-- Full observability (:class:`d2m2n.rollout.FullObservabilityPolicy`): ``expert``, ``vin``,
+- Full observability (:class:`d2m2n.world.rollout.FullObservabilityPolicy`): ``expert``, ``vin``,
   ``magat`` (whole-map input).
-- The multi-robot simulator (:class:`d2m2n.sim.Agent`): ``d2m2n``, ``d2m2n-own`` (with each
+- The multi-robot simulator (:class:`d2m2n.world.sim.Agent`): ``d2m2n``, ``d2m2n-own`` (with each
   robot's own map of what it saw), ``magat`` (ego windows, messages), ``oracle``, ``oracle-bayes`` (a Bayesian occupancy grid
   under noise), ``expert``.
 """

@@ -28,7 +28,7 @@ import math
 import numpy as np
 
 from d2m2n.agents.oracle import OracleAgent
-from d2m2n.sim import StepInput, WorldConfig
+from d2m2n.world.sim import StepInput, WorldConfig
 
 HEADER_BYTES = 8  # origin robot (2), step (2), window position (2 x 2)
 

@@ -33,14 +33,14 @@ import torch
 import torch.nn.functional as F
 
 from d2m2n.agents.oracle import belief_scores, plan_on_beliefs
+from d2m2n.agents.planning import RADIUS, LocalPlanner, check_planning, uses_window
 from d2m2n.checkpoints import default_message_bits, load_memory
-from d2m2n.coordination import rank_with_wait
 from d2m2n.errors import D2M2NError
-from d2m2n.expert import reachable
 from d2m2n.models.grid_crops import CROPS_FROM, decode_changed
-from d2m2n.planning import RADIUS, LocalPlanner, check_planning, uses_window
-from d2m2n.sim import StepInput, WorldConfig
-from d2m2n.world import ACTIONS, moves_at, share_beliefs
+from d2m2n.world.coordination import rank_with_wait
+from d2m2n.world.expert import reachable
+from d2m2n.world.grid import ACTIONS, moves_at, share_beliefs
+from d2m2n.world.sim import StepInput, WorldConfig
 
 BELIEFS = ("prob", "threshold", "exact")
 THRESHOLDS = {"threshold": 0.95, "own_threshold": 0.95}
@@ -96,7 +96,7 @@ class D2M2NAgent:
         **_: object,
     ) -> None:
         from d2m2n.agents.vin import VINAgent
-        from d2m2n.messaging import check_messages
+        from d2m2n.world.comms import check_messages
 
         if grids is not None:
             shape = tuple(int(x) for x in np.shape(grids)[1:])
@@ -110,7 +110,7 @@ class D2M2NAgent:
         if belief not in BELIEFS:
             raise D2M2NError(f"unknown belief {belief!r}; choose one of {', '.join(BELIEFS)}")
         self.bfs = str(checkpoint) == "bfs"  # BFS on the decoded belief instead of the VIN
-        self.local = None  # the VIN in a window around each robot (d2m2n.planning), or None
+        self.local = None  # the VIN in a window around each robot (d2m2n.agents.planning), or None
         self.vin = None
         if not self.bfs and uses_window(planning, shape):
             self.vin = VINAgent(checkpoint, dataset or "complex", 2 * RADIUS + 1, device, k)
@@ -185,7 +185,7 @@ class D2M2NAgent:
         self.plan_goal = torch.full((*cached, 2), -1, dtype=torch.long, device=self.device)
         self.plan_logits = torch.zeros((*cached, 8, *shape), device=self.device)
         if self.messages == "delta":
-            from d2m2n.messaging import DeltaLinks
+            from d2m2n.world.comms import DeltaLinks
 
             with torch.no_grad():
                 first = m0 if self.codec is None else self.codec(m0)
@@ -273,7 +273,7 @@ class D2M2NAgent:
 
     @torch.no_grad()
     def scores(self, step: StepInput) -> np.ndarray:
-        """Option scores ``(B, R, 9)`` (see :mod:`d2m2n.coordination`): the VIN's logits at the
+        """Option scores ``(B, R, 9)`` (see :mod:`d2m2n.world.coordination`): the VIN's logits at the
         robot's cell, and "wait" above the moves into cells the VIN does not value higher
         than its own (a cell's value: its best logit)."""
         out = np.zeros(step.acting.shape + (9,))

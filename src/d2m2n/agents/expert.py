@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from d2m2n.expert import FIRST_OPTIMAL, expert_labels
+from d2m2n.world.expert import FIRST_OPTIMAL, expert_labels
 
 
 class ExpertAgent:

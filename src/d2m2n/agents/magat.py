@@ -24,7 +24,7 @@ import torch
 from d2m2n.checkpoints import load_typed, resolve
 from d2m2n.configs import flag
 from d2m2n.errors import D2M2NError
-from d2m2n.sim import StepInput, WorldConfig
+from d2m2n.world.sim import StepInput, WorldConfig
 
 
 def ego_observations(
@@ -175,7 +175,7 @@ class MAGATAgent:
         return self.actions(obs, step.neighbours, step.alive)
 
     def scores(self, step: StepInput) -> np.ndarray:
-        """Option scores ``(B, R, 9)`` (see :mod:`d2m2n.coordination`): MAGAT's logits, and
+        """Option scores ``(B, R, 9)`` (see :mod:`d2m2n.world.coordination`): MAGAT's logits, and
         "wait" right after its first choice (it has no value of where it stands)."""
         obs = ego_observations(step.obs, step.pos, step.goal, step.alive, self.fov)
         logits = self.logits(obs, step.neighbours, step.alive).cpu().numpy().astype(np.float64)

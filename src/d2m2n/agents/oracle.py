@@ -6,11 +6,11 @@ the sender's belief after ``t - 1``) — shares it whole, and replans every step
 belief, unknown cells taken as free, ties to the lowest action index. Its own cell and its goal are
 taken as free while planning (noise can mark them occupied). Without a path in its belief it takes
 the free-in-belief move that most reduces the Chebyshev distance to the goal. With ``avoid_robots``
-(default: when collisions block under the freeze rule; the coordination of :mod:`d2m2n.coordination`
+(default: when collisions block under the freeze rule; the coordination of :mod:`d2m2n.world.coordination`
 needs the robots' cells in the ranking, to push through) the robots on the 8 cells around it are
-obstacles of that step's plan (never of its belief), its goal excepted. Measured on COMPLEX 32×32,
-16 robots, collisions blocked (NOTES.md, 2026-12-17): SPL 0.37 planning through robots, 0.56
-avoiding every robot in the 7×7 window, 0.65 avoiding the adjacent ones only.
+obstacles of that step's plan (never of its belief), its goal excepted: of planning through
+robots, avoiding every robot in the window, or the adjacent ones only, the last scored best under
+the freeze rule (docs/bodies.md).
 
 **Expert** (an upper bound): BFS on the true map; it is given the true maps.
 """
@@ -19,10 +19,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from d2m2n.coordination import distance_scores
-from d2m2n.expert import FIRST_OPTIMAL, expert_labels, labels_near, optimal_moves
-from d2m2n.sim import StepInput, WorldConfig
-from d2m2n.world import ACTIONS, allowed_moves, share_beliefs
+from d2m2n.world.coordination import distance_scores
+from d2m2n.world.expert import FIRST_OPTIMAL, expert_labels, labels_near, optimal_moves
+from d2m2n.world.grid import ACTIONS, allowed_moves, share_beliefs
+from d2m2n.world.sim import StepInput, WorldConfig
 
 
 def belief_maps(beliefs: np.ndarray, pos: np.ndarray, goals: np.ndarray) -> np.ndarray:
@@ -49,9 +49,8 @@ def belief_scores(
 class PlanCache:
     """The true-map expert's BFS labels (distances, optimal sets) of every (episode, robot),
     recomputed only when its goal changes (the true map never does): the same BFS, so the same
-    actions; 7x faster on COMPLEX 32x32 with 8 robots. The Oracle's belief changes on most steps
-    while it explores, and reusing its plans gained nothing there (NOTES.md, 2026-12-17), so it
-    plans afresh."""
+    actions, for a fraction of the work. The Oracle's belief changes on most steps while it
+    explores, so reusing its plans would gain nothing there: it plans afresh."""
 
     def __init__(self, n: int, robots: int, shape: tuple[int, int]) -> None:
         self.goals = np.full((n, robots, 2), -1, np.int64)
@@ -101,7 +100,7 @@ class OracleAgent:
         messages: str = "full",
         **_: object,
     ) -> None:
-        from d2m2n.messaging import check_messages
+        from d2m2n.world.comms import check_messages
 
         check_messages(messages)
         self.messages = messages  # full, or delta: the bytes of the packed map that changed
@@ -119,7 +118,7 @@ class OracleAgent:
         freeze = world.collisions == "block" and not world.coordinating
         self.avoiding = freeze if self.avoid_robots is None else self.avoid_robots
         if self.messages == "delta":  # one block a byte of the packed map, which starts empty
-            from d2m2n.messaging import DeltaLinks
+            from d2m2n.world.comms import DeltaLinks
 
             self.links = DeltaLinks(n, robots, np.zeros((self.message_bytes(), 1), np.uint8), 8)
 
@@ -140,7 +139,7 @@ class OracleAgent:
         return out
 
     def scores(self, step: StepInput) -> np.ndarray:
-        """Option scores ``(B, R, 9)`` (see :mod:`d2m2n.coordination`): BFS on the belief."""
+        """Option scores ``(B, R, 9)`` (see :mod:`d2m2n.world.coordination`): BFS on the belief."""
         maps, bi, ri = self._plan_maps(step)
         out = np.zeros(step.acting.shape + (9,))
         out[bi, ri] = belief_scores(maps, step.pos[bi, ri], step.goal[bi, ri], self.corner_cutting)

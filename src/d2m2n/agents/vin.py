@@ -8,16 +8,16 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from d2m2n.agents.planning import RADIUS, LocalPlanner, check_planning, uses_window
 from d2m2n.checkpoints import load_typed, resolve
 from d2m2n.errors import D2M2NError
-from d2m2n.expert import expert_labels
 from d2m2n.models.vin import K_FACTOR, K_MARGIN
-from d2m2n.planning import RADIUS, LocalPlanner, check_planning, uses_window
+from d2m2n.world.expert import expert_labels
 
 CHUNK_CELLS = 32_768
 """Padded cells per forward pass when K is sized per map (other map sizes than the checkpoint's):
-past that the ``(B, l_q, H+2, W+2)`` Q-maps leave the cache (one thread, 2026-12-17: 64×64 maps
-6–8 GFLOP/s at 1–8 maps a pass, 2.7 at 16; 32×32 about 7 at 16–32, 3.1 at 64; NOTES.md)."""
+past that the ``(B, l_q, H+2, W+2)`` Q-maps leave the cache and the FLOP rate falls
+(``d2m2n bench vin`` measures it; docs/planner.md)."""
 
 FIELD_CACHE = 4096
 """Far fields a :class:`LocalVINAgent` keeps (one per map and goal planned; cleared when full)."""
@@ -63,8 +63,8 @@ class VINAgent:
     def logits(self, maps: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
         """Dense logits ``(B, 8, H, W)`` for maps ``(B, H, W)`` and goals ``(B, 2)``, ``batch``
         maps at a time: the same numbers as one pass (each map's convolutions do not depend on
-        the others), and on 16×16 maps half the time per map at 800 maps, whose
-        ``(B, l_q, H, W)`` Q-maps no longer fit the cache (``d2m2n bench sim``, NOTES.md)."""
+        the others), and faster per map than one pass over many maps, whose
+        ``(B, l_q, H, W)`` Q-maps no longer fit the cache (``d2m2n bench sim``)."""
         if self.k == "auto":
             return self._logits_sized(maps, goals)
         if len(maps) <= self.batch:
@@ -119,7 +119,7 @@ class VINAgent:
 
 class LocalVINAgent:
     """The VIN planned in a window around the robot, toward a sub-goal on a shortest path of the
-    whole map (:mod:`d2m2n.planning`), under full observability: the far field once per (map,
+    whole map (:mod:`d2m2n.agents.planning`), under full observability: the far field once per (map,
     goal), the window every step. ``radius``: the window's half side."""
 
     def __init__(
@@ -168,7 +168,7 @@ class LocalVINAgent:
 
 def vin_agent(planning: str = "auto", grids: np.ndarray | None = None, **kw) -> object:
     """The ``vin`` agent: the full-map VIN, or the local planner on large maps (``planning``,
-    :data:`d2m2n.planning.PLANNINGS`)."""
+    :data:`d2m2n.agents.planning.PLANNINGS`)."""
     check_planning(planning)
     shape = np.shape(grids)[1:] if grids is not None else (kw.get("size") or 16,) * 2
     if uses_window(planning, shape):

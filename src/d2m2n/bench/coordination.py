@@ -5,8 +5,8 @@ An episode batch of 64 robots on 64×64 COMPLEX maps (the E8 settings: 7×7 view
 collisions blocked, PIBT) runs once with the chosen agent; the world times its coordination (the
 option scores of robots resting on their goals, the components, PIBT, the physics check) inside
 every step, so ``share`` is the coordination's part of the whole run. Every PIBT call's inputs are
-kept, and the two rules decide them again, one after the other: :func:`d2m2n.coordination.pibt`
-over the batch against :func:`d2m2n.coordination.pibt_reference` episode by episode, which must
+kept, and the two rules decide them again, one after the other: :func:`d2m2n.world.coordination.pibt`
+over the batch against :func:`d2m2n.world.coordination.pibt_reference` episode by episode, which must
 give the same joint moves. The unit is robot decisions per second.
 """
 
@@ -19,10 +19,10 @@ from pathlib import Path
 import numpy as np
 
 from d2m2n.agents import make_agent
-from d2m2n.coordination import pibt, pibt_reference
 from d2m2n.errors import D2M2NError
-from d2m2n.maps.scenarios import generate_scenarios
-from d2m2n.sim import World, WorldConfig, agent_choice
+from d2m2n.maps.generate import generate_scenarios
+from d2m2n.world.coordination import pibt, pibt_reference
+from d2m2n.world.sim import World, WorldConfig, agent_choice
 
 
 @dataclass(frozen=True)

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from d2m2n.expert import expert_labels, expert_labels_scipy
 from d2m2n.maps.generators import make_grids
+from d2m2n.world.expert import expert_labels, expert_labels_scipy
 
 
 @dataclass(frozen=True)

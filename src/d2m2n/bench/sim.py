@@ -16,8 +16,9 @@ import numpy as np
 
 from d2m2n.agents import SIM_AGENTS, make_agent
 from d2m2n.errors import D2M2NError
-from d2m2n.maps.scenarios import generate_scenarios
-from d2m2n.sim import WorldConfig, simulate, simulate_reference
+from d2m2n.maps.generate import generate_scenarios
+from d2m2n.world.reference import simulate_reference
+from d2m2n.world.sim import WorldConfig, simulate
 
 
 @dataclass(frozen=True)

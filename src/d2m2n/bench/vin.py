@@ -22,7 +22,7 @@ import torch
 
 from d2m2n.agents.vin import VINAgent
 from d2m2n.errors import D2M2NError
-from d2m2n.maps.scenarios import generate_scenarios
+from d2m2n.maps.generate import generate_scenarios
 
 SIZES = (16, 32, 64)
 

@@ -332,7 +332,7 @@ def plot_drift(path: str | os.PathLike, result: dict) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from d2m2n.plots import atomic_save
+    from d2m2n.io import atomic_save
 
     rows = [r for r in result["rows"] if r["size"] == 16 and r["H"] == 32] or result["rows"]
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), dpi=110)

@@ -26,10 +26,11 @@ from d2m2n.configs import command_line
 from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import evaluate
 from d2m2n.io import atomic_write_bytes, atomic_write_json
+from d2m2n.maps.generate import generate_scenarios
 from d2m2n.maps.labels import LabelSet, load_map_hashes, make_labels, map_hashes, unseen
 from d2m2n.maps.movingai import checkout_maps
-from d2m2n.maps.scenarios import Scenarios, generate_scenarios
 from d2m2n.sweep import Plan, Task, run_plan
+from d2m2n.world.scenarios import Scenarios
 
 # Paper Table "vin_res": (D2M2N ASA %, SPL, MAGAT ASA %, SPL)
 PAPER = {

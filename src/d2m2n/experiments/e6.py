@@ -20,8 +20,8 @@ import torch
 from d2m2n.agents.d2m2n import D2M2NAgent
 from d2m2n.agents.oracle import OracleAgent
 from d2m2n.io import atomic_save, atomic_write_json
-from d2m2n.maps.scenarios import generate_scenarios
-from d2m2n.sim import World, WorldConfig
+from d2m2n.maps.generate import generate_scenarios
+from d2m2n.world.sim import World, WorldConfig
 
 
 def _record(seed: int):
@@ -126,7 +126,7 @@ def _plot(path: Path, panels, pos, i, j, goal, t) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from d2m2n.plots import ROBOT_COLOURS
+    from d2m2n.render import ROBOT_COLOURS
 
     path.parent.mkdir(parents=True, exist_ok=True)
     fig, axes = plt.subplots(1, len(panels), figsize=(2.55 * len(panels), 3.0), dpi=110)

@@ -3,12 +3,17 @@ every size, each with its start and goal, drawn from freshly generated scenario 
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from d2m2n.io import atomic_write_json
-from d2m2n.maps.scenarios import generate_scenarios, leg_lengths
-from d2m2n.plots import plot_dataset_samples
+import numpy as np
+
+from d2m2n.experiments.figures import plt
+from d2m2n.io import atomic_save, atomic_write_json
+from d2m2n.maps.generate import generate_scenarios
+from d2m2n.render import draw_grid
+from d2m2n.world.scenarios import leg_lengths
 
 SIZES = (12, 16, 20, 24)
 SEED = 6_000_001
@@ -69,3 +74,37 @@ def command(cfg: E7Config, out: Path) -> str:
 
     res = run_e7(out, **asdict(cfg))
     return f"wrote {out / 'e7.png'} ({res['panels']} panels) and {out / 'e7.json'}"
+
+
+def plot_dataset_samples(path: str | os.PathLike, samples: dict[str, list]) -> int:
+    """E7 (the paper's figure ``fig_2dataset``): one row per dataset, one panel per sample.
+
+    Args:
+        samples: ``{row title: [(grid, start, goal, caption), ...]}``.
+    Returns:
+        The number of panels drawn.
+    """
+    rows = list(samples)
+    cols = max(len(v) for v in samples.values())
+    fig, axes = plt.subplots(len(rows), cols, figsize=(2.6 * cols, 2.9 * len(rows)), dpi=110)
+    axes = np.atleast_2d(axes)
+    panels = 0
+    for r, name in enumerate(rows):
+        for c in range(cols):
+            ax = axes[r, c]
+            if c >= len(samples[name]):
+                ax.axis("off")
+                continue
+            grid, start, goal, caption = samples[name][c]
+            draw_grid(ax, grid)
+            ax.plot(start[1], start[0], "o", color="#1f77b4", markersize=8, markeredgecolor="k")
+            ax.plot(goal[1], goal[0], "s", color="#d62728", markersize=8, markeredgecolor="k")
+            ax.set_title(caption, fontsize=8)
+            if c == 0:
+                ax.set_ylabel(name, fontsize=10)
+            panels += 1
+    fig.suptitle("E7: dataset samples (start ●, goal ■)", fontsize=11)
+    fig.tight_layout()
+    atomic_save(path, lambda f: fig.savefig(f, format="png"))
+    plt.close(fig)
+    return panels

@@ -2,7 +2,7 @@
 costs, with the memory's ``H`` values sent as codes of 1…16 bits (``--message-bits``) or as
 float32, beside the Oracle, whose message is the bit-packed map, and the Oracle without
 communication (0 bytes). Every point with communication runs with incremental messages
-(:mod:`d2m2n.messaging`: only the blocks changed since the sender last reached that neighbour),
+(:mod:`d2m2n.world.comms`: only the blocks changed since the sender last reached that neighbour),
 which changes nothing the robots do, so it reports both sizes: ``message_bytes`` (a whole
 message) and ``delta_bytes`` (the mean a link carried; ``delta_bytes_max`` the largest).
 
@@ -16,13 +16,16 @@ agent, bits) is one task of a sweep (:mod:`d2m2n.sweep`); ``messages.json``, ``m
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
 from d2m2n.configs import command_line
 from d2m2n.evaluation import evaluate
-from d2m2n.experiments import multi, save_result
-from d2m2n.maps.scenarios import generate_scenarios
+from d2m2n.experiments import e3_e5, save_result
+from d2m2n.experiments.figures import AGENT_STYLE, plt
+from d2m2n.io import atomic_save
+from d2m2n.maps.generate import generate_scenarios
 from d2m2n.sweep import Plan, Task, run_plan
 
 BITS = (1, 2, 3, 4, 6, 8, 16)
@@ -34,8 +37,8 @@ SETTINGS = {16: ("complex", 4), 32: ("complex", 8), 64: ("mapf", 16)}
 
 def defaults_seed(style: str = "project") -> int:
     """The seed of E3's scenario file at its defaults (the robots sweep's point of 4 robots)."""
-    i = multi.SWEEPS["robots"].index(multi.DEFAULTS["robots"])
-    return multi.SEED + 100 * i + multi.STYLE_SEED[style]
+    i = e3_e5.SWEEPS["robots"].index(e3_e5.DEFAULTS["robots"])
+    return e3_e5.SEED + 100 * i + e3_e5.STYLE_SEED[style]
 
 
 def seed_of(size: int, style: str = "project") -> int:
@@ -52,7 +55,7 @@ def scenarios(size: int, episodes: int, style: str = "project"):
     """The held-out file of one size (and its seed): E3's defaults at 16, E8's point above."""
     if size == SIZE:
         seed = defaults_seed(style)
-        robots = multi.DEFAULTS["robots"]
+        robots = e3_e5.DEFAULTS["robots"]
         return generate_scenarios("complex", SIZE, episodes, robots=robots, seed=seed, style=style)
     from d2m2n.experiments import e8
 
@@ -74,7 +77,7 @@ def _run(
     r = evaluate(
         sc,
         agent,
-        fov=multi.DEFAULTS["fov"],
+        fov=e3_e5.DEFAULTS["fov"],
         comm_range=comm_range,
         seed=seed,
         memory=memory,
@@ -123,7 +126,7 @@ class MessagesConfig:
             raise D2M2NError(
                 f"messages: sizes {bad} unknown (choose from {sorted(SETTINGS)}), or no episodes"
             )
-        multi.result_name("e3", self.style)
+        e3_e5.result_name("e3", self.style)
         choose_memory(self.memory)
 
 
@@ -141,7 +144,7 @@ def plan_messages(
     cfg = MessagesConfig(episodes, tuple(bits), str(memory), style, tuple(sizes))
     cfg.check()
     command = command or command_line("d2m2n experiment messages", cfg, out=out)
-    c8 = multi.DEFAULTS["comm_range"]
+    c8 = e3_e5.DEFAULTS["comm_range"]
     runs = [(s, a, b, c8) for s in sizes for a in AGENTS for b in (*bits, None)]
     runs += [(s, "oracle", None, c) for s in sizes for c in (c8, 0)]
     name = lambda s, a, b, c: (  # noqa: E731
@@ -190,10 +193,9 @@ def plan_messages(
             "episodes": episodes,
             "seed": defaults_seed(style),
             "memory": memory,
-            "defaults": multi.DEFAULTS,
+            "defaults": e3_e5.DEFAULTS,
             "points": points,
         }
-        from d2m2n.plots import plot_messages
 
         return save_result(out, "messages", result, table, plot_messages)
 
@@ -257,3 +259,53 @@ def command(cfg: MessagesConfig, out: Path, **sweep) -> str:
     res = run_messages(out, **asdict(cfg), **sweep)
     files = f"{out / 'messages.json'}, {out / 'messages.md'} and {out / 'messages.png'}"
     return f"{table(res)}\nwrote {files}"
+
+
+def plot_messages(path: str | os.PathLike, result: dict) -> None:
+    """SPL against bytes per message, a panel a map size: D2M2N's quantised and float32
+    messages, the Oracle's bit-packed map, and the Oracle without communication (0 bytes, a
+    dashed line); hollow markers: the same runs' incremental messages (mean bytes a link
+    carried)."""
+    sizes = result["sizes"]
+    fig, axes = plt.subplots(1, len(sizes), figsize=(6.4 * len(sizes), 5.6), dpi=110, squeeze=False)
+    for ax, size in zip(axes[0], sizes, strict=True):
+        pts = [p for p in result["points"] if p["size"] == size]
+        setting = result["settings"][str(size)]
+        kinds = (  # whole messages (filled markers), incremental ones (hollow): the same runs
+            ("message_bytes", "-", None, "B bits a value; float32 at {} B", ": the bit-packed map"),
+            ("delta_bytes", ":", "none", "incremental, mean bytes", ", incremental (mean bytes)"),
+        )
+        for agent in ("d2m2n", "d2m2n-own"):
+            mine = [p for p in pts if p["agent"] == agent]
+            c, marker, label = AGENT_STYLE.get(agent, ("#333333", ".", agent))
+            for key, ls, mfc, what, _ in kinds:
+                have = sorted((p[key], p["spl"]) for p in mine if key in p)
+                if have:
+                    what = what.format(max(x for x, _ in have))
+                    xs, ys = zip(*have, strict=True)
+                    ax.plot(xs, ys, ls, color=c, marker=marker, mfc=mfc, label=f"{label} ({what})")
+        c, marker, label = AGENT_STYLE.get("oracle", ("#000000", "*", "Oracle"))
+        for p in pts:
+            if p["agent"] != "oracle":
+                continue
+            if p["comm_range"] == 0:
+                ax.axhline(p["spl"], color=c, ls="--", lw=1, label=f"{label} without communication")
+                continue
+            for key, _, mfc, _, what in kinds:
+                if key in p:
+                    ax.plot([p[key]], [p["spl"]], "*", ms=12, color=c, mfc=mfc, label=label + what)
+        ax.axvline(setting["bitmap_bytes"], color="#999", ls=":", lw=1)
+        ax.set_xscale("log", base=2)
+        ax.set_xlabel("bytes per message (the dotted vertical line: the bit-packed map)")
+        ax.set_ylabel("SPL")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2)
+        maps = "COMPLEX" if setting["maps"] == "complex" else "MAPF-benchmark"
+        ax.set_title(
+            f"{maps} {size}x{size}, {setting['robots']} robots, range 8 "
+            f"({result['episodes']} episodes)",
+            fontsize=10,
+        )
+    fig.tight_layout()
+    atomic_save(path, lambda f: fig.savefig(f, format="png"))
+    plt.close(fig)

@@ -133,8 +133,7 @@ def model_jobs(memory: str | MemoryChoice = "default") -> list[tuple[str, str, s
 def by_steps(card: dict) -> dict | None:
     """A card's training settings to retrain it from, with a time budget replaced by the
     optimizer steps the run made within it: on a loaded machine (or one paused) a budget buys
-    fewer steps, and the retrained model falls short of its twin (a full run's 16×16 memory made
-    9 680 of the shipped 37 198 steps in its 1800 s, 2026-12-21)."""
+    fewer steps, and the retrained model falls short of its twin (docs/full-reproduction.md)."""
     settings = card.get("training")
     steps = card.get("metrics", {}).get("steps")
     if settings is None or not settings.get("time_budget") or not steps:
@@ -198,7 +197,7 @@ def plan_experiment(name: str, d: Path, settings: dict) -> Plan:
     """The experiment ``name`` as a sweep into ``d`` with the reproduction's ``settings``: E3–E5
     one task a point, E8 one an agent and rule at a point, E1 one a cell, E2 one a cell,
     training seed and recipe, E6 and E7 one task each."""
-    from d2m2n.experiments import e8, multi
+    from d2m2n.experiments import e3_e5, e8
     from d2m2n.experiments.e1 import plan_e1
     from d2m2n.experiments.e2 import plan_e2
     from d2m2n.experiments.e6 import run_e6
@@ -209,9 +208,9 @@ def plan_experiment(name: str, d: Path, settings: dict) -> Plan:
     magat_dir, device = settings["magat_dir"], settings["device"]
     maps_dir = checkout_maps()
     if name in MULTI:
-        experiment, style = multi.TASKS[name]
+        experiment, style = e3_e5.TASKS[name]
         kw = {"defaults_only": True} if quick and experiment == "e3" and style != "project" else {}
-        plan = getattr(multi, f"plan_{experiment}")
+        plan = getattr(e3_e5, f"plan_{experiment}")
         return plan(
             d,
             n,
@@ -314,7 +313,7 @@ def run_reproduce(
     :class:`~d2m2n.sweep.SweepFailed` is raised after the report is written."""
     import os
 
-    from d2m2n.experiments import multi
+    from d2m2n.experiments import e3_e5
     from d2m2n.experiments.recipes import recipe_tasks
 
     memory = choose_memory(memory)
@@ -338,7 +337,7 @@ def run_reproduce(
         "e1_steps": e1_steps,
         "device": device,
         "magat_dir": magat_dir,
-        "models": multi.memory_models(memory) if quick else None,
+        "models": e3_e5.memory_models(memory) if quick else None,
         "command": command,
     }
     # the full run first trains what the experiments use: E3-E5's VIN and memory, every MAGAT
@@ -501,7 +500,7 @@ def headline(
     """The README's headline table: each experiment's key rows beside the paper's (``memory``:
     the D2M2N columns' memory, when not the default; ``missing``: experiments that did not
     finish, by name, with why — their rows are left out and named below the table)."""
-    from d2m2n.experiments import e1, e2, e8, multi
+    from d2m2n.experiments import e1, e2, e3_e5, e8
 
     def spl(res: dict, agent: str) -> str:
         v = res.get(agent)
@@ -513,7 +512,7 @@ def headline(
         "| paper D2M2N / MAGAT |",
         "|---|---|---|---|---|---|",
         *(e2.headline_rows(results["e2"]) if "e2" in results else []),
-        *multi.headline_rows(results, spl),
+        *e3_e5.headline_rows(results, spl),
         *e1.headline_rows(results),
         *e8.headline_rows(results.get("e8")),
         "",
@@ -545,7 +544,7 @@ def report(
     after the ``costs`` lines (:func:`trainings_section` in a full run,
     :func:`task_seconds`); an experiment in ``missing`` (did not finish) is named with why and
     how to resume."""
-    from d2m2n.experiments import e1, e2, e6, e7, e8, mapf, multi
+    from d2m2n.experiments import e1, e2, e3_e5, e6, e7, e8, mapf
 
     missing = missing or {}
     mode = "quick (shipped checkpoints, small samples)" if quick else "full (every model retrained)"
@@ -571,7 +570,7 @@ def report(
     for name in ("e1", "e1-windows"):
         section(name, e1.REPORT_TITLES[name], e1.report_section)
     section("e2", e2.REPORT_TITLE, e2.report_section)
-    lines += multi.report_block(results, quick, missing)
+    lines += e3_e5.report_block(results, quick, missing)
     section("e6", e6.REPORT_TITLE, e6.report_section)
     section("e7", e7.REPORT_TITLE, e7.report_section)
     if "e8" in results:

@@ -24,7 +24,8 @@ import scipy.ndimage
 
 from d2m2n.configs import flag
 from d2m2n.errors import D2M2NError
-from d2m2n.expert import expert_labels
+from d2m2n.world.expert import expert_labels
+from d2m2n.world.scenarios import Scenarios
 
 DATASETS = ("simple", "complex")
 SIZES = (12, 16, 20, 24)
@@ -379,3 +380,25 @@ def sample_tasks(
             todo = todo[~good]
         ok[todo] = False
     return starts, chain, ok
+
+
+def collect_scenarios(draw, episodes: int, meta: dict, error: str, tries: int = 1000) -> Scenarios:
+    """Call ``draw(need) -> (grids, starts, goals, ok)`` until ``episodes`` episodes are kept.
+
+    ``meta`` gets the package version; raises :class:`D2M2NError` with ``error`` if ``tries``
+    draws do not suffice.
+    """
+    from d2m2n import __version__
+
+    parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    need = episodes
+    for _ in range(tries):
+        if need == 0:
+            break
+        g, st, gl, ok = draw(need)
+        parts.append((g[ok], st[ok], gl[ok]))
+        need = max(0, need - int(ok.sum()))
+    if need:
+        raise D2M2NError(error)
+    grids, starts, chain = (np.concatenate(x)[:episodes] for x in zip(*parts, strict=True))
+    return Scenarios(grids.astype(np.uint8), starts, chain, {**meta, "version": __version__})

@@ -18,9 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from d2m2n.errors import D2M2NError
-from d2m2n.expert import expert_labels
 from d2m2n.io import atomic_save
 from d2m2n.maps.generators import make_grids
+from d2m2n.world.expert import expert_labels
 
 KEYS = ("grids", "map_index", "goals", "dist", "optimal")
 

@@ -26,8 +26,8 @@ import numpy as np
 
 from d2m2n.configs import flag
 from d2m2n.errors import D2M2NError
-from d2m2n.maps.generators import sample_tasks
-from d2m2n.maps.scenarios import MAX_SIDE, Scenarios, collect_scenarios
+from d2m2n.maps.generators import collect_scenarios, sample_tasks
+from d2m2n.world.scenarios import MAX_SIDE, Scenarios
 
 PASSABLE = frozenset(".GS")
 MAX_FILE_BYTES = 64 << 20
@@ -258,53 +258,3 @@ def mapf_scenarios(
     return Scenarios(
         np.ascontiguousarray(grids), np.array(starts, np.int64), np.array(goals, np.int64), meta
     )
-
-
-def load_any_scenarios(
-    path: Path,
-    crop: int | None = None,
-    episodes: int = 200,
-    seed: int = 0,
-    scen: Path | list[Path] | None = None,
-    robots: int | None = None,
-    goals: int = 1,
-    rule: str = "any",
-    whole: bool = False,
-) -> Scenarios:
-    """A scenario .npz, or a MovingAI .map: cropped into windows (``crop``; ``whole``: the
-    whole map as one window) with random tasks (``goals`` a robot, the pair ``rule``), or whole
-    with ``.scen`` files — one single-robot episode per task, or with ``robots`` one
-    ``robots``-robot episode per file (:func:`mapf_scenarios`). The one way from a .map to
-    scenarios (``d2m2n generate`` and ``d2m2n evaluate``)."""
-    from d2m2n.maps.scenarios import load_scenarios, validate
-
-    if path.suffix.lower() != ".map":
-        if scen or robots is not None:
-            raise D2M2NError(f"{path}: {flag('scen')} and {flag('robots')} are for a MovingAI .map")
-        return load_scenarios(path)
-    grid = read_map(path)
-    if whole and not scen:
-        if grid.shape[0] != grid.shape[1]:
-            raise D2M2NError(f"{path}: random tasks need a square map; give {flag('scen')}")
-        crop = grid.shape[0]
-    if crop is not None:
-        return crop_scenarios(
-            grid, crop, episodes, seed, robots or 1, goals, rule, source=path.name
-        )
-    files = [scen] if isinstance(scen, Path) else list(scen or [])
-    if not files:
-        files = [path.with_suffix(path.suffix + ".scen")]
-        if not files[0].is_file():
-            raise D2M2NError(
-                f"{path}: give {flag('crop')} N, or a .scen file (looked for {files[0]})"
-            )
-    if robots is None:
-        if len(files) > 1:
-            raise D2M2NError(
-                f"several .scen files need {flag('robots')} K (one K-robot episode each)"
-            )
-        sc = scen_scenarios(grid, read_scen(files[0]), source=path.name)
-    else:
-        sc = mapf_scenarios(grid, [(f.name, read_scen(f)) for f in files], robots, path.name)
-    validate(sc, str(files[0]))
-    return sc

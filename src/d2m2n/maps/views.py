@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from d2m2n.expert import expert_labels, optimal_set
-from d2m2n.world import ACTIONS, allowed_moves, window_masks
+from d2m2n.world.expert import expert_labels, optimal_set
+from d2m2n.world.grid import ACTIONS, allowed_moves, window_masks
 
 
 def _random_free(grids: np.ndarray, rng: np.random.Generator) -> np.ndarray:

@@ -26,7 +26,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from d2m2n.world import NUM_ACTIONS
+from d2m2n.world.grid import NUM_ACTIONS
 
 VARIANTS = {
     "F-128": {"features": 128, "heads": 1, "skip_concat": False},
@@ -111,7 +111,7 @@ class Encoder(nn.Module):
         self.out = nn.Linear(128, cfg.features)
 
     def _conv(self, x: torch.Tensor) -> torch.Tensor:
-        # channels-last activations: oneDNN's convolutions run 1.2-1.4x faster on the CPU here
+        # channels-last activations: oneDNN's convolutions run faster on the CPU in this layout
         # (same function; the flatten below reads the features in NCHW order either way)
         x = x.contiguous(memory_format=torch.channels_last)
         return self.drop(self.mix(self.pool(self.body(x)))).flatten(1)

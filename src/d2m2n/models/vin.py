@@ -27,7 +27,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from d2m2n.world import ACTIONS, NUM_ACTIONS
+from d2m2n.world.grid import ACTIONS, NUM_ACTIONS
 
 K_MARGIN = 4
 """Value-iteration steps beyond the longest BFS distance a VIN must cover (docs/planner.md): the
@@ -36,8 +36,8 @@ trainer's choice of K, and with :data:`K_FACTOR` the per-map K of ``VINAgent(k="
 K_FACTOR = 1.5
 """Per-map K of ``VINAgent(k="auto")``: ``K_FACTOR ×`` the farthest BFS distance ``+ K_MARGIN``.
 A learned reward is not uniform, so the best-valued path can be longer in iterations than the
-BFS distance; on 64×64 maps K = distance + 4 left SPL at 0.95 (COMPLEX) and 0.97 (rooms), 1.5×
-gave 1.000 (NOTES.md, 2026-12-17)."""
+BFS distance; at 64×64, K = distance + 4 fell short where 1.5 × the distance does not
+(docs/planner.md)."""
 
 
 @dataclass(frozen=True)

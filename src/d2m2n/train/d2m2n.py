@@ -28,12 +28,10 @@ from d2m2n.agents.d2m2n import D2M2NAgent
 from d2m2n.checkpoints import save_checkpoint
 from d2m2n.configs import flag
 from d2m2n.errors import D2M2NError
-from d2m2n.expert import expert_labels
 from d2m2n.io import atomic_write_json
+from d2m2n.maps.generate import generate_scenarios
 from d2m2n.maps.generators import make_grids
 from d2m2n.maps.labels import unseen
-from d2m2n.maps.scenarios import generate_scenarios
-from d2m2n.sim import WorldConfig, simulate
 from d2m2n.train.common import (
     NonFiniteLoss,
     TrainResult,
@@ -45,6 +43,8 @@ from d2m2n.train.common import (
     set_valued_loss,
 )
 from d2m2n.train.teams import TeamPool
+from d2m2n.world.expert import expert_labels
+from d2m2n.world.sim import WorldConfig, simulate
 
 VAL_SEED = 4_000_037  # validation scenarios (E3 uses other seeds)
 

@@ -8,7 +8,7 @@ expert's action so the robot lives on and its later states are seen too — and 
 is relabelled by BFS (free: the labels of every cell are computed once per leg). Snapshots go into
 a ring buffer.
 
-- ``setting="multi"``: the simulator of :mod:`d2m2n.sim` with ego windows; teams of 1..``robots``
+- ``setting="multi"``: the simulator of :mod:`d2m2n.world.sim` with ego windows; teams of 1..``robots``
   robots, communication ranges drawn from ``comm_ranges``, a share ``noisy`` of rounds with
   sensor noise up to 0.05 (the conditions E3–E5 test); one model per field of view.
 - ``setting="full"``: one robot seeing the whole map (E2), one model per (dataset, size).
@@ -36,15 +36,11 @@ from d2m2n.agents.magat import MAGATAgent, ego_observations, full_observations, 
 from d2m2n.checkpoints import save_checkpoint
 from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import summarize
-from d2m2n.expert import FIRST_OPTIMAL
 from d2m2n.io import atomic_save, atomic_write_json
+from d2m2n.maps.generate import generate_scenarios
 from d2m2n.maps.generators import DATASET_RULE, make_grids, sample_tasks
 from d2m2n.maps.labels import save_map_hashes, unseen
-from d2m2n.maps.scenarios import Scenarios, generate_scenarios
 from d2m2n.models.magat import MAGAT, MAGATConfig, parameter_count
-from d2m2n.rollout import rollout_full_observability
-from d2m2n.sim import World, WorldConfig, simulate
-from d2m2n.symmetry import d4, permute_action_bits
 from d2m2n.train.common import (
     NonFiniteLoss,
     TrainResult,
@@ -63,7 +59,12 @@ from d2m2n.train.distributed import (
     setup,
     training_state_path,
 )
-from d2m2n.world import check_fov
+from d2m2n.world.expert import FIRST_OPTIMAL
+from d2m2n.world.grid import check_fov
+from d2m2n.world.rollout import rollout_full_observability
+from d2m2n.world.scenarios import Scenarios
+from d2m2n.world.sim import World, WorldConfig, simulate
+from d2m2n.world.symmetry import d4, permute_action_bits
 
 SETTINGS = ("multi", "full")
 VAL_SEED = 4_100_043  # validation tasks; the experiments use other seeds

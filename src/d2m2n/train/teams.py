@@ -16,7 +16,7 @@ import torch.nn.functional as F
 
 from d2m2n.maps.views import walks
 from d2m2n.models.memory import MemoryModule
-from d2m2n.world import share_beliefs, window_masks
+from d2m2n.world.grid import share_beliefs, window_masks
 
 
 class TeamStep(NamedTuple):

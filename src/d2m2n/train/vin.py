@@ -30,11 +30,9 @@ from tqdm import tqdm
 from d2m2n.checkpoints import save_checkpoint
 from d2m2n.configs import flag
 from d2m2n.errors import D2M2NError
-from d2m2n.expert import FIRST_OPTIMAL
 from d2m2n.io import atomic_write_json
 from d2m2n.maps.labels import LabelSet, concat_labels, make_labels, save_map_hashes
 from d2m2n.models.vin import K_MARGIN, VIN, VINConfig
-from d2m2n.symmetry import d4, d4_bitmask
 from d2m2n.train.common import (
     NonFiniteLoss,
     TrainResult,
@@ -54,6 +52,8 @@ from d2m2n.train.distributed import (
     setup,
     training_state_path,
 )
+from d2m2n.world.expert import FIRST_OPTIMAL
+from d2m2n.world.symmetry import d4, d4_bitmask
 
 PRESETS = ("project", "paper")
 PRESET_DEFAULTS = {

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from d2m2n.world import ACTIONS, NUM_ACTIONS
+from d2m2n.world.grid import ACTIONS, NUM_ACTIONS
 
 
 def d4(x: torch.Tensor, t: int) -> torch.Tensor:

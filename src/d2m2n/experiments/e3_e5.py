@@ -16,6 +16,7 @@ or the authors' (``e3-authors.json``, …, on scenario seeds of their own).
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,8 +24,9 @@ from d2m2n.agents import SIM_AGENTS
 from d2m2n.checkpoints import MemoryChoice, choose_memory
 from d2m2n.configs import command_line
 from d2m2n.evaluation import evaluate
-from d2m2n.io import atomic_write_json
-from d2m2n.maps.scenarios import generate_scenarios
+from d2m2n.experiments.figures import AGENT_STYLE, line, plt
+from d2m2n.io import atomic_save, atomic_write_json
+from d2m2n.maps.generate import generate_scenarios
 from d2m2n.sweep import Plan, Task, run_plan
 
 DEFAULTS = {"robots": 4, "comm_range": 8, "fov": 7, "noise": 0.0}
@@ -413,7 +415,6 @@ run_e5 = _runner(plan_e5, "E5: five goals per robot (see :func:`plan_e5`).")
 
 
 def _save(out: Path, name: str, result: dict) -> None:
-    from d2m2n.plots import plot_multi
 
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out / f"{name}.json", result)
@@ -591,3 +592,87 @@ def command(name: str, cfg: MultiConfig, out: Path, **sweep) -> str:
     res = run(out, cfg.episodes, style=cfg.style, **kw, **sweep)
     stem = out / result_name(name, cfg.style)
     return f"wrote {stem}.json and {stem}.png (agents: {', '.join(res['agents'])})"
+
+
+AXIS_LABEL = {
+    "robots": "number of robots",
+    "comm_range": "communication range (Manhattan)",
+    "fov": "field of view F (F x F)",
+}
+
+
+def plot_multi(path: str | os.PathLike, result: dict) -> None:
+    """E3 (three panels), E4 or E5 from their results dicts; lines per agent, paper dashed."""
+    exp = result["experiment"]
+    mem = result.get("memory", {})
+    maps = "the authors' floorplans" if result.get("style") == "authors" else "COMPLEX"
+    if exp == "E3":
+        n = len(result["sweeps"])  # three sweeps, or the defaults point alone
+        fig, axes = plt.subplots(
+            1,
+            n,
+            figsize=(max(4.3 * n + 0.1, 7.5), 4.4 + (n == 1)),
+            dpi=110,
+            sharey=True,
+            squeeze=False,
+        )
+        axes = axes[0]
+        for ax, (name, points) in zip(axes, result["sweeps"].items(), strict=True):
+            xs = [p["value"] for p in points]
+            for agent in result["agents"]:
+                have = [
+                    (p["value"], p["agents"][agent]["spl"]) for p in points if agent in p["agents"]
+                ]
+                line(ax, [x for x, _ in have], [y for _, y in have], agent, memory=mem.get(agent))
+            for agent, v in result.get("paper", {}).items():
+                d = result["defaults"][name]
+                col, marker, label = AGENT_STYLE.get(agent, ("#333", ".", agent))
+                ax.plot(
+                    [d],
+                    [v],
+                    marker,
+                    color=col,
+                    alpha=0.5,
+                    markersize=9,
+                    label=f"{label} (paper, defaults)",
+                )
+            ax.set_xlabel(AXIS_LABEL[name])
+            ax.set_ylim(0, 1.02)
+            ax.grid(alpha=0.3)
+        axes[0].set_ylabel("SPL")
+        # one legend under the panels, where it covers no line
+        handles, labels = axes[-1].get_legend_handles_labels()
+        fig.legend(
+            handles, labels, loc="lower center", ncol=4 if n > 1 else 3, fontsize=8, frameon=False
+        )
+        fig.suptitle(f"E3: {maps} 16x16, {result['episodes_per_point']} episodes per point")
+        rect = (0, 0.13 if n > 1 else 0.2, 1, 1)
+    else:
+        rect = (0, 0, 1, 1)
+        fig, ax = plt.subplots(figsize=(5.5, 4), dpi=110)
+        if exp == "E4":
+            xs = [p["value"] for p in result["points"]]
+            for agent in result["agents"]:
+                ys = [p["agents"][agent]["spl"] for p in result["points"]]
+                line(ax, xs, ys, agent, memory=mem.get(agent))
+            ax.set_xlabel("sensor noise p (flip probability per cell and step)")
+            title = f"E4: noise, {maps}, {result['episodes_per_point']} episodes per point"
+        else:
+            xs = list(range(1, result["goals"] + 1))
+            for agent in result["agents"]:
+                ys = result["results"][agent]["spl_per_goal"]
+                line(ax, xs, ys, agent, memory=mem.get(agent))
+            ax.set_xlabel("goal index")
+            ax.set_xticks(xs)
+            title = f"E5: multiple goals, {maps}, {result['episodes']} episodes"
+        for agent, ys in result.get("paper", {}).items():
+            n = min(len(xs), len(ys))  # E5 with fewer goals than the paper's five
+            line(ax, xs[:n], ys[:n], agent, paper=True)
+        ax.set_ylabel("SPL")
+        ax.set_ylim(0, 1.02)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+        ax.set_title(title)
+    fig.tight_layout(rect=rect)
+    atomic_save(path, lambda f: fig.savefig(f, format="png"))
+    plt.close(fig)

@@ -7,7 +7,7 @@ its way (docs/planner.md). The local planner keeps the VIN where it is exact and
 
 1. **Far field**: BFS from the goal on the planning map (walls: input > 0.5), the expert's own
    batched kernel, giving the optimal moves of every cell up to the robot's distance
-   (:func:`d2m2n.expert.optimal_moves`; every cell, :func:`d2m2n.expert.expert_labels`, where
+   (:func:`d2m2n.world.expert.optimal_moves`; every cell, :func:`d2m2n.world.expert.expert_labels`, where
    the map stays the same for a whole leg and the field is kept).
 2. **Sub-goal**: follow those moves ``r`` steps from the robot (the goal itself when nearer).
    The prefix of a shortest path stays within ``r`` cells of the robot (a move changes a
@@ -17,8 +17,7 @@ its way (docs/planner.md). The local planner keeps the VIN where it is exact and
    the robot's cell and its neighbours. A VIN that plans the window optimally moves the robot
    onto a shortest path of the whole map: a shortest path to a cell on a shortest path is one.
 
-Cost per robot-step: one BFS out to the robot (about 3 ms at 256×256, once per leg where the
-map does not change) and a VIN over ``(2r+1)²`` cells for ``K`` iterations, independent of the
+Cost per robot-step: one BFS out to the robot (once per leg where the map does not change) and a VIN over ``(2r+1)²`` cells for ``K`` iterations, independent of the
 map.
 """
 
@@ -32,9 +31,9 @@ import torch
 import torch.nn.functional as F
 
 from d2m2n.errors import D2M2NError
-from d2m2n.expert import expert_labels, optimal_moves
 from d2m2n.models.vin import K_FACTOR, K_MARGIN
-from d2m2n.world import ACTIONS
+from d2m2n.world.expert import expert_labels, optimal_moves
+from d2m2n.world.grid import ACTIONS
 
 RADIUS = 8
 """Half side of the local planner's window: ``(2r+1)²`` = 17×17 cells around the robot."""
@@ -44,7 +43,8 @@ PLANNINGS = ("auto", "full", "local")
 window on maps with a side above :data:`FULL_MAX_SIDE`, the whole map otherwise."""
 
 FULL_MAX_SIDE = 64
-"""The largest map side ``auto`` plans whole (where the full-map VIN was measured at SPL 1.00)."""
+"""The largest map side ``auto`` plans whole: up to it the full-map VIN plans as the expert does
+(docs/planner.md)."""
 
 _LOWEST = np.array([(i & -i).bit_length() - 1 for i in range(256)], np.int64)
 """Index of the lowest set bit of a byte (-1 for 0): an optimal-action mask's first action."""
@@ -54,8 +54,7 @@ _LOWEST = np.array([(i & -i).bit_length() - 1 for i in range(256)], np.int64)
 def one_thread():
     """Torch on one thread inside: the window VIN's convolutions are small (some hundred cells a
     map), and waking a second thread costs more than it saves — on a busy machine, many times
-    the work (2026-12-21, 2 cores: 57 µs a 19×19 iteration for 8 robots on one thread, 15 ms on
-    two beside another process)."""
+    the work."""
     n = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
@@ -118,7 +117,7 @@ class LocalPlanner:
     ) -> np.ndarray:
         """Optimal-move masks ``(K, H, W)`` toward ``goals`` on ``maps`` (walls: > 0.5): on
         every cell, or (``pos``) on the cells no farther from the goal than the robot, all that
-        one plan reads (:func:`d2m2n.expert.optimal_moves`, a fraction of the work)."""
+        one plan reads (:func:`d2m2n.world.expert.optimal_moves`, a fraction of the work)."""
         walls = (maps > 0.5).cpu().numpy().astype(np.uint8)
         g = np.asarray(goals, np.int64)
         walls[np.arange(len(g)), g[:, 0], g[:, 1]] = 0

@@ -5,7 +5,7 @@ Rules (docs/world.md): a leg succeeds when the robot reaches its goal within ``3
 = BFS length from where the leg started); moving into an obstacle or off the map fails it; a
 revisited cell within a leg is a cyclic deadlock (same input, same action) and fails it at once.
 Legs run in order and a failed leg fails the rest. The multi-robot, partially observed world is
-:mod:`d2m2n.sim`.
+:mod:`d2m2n.world.sim`.
 """
 
 from __future__ import annotations
@@ -15,9 +15,9 @@ from typing import Protocol
 
 import numpy as np
 
-from d2m2n.expert import expert_labels
-from d2m2n.maps.scenarios import Scenarios, leg_lengths
-from d2m2n.world import ACTIONS, allowed_moves
+from d2m2n.world.expert import expert_labels
+from d2m2n.world.grid import ACTIONS, allowed_moves
+from d2m2n.world.scenarios import Scenarios, leg_lengths
 
 
 class FullObservabilityPolicy(Protocol):

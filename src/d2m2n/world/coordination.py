@@ -2,7 +2,7 @@
 
 Under ``collisions="block"`` no two robots may stand in one cell, exchange cells, or cross one
 2×2 square diagonally in a step (moves are 8-connected). With ``coordination="pibt"`` every
-robot ranks its nine options (the eight moves of :data:`d2m2n.world.ACTIONS` and :data:`WAIT`)
+robot ranks its nine options (the eight moves of :data:`d2m2n.world.grid.ACTIONS` and :data:`WAIT`)
 and the robots turn the rankings into one joint move by priority inheritance with backtracking
 (PIBT, Okumura et al., IJCAI 2019):
 
@@ -39,7 +39,7 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 
-from d2m2n.world import ACTIONS
+from d2m2n.world.grid import ACTIONS
 
 WAIT = 8
 """Index of "wait" among a robot's nine options (after the eight moves)."""

@@ -1,7 +1,7 @@
 """``d2m2n bench plan``: the local planner against the full-map VIN, same maps, same run.
 
 Both plan as D2M2N does, again at every step (its belief changes every step): the local planner
-a BFS far field over the map and the VIN in a window (:mod:`d2m2n.planning`), the full-map VIN
+a BFS far field over the map and the VIN in a window (:mod:`d2m2n.agents.planning`), the full-map VIN
 value iteration over every cell with K sized to the map. The unit is planning milliseconds per
 robot-step. The local planner plans whole episodes (every robot to its goal, full observability,
 its time summed over all steps); the full-map VIN, which takes seconds a plan at 256×256, is
@@ -22,9 +22,9 @@ import torch
 from d2m2n.agents.vin import LocalVINAgent, VINAgent
 from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import summarize
-from d2m2n.maps.scenarios import generate_scenarios
-from d2m2n.rollout import rollout_full_observability
-from d2m2n.world import ACTIONS, allowed_moves
+from d2m2n.maps.generate import generate_scenarios
+from d2m2n.world.grid import ACTIONS, allowed_moves
+from d2m2n.world.rollout import rollout_full_observability
 
 
 class _Timed:

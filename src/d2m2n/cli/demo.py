@@ -16,10 +16,11 @@ import numpy as np
 from d2m2n.agents import FULL_AGENTS, SIM_AGENTS, make_agent
 from d2m2n.evaluation import summarize
 from d2m2n.io import atomic_write_json
-from d2m2n.maps.scenarios import Scenarios, generate_scenarios, save_scenarios
-from d2m2n.plots import animate_episode, plot_episode
-from d2m2n.rollout import rollout_full_observability
-from d2m2n.sim import World, WorldConfig, simulate
+from d2m2n.maps.generate import generate_scenarios
+from d2m2n.render import animate_episode, plot_episode
+from d2m2n.world.rollout import rollout_full_observability
+from d2m2n.world.scenarios import Scenarios, save_scenarios
+from d2m2n.world.sim import World, WorldConfig, simulate
 
 
 @dataclass(frozen=True)
@@ -42,7 +43,7 @@ def _demo_scenario(seed: int, robots: int, size: int, map_file: str | Path | Non
     if map_file is None:
         return generate_scenarios("complex", size, 1, robots=robots, seed=seed)
     from d2m2n.maps.movingai import crop_scenarios, read_map
-    from d2m2n.maps.scenarios import load_scenarios
+    from d2m2n.world.scenarios import load_scenarios
 
     map_file = Path(map_file)
     if map_file.suffix.lower() == ".map":

@@ -20,7 +20,7 @@ communicating; robots that failed drop out (no more messages). Inter-robot colli
 (as in the paper); ``collisions="block"`` gives robots bodies (no two in one cell, no swap, no two
 crossing one 2×2 square diagonally): with ``coordination="pibt"`` the agents' ranked options
 (``scores``) become one joint move by PIBT among the robots that can communicate
-(:mod:`d2m2n.coordination`), and a robot resting on its final goal may be pushed aside and plans
+(:mod:`d2m2n.world.coordination`), and a robot resting on its final goal may be pushed aside and plans
 its way back; with ``coordination="none"`` (the freeze rule) robots move one after another in
 ascending id and a move into a held cell, or across a diagonal just crossed, waits. A wait is a
 step of the leg; moves that waited or gave way are counted (``blocked``). Noise is drawn from one
@@ -36,19 +36,18 @@ from typing import Protocol
 
 import numpy as np
 
-from d2m2n.coordination import (
+from d2m2n.errors import D2M2NError
+from d2m2n.world.coordination import (
     OPTIONS,
     RECORD_BYTES,
     WAIT,
     components,
     pibt,
-    pibt_reference,
     resolve_conflicts,
 )
-from d2m2n.errors import D2M2NError
-from d2m2n.expert import expert_labels
-from d2m2n.maps.scenarios import Scenarios, leg_lengths
-from d2m2n.world import ACTIONS, allowed_moves, check_fov, move_allowed, window_masks
+from d2m2n.world.expert import expert_labels
+from d2m2n.world.grid import ACTIONS, allowed_moves, check_fov, window_masks
+from d2m2n.world.scenarios import Scenarios, leg_lengths
 
 ACTIVE, FINISHED, FAILED = 0, 1, 2
 COORDINATION = ("pibt", "central", "none")
@@ -68,7 +67,7 @@ class WorldConfig:
     collisions: str = "ignore"
     """ignore (robots may share a cell, as in the paper) or block (robots have bodies)."""
     corner_cutting: bool = True
-    """Diagonal moves between two occupied orthogonal cells (see d2m2n.world)."""
+    """Diagonal moves between two occupied orthogonal cells (see d2m2n.world.grid)."""
     coordination: str = "pibt"
     """Under blocking: pibt (priority inheritance with backtracking among the robots that can
     communicate), central (the same rule over the whole team, a reference that ignores range) or
@@ -262,7 +261,7 @@ class World:
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Apply the agents' choice for the episodes of the last :meth:`observe`: actions
         ``(B, R)`` in 0..7, or option scores ``(B, R, 9)`` (the eight moves and wait, higher
-        first; see :mod:`d2m2n.coordination`), whose best move is the action when robots do
+        first; see :mod:`d2m2n.world.coordination`), whose best move is the action when robots do
         not coordinate.
 
         Returns ``(arrived, crashed, timed_out)``, each ``(B, R)`` bool: on this step a robot
@@ -499,310 +498,3 @@ def _block(p, bi, ri, target, legal, alive) -> np.ndarray:
         go = k[~wait]
         cur[bi[go], i] = target[go]
     return ok
-
-
-def simulate_reference(
-    sc: Scenarios,
-    agent: Agent,
-    cfg: WorldConfig = WorldConfig(),
-    seed: int = 0,
-    record_paths: bool = False,
-) -> SimResult:
-    """The plain reference: one episode at a time, one robot at a time, one step at a time."""
-    cfg.check()
-    if cfg.collisions == "block":
-        check_bodies(sc)
-    n, r, g, _ = sc.goals.shape
-    h, w = sc.grids.shape[1:]
-    z = cfg.fov // 2
-    rngs = episode_generators(seed, n)
-    tie = np.random.default_rng([seed, TIE_STREAM]).random((n, r))
-    length = leg_lengths(sc, cfg.corner_cutting)
-    success = np.zeros((n, r, g), bool)
-    steps = np.zeros((n, r, g), np.int64)
-    on_goal = np.zeros((n, r), bool)
-    goal_time = np.full((n, r), -1, np.int64)
-    horizon = np.zeros(n, np.int64)
-    correct: list[bool] = []
-    neighbour_sum = robot_steps = blocked = sent = fallbacks = 0
-    agent.reset(n, r, (h, w), cfg)  # agent state is indexed by episode, as in the batched run
-    choose = agent_choice(agent, cfg)
-    traces, presence = [], []
-    for ep in range(n):
-        grid = sc.grids[ep]
-        pos = [tuple(int(x) for x in sc.starts[ep, i]) for i in range(r)]
-        home = [tuple(int(x) for x in sc.goals[ep, i, -1]) for i in range(r)]
-        horizon[ep] = max(sum(3 * int(length[ep, i, k]) for k in range(g)) for i in range(r))
-        leg = [0] * r
-        status = [ACTIVE] * r
-        away = [0] * r
-        opt = [
-            [
-                expert_labels(grid[None], sc.goals[ep, i, k][None], cfg.corner_cutting).optimal[0]
-                for k in range(g)
-            ]
-            for i in range(r)
-        ]
-        t = 0
-        trace, here = [list(pos)], [[True] * r]
-
-        while any(
-            s == ACTIVE
-            or (
-                (cfg.coordinating and status[i] == FINISHED and pos[i] != home[i])
-                and t < horizon[ep]
-            )
-            for i, s in enumerate(status)
-        ):
-            obs = np.zeros((1, r, h, w), np.uint8)
-            window = np.zeros((1, r, h, w), bool)
-            draws = rngs[ep].random((r, cfg.fov, cfg.fov)) < cfg.noise if cfg.noise > 0 else None
-            for i in range(r):
-                if status[i] == FAILED:
-                    continue
-                for di in range(cfg.fov):
-                    for dj in range(cfg.fov):
-                        rr, cc = pos[i][0] - z + di, pos[i][1] - z + dj
-                        if 0 <= rr < h and 0 <= cc < w:
-                            window[0, i, rr, cc] = True
-                            v = int(grid[rr, cc])
-                            if draws is not None and draws[i, di, dj]:
-                                v = 1 - v
-                            obs[0, i, rr, cc] = v
-            adj = np.zeros((1, r, r), bool)
-            for i in range(r):
-                for j in range(r):
-                    if i != j and status[i] != FAILED and status[j] != FAILED:
-                        d = abs(pos[i][0] - pos[j][0]) + abs(pos[i][1] - pos[j][1])
-                        adj[0, i, j] = d <= cfg.comm_range
-            neighbour_sum += int(adj.sum())
-            robot_steps += sum(s != FAILED for s in status)
-            goal = np.array([[sc.goals[ep, i, min(leg[i], g - 1)] for i in range(r)]])
-            moving = [
-                s == ACTIVE
-                or (
-                    (cfg.coordinating and status[i] == FINISHED and pos[i] != home[i])
-                    and t < horizon[ep]
-                )
-                for i, s in enumerate(status)
-            ]
-            acting = np.array([moving])
-            alive = np.array([[s != FAILED for s in status]])
-            a = np.asarray(
-                choose(
-                    StepInput(
-                        t, np.array([ep]), obs, window, np.array([pos]), goal, adj, acting, alive
-                    )
-                )
-            )
-            alive_now = [st != FAILED for st in status]  # who blocks: alive at the step's start
-            start = list(pos)
-            target: dict[int, tuple[int, int]] = {}
-            taken: dict[int, int] = {}
-            if cfg.coordinating:
-                taken = _coordinate_reference(
-                    a[0], obs[0], window[0], start, alive_now, moving, away, tie[ep], adj[0], cfg
-                )
-                stay, undone = _resolve_reference(
-                    start, taken, alive_now, [away[i] + tie[ep, i] for i in range(r)]
-                )
-                fallbacks += undone
-                if cfg.coordination == "pibt":
-                    for i in range(r):
-                        if alive_now[i]:
-                            sent += RECORD_BYTES * _component_size(adj[0], alive_now, i)
-                for i in range(r):
-                    if alive_now[i] and (i in stay or taken[i] == WAIT):
-                        taken[i] = WAIT
-                    if alive_now[i] and taken[i] != WAIT:
-                        dr, dc = (int(x) for x in OPTIONS[taken[i]])
-                        target[i] = (start[i][0] + dr, start[i][1] + dc)
-            for i in range(r):
-                if status[i] == FAILED or (not moving[i] and i not in target):
-                    continue
-                act = _top(a[0, i])
-                on_leg = status[i] == ACTIVE
-                k = leg[i]
-                if on_leg:
-                    correct.append(bool(opt[i][k][start[i]] >> act & 1))
-                if cfg.coordinating:
-                    blocked += moving[i] and taken[i] != act
-                    step_to = target.get(i)
-                    legal = step_to is None or move_allowed(
-                        grid, start[i][0], start[i][1], taken[i], cfg.corner_cutting
-                    )
-                    moved = legal and step_to is not None
-                    if not moving[i]:  # resting on its final goal, pushed aside
-                        if moved:
-                            pos[i] = step_to
-                            away[i] += 1
-                        else:
-                            status[i] = FAILED
-                        continue
-                else:
-                    dr, dc = (int(x) for x in ACTIONS[act])
-                    legal = move_allowed(grid, start[i][0], start[i][1], act, cfg.corner_cutting)
-                    step_to = (start[i][0] + dr, start[i][1] + dc)
-                    moved = legal
-                    if legal and cfg.collisions == "block":
-                        moved = not any(
-                            alive_now[j]
-                            and (pos[j] == step_to or _crossed(start[i], step_to, start[j], pos[j]))
-                            for j in range(r)
-                            if j != i
-                        )
-                        blocked += not moved
-                if moved:
-                    pos[i] = step_to
-                if not on_leg:  # finished, pushed off its final goal earlier: on its way back
-                    if not legal:
-                        status[i] = FAILED
-                    elif pos[i] == home[i]:
-                        goal_time[ep, i] = t + 1
-                        away[i] = 0
-                    else:
-                        away[i] += 1
-                    continue
-                steps[ep, i, k] += 1
-                goal_k = tuple(int(x) for x in sc.goals[ep, i, k])
-                if legal and pos[i] == goal_k:
-                    success[ep, i, k] = True
-                    leg[i] += 1
-                    away[i] = 0
-                    if leg[i] == g:
-                        status[i] = FINISHED
-                        goal_time[ep, i] = t + 1
-                elif not legal or steps[ep, i, k] >= 3 * length[ep, i, k]:
-                    status[i] = FAILED
-                else:
-                    away[i] += 1
-            trace.append(list(pos))
-            here.append([s != FAILED for s in status])
-            t += 1
-        for i in range(r):
-            on_goal[ep, i] = status[i] == FINISHED and pos[i] == home[i]
-        traces.append(np.array(trace))  # (T_ep + 1, R, 2)
-        presence.append(np.array(here))  # (T_ep + 1, R)
-    paths = present = None
-    if record_paths:  # padded with each episode's final state, as the batched run leaves them
-        tmax = max(len(x) for x in traces)
-
-        def pad(x):
-            return np.concatenate([x, np.repeat(x[-1:], tmax - len(x), 0)])
-
-        paths = np.stack([pad(x) for x in traces]).transpose(0, 2, 1, 3)  # (N, R, T+1, 2)
-        present = np.stack([pad(x) for x in presence]).transpose(0, 2, 1)  # (N, R, T+1)
-    return SimResult(
-        success,
-        steps,
-        length,
-        np.array(correct, bool),
-        neighbour_sum / max(robot_steps, 1),
-        robot_steps,
-        paths,
-        blocked,
-        on_goal,
-        np.where(on_goal, goal_time, -1),
-        present,
-        sent / max(robot_steps, 1),
-        fallbacks,
-        horizon,
-    )
-
-
-def _top(a: np.ndarray) -> int:
-    """The action of one robot's choice: its action, or its best-scored move."""
-    return int(np.argmax(a[:8])) if np.ndim(a) == 1 else int(np.clip(a, 0, 7))
-
-
-def _crossed(u, v, uj, vj) -> bool:
-    """True when the moves ``u -> v`` and ``uj -> vj`` cross one 2x2 square diagonally."""
-    if u[0] == v[0] or u[1] == v[1]:
-        return False
-    a, b = (u[0], v[1]), (v[0], u[1])
-    return (uj == a and vj == b) or (uj == b and vj == a)
-
-
-def _component_size(adj: np.ndarray, alive: list[bool], i: int) -> int:
-    """Robots reachable from ``i`` over communication links (``i`` included), by BFS."""
-    seen, todo = {i}, [i]
-    while todo:
-        j = todo.pop()
-        for k in np.flatnonzero(adj[j]).tolist():
-            if alive[k] and k not in seen:
-                seen.add(k)
-                todo.append(k)
-    return len(seen)
-
-
-def _coordinate_reference(a, obs, window, pos, alive, moving, away, tie, adj, cfg) -> dict:
-    """The options PIBT gives one episode's robots (plain: robot by robot)."""
-    r = len(pos)
-    h, w = obs.shape[1:]
-    scores = np.full((r, 9), -np.inf)
-    group = np.full(r, -1)
-    for i in range(r):
-        if not alive[i]:
-            continue
-        if moving[i]:
-            if np.ndim(a[i]) == 1:
-                scores[i] = a[i]
-            else:
-                scores[i, int(np.clip(a[i], 0, 7))], scores[i, WAIT] = 1.0, 0.0
-        else:  # resting on its final goal: wait, else a cell its view shows free
-            scores[i, WAIT] = 1.0
-            for k, (dr, dc) in enumerate(ACTIONS.tolist()):
-                rr, cc = pos[i][0] + dr, pos[i][1] + dc
-                seen_free = 0 <= rr < h and 0 <= cc < w and window[i, rr, cc] and not obs[i, rr, cc]
-                if seen_free and not cfg.corner_cutting and dr and dc:
-                    seen_free = all(
-                        window[i, x, y] and not obs[i, x, y]
-                        for x, y in ((rr, pos[i][1]), (pos[i][0], cc))
-                    )
-                if seen_free:
-                    scores[i, k] = -k * 1e-3
-        if cfg.coordination == "central":
-            group[i] = 0
-        elif group[i] < 0:  # label the robots of its component
-            todo = [i]
-            group[i] = i
-            while todo:
-                j = todo.pop()
-                for k in range(r):
-                    if adj[j, k] and alive[k] and group[k] < 0:
-                        group[k] = i
-                        todo.append(k)
-    prio = np.array([away[i] + tie[i] for i in range(r)])
-    choice = pibt_reference(np.array(pos), scores, prio, np.array(alive), group, (h, w))
-    return {i: int(choice[i]) for i in range(r)}
-
-
-def _resolve_reference(pos, taken, alive, priority) -> tuple[set, int]:
-    """The robots whose moves the physics undoes (plain pairwise rounds, as
-    :func:`d2m2n.coordination.resolve_conflicts`), and how many moves that is."""
-    from d2m2n.coordination import conflicts
-
-    r = len(pos)
-    stay: set[int] = set()
-
-    def target(i):
-        if i in stay or taken.get(i, WAIT) == WAIT:
-            return pos[i]
-        dr, dc = (int(x) for x in OPTIONS[taken[i]])
-        return (pos[i][0] + dr, pos[i][1] + dc)
-
-    while True:
-        before = np.array(pos)
-        after = np.array([target(i) for i in range(r)])
-        found = conflicts(before, after, np.array(alive))
-        if not found:
-            return stay, len(stay)
-        undo = set()
-        for kind, i, j in found:
-            mi, mj = target(i) != pos[i], target(j) != pos[j]
-            lower_i = priority[i] < priority[j]
-            if mi and (not mj or lower_i or kind == "swap"):
-                undo.add(i)
-            if mj and (not mi or not lower_i or kind == "swap"):
-                undo.add(j)
-        stay |= undo

@@ -1,7 +1,7 @@
 """The BFS expert: distance-to-goal fields and optimal-action sets (docs/world.md).
 
 ``d(s)`` is the BFS distance from ``s`` to the goal on the true map (unit cost, 8-connected, the
-corner-cutting rule of :mod:`d2m2n.world`). The optimal set at ``s`` is ``{a : d(s+a) = d(s) - 1}``
+corner-cutting rule of :mod:`d2m2n.world.grid`). The optimal set at ``s`` is ``{a : d(s+a) = d(s) - 1}``
 and is kept whole: a single tie-broken label is wrong for about half of the states.
 
 Three implementations that must agree exactly (``tests/test_expert.py``):
@@ -27,7 +27,7 @@ import scipy.sparse
 import scipy.sparse.csgraph
 
 from d2m2n.errors import D2M2NError
-from d2m2n.world import ACTIONS, NUM_ACTIONS, allowed_moves, move_allowed
+from d2m2n.world.grid import ACTIONS, NUM_ACTIONS, allowed_moves, move_allowed
 
 UNREACHABLE = -1
 
@@ -163,7 +163,7 @@ def expert_labels(
     Args:
         grids: ``(B, H, W)`` occupancy (nonzero = occupied), any size.
         goals: ``(B, 2)`` goal cell per map, ``(row, col)``, on a free cell.
-        corner_cutting: the diagonal-move rule of :mod:`d2m2n.world`.
+        corner_cutting: the diagonal-move rule of :mod:`d2m2n.world.grid`.
     Returns:
         :class:`ExpertLabels` with ``dist`` ``(B, H, W)`` int16 and ``optimal`` ``(B, H, W)`` uint8.
     """
@@ -209,7 +209,7 @@ def optimal_moves(
     """Optimal-action masks ``(B, H, W)`` uint8 of :func:`expert_labels` on every cell at most as
     far from the goal as ``starts[i]`` — all a walk from the start toward the goal reads — and 0
     beyond (and everywhere when the start cannot reach the goal): :func:`labels_near` without
-    distances, what the local planner asks of every robot at every step (:mod:`d2m2n.planning`)."""
+    distances, what the local planner asks of every robot at every step (:mod:`d2m2n.agents.planning`)."""
     return _labels_near(grids, goals, starts, corner_cutting, 0, False).optimal
 
 
@@ -223,8 +223,7 @@ def labels_near(
     """:func:`expert_labels` on every cell at most ``margin`` farther from the goal than
     ``starts[i]`` (``dist`` ``-1`` and ``optimal`` 0 beyond): the BFS from the goal stops map by
     map ``margin`` levels after it reaches the start — a planner at the start reads no more
-    (its neighbours are at most one level farther), for a fraction of the work on large maps
-    (256×256, a robot halfway: about a fifth)."""
+    (its neighbours are at most one level farther), for a fraction of the work on large maps."""
     return _labels_near(grids, goals, starts, corner_cutting, margin, True)
 
 

@@ -27,11 +27,11 @@ from pathlib import Path
 import numpy as np
 
 from d2m2n import metrics
-from d2m2n.coordination import conflicts
 from d2m2n.errors import D2M2NError
 from d2m2n.io import atomic_save, atomic_write_json
-from d2m2n.maps.scenarios import Scenarios, leg_lengths, load_scenarios
-from d2m2n.world import move_allowed
+from d2m2n.world.coordination import conflicts
+from d2m2n.world.grid import move_allowed
+from d2m2n.world.scenarios import Scenarios, leg_lengths, load_scenarios
 
 
 def save_paths(path: str | Path, positions: np.ndarray, present: np.ndarray, meta: dict) -> None:
@@ -140,7 +140,7 @@ def check_paths(
 
 
 def _action(dr: int, dc: int) -> int:
-    from d2m2n.world import ACTIONS
+    from d2m2n.world.grid import ACTIONS
 
     return int(np.flatnonzero((ACTIONS == (dr, dc)).all(1))[0])
 

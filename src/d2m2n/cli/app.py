@@ -74,7 +74,7 @@ def _field_option(module: str, cls: str, name: str, *flags: str, argument: bool 
     the one shown."""
     from d2m2n.configs import documented_fields
 
-    default, doc, _ = documented_fields(Path(__file__).parent / module, cls)[name]
+    default, doc, _ = documented_fields(Path(__file__).parents[1] / module, cls)[name]
     if argument:
         return typer.Argument(help=doc, **kw)
     return Opt(*flags, help=doc, show_default=default, **kw)
@@ -89,26 +89,26 @@ VIN = _configured("train/vin.py", "TrainVINConfig")
 MM = _configured("train/memory.py", "TrainMMConfig")
 E2E = _configured("train/d2m2n.py", "TrainD2M2NConfig")
 MAGAT = _configured("train/magat.py", "TrainMAGATConfig")
-WORLD = _configured("sim.py", "WorldConfig")
+WORLD = _configured("world/sim.py", "WorldConfig")
 EVAL = _configured("evaluation.py", "EvaluateConfig")
 EMEM = _configured("memory_eval.py", "EvaluateMemoryConfig")
 E1 = _configured("experiments/e1.py", "E1Config")
 E2 = _configured("experiments/e2.py", "E2Config")
-MULTI = _configured("experiments/multi.py", "MultiConfig")
+MULTI = _configured("experiments/e3_e5.py", "MultiConfig")
 E6 = _configured("experiments/e6.py", "E6Config")
 E7 = _configured("experiments/e7.py", "E7Config")
 E8 = _configured("experiments/e8.py", "E8Config")
 MAPF = _configured("experiments/mapf.py", "MapfConfig")
 MSG = _configured("experiments/messages.py", "MessagesConfig")
 REPRO = _configured("experiments/reproduce.py", "ReproduceConfig")
-GEN = _configured("maps/scenarios.py", "GenerateConfig")
+GEN = _configured("maps/generate.py", "GenerateConfig")
 LABELS = _configured("maps/labels.py", "LabelsConfig")
-DEMO = _configured("demo.py", "DemoConfig")
+DEMO = _configured("cli/demo.py", "DemoConfig")
 SWEEP = _configured("sweep.py", "SweepConfig")
 B_EXPERT = _configured("bench/expert.py", "BenchExpertConfig")
 B_SIM = _configured("bench/sim.py", "BenchSimConfig")
 B_COORD = _configured("bench/coordination.py", "BenchCoordinationConfig")
-B_PLAN = _configured("bench/plan.py", "BenchPlanConfig")
+B_PLAN = _configured("bench/planning.py", "BenchPlanConfig")
 B_VIN = _configured("bench/vin.py", "BenchVINConfig")
 B_TRAIN = _configured("bench/train.py", "BenchTrainConfig")
 
@@ -147,7 +147,7 @@ def _field_parameter(maker: functools.partial, spec: str) -> inspect.Parameter:
 
     module, cls = maker.args
     name, _, flags = spec.partition("=")
-    shown, _, annotation = documented_fields(Path(__file__).parent / module, cls)[name]
+    shown, _, annotation = documented_fields(Path(__file__).parents[1] / module, cls)[name]
     kind = annotation.replace(" ", "").removesuffix("|None")
     kind = str if kind.startswith("tuple[") else _TYPES[kind]
     decls = flags.split(",") if flags else []
@@ -274,7 +274,7 @@ def evaluate(
     json_out: JsonOut = None,
 ) -> None:
     """Roll an agent out on scenarios and report ASA, SPL and success rate."""
-    from d2m2n.sim import WorldConfig
+    from d2m2n.world.sim import WorldConfig
 
     given = dict(locals(), corner_cutting=not no_corner_cutting)
     _run(EVAL, given, scenarios, build(WorldConfig, False, **given))
@@ -295,7 +295,7 @@ def check_paths_cmd(
     """Replay a paths file against its scenarios and the world's rules, without the simulator:
     list every conflict and rule broken (exit 1 if any) and recompute the metrics (the corner
     rule: the file's, unless --no-corner-cutting)."""
-    from d2m2n.paths import command
+    from d2m2n.world.paths import command
 
     text, ok = command(paths, scenarios, bodies, not no_corner_cutting, json_out)
     typer.echo(text)
@@ -313,9 +313,9 @@ def render(
 ) -> None:
     """Draw an episode of a paths file as an animated SVG: robots as bodies, their goals, waits
     marked, robots that fail fading out (open it in a browser)."""
-    from d2m2n.maps.scenarios import load_scenarios
-    from d2m2n.paths import load_paths
-    from d2m2n.plots import paths_svg
+    from d2m2n.render import paths_svg
+    from d2m2n.world.paths import load_paths
+    from d2m2n.world.scenarios import load_scenarios
 
     pos, present, _ = load_paths(paths)
     paths_svg(out, pos, present, load_scenarios(scenarios), episode, fps)

@@ -1,0 +1,1 @@
+"""The world: grid rules, the expert, scenarios, the simulator, bodies, messages, paths."""
