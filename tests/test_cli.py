@@ -141,7 +141,7 @@ def scen(tmp_path, capsys):
         (["generate", "movingai", "--out", "x.npz"], "--map"),
         (["frobnicate"], "frobnicate"),
         (["reproduce", "--device", "tpu", "--out", "{tmp}/r"], "unknown device"),
-        (["train", "mm", "--blocks", "2", "--out", "{tmp}/m"], "--kind conv"),
+        (["train", "memory", "--blocks", "2", "--out", "{tmp}/m"], "--kind conv"),
     ],
 )
 def test_user_mistakes_are_one_line_exit_2(tmp_path, capsys, scen, args, message):
@@ -189,6 +189,7 @@ def _leaf_commands():
     return sorted(out, key=lambda pc: pc[0])
 
 
+@pytest.mark.slow
 def test_help_explains_every_option(capsys):
     """Every command's --help runs, the command says what it does, and every option (and
     argument) has a sentence of help."""
@@ -203,6 +204,7 @@ def test_help_explains_every_option(capsys):
         assert code == 0 and all(flag[:13] in out for flag in shown), (path, shown)  # rich may cut
 
 
+@pytest.mark.slow
 def test_console_script_runs_as_a_process(tmp_path):
     exe = [sys.executable, "-m", "d2m2n"]
     p = subprocess.run(
@@ -215,6 +217,7 @@ def test_console_script_runs_as_a_process(tmp_path):
     )
 
 
+@pytest.mark.slow
 def test_demo_writes_table_and_picture(tmp_path, capsys):
     code, out, err = run(capsys, "demo", "--out", str(tmp_path / "demo"), "--seed", "3")
     assert code == 0, err
@@ -233,6 +236,7 @@ def test_demo_writes_table_and_picture(tmp_path, capsys):
     assert "magat" in res["full_observability"] and "magat" in out
 
 
+@pytest.mark.slow
 def test_demo_with_another_memory(tmp_path, capsys):
     code, out, err = run(capsys, "demo", "--out", str(tmp_path / "d"), "--memory", "max128")
     assert code == 0, err
@@ -252,6 +256,7 @@ def test_bench_expert_quick(tmp_path, capsys):
     assert res["agree"] and res["ratio"] > 1
 
 
+@pytest.mark.slow
 def test_train_vin_quick_then_evaluate(tmp_path, capsys):
     out = tmp_path / "vin"
     code, text, err = run(
@@ -269,7 +274,7 @@ def test_train_vin_quick_then_evaluate(tmp_path, capsys):
         "--full-observability",
         "--scenarios",
         str(f),
-        "--checkpoint",
+        "--planner",
         str(out / "vin.safetensors"),
         "--json",
         str(tmp_path / "o.json"),
@@ -293,7 +298,7 @@ def test_vin_checkpoint_errors(tmp_path, capsys):
         "--full-observability",
         "--scenarios",
         str(f),
-        "--checkpoint",
+        "--planner",
         str(bad),
     )
     assert code == 2 and "not a readable" in err and len(err.strip().splitlines()) == 1
@@ -301,6 +306,7 @@ def test_vin_checkpoint_errors(tmp_path, capsys):
     assert code == 2 and "full-observability" in err
 
 
+@pytest.mark.slow
 def test_bench_train_tiny_budget():
     from d2m2n.bench.train import bench_train
 
@@ -310,6 +316,7 @@ def test_bench_train_tiny_budget():
     assert res["ratio"] is not None and res["ratio"] > 0
 
 
+@pytest.mark.slow
 def test_bench_sim_quick(tmp_path, capsys):
     # the Oracle: the CLI's path, fast (D2M2N's loops agree in test_d2m2n_agent.py)
     json_out = str(tmp_path / "s.json")
@@ -320,6 +327,7 @@ def test_bench_sim_quick(tmp_path, capsys):
     assert res["repeat"] == 1 and res["ratios"] == [res["ratio"]]
 
 
+@pytest.mark.slow
 def test_bench_sim_at_scale_and_bench_vin(tmp_path, capsys, monkeypatch):
     """bench sim on 32x32 maps with 8 robots (the Oracle; D2M2N's memory is 16x16 only), and
     bench vin's FLOP count and JSON (a speed, so no bound on the ratio)."""
@@ -341,6 +349,7 @@ def test_bench_sim_at_scale_and_bench_vin(tmp_path, capsys, monkeypatch):
     assert res["sizes"]["32"]["k"] >= 116 and "GFLOP/s" in bv.summary(res)
 
 
+@pytest.mark.slow
 def test_bench_sim_repeats_report_the_median(capsys, monkeypatch):
     """Three rounds on a fake clock: the batched loop takes 1, 3, 2 s, the plain one 10 s."""
     import d2m2n.bench.sim as bs
@@ -367,6 +376,7 @@ def test_bench_sim_repeats_report_the_median(capsys, monkeypatch):
     assert code == 2 and "repeat must be at least 1" in err
 
 
+@pytest.mark.slow
 def test_train_d2m2n_quick_writes_both_checkpoints(tmp_path, capsys):
     out = tmp_path / "e2e"
     code, text, err = run(capsys, "train", "d2m2n", "--quick", "--out", str(out))
@@ -387,7 +397,7 @@ def test_train_d2m2n_quick_writes_both_checkpoints(tmp_path, capsys):
         "d2m2n",
         "--scenarios",
         str(_multi(tmp_path)),
-        "--checkpoint",
+        "--planner",
         str(out / "vin.safetensors"),
         "--memory",
         str(out / "mm.safetensors"),

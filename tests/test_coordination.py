@@ -10,7 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from d2m2n.agents import make_agent
-from d2m2n.agents.oracle import OracleAgent, SimExpertAgent
+from d2m2n.agents.expert import TeamExpertAgent
+from d2m2n.agents.oracle import OracleAgent
 from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import evaluate
 from d2m2n.maps.generate import generate_scenarios
@@ -92,6 +93,7 @@ def crowd():
     return generate_scenarios("complex", 12, 6, robots=10, goals=2, seed=31)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "cfg",
     [
@@ -103,7 +105,7 @@ def crowd():
 )
 @pytest.mark.parametrize("agent", ["oracle", "expert"])
 def test_batched_world_equals_the_plain_reference_with_bodies(crowd, cfg, agent):
-    make = (lambda: OracleAgent()) if agent == "oracle" else (lambda: SimExpertAgent(crowd.grids))
+    make = (lambda: OracleAgent()) if agent == "oracle" else (lambda: TeamExpertAgent(crowd.grids))
     a = simulate(crowd, make(), cfg, seed=4, record_paths=True)
     b = simulate_reference(crowd, make(), cfg, seed=4, record_paths=True)
     for f in ("success", "steps", "paths", "present", "on_goal", "goal_time", "horizon"):
@@ -129,6 +131,7 @@ class RandomWalk:
         return self.rng.integers(0, 8, step.acting.shape)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("coordination", ["pibt", "none"])
 @pytest.mark.parametrize("agent", ["expert", "oracle", "d2m2n", "d2m2n-own", "magat", "random"])
 def test_no_episode_under_any_agent_holds_a_conflict(agent, coordination):
@@ -152,6 +155,7 @@ def test_no_episode_under_any_agent_holds_a_conflict(agent, coordination):
         assert rep.metrics["csr"] == 1.0  # 12 robots on 16x16 floorplans: every robot home
 
 
+@pytest.mark.slow
 def test_with_a_range_of_four_or_more_the_decentralized_rule_is_the_central_one():
     """Robots can only conflict within Manhattan distance 4, so from range 4 up coordinating
     within communication components decides exactly what one rule over the team does."""
@@ -185,13 +189,15 @@ def _corridor():
 @pytest.mark.parametrize("sim", [simulate, simulate_reference])
 def test_a_robot_resting_on_its_goal_is_pushed_aside_and_returns(sim):
     sc = _corridor()
-    res = sim(sc, SimExpertAgent(sc.grids), WorldConfig(collisions="block"), record_paths=True)
+    res = sim(sc, TeamExpertAgent(sc.grids), WorldConfig(collisions="block"), record_paths=True)
     assert res.success.all() and res.on_goal.all()
     visited = {tuple(p) for p in res.paths[0, 0]}
     assert (0, 3) in visited  # robot 0 stepped into the pocket to let robot 1 through
     assert tuple(res.paths[0, 0, -1]) == (1, 3)
     assert check_paths(res.paths, res.present, sc).ok
-    frozen = sim(sc, SimExpertAgent(sc.grids), WorldConfig(collisions="block", coordination="none"))
+    frozen = sim(
+        sc, TeamExpertAgent(sc.grids), WorldConfig(collisions="block", coordination="none")
+    )
     assert not frozen.success[0, 1].any()  # the freeze rule: robot 1 waits until it times out
 
 
@@ -251,6 +257,7 @@ def test_an_agent_that_gives_only_actions_takes_its_action_or_waits():
     assert (res.paths[0, :, :, 0] == 1).all()  # nobody left the row
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("agent", ["expert", "oracle", "d2m2n", "magat"])
 def test_scores_rank_the_action_first(agent):
     """Every agent's option scores put its action first, so an uncontested robot does what it
@@ -278,6 +285,7 @@ def test_scores_rank_the_action_first(agent):
     np.testing.assert_array_equal(a.paths, b.paths)
 
 
+@pytest.mark.slow
 def test_cli_paths_check_and_render(tmp_path):
     """evaluate --paths writes a file check-paths replays (exit 0; a planted conflict: exit 1)
     and render draws as an animated SVG."""

@@ -48,6 +48,7 @@ def test_trusting_the_own_window_means_no_crash_without_noise(sc, mm12):
     assert crashes == 0
 
 
+@pytest.mark.slow
 def test_batched_equals_reference_loop(mm12):
     sc = generate_scenarios("complex", 12, 5, robots=3, goals=2, seed=5)
     cfg = WorldConfig(noise=0.02)
@@ -61,6 +62,7 @@ def test_batched_equals_reference_loop(mm12):
     np.testing.assert_array_equal(a.success, b.success)
 
 
+@pytest.mark.slow
 def test_vin_on_the_exact_belief_plans_like_the_oracle(mm12):
     sc = generate_scenarios("complex", 12, 60, robots=4, seed=8)
     exact = evaluate(sc, "d2m2n", memory=str(mm12), belief="exact")
@@ -84,6 +86,7 @@ def test_bad_options(sc, mm12, tmp_path, capsys):
         assert err.startswith("d2m2n: error:") and len(err.splitlines()) == 1
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("noise", [0.0, 0.02])
 def test_reused_plans_give_the_same_episodes(noise):
     """Reading the last dense logits off when a robot's VIN input is unchanged is exact."""
@@ -253,6 +256,7 @@ def test_a_wall_read_recently_stays_in_the_plan_after_it_leaves_the_window(mm12,
         assert bool(belief[0, 6, 4] == 1) == kept, recent
 
 
+@pytest.mark.slow
 def test_recent_and_threshold_reach_the_agent_from_the_cli_and_bad_ones_are_refused(
     sc, mm12, tmp_path
 ):
@@ -396,6 +400,7 @@ def test_message_codec_rounds_each_value_to_its_levels_within_its_range():
         MessageCodec(0, lo, hi)
 
 
+@pytest.mark.slow
 def test_quantised_messages_reach_the_neighbours_and_are_counted(sc, mm12, tmp_path):
     fine = evaluate(sc, "d2m2n", memory=str(mm12), message_bits=16)
     plain = evaluate(sc, "d2m2n", memory=str(mm12))
@@ -418,6 +423,7 @@ def test_quantised_messages_reach_the_neighbours_and_are_counted(sc, mm12, tmp_p
     assert main([*args, "--message-bits", "0"]) == 2
 
 
+@pytest.mark.slow
 def test_bfs_planner_plans_on_the_same_belief_without_the_vin():
     """``d2m2n-bfs`` (``--planner bfs``): the memory and the belief pipeline of D2M2N, BFS for
     the VIN; with the Oracle's exact belief it is the Oracle, step for step."""

@@ -45,6 +45,7 @@ def _why(r: subprocess.CompletedProcess) -> str:
     return "\n".join(own[:20]) + "\n...\n" + r.stderr[-1500:]
 
 
+@pytest.mark.slow
 def test_torchrun_two_processes_trains_vin_like_one(tmp_path):
     one, two = tmp_path / "one", tmp_path / "two"
     r1 = _run([*VIN_QUICK, "--out", str(one)])
@@ -67,6 +68,7 @@ def _wait_for(path: Path, proc: subprocess.Popen, limit: float = 240.0) -> None:
         time.sleep(0.02)
 
 
+@pytest.mark.slow
 def test_sigkill_mid_training_then_resume_finishes_identically(tmp_path):
     args = [*VIN_QUICK, "--epochs", "8"]
     ref, run = tmp_path / "ref", tmp_path / "run"
@@ -105,6 +107,7 @@ def test_sigkill_mid_training_then_resume_finishes_identically(tmp_path):
     )
 
 
+@pytest.mark.slow
 def test_resume_refuses_other_settings_and_unsafe_state(tmp_path):
     r = _run([*VIN_QUICK, "--out", str(tmp_path)])
     assert r.returncode == 0, r.stderr[-2000:]
@@ -127,16 +130,17 @@ def test_resume_refuses_other_settings_and_unsafe_state(tmp_path):
 MM_SCRIPT = """
 import sys
 from pathlib import Path
-from d2m2n.train.memory import TrainMMConfig, train_mm
+from d2m2n.train.memory import TrainMemoryConfig, train_memory
 out, mode, *budget = sys.argv[1:] + ["fresh"][len(sys.argv) > 2 :]
-cfg = TrainMMConfig(
+cfg = TrainMemoryConfig(
     maps=150, steps=60, batch=32, teams=8, eval_every=20, max_walk=20, seed=3,
     time_budget=float(budget[0]) if budget else None,
 )
-train_mm(cfg, out=Path(out), progress=False, resume=mode == "resume")
+train_memory(cfg, out=Path(out), progress=False, resume=mode == "resume")
 """
 
 
+@pytest.mark.slow
 def test_memory_training_killed_and_resumed_ends_with_the_same_weights(tmp_path):
     ref, run = tmp_path / "ref", tmp_path / "run"
     r = _run(["-c", MM_SCRIPT, str(ref)])
@@ -162,18 +166,20 @@ def test_memory_training_killed_and_resumed_ends_with_the_same_weights(tmp_path)
     assert all(torch.equal(a[k], c[k]) for k in a)
 
 
-@pytest.mark.parametrize("trainer", ["mm", "magat"])
-def test_torchrun_two_processes_other_trainers(tmp_path, trainer):
+@pytest.mark.slow
+@pytest.mark.parametrize(("trainer", "stem"), [("memory", "mm"), ("magat", "magat")])
+def test_torchrun_two_processes_other_trainers(tmp_path, trainer, stem):
     r = _torchrun(["-m", "d2m2n", "train", trainer, "--quick", "--out", str(tmp_path)])
     assert r.returncode == 0, _why(r)
     assert r.stdout.count("wrote ") == 1
-    model, card = load_checkpoint(tmp_path / f"{trainer}.safetensors")
+    model, card = load_checkpoint(tmp_path / f"{stem}.safetensors")
     assert card["metrics"]
     # what it trained on: one thread a process here, this torch, a kernel set named
     assert card["machine"]["threads"] == 1 and card["machine"]["torch"] == torch.__version__
     assert card["machine"]["cpu_capability"]
 
 
+@pytest.mark.slow
 def test_magat_training_killed_and_resumed_ends_with_the_same_weights(tmp_path):
     """The snapshot buffer and the RNGs are saved with the state: a resumed DAgger run collects
     the rounds the uninterrupted one collects and ends with its weights."""

@@ -5,6 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -24,6 +26,7 @@ def _numbers(line: str, name: str) -> float:
     return float(re.search(rf"{name} ([0-9.]+)", line).group(1))
 
 
+@pytest.mark.slow
 def test_own_map_runs_d2m2n_and_the_oracle_on_a_drawn_floorplan():
     lines = _run("own_map.py", "--episodes", "4").splitlines()
     by_agent = {line.split()[0]: line for line in lines}
@@ -33,6 +36,7 @@ def test_own_map_runs_d2m2n_and_the_oracle_on_a_drawn_floorplan():
     assert "message 128 bytes" in by_agent["d2m2n"]  # H = 32 float32 values
 
 
+@pytest.mark.slow
 def test_custom_policy_runs_in_the_pettingzoo_env_beside_d2m2n():
     out = _run("custom_policy.py", "--episodes", "3")
     own, ours = out.splitlines()
@@ -41,6 +45,7 @@ def test_custom_policy_runs_in_the_pettingzoo_env_beside_d2m2n():
         assert 0.5 < _numbers(line, "SPL") <= _numbers(line, "success") <= 1.0
 
 
+@pytest.mark.slow
 def test_memory_stream_decodes_what_the_robot_saw():
     out = _run("memory_stream.py", "--steps", "30")
     for memory in ("default", "max"):

@@ -11,6 +11,7 @@ from d2m2n.experiments.e3_e5 import plot_multi
 from d2m2n.sweep import Plan
 
 
+@pytest.mark.slow
 def test_e3_e4_e5_tiny(tmp_path):
     every = e3_e5.agents_to_run()
     assert "oracle" in every and "magat" in every and "d2m2n" in every and "expert" not in every
@@ -141,6 +142,7 @@ def test_e2_table_renders_rows_and_targets():
     assert "80.00 / 75.00 / 0.500 / 0.550 | 71 / 0.16 |" in text and "16: 123" in text
 
 
+@pytest.mark.slow
 def test_e1_tiny_trains_evaluates_and_resumes(tmp_path):
     from d2m2n.experiments.e1 import e1_table, run_e1
 
@@ -201,6 +203,7 @@ def test_e6_draws_the_qualitative_example(tmp_path):
     assert (tmp_path / "e6.png").stat().st_size > 20_000
 
 
+@pytest.mark.slow
 def test_reproduce_quick_at_test_scale_writes_the_report(tmp_path, monkeypatch):
     import shutil
 
@@ -274,6 +277,7 @@ def test_reproduce_quick_at_test_scale_writes_the_report(tmp_path, monkeypatch):
     assert "- E7: " in (tmp_path / "headline.md").read_text()
 
 
+@pytest.mark.slow
 def test_rerunning_some_agents_keeps_the_others(tmp_path):
     first = e3_e5.run_e5(tmp_path, episodes=2, goals=2, progress=False)
     assert first["agents"] == e3_e5.agents_to_run()
@@ -285,6 +289,7 @@ def test_rerunning_some_agents_keeps_the_others(tmp_path):
     assert other["agents"] == ["oracle"]
 
 
+@pytest.mark.slow
 def test_e1_at_16x16_h32_compares_three_recipes(tmp_path):
     """The multi-robot setting gets the project recipe, the paper's pairs-only recipe and the
     max aggregator with unrolled training, each trained as its recipe says."""
@@ -301,6 +306,7 @@ def test_e1_at_16x16_h32_compares_three_recipes(tmp_path):
     assert cards["pairs"]["training"]["teams"] == 0 and cards["teams"]["training"]["teams"] == 64
 
 
+@pytest.mark.slow
 def test_full_reproduction_retrains_e3_to_e5_s_vin_and_memory_as_shipped(tmp_path, monkeypatch):
     import d2m2n.train.memory as tmm
     import d2m2n.train.vin as tvin
@@ -320,7 +326,7 @@ def test_full_reproduction_retrains_e3_to_e5_s_vin_and_memory_as_shipped(tmp_pat
         return train
 
     monkeypatch.setattr(tvin, "train_vin", fake("vin"))
-    monkeypatch.setattr(tmm, "train_mm", fake("mm"))
+    monkeypatch.setattr(tmm, "train_memory", fake("mm"))
     paths = train_d2m2n_models(tmp_path, progress=False, device="cuda")
     assert paths == {
         "vin": str(tmp_path / "vin/vin.safetensors"),
@@ -366,6 +372,7 @@ def test_retrained_models_reach_only_the_memory_agents(monkeypatch):
     assert seen["oracle"] == ("default", "default")
 
 
+@pytest.mark.slow
 def test_memory_option_reaches_only_the_memory_agents_and_is_recorded(tmp_path, monkeypatch):
     seen = {}
 
@@ -395,6 +402,7 @@ def test_experiment_refuses_an_unknown_memory_before_running(tmp_path):
     assert not any(tmp_path.iterdir())
 
 
+@pytest.mark.slow
 def test_multi_robot_experiments_on_the_authors_floorplans_keep_their_own_files(
     tmp_path, monkeypatch
 ):
@@ -420,6 +428,7 @@ def test_multi_robot_experiments_on_the_authors_floorplans_keep_their_own_files(
         e3_e5.result_name("e3", "mine")
 
 
+@pytest.mark.slow
 def test_e3_at_its_defaults_only_is_the_full_sweeps_point(tmp_path):
     full = e3_e5.run_e3(tmp_path / "full", episodes=2, progress=False, agents=["oracle"])
     one = e3_e5.run_e3(tmp_path, episodes=2, progress=False, agents=["oracle"], defaults_only=True)
@@ -429,6 +438,7 @@ def test_e3_at_its_defaults_only_is_the_full_sweeps_point(tmp_path):
     assert (tmp_path / "e3.json").is_file() and (tmp_path / "e3.png").stat().st_size > 10_000
 
 
+@pytest.mark.slow
 def test_e8_tiny_resumes_and_is_in_the_report(tmp_path, monkeypatch):
     """E8 at two sizes and both map families: every agent on both collision modes, message
     bytes against the bit-packed map, D2M2N with its size's default memory (the grid memory's
@@ -495,6 +505,7 @@ def test_e8_tiny_resumes_and_is_in_the_report(tmp_path, monkeypatch):
     )
 
 
+@pytest.mark.slow
 def test_messages_sweep_tiny(tmp_path):
     """SPL against bytes per message: every (agent, bits) point, the Oracle's bit-packed map
     and the Oracle alone, the float32 point on E3's defaults file; a table and a figure."""

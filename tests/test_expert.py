@@ -42,6 +42,7 @@ def maps_and_goals(draw):
     return grids, goals, draw(st.booleans())
 
 
+@pytest.mark.slow
 @settings(max_examples=60, deadline=None)
 @given(maps_and_goals())
 def test_fast_agrees_with_reference_and_scipy(case):

@@ -97,6 +97,7 @@ def test_reach_bounds_what_an_output_reads():
     assert reach(mm.dec.net, 4) == 12
 
 
+@pytest.mark.slow
 def test_d2m2n_on_crops_moves_as_on_whole_maps(monkeypatch, tmp_path):
     """At 128x128 the agent runs its grid memory on crops; with them turned off (the whole-map
     nets) the same episode gives the same paths."""

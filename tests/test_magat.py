@@ -131,6 +131,7 @@ def _tiny(tmp_path, **kw):
     return cfg, train_magat(cfg, out=tmp_path, progress=False)
 
 
+@pytest.mark.slow
 def test_train_multi_writes_checkpoint_agent_evaluates(tmp_path):
     cfg, res = _tiny(tmp_path, fov=5)
     card = json.loads((tmp_path / "magat.json").read_text())
@@ -151,6 +152,7 @@ def test_train_multi_writes_checkpoint_agent_evaluates(tmp_path):
         )
 
 
+@pytest.mark.slow
 def test_train_full_and_batch_independent_actions(tmp_path):
     _, res = _tiny(tmp_path, setting="full", dataset="simple", size=12)
     sc = generate_scenarios("simple", 12, 6, seed=5)
@@ -185,6 +187,7 @@ def test_shipped_checkpoints_match_their_cards():
         assert card["command"] == recipe_command(p.stem, SHIPPED_RUNS[p.stem]), p.stem
 
 
+@pytest.mark.slow
 def test_recipes_train_side_by_side_and_reruns_skip_them(tmp_path):
     from d2m2n.experiments.recipes import recipe_command, train_recipes
 
@@ -231,6 +234,7 @@ def test_sampling_is_seeded(tmp_path):
     assert a["spl"] == b["spl"] and a["decisions"] == b["decisions"] and a["sample"] is True
 
 
+@pytest.mark.slow
 def test_training_is_deterministic_on_cpu(tmp_path):
     _, a = _tiny(tmp_path / "a", fov=5)
     _, b = _tiny(tmp_path / "b", fov=5)

@@ -8,7 +8,7 @@ from d2m2n.maps.generators import make_grids
 from d2m2n.maps.views import ViewPool, observations, walks
 from d2m2n.memory_eval import DRIFT, drift_steps, evaluate_memory
 from d2m2n.models.memory import MemoryConfig, MemoryModule
-from d2m2n.train.memory import TrainMMConfig, train_mm
+from d2m2n.train.memory import TrainMemoryConfig, train_memory
 from d2m2n.train.teams import TeamPool
 from d2m2n.world.grid import window_masks
 
@@ -105,13 +105,14 @@ def test_grid_memory_takes_the_max_aggregator():
     with pytest.raises(ValueError, match="max aggregator"):
         MemoryModule(MemoryConfig(size=16, h=4, kind="grid"))
     with pytest.raises(D2M2NError, match="max aggregator"):
-        TrainMMConfig(kind="grid").check()
+        TrainMemoryConfig(kind="grid").check()
 
 
+@pytest.mark.slow
 def test_grid_memory_trains_on_team_views(tmp_path):
     """The default grid memory (4x4 blocks) learns from pairs and the team pool: held-out pairs
     beat the all-free guess, and the card records the stride it runs with."""
-    cfg = TrainMMConfig(
+    cfg = TrainMemoryConfig(
         size=16,
         h=4,
         kind="grid",
@@ -128,7 +129,7 @@ def test_grid_memory_trains_on_team_views(tmp_path):
         max_walk=12,
         eval_every=100,
     )
-    res = train_mm(cfg, out=tmp_path, progress=False)
+    res = train_memory(cfg, out=tmp_path, progress=False)
     model, card = load_checkpoint(tmp_path / "mm.safetensors")
     assert card["config"]["stride"] == 4 and model.embedding_size == 4 * 4 * 4
     first, last = res.history[0], res.history[-1]
@@ -138,6 +139,7 @@ def test_grid_memory_trains_on_team_views(tmp_path):
     assert ev["accuracy"] > ev["all_free_accuracy"] + 0.05, ev
 
 
+@pytest.mark.slow
 def test_fine_tuning_starts_from_a_memory_and_quantises_messages_straight_through(tmp_path):
     """--init loads the given memory's weights (lr 0 keeps them), --message-bits makes every
     received message the quantised one while its gradient passes unchanged; a memory of other
@@ -147,10 +149,10 @@ def test_fine_tuning_starts_from_a_memory_and_quantises_messages_straight_throug
 
     tiny = dict(size=16, h=4, kind="grid", aggregator="max", channels=8, maps=60, batch=8)
     tiny |= dict(teams=2, robots=2, team_length=6, max_walk=6, eval_every=1)
-    train_mm(TrainMMConfig(steps=2, **tiny), out=tmp_path / "a", progress=False)
+    train_memory(TrainMemoryConfig(steps=2, **tiny), out=tmp_path / "a", progress=False)
     first = tmp_path / "a" / "mm.safetensors"
-    cfg = TrainMMConfig(steps=2, lr=0.0, init=str(first), message_bits=2, **tiny)
-    train_mm(cfg, out=tmp_path / "b", progress=False)
+    cfg = TrainMemoryConfig(steps=2, lr=0.0, init=str(first), message_bits=2, **tiny)
+    train_memory(cfg, out=tmp_path / "b", progress=False)
     a, _ = load_checkpoint(first)
     b, card = load_checkpoint(tmp_path / "b" / "mm.safetensors")
     theirs = b.state_dict()
@@ -164,9 +166,12 @@ def test_fine_tuning_starts_from_a_memory_and_quantises_messages_straight_throug
     out.sum().backward()
     assert torch.equal(m.grad, torch.ones(64))
     with pytest.raises(D2M2NError, match="differs in h"):
-        train_mm(TrainMMConfig(steps=1, init=str(first), **(tiny | {"h": 8})), progress=False)
+        train_memory(
+            TrainMemoryConfig(steps=1, init=str(first), **(tiny | {"h": 8})), progress=False
+        )
 
 
+@pytest.mark.slow
 def test_a_run_its_budget_stops_ends_annealed_with_anneal_to_budget(tmp_path):
     """cosine_lr follows the steps or the budget, whichever ends first; a memory run stopped by
     its budget saves an optimizer at lr 0 with anneal_to_budget, at the steps' lr without."""
@@ -182,7 +187,7 @@ def test_a_run_its_budget_stops_ends_annealed_with_anneal_to_budget(tmp_path):
     lrs = {}
     for anneal in (True, False):
         out = tmp_path / str(anneal)
-        train_mm(TrainMMConfig(anneal_to_budget=anneal, **tiny), out=out, progress=False)
+        train_memory(TrainMemoryConfig(anneal_to_budget=anneal, **tiny), out=out, progress=False)
         lrs[anneal] = load_state(out / "state.pt")["optimizer"]["param_groups"][0]["lr"]
     assert lrs[True] == 0.0 and lrs[False] > 0.99e-3
 
@@ -204,8 +209,9 @@ def test_views_are_ors_of_windows():
     np.testing.assert_array_equal(seen[:, -1], obs.any(1))
 
 
+@pytest.mark.slow
 def test_quick_training_and_evaluation(tmp_path):
-    cfg = TrainMMConfig(
+    cfg = TrainMemoryConfig(
         size=12,
         h=16,
         maps=300,
@@ -218,7 +224,7 @@ def test_quick_training_and_evaluation(tmp_path):
         robots=3,
         team_length=16,
     )
-    res = train_mm(cfg, out=tmp_path, progress=False)
+    res = train_memory(cfg, out=tmp_path, progress=False)
     first, last = res.history[0], res.history[-1]
     assert last["val_accuracy"] > first["val_accuracy"] + 0.05 and last["val_iou"] > 0.4, last
     model, card = load_checkpoint(tmp_path / "mm.safetensors")
@@ -312,6 +318,7 @@ def test_max_aggregator_unrolled_loss_is_the_sequential_one_on_the_drawn_prefixe
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in m.enc.parameters())
 
 
+@pytest.mark.slow
 def test_shipped_memories_load_by_name_and_the_max_one_does_not_drift():
     from d2m2n.checkpoints import load_memory
     from d2m2n.errors import D2M2NError
@@ -328,7 +335,7 @@ def test_shipped_memories_load_by_name_and_the_max_one_does_not_drift():
         load_memory("max", 12)
     big, bcard, path = load_memory("max128", 16)
     assert bcard["config"]["aggregator"] == "max" and bcard["config"]["h"] == 128
-    assert bcard["command"].startswith("d2m2n train mm --size 16 --H 128 --aggregator max")
+    assert bcard["command"].startswith("d2m2n train memory --size 16 --H 128 --aggregator max")
     ev = evaluate_memory(big, grids, seed=1, pairs=256, walks_n=48)
     acc = {d["aggregations"]: d["accuracy"] for d in ev["drift"]}
     iou = {d["aggregations"]: d["iou"] for d in ev["drift"]}
@@ -336,13 +343,14 @@ def test_shipped_memories_load_by_name_and_the_max_one_does_not_drift():
     assert acc[100] >= 0.975 and iou[100] >= 0.93 and ev["accuracy"] >= 0.98, (acc, iou)
 
 
+@pytest.mark.slow
 def test_the_shipped_grid_memory_is_the_default_at_32_and_64_and_does_not_drift():
     from d2m2n.checkpoints import GRID_MEMORY, load_memory
 
     m32, card, path = load_memory("default", 32)
     m64, _, path64 = load_memory("grid", 64)
     assert path.stem == path64.stem == GRID_MEMORY and card["config"]["kind"] == "grid"
-    assert card["command"].startswith("d2m2n train mm --size 32 --kind grid")
+    assert card["command"].startswith("d2m2n train memory --size 32 --kind grid")
     assert m64.cfg.size == 64 and m64.embedding_size == 4 * m32.embedding_size
     with pytest.raises(D2M2NError, match="memory for 32x32 maps, scenarios are 18x18"):
         load_memory("grid", 18)  # its stride, 4, does not divide 18
@@ -356,19 +364,20 @@ def test_the_shipped_grid_memory_is_the_default_at_32_and_64_and_does_not_drift(
     assert iou[300] >= iou[100] - 0.02, iou
 
 
+@pytest.mark.slow
 def test_evaluate_memory_cli_named_checkpoint_and_wrong_size(tmp_path, capsys):
     from d2m2n.cli.app import main
 
     f = tmp_path / "m.npz"
     assert main(["generate", "complex", "--size", "16", "--episodes", "12", "--out", str(f)]) == 0
     capsys.readouterr()
-    assert main(["evaluate-memory", "--maps", str(f), "--checkpoint", "max"]) == 0
+    assert main(["evaluate-memory", "--maps", str(f), "--memory", "max"]) == 0
     out = capsys.readouterr().out
     assert "drift acc/IoU" in out and "of them lost" in out
     g = tmp_path / "g.npz"
     assert main(["generate", "complex", "--size", "12", "--episodes", "4", "--out", str(g)]) == 0
     capsys.readouterr()
-    assert main(["evaluate-memory", "--maps", str(g), "--checkpoint", "max"]) == 2
+    assert main(["evaluate-memory", "--maps", str(g), "--memory", "max"]) == 2
     assert "d2m2n: error" in capsys.readouterr().err
 
 
@@ -376,10 +385,10 @@ def test_memory_training_maps_mix_the_authors_style_in_its_share():
     from d2m2n.maps.generators import complex_grids
     from d2m2n.train.memory import training_maps
 
-    plain, plain_val = training_maps(TrainMMConfig(maps=40), np.random.default_rng(0))
+    plain, plain_val = training_maps(TrainMemoryConfig(maps=40), np.random.default_rng(0))
     assert plain.shape == (40, 16, 16) and plain_val.shape == (500, 16, 16)
     mixed, mixed_val = training_maps(
-        TrainMMConfig(maps=40, mix_authors=0.25), np.random.default_rng(0)
+        TrainMemoryConfig(maps=40, mix_authors=0.25), np.random.default_rng(0)
     )
     assert mixed.shape == (40, 16, 16) and mixed_val.shape == (500, 16, 16)
     assert (mixed[:30] == plain[:30]).all()  # this project's share: the same first maps
@@ -389,7 +398,7 @@ def test_memory_training_maps_mix_the_authors_style_in_its_share():
     assert (mixed[30:] == complex_grids(10, 16, rng, style="authors")).all()
     assert (mixed_val[:375] == plain_val[:375]).all()
     with pytest.raises(D2M2NError, match="mix-authors"):
-        TrainMMConfig(mix_authors=1.5).check()
+        TrainMemoryConfig(mix_authors=1.5).check()
 
 
 def test_windows_and_subsets_are_the_maps_obstacles_inside_random_masks():
@@ -414,11 +423,14 @@ def test_windows_and_subsets_are_the_maps_obstacles_inside_random_masks():
         MaskPairs(grids, "walks")
 
 
+@pytest.mark.slow
 def test_memory_trains_and_evaluates_on_the_papers_views(tmp_path, capsys):
     """Training on pairs of windows learns (against the all-free guess); evaluation with windows
     and subsets reports pairs and one view's reconstruction, no drift; walks as before."""
-    cfg = TrainMMConfig(size=12, h=16, maps=300, steps=400, batch=32, lr=3e-3, teams=0)
-    res = train_mm(TrainMMConfig(**{**cfg.__dict__, "protocol": "windows"}), tmp_path, False)
+    cfg = TrainMemoryConfig(size=12, h=16, maps=300, steps=400, batch=32, lr=3e-3, teams=0)
+    res = train_memory(
+        TrainMemoryConfig(**{**cfg.__dict__, "protocol": "windows"}), tmp_path, False
+    )
     model, card = load_checkpoint(tmp_path / "mm.safetensors")
     assert card["training"]["protocol"] == "windows"
     grids = make_grids("complex", 40, 12, np.random.default_rng(98))
@@ -431,7 +443,7 @@ def test_memory_trains_and_evaluates_on_the_papers_views(tmp_path, capsys):
     walked = evaluate_memory(model, grids, pairs=32, walks_n=8)
     assert walked["protocol"] == "walks" and len(walked["drift"]) == len(drift_steps(DRIFT))
     with pytest.raises(D2M2NError, match="--unroll needs walks"):
-        TrainMMConfig(protocol="windows", unroll=10).check()
+        TrainMemoryConfig(protocol="windows", unroll=10).check()
     with pytest.raises(D2M2NError, match="unknown --protocol"):
         evaluate_memory(model, grids, protocol="rings")
     from d2m2n.cli.app import main
@@ -439,7 +451,7 @@ def test_memory_trains_and_evaluates_on_the_papers_views(tmp_path, capsys):
     f = tmp_path / "m.npz"
     assert main(["generate", "complex", "--size", "12", "--episodes", "8", "--out", str(f)]) == 0
     capsys.readouterr()
-    args = ["evaluate-memory", "--maps", str(f), "--checkpoint", str(tmp_path / "mm.safetensors")]
+    args = ["evaluate-memory", "--maps", str(f), "--memory", str(tmp_path / "mm.safetensors")]
     assert main([*args, "--protocol", "windows"]) == 0
     assert "memory, windows: pair accuracy" in capsys.readouterr().out
     assert main([*args, "--protocol", "rings"]) == 2

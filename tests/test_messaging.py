@@ -71,6 +71,7 @@ def sc16():
     return generate_scenarios("complex", 16, 4, robots=4, seed=91)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("agent", "opts"),
     [

@@ -45,6 +45,7 @@ def test_random_bytes_as_scenario_file(tmp_path_factory, data):
     _loads_or_refuses(load_scenarios, f)
 
 
+@pytest.mark.slow
 @FUZZ
 @given(st.binary(max_size=256), st.integers(0, 2000))
 def test_corrupted_real_scenario_file(tmp_path_factory, junk, at):
@@ -59,6 +60,7 @@ def test_corrupted_real_scenario_file(tmp_path_factory, junk, at):
     _loads_or_refuses(load_scenarios, bad)
 
 
+@pytest.mark.slow
 @FUZZ
 @given(
     st.lists(
@@ -167,7 +169,7 @@ def test_pickle_with_a_code_payload_is_refused_without_running(tmp_path, capsys,
             "--full-observability",
             "--scenarios",
             str(sc),
-            "--checkpoint",
+            "--planner",
             str(ckpt),
         ]
     )
@@ -196,9 +198,9 @@ def test_scenario_npz_that_is_a_zip_of_something_else(tmp_path):
 
 
 def test_memory_training_is_deterministic_on_cpu():
-    from d2m2n.train.memory import TrainMMConfig, train_mm
+    from d2m2n.train.memory import TrainMemoryConfig, train_memory
 
-    cfg = TrainMMConfig(
+    cfg = TrainMemoryConfig(
         size=12,
         h=8,
         maps=200,
@@ -211,8 +213,8 @@ def test_memory_training_is_deterministic_on_cpu():
         hidden=32,
         agg_hidden=16,
     )
-    a = train_mm(cfg, progress=False).model.state_dict()
-    b = train_mm(cfg, progress=False).model.state_dict()
+    a = train_memory(cfg, progress=False).model.state_dict()
+    b = train_memory(cfg, progress=False).model.state_dict()
     assert all(torch.equal(a[k], b[k]) for k in a)
 
 
@@ -234,6 +236,7 @@ def test_evaluation_does_not_depend_on_batching():
     np.testing.assert_array_equal(whole.steps[:4], part.steps)
 
 
+@pytest.mark.slow
 def test_vin_training_is_deterministic_on_cpu():
     from d2m2n.train.vin import TrainVINConfig, train_vin
 

@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 
 from d2m2n import metrics
-from d2m2n.agents.oracle import OracleAgent, SimExpertAgent, plan_on_beliefs
+from d2m2n.agents.expert import TeamExpertAgent
+from d2m2n.agents.oracle import OracleAgent, plan_on_beliefs
 from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import evaluate
 from d2m2n.maps.generate import generate_scenarios
@@ -25,6 +26,7 @@ def _same(a, b):
     assert a.blocked == b.blocked
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "cfg",
     [
@@ -37,7 +39,7 @@ def _same(a, b):
 )
 @pytest.mark.parametrize("agent", ["oracle", "expert"])
 def test_batched_simulator_equals_the_plain_reference(sc, cfg, agent):
-    make = (lambda: OracleAgent()) if agent == "oracle" else (lambda: SimExpertAgent(sc.grids))
+    make = (lambda: OracleAgent()) if agent == "oracle" else (lambda: TeamExpertAgent(sc.grids))
     a = simulate(sc, make(), cfg, seed=5, record_paths=True)
     b = simulate_reference(sc, make(), cfg, seed=5, record_paths=True)
     _same(a, b)
@@ -208,7 +210,7 @@ def test_oracle_avoiding_robots_plans_around_an_adjacent_one():
 def test_reused_plans_give_the_same_episodes(sc, cfg):
     """The expert's plan cache recomputes BFS only where a goal changed: the outcomes and every
     decision's correctness are those of planning afresh every step."""
-    a = simulate(sc, SimExpertAgent(sc.grids), cfg, seed=3, record_paths=True)
-    b = simulate(sc, SimExpertAgent(sc.grids, reuse_plans=False), cfg, seed=3, record_paths=True)
+    a = simulate(sc, TeamExpertAgent(sc.grids), cfg, seed=3, record_paths=True)
+    b = simulate(sc, TeamExpertAgent(sc.grids, reuse_plans=False), cfg, seed=3, record_paths=True)
     _same(a, b)
     assert np.array_equal(a.correct, b.correct)

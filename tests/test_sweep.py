@@ -25,6 +25,7 @@ def values(sweep):
     return {k: {a: b for a, b in v.items() if a != "pid"} for k, v in sweep.results.items()}
 
 
+@pytest.mark.slow
 def test_pool_matches_one_process_and_resumes(tmp_path):
     one = run_tasks(squares(tmp_path / "one"), workers=1, progress=False)
     seen = []
@@ -54,6 +55,7 @@ def test_errors_are_reported_and_the_rest_goes_on(tmp_path):
         assert f.key == "bad" and f.command == "resume bad" and "task 7 broke" in f.reason
 
 
+@pytest.mark.slow
 def test_a_killed_task_is_retried_and_resumes(tmp_path):
     tasks = squares(tmp_path)[:3] + [
         Task(
@@ -68,6 +70,7 @@ def test_a_killed_task_is_retried_and_resumes(tmp_path):
     assert (tmp_path / "m").read_text() == "killed"  # it did die once
 
 
+@pytest.mark.slow
 def test_a_task_that_keeps_dying_is_reported_with_its_command(tmp_path):
     tasks = squares(tmp_path)[:2] + [Task("dies", st.always_killed, {"x": 1}, command="redo it")]
     sweep = run_tasks(tasks, workers=2, progress=False)
@@ -104,6 +107,7 @@ def test_files_come_back_without_shared_storage(tmp_path):
     assert status == "ok" and files == {} and (tmp_path / "driver" / "f5.txt").is_file()
 
 
+@pytest.mark.slow
 def test_ray_local_cluster(tmp_path):
     """A 2-CPU embedded Ray cluster: the results of one process, a killed task retried and
     resumed, files written into the shared folder."""

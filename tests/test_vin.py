@@ -73,6 +73,7 @@ def test_checkpoint_round_trip_and_bad_files(tmp_path):
     assert not (tmp_path / "PWNED").exists()
 
 
+@pytest.mark.slow
 def test_quick_training_learns_and_writes_a_checkpoint(tmp_path):
     cfg = TrainVINConfig(dataset="complex", size=12, states=60_000, epochs=3, batch=16, seed=1)
     res = train_vin(cfg, out=tmp_path, progress=False)
@@ -85,6 +86,7 @@ def test_quick_training_learns_and_writes_a_checkpoint(tmp_path):
     assert hist[-1]["val_asa"] >= hist[0]["val_asa"]
 
 
+@pytest.mark.slow
 def test_paper_preset_runs(tmp_path):
     cfg = TrainVINConfig(
         dataset="simple", size=12, preset="paper", states=20_000, epochs=1, time_budget=3.0

@@ -15,7 +15,7 @@ from importlib import import_module
 
 from d2m2n.errors import D2M2NError
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 _API = {
     "generate_scenarios": "d2m2n.maps.generate",
@@ -30,8 +30,8 @@ _API = {
     "load_checkpoint": "d2m2n.checkpoints",
     "train_vin": "d2m2n.train.vin",
     "TrainVINConfig": "d2m2n.train.vin",
-    "train_mm": "d2m2n.train.memory",
-    "TrainMMConfig": "d2m2n.train.memory",
+    "train_memory": "d2m2n.train.memory",
+    "TrainMemoryConfig": "d2m2n.train.memory",
 }
 
 __all__ = ["D2M2NError", "__version__", *_API]

@@ -37,7 +37,7 @@ def _builders() -> dict[str, Callable[[dict], nn.Module]]:
     }
 
 
-def command_line() -> str:
+def running_command() -> str:
     """The command that is running, with the console script's path shortened to ``d2m2n``."""
     argv = list(sys.argv)
     if argv and Path(argv[0]).name in ("d2m2n", "__main__.py"):
@@ -54,7 +54,7 @@ def save_checkpoint(path: str | os.PathLike, model: nn.Module, card: dict) -> No
     """Write ``model``'s weights to ``path`` (.safetensors) and ``card`` beside it, atomically."""
     path = Path(path)
     tensors = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
-    card = {"command": command_line(), **card, "machine": machine()}  # this run's machine
+    card = {"command": running_command(), **card, "machine": machine()}  # this run's machine
     atomic_write_bytes(path, st_save(tensors, metadata={"model": str(card.get("model", ""))}))
     atomic_write_json(card_path(path), card)
 
@@ -213,7 +213,7 @@ def shipped_checkpoint(
     size: int = 16,
     fov: int = 7,
     memory: str = "default",
-    option: str = "--checkpoint",
+    option: str = "--planner",
 ) -> Path:
     """Path of the checkpoint shipped for ``kind`` (see :func:`shipped_name`); the error for one
     that is not shipped names ``option`` as the way to pass a file instead."""
@@ -236,9 +236,9 @@ def resolve(
     dataset: str | None = "complex",
     size: int = 16,
     fov: int = 7,
-    option: str = "--checkpoint",
+    option: str = "--planner",
 ) -> Path:
-    """The file a ``--checkpoint`` / ``--memory`` value means: ``default`` (or, for a memory, a
+    """The file a ``--planner`` / ``--memory`` value means: ``default`` (or, for a memory, a
     name of :data:`NAMED_MEMORIES`) is the shipped one for (``dataset``, ``size``); anything
     else is a path. ``option`` names the option in error messages."""
     value = str(value)

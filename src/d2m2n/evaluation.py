@@ -41,7 +41,7 @@ def summarize(sc: Scenarios, res: RolloutResult | SimResult) -> dict:
 
 
 PLANNING_AGENTS = ("vin", "d2m2n", "d2m2n-own", "d2m2n-paper")
-"""The agents whose VIN plans the whole map or a window (``--planning``)."""
+"""The agents whose VIN plans the whole map or a window (``--vin-scope``)."""
 
 
 @dataclass(frozen=True)
@@ -59,8 +59,8 @@ class EvaluateConfig:
     """Every robot sees the whole map (the single-robot table E2)."""
     checkpoint: str = "default"
     """The planner: a VIN or MAGAT checkpoint, a path or default (the shipped one of the map
-    size); --checkpoint is its old name, still accepted."""
-    planning: str = "auto"
+    size)."""
+    vin_scope: str = "auto"
     """vin, d2m2n, d2m2n-own: full (the VIN over the whole map), local (the VIN in a 17x17
     window around the robot toward a sub-goal on a BFS shortest path of the planning map) or
     auto (local on maps with a side above 64, full otherwise); see docs/planner.md."""
@@ -121,14 +121,14 @@ class EvaluateConfig:
     def check(self) -> None:
         from d2m2n.agents import check_agent
         from d2m2n.agents.d2m2n import BELIEFS
-        from d2m2n.agents.planning import check_planning
+        from d2m2n.agents.planning import check_vin_scope
         from d2m2n.world.comms import check_messages
 
         check_agent(self.agent)
-        check_planning(self.planning)
-        if self.planning != "auto" and self.agent not in PLANNING_AGENTS:
+        check_vin_scope(self.vin_scope)
+        if self.vin_scope != "auto" and self.agent not in PLANNING_AGENTS:
             raise D2M2NError(
-                f"{flag('planning')} is for {', '.join(PLANNING_AGENTS)}, not {self.agent}"
+                f"{flag('vin_scope')} is for {', '.join(PLANNING_AGENTS)}, not {self.agent}"
             )
         if self.belief not in (None, *BELIEFS):
             raise D2M2NError(f"unknown belief {self.belief!r}; choose one of {', '.join(BELIEFS)}")
@@ -226,7 +226,7 @@ def evaluate(
         full_observability,
         corner_cutting=corner_cutting,
         checkpoint=cfg.checkpoint,
-        planning=cfg.planning,
+        vin_scope=cfg.vin_scope,
         dataset=dataset,
         size=h if h == w else None,
         device=cfg.device,

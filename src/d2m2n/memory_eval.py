@@ -36,8 +36,7 @@ class EvaluateMemoryConfig:
 
     checkpoint: str = "default"
     """The memory: a path, default (the shipped one for the maps' size; with --protocol windows
-    or subsets the one trained on those views), max, max128, windows or grid; --checkpoint is
-    its old name, still accepted."""
+    or subsets the one trained on those views), max, max128, windows or grid."""
     seed: int = 0
     """Seed of every random draw: same seed, same result."""
     fov: int = 7

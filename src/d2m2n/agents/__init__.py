@@ -13,9 +13,9 @@ from collections.abc import Callable
 
 from d2m2n.agents.bayes import BayesOracleAgent
 from d2m2n.agents.d2m2n import D2M2NAgent, d2m2n_bfs, d2m2n_own, d2m2n_paper
-from d2m2n.agents.expert import ExpertAgent
+from d2m2n.agents.expert import ExpertAgent, TeamExpertAgent
 from d2m2n.agents.magat import MAGATAgent
-from d2m2n.agents.oracle import OracleAgent, SimExpertAgent
+from d2m2n.agents.oracle import OracleAgent
 from d2m2n.agents.vin import vin_agent
 from d2m2n.configs import flag
 from d2m2n.errors import D2M2NError
@@ -35,7 +35,7 @@ SIM_AGENTS: dict[str, Callable[..., object]] = {
     "magat": MAGATAgent,
     "oracle": OracleAgent,
     "oracle-bayes": BayesOracleAgent,
-    "expert": SimExpertAgent,
+    "expert": TeamExpertAgent,
 }
 AGENTS = tuple(dict.fromkeys([*FULL_AGENTS, *SIM_AGENTS]))
 

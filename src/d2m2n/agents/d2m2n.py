@@ -33,7 +33,7 @@ import torch
 import torch.nn.functional as F
 
 from d2m2n.agents.oracle import belief_scores, plan_on_beliefs
-from d2m2n.agents.planning import RADIUS, LocalPlanner, check_planning, uses_window
+from d2m2n.agents.planning import RADIUS, LocalPlanner, check_vin_scope, uses_window
 from d2m2n.checkpoints import default_message_bits, load_memory
 from d2m2n.errors import D2M2NError
 from d2m2n.models.grid_crops import CROPS_FROM, decode_changed
@@ -91,7 +91,7 @@ class D2M2NAgent:
         recent: int | None = None,
         message_bits: int | None = None,
         messages: str = "full",
-        planning: str = "auto",
+        vin_scope: str = "auto",
         grids: np.ndarray | None = None,
         **_: object,
     ) -> None:
@@ -105,19 +105,19 @@ class D2M2NAgent:
         else:
             raise D2M2NError("the D2M2N agent needs the map size (or the maps)")
         side = shape[0] if shape[0] == shape[1] else max(shape)
-        check_planning(planning)
+        check_vin_scope(vin_scope)
         check_messages(messages)
         if belief not in BELIEFS:
             raise D2M2NError(f"unknown belief {belief!r}; choose one of {', '.join(BELIEFS)}")
         self.bfs = str(checkpoint) == "bfs"  # BFS on the decoded belief instead of the VIN
         self.local = None  # the VIN in a window around each robot (d2m2n.agents.planning), or None
         self.vin = None
-        if not self.bfs and uses_window(planning, shape):
+        if not self.bfs and uses_window(vin_scope, shape):
             self.vin = VINAgent(checkpoint, dataset or "complex", 2 * RADIUS + 1, device, k)
             self.local = LocalPlanner(self.vin.model, RADIUS, corner_cutting)
         elif not self.bfs:
             self.vin = VINAgent(checkpoint, dataset or "complex", side, device, k)
-        self.planning = "local" if self.local is not None else "full"
+        self.vin_scope = "local" if self.local is not None else "full"
         self.mm, self.mm_card, self.memory_path = load_memory(memory, shape, device)
         self.path = "bfs" if self.bfs else self.vin.path
         self.device = torch.device(device)

@@ -38,7 +38,7 @@ from d2m2n.world.grid import ACTIONS
 RADIUS = 8
 """Half side of the local planner's window: ``(2r+1)²`` = 17×17 cells around the robot."""
 
-PLANNINGS = ("auto", "full", "local")
+VIN_SCOPES = ("auto", "full", "local")
 """How a VIN agent plans: the whole map, a window (:class:`LocalPlanner`), or ``auto``: the
 window on maps with a side above :data:`FULL_MAX_SIDE`, the whole map otherwise."""
 
@@ -63,15 +63,15 @@ def one_thread():
         torch.set_num_threads(n)
 
 
-def check_planning(planning: str) -> None:
-    """One line naming the choices when ``planning`` is not one of them."""
-    if planning not in PLANNINGS:
-        raise D2M2NError(f"unknown planning {planning!r}; choose one of {', '.join(PLANNINGS)}")
+def check_vin_scope(scope: str) -> None:
+    """One line naming the choices when ``scope`` is not one of them."""
+    if scope not in VIN_SCOPES:
+        raise D2M2NError(f"unknown VIN scope {scope!r}; choose one of {', '.join(VIN_SCOPES)}")
 
 
-def uses_window(planning: str, shape: tuple[int, int]) -> bool:
-    """Whether ``planning`` plans maps of ``shape`` in a window."""
-    return planning == "local" or (planning == "auto" and max(shape) > FULL_MAX_SIDE)
+def uses_window(scope: str, shape: tuple[int, int]) -> bool:
+    """Whether the VIN scope ``scope`` plans maps of ``shape`` in a window."""
+    return scope == "local" or (scope == "auto" and max(shape) > FULL_MAX_SIDE)
 
 
 def subgoals(optimal: np.ndarray, pos: np.ndarray, steps: int) -> np.ndarray:

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from d2m2n.agents.planning import RADIUS, LocalPlanner, check_planning, uses_window
+from d2m2n.agents.planning import RADIUS, LocalPlanner, check_vin_scope, uses_window
 from d2m2n.checkpoints import load_typed, resolve
 from d2m2n.errors import D2M2NError
 from d2m2n.models.vin import K_FACTOR, K_MARGIN
@@ -166,11 +166,11 @@ class LocalVINAgent:
         return logits.argmax(1).cpu().numpy()
 
 
-def vin_agent(planning: str = "auto", grids: np.ndarray | None = None, **kw) -> object:
-    """The ``vin`` agent: the full-map VIN, or the local planner on large maps (``planning``,
-    :data:`d2m2n.agents.planning.PLANNINGS`)."""
-    check_planning(planning)
+def vin_agent(vin_scope: str = "auto", grids: np.ndarray | None = None, **kw) -> object:
+    """The ``vin`` agent: the full-map VIN, or the local planner on large maps (``vin_scope``,
+    :data:`d2m2n.agents.planning.VIN_SCOPES`)."""
+    check_vin_scope(vin_scope)
     shape = np.shape(grids)[1:] if grids is not None else (kw.get("size") or 16,) * 2
-    if uses_window(planning, shape):
+    if uses_window(vin_scope, shape):
         return LocalVINAgent(**kw)
     return VINAgent(**kw | {"size": kw.get("size") or max(shape)})  # H != W: the longer side

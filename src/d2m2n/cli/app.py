@@ -86,7 +86,7 @@ def _configured(module: str, cls: str) -> functools.partial:
 
 
 VIN = _configured("train/vin.py", "TrainVINConfig")
-MM = _configured("train/memory.py", "TrainMMConfig")
+MM = _configured("train/memory.py", "TrainMemoryConfig")
 E2E = _configured("train/d2m2n.py", "TrainD2M2NConfig")
 MAGAT = _configured("train/magat.py", "TrainMAGATConfig")
 WORLD = _configured("world/sim.py", "WorldConfig")
@@ -251,8 +251,8 @@ def evaluate(
     coordination: Annotated[str | None, WORLD("coordination")] = None,
     no_corner_cutting: NoCornerCutting = False,
     paths: Annotated[Path | None, EVAL("paths", callback=_file_target)] = None,
-    checkpoint: Annotated[str | None, EVAL("checkpoint", "--planner", "--checkpoint")] = None,
-    planning: Annotated[str | None, EVAL("planning")] = None,
+    checkpoint: Annotated[str | None, EVAL("checkpoint", "--planner")] = None,
+    vin_scope: Annotated[str | None, EVAL("vin_scope")] = None,
     memory: Annotated[str | None, EVAL("memory")] = None,
     belief: Annotated[str | None, EVAL("belief")] = None,
     repair: Annotated[bool | None, EVAL("repair", "--repair/--no-repair")] = None,
@@ -325,7 +325,7 @@ def render(
 @app.command("evaluate-memory")
 def evaluate_memory_cmd(
     maps: Annotated[Path, Opt(help="Scenario .npz whose grids are the (held-out) maps.")],
-    checkpoint: Annotated[str | None, EMEM("checkpoint", "--memory", "--checkpoint")] = None,
+    checkpoint: Annotated[str | None, EMEM("checkpoint", "--memory")] = None,
     seed: Annotated[int | None, EMEM("seed")] = None,
     fov: Annotated[int | None, EMEM("fov")] = None,
     protocol: Annotated[str | None, EMEM("protocol")] = None,
@@ -357,15 +357,17 @@ MEMORY_FIELDS = (
     " team_length max_walk batch separate_aggregators aggregator mix_authors protocol lr maps init"
     " message_bits anneal_to_budget seed time_budget device"
 )
-for _name, _doc in (
-    (
-        "memory",
-        "Train the Memory Maintenance module (encoder, decoder, aggregator) on OR-ed views"
-        " (writes mm.safetensors, its card and history.json into --out).",
-    ),
-    ("mm", "Old name of 'train memory' (still accepted)."),
-):
-    _command(train_app, _name, MM, MEMORY_FIELDS, _out("runs/mm"), QUICK, RESUME, doc=_doc)
+_command(
+    train_app,
+    "memory",
+    MM,
+    MEMORY_FIELDS,
+    _out("runs/mm"),
+    QUICK,
+    RESUME,
+    doc="Train the Memory Maintenance module (encoder, decoder, aggregator) on OR-ed views"
+    " (writes mm.safetensors, its card and history.json into --out).",
+)
 _command(
     train_app,
     "d2m2n",

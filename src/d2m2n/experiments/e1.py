@@ -1,6 +1,6 @@
 """E1: the Memory Maintenance module alone (paper Table "mm_res").
 
-For every size × H cell: a memory trained by ``d2m2n train mm`` (the project recipe: pairs plus
+For every size × H cell: a memory trained by ``d2m2n train memory`` (the project recipe: pairs plus
 simulated teams) within ``budget`` seconds or ``steps`` optimizer steps, then evaluated on fresh
 COMPLEX maps — accuracy and obstacle IoU of ``D(A(E(M1), E(M2)))`` against ``M1 OR M2`` (the
 paper's number is the accuracy; IoU is beside it because an all-free guess already scores high),
@@ -86,7 +86,7 @@ def eval_maps(size: int, n: int) -> np.ndarray:
     return make_grids("complex", n, size, np.random.default_rng(EVAL_SEED + size))
 
 
-RECIPES = {  # E1 recipe -> train mm options beyond size, H and the budget
+RECIPES = {  # E1 recipe -> train memory options beyond size, H and the budget
     "teams": {},
     "pairs": {"teams": 0},
     "max": {"aggregator": "max", "unroll": 100},
@@ -126,10 +126,10 @@ def _train(
     progress: bool,
     device: str = "cpu",
 ) -> None:
-    from d2m2n.train.memory import TrainMMConfig, train_mm
+    from d2m2n.train.memory import TrainMemoryConfig, train_memory
 
-    train_mm(
-        TrainMMConfig(size=size, h=h, maps=train_maps, device=device, **length, **options),
+    train_memory(
+        TrainMemoryConfig(size=size, h=h, maps=train_maps, device=device, **length, **options),
         out=path,
         progress=progress,
     )

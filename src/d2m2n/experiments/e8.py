@@ -260,16 +260,6 @@ def without_timings(points: list[dict]) -> list[dict]:
     ]
 
 
-OLD_NAMES = {"oracle-own": "oracle-alone"}
-"""Agent names of points kept from before a rename: the Oracle without communication."""
-
-
-def renamed(point: dict) -> dict:
-    """A point with its agents under their current names (:data:`OLD_NAMES`)."""
-    agents = {OLD_NAMES.get(a, a): v for a, v in point["agents"].items()}
-    return point | {"agents": agents}
-
-
 def plan_e8(
     out: Path,
     episodes: int = EPISODES,
@@ -421,11 +411,6 @@ def _result(points: list[dict], episodes: int) -> dict:
     }
 
 
-def point_rule(p: dict) -> str:
-    """A point's rule (points kept from before the coordination carry only ``collisions``)."""
-    return p.get("rule", "freeze" if p["collisions"] == "block" else "ignore")
-
-
 NAMES = {
     "d2m2n": "D2M2N",
     "d2m2n-own": "D2M2N + own map",
@@ -439,7 +424,7 @@ NAMES = {
 def table(result: dict) -> str:
     """Markdown: one row per point, SPL (success; CSR with bodies) per agent, messages, blocked
     moves."""
-    agents = [OLD_NAMES.get(a, a) for a in result["agents"]]
+    agents = result["agents"]
     head = (
         "| maps | size | robots | rule | "
         + " | ".join(f"{NAMES[a]} SPL (succ.; CSR)" for a in agents)
@@ -455,7 +440,7 @@ def table(result: dict) -> str:
         "rule: collisions ignored, blocked under the freeze rule, blocked with PIBT.",
         head,
     )
-    for p in map(renamed, result["points"]):
+    for p in result["points"]:
         ag = p["agents"]
         cells = [
             f"{ag[a]['spl']:.3f} ({ag[a]['success_rate']:.2f}"
@@ -476,7 +461,7 @@ def table(result: dict) -> str:
             if a not in ("expert", "oracle-alone")
         )
         lines.append(
-            f"| {p['family']} | {p['size']} | {p['robots']} | {point_rule(p)} | "
+            f"| {p['family']} | {p['size']} | {p['robots']} | {p['rule']} | "
             + " | ".join(cells)
             + f" | {'—' if blocked is None else f'{blocked:.3f}'} | {msgs} | {p['bitmap_bytes']} |"
         )
@@ -497,7 +482,7 @@ def headline_rows(e8: dict | None) -> list[str]:
         p = next(
             (
                 p
-                for p in map(renamed, (e8 or {}).get("points", []))
+                for p in (e8 or {}).get("points", [])
                 if (p["family"], p["size"], p["robots"], p["collisions"])
                 == (fam, size, k, "ignore")
             ),
@@ -567,7 +552,7 @@ def plot_e8(path: str | os.PathLike, result: dict) -> None:
                 have = sorted(
                     (p["robots"], p["agents"][agent]["spl"])
                     for p in pts
-                    if point_rule(p) == col and agent in p["agents"]
+                    if p["rule"] == col and agent in p["agents"]
                 )
                 if not have:
                     continue
@@ -633,7 +618,7 @@ def plot_e8_scale(path: str | os.PathLike, result: dict, robots: int | None = No
                 have = sorted(
                     (p["size"], p["agents"][agent])
                     for p in pts
-                    if point_rule(p) == rule and p["family"] == fam and agent in p["agents"]
+                    if p["rule"] == rule and p["family"] == fam and agent in p["agents"]
                 )
                 if not have:
                     continue

@@ -50,18 +50,13 @@ class MapfConfig:
         "expert-freeze",
     )
     """Agents, comma-separated (oracle-alone: range 0, no communication; expert-freeze: the
-    expert, freeze rule; oracle-own, the old name of oracle-alone, is still accepted)."""
+    expert, freeze rule)."""
 
     QUICK: ClassVar[dict] = {
         "scens": 2,
         "teams": (8, 16),
         "agents": ("oracle", "expert", "expert-freeze"),
     }
-
-    def __post_init__(self) -> None:
-        from d2m2n.experiments.e8 import OLD_NAMES
-
-        object.__setattr__(self, "agents", tuple(OLD_NAMES.get(a, a) for a in self.agents))
 
     def check(self) -> None:
         bad = [a for a in self.agents if a not in AGENTS]

@@ -144,10 +144,12 @@ def by_steps(card: dict) -> dict | None:
 def train_model(out: Path, model: str, settings: dict, device: str, progress: bool) -> str:
     """One training task: the VIN or the memory with a card's ``settings`` into ``out``
     (resumed from its training state if one is there); returns the checkpoint's path."""
-    from d2m2n.train.memory import TrainMMConfig, train_mm
+    from d2m2n.train.memory import TrainMemoryConfig, train_memory
     from d2m2n.train.vin import TrainVINConfig, train_vin
 
-    config, train = {"vin": (TrainVINConfig, train_vin), "mm": (TrainMMConfig, train_mm)}[model]
+    config, train = {"vin": (TrainVINConfig, train_vin), "mm": (TrainMemoryConfig, train_memory)}[
+        model
+    ]
     d = Path(out)
     cfg = config(**{**settings, "device": device})
     train(cfg, out=d, progress=progress, resume=(d / "state.pt").is_file())

@@ -1,4 +1,4 @@
-"""``d2m2n train mm``: train the Memory Maintenance module to OR in embedding space.
+"""``d2m2n train memory``: train the Memory Maintenance module to OR in embedding space.
 
 Two kinds of examples, drawn afresh every step from training maps (COMPLEX, deduplicated against
 the held-out maps):
@@ -55,7 +55,7 @@ from d2m2n.train.teams import TeamPool
 
 
 @dataclass(frozen=True)
-class TrainMMConfig:
+class TrainMemoryConfig:
     """Everything a memory training run depends on (stored in the checkpoint card)."""
 
     size: int = 16
@@ -195,7 +195,9 @@ def unrolled_loss(model: MemoryModule, obs: torch.Tensor, seen: torch.Tensor) ->
     return torch.stack(losses).mean()
 
 
-def training_maps(cfg: TrainMMConfig, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def training_maps(
+    cfg: TrainMemoryConfig, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
     """(train, validation) COMPLEX maps of ``cfg``: this project's floorplans with a
     ``mix_authors`` share in the authors' style (validation: 500 maps, the same share)."""
     n = int(round(cfg.mix_authors * cfg.maps))
@@ -239,8 +241,8 @@ class _Loss(nn.Module):
         return loss
 
 
-def train_mm(
-    cfg: TrainMMConfig, out: Path | None = None, progress: bool = True, resume: bool = False
+def train_memory(
+    cfg: TrainMemoryConfig, out: Path | None = None, progress: bool = True, resume: bool = False
 ) -> TrainResult:
     """Train the memory module; writes ``out/mm.safetensors`` (+ card) and ``history.json``.
 
@@ -306,7 +308,7 @@ def train_mm(
         range(start, cfg.steps),
         initial=start,
         total=cfg.steps,
-        desc=f"train mm ({cfg.kind}, H={cfg.h})",
+        desc=f"train memory ({cfg.kind}, H={cfg.h})",
         disable=not progress,
     )
     step = start - 1
@@ -455,7 +457,7 @@ def _save(out, model, cfg, history, metrics, version) -> None:
     atomic_write_json(out / "history.json", history)
 
 
-def command(cfg: TrainMMConfig, out: Path, resume: bool = False) -> str:
+def command(cfg: TrainMemoryConfig, out: Path, resume: bool = False) -> str:
     """``d2m2n train memory``: train ``cfg`` into ``out`` (``resume``: from its saved state);
     returns what was written."""
-    return train_mm(cfg, out=out, resume=resume).report(out, "mm.safetensors")
+    return train_memory(cfg, out=out, resume=resume).report(out, "mm.safetensors")

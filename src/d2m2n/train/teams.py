@@ -3,7 +3,7 @@
 A :class:`TeamPool` is a small batch of persistent teams walking training maps; every training step
 advances each team by one step of the memory update (models/memory.py: observation, then the
 neighbours' previous embeddings) and supervises the decoded beliefs against the exact shared
-beliefs. Used by ``d2m2n train mm`` and ``d2m2n train d2m2n``.
+beliefs. Used by ``d2m2n train memory`` and ``d2m2n train d2m2n``.
 """
 
 from __future__ import annotations
