@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from d2m2n.agents import make_agent
 from d2m2n.agents.expert import TeamExpertAgent
+from d2m2n.agents.make import make_agent
 from d2m2n.agents.oracle import OracleAgent
 from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import evaluate

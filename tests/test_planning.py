@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from d2m2n.agents import make_agent
+from d2m2n.agents.make import make_agent
 from d2m2n.agents.planning import LocalPlanner, subgoals, uses_window, windows
 from d2m2n.agents.vin import LocalVINAgent, VINAgent
 from d2m2n.evaluation import evaluate
@@ -197,7 +197,9 @@ def test_planning_is_refused_for_agents_without_a_vin():
     from d2m2n.errors import D2M2NError
 
     sc = generate_scenarios("complex", 16, 1, robots=2, seed=1)
-    with pytest.raises(D2M2NError, match="--vin-scope is for vin"):
+    with pytest.raises(
+        D2M2NError, match="--vin-scope is for d2m2n, d2m2n-own, d2m2n-paper, vin, not oracle"
+    ):
         evaluate(sc, agent="oracle", vin_scope="local")
     with pytest.raises(D2M2NError, match="unknown VIN scope"):
         evaluate(sc, agent="d2m2n", vin_scope="window")

@@ -8,7 +8,8 @@ from pathlib import Path
 from typing import ClassVar
 
 from d2m2n import metrics
-from d2m2n.agents import make_agent
+from d2m2n.agents import AGENTS, NAMES
+from d2m2n.agents.make import make_agent
 from d2m2n.configs import check_message_bits, flag
 from d2m2n.errors import D2M2NError
 from d2m2n.world.paths import team_metrics
@@ -40,7 +41,7 @@ def summarize(sc: Scenarios, res: RolloutResult | SimResult) -> dict:
     return out
 
 
-PLANNING_AGENTS = ("vin", "d2m2n", "d2m2n-own", "d2m2n-paper")
+PLANNING_AGENTS = tuple(a for a in NAMES if AGENTS[a].vin)
 """The agents whose VIN plans the whole map or a window (``--vin-scope``)."""
 
 

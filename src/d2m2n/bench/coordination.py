@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from d2m2n.agents import make_agent
+from d2m2n.agents.make import make_agent
 from d2m2n.errors import D2M2NError
 from d2m2n.maps.generate import generate_scenarios
 from d2m2n.world.coordination import pibt, pibt_reference

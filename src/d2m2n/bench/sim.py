@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from d2m2n.agents import SIM_AGENTS, make_agent
+from d2m2n.agents.make import SIM_AGENTS, make_agent
 from d2m2n.errors import D2M2NError
 from d2m2n.maps.generate import generate_scenarios
 from d2m2n.world.reference import simulate_reference

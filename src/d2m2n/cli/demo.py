@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from d2m2n.agents import FULL_AGENTS, SIM_AGENTS, make_agent
+from d2m2n.agents.make import FULL_AGENTS, SIM_AGENTS, make_agent
 from d2m2n.evaluation import summarize
 from d2m2n.io import atomic_write_json
 from d2m2n.maps.generate import generate_scenarios

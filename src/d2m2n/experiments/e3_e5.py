@@ -20,16 +20,23 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from d2m2n.agents import SIM_AGENTS
+from d2m2n.agents import AGENTS, NAMES
 from d2m2n.checkpoints import MemoryChoice, choose_memory
 from d2m2n.configs import command_line
 from d2m2n.evaluation import evaluate
-from d2m2n.experiments.figures import AGENT_STYLE, line, plt
+from d2m2n.experiments.figures import line, plt, style
 from d2m2n.io import atomic_save, atomic_write_json
 from d2m2n.maps.generate import generate_scenarios
 from d2m2n.sweep import Plan, Task, run_plan
+from d2m2n.world.sim import TEAM, WorldConfig
 
-DEFAULTS = {"robots": 4, "comm_range": 8, "fov": 7, "noise": 0.0}
+DEFAULTS = {
+    "robots": TEAM,
+    "comm_range": WorldConfig.comm_range,
+    "fov": WorldConfig.fov,
+    "noise": WorldConfig.noise,
+}
+"""E3's defaults: the paper's team, view and range, no noise; every sweep varies one of them."""
 SWEEPS = {
     "robots": [1, 2, 3, 4, 5, 6],
     "comm_range": [4, 6, 8, 10, 12, 14],
@@ -38,7 +45,6 @@ SWEEPS = {
 NOISE = [0.0, 0.005, 0.01, 0.02, 0.05]
 SEED = 9_000_017  # scenario seeds, far from any training seed
 STYLE_SEED = {"project": 0, "authors": 50_000}  # added to every point's seed: maps of their own
-MEMORY_AGENTS = ("d2m2n", "d2m2n-own", "d2m2n-bfs")  # the agents that plan on --memory
 # Paper numbers (D2M2N, MAGAT); E3's figure gives no table, only D2M2N ≈ 0.66, MAGAT ≈ 0.13 and
 # Oracle ≈ D2M2N + 0.2 at the defaults.
 PAPER = {
@@ -80,7 +86,7 @@ def memory_models(memory: str | MemoryChoice) -> dict[str, str] | None:
 
 def agents_to_run() -> list[str]:
     """Every multi-robot agent but the true-map expert (it scores 1.0 by construction)."""
-    return [a for a in SIM_AGENTS if a != "expert"]
+    return [a for a in NAMES if AGENTS[a].sim and a != "expert"]
 
 
 def result_name(experiment: str, style: str = "project") -> str:
@@ -146,9 +152,9 @@ def _point(
         runs.append(("magat-sampled", "magat", True))
     for key, a, sample in runs:
         ck, mem = "default", "default"
-        if models is not None and a in MEMORY_AGENTS:  # --memory, or the full run's retrained ones
+        if models is not None and AGENTS[a].memory == "chosen":  # --memory, or retrained ones
             ck, mem = models["vin"], models["memory"]
-        if a == "d2m2n-paper":  # the paper's memory (the full run's retrained one)
+        if AGENTS[a].memory == "paper":  # the paper's memory (the full run's retrained one)
             ck, mem = (models or {}).get("vin", "default"), (models or {}).get("paper", "paper")
         if a == "magat":
             from d2m2n.checkpoints import SHIPPED, shipped_name
@@ -184,7 +190,7 @@ def _point(
             "isr",
         )
         out[key] = {k: r[k] for k in keep if r.get(k) is not None}
-        if a in (*MEMORY_AGENTS, "d2m2n-paper"):
+        if AGENTS[a].memory:
             out[key]["memory"] = str(mem)
     return out
 
@@ -626,7 +632,7 @@ def plot_multi(path: str | os.PathLike, result: dict) -> None:
                 line(ax, [x for x, _ in have], [y for _, y in have], agent, memory=mem.get(agent))
             for agent, v in result.get("paper", {}).items():
                 d = result["defaults"][name]
-                col, marker, label = AGENT_STYLE.get(agent, ("#333", ".", agent))
+                col, marker, label = style(agent)
                 ax.plot(
                     [d],
                     [v],

@@ -1,4 +1,5 @@
-"""What the experiments' figures share: each agent's colour, marker and label, the rules' names, a curve."""
+"""What the experiments' figures share: each agent's colour, marker and label (from the agents'
+declarations), the rules' names, a curve."""
 
 from __future__ import annotations
 
@@ -9,24 +10,22 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-__all__ = ["AGENT_STYLE", "RULE_NAMES", "line", "plt"]
+from d2m2n.agents import AGENTS  # noqa: E402
+
+__all__ = ["RULE_NAMES", "line", "plt", "style"]
 
 
-AGENT_STYLE = {
-    "d2m2n": ("#1f77b4", "o", "D2M2N"),
-    "d2m2n-own": ("#9467bd", "D", "D2M2N + own map"),
-    "d2m2n-bfs": ("#aec7e8", "o", "D2M2N, BFS for the VIN"),
-    "d2m2n-paper": ("#1f77b4", "*", "D2M2N, the paper's H=32 memory"),
-    "oracle": ("#2ca02c", "s", "Oracle"),
-    "oracle-bayes": ("#17becf", "P", "Oracle, Bayesian grid"),
-    "magat": ("#d62728", "^", "MAGAT"),
-    "expert": ("#7f7f7f", "x", "expert (true map)"),
-    "oracle-alone": ("#8c564b", "v", "Oracle, no comm."),
-}
+def style(agent: str) -> tuple[str, str, str]:
+    """Colour, marker and label of ``agent`` (:data:`d2m2n.agents.AGENTS`; grey dots and its own
+    name for a result key declared nowhere, such as ``magat-sampled``)."""
+    if agent in AGENTS:
+        spec = AGENTS[agent]
+        return (*spec.style, spec.label)
+    return ("#333333", ".", agent)
 
 
 def line(ax, xs, ys, agent, paper: bool = False, memory: str | None = None) -> None:
-    col, marker, label = AGENT_STYLE.get(agent, ("#333333", ".", agent))
+    col, marker, label = style(agent)
     if memory not in (None, "default"):  # a memory agent run on another memory (--memory)
         label = f"{label} [memory {Path(memory).stem}]"
     if paper:

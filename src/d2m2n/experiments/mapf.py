@@ -22,12 +22,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar
 
+from d2m2n.agents import agent_spec, label
 from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import evaluate
 from d2m2n.experiments import save_result, table_start
-from d2m2n.experiments.figures import AGENT_STYLE, plt
+from d2m2n.experiments.figures import plt, style
 from d2m2n.io import atomic_save
 from d2m2n.sweep import Plan, Task, run_plan
+from d2m2n.world.sim import WorldConfig
 
 
 @dataclass(frozen=True)
@@ -98,12 +100,10 @@ KEEP = (
 
 def _runs(agent: str) -> tuple[str, dict]:
     """The evaluated agent and its options for a result key."""
-    opts = {"collisions": "block", "fov": 7, "comm_range": 8, "coordination": "pibt"}
-    if agent == "oracle-alone":
-        return "oracle", opts | {"comm_range": 0}
-    if agent == "expert-freeze":
-        return "expert", opts | {"coordination": "none"}
-    return agent, opts
+    world = WorldConfig()
+    opts = {"collisions": "block", "fov": world.fov, "comm_range": world.comm_range}
+    spec = agent_spec(agent)
+    return spec.base or agent, opts | {"coordination": "pibt"} | spec.world
 
 
 def run_map_team(name: str, robots: int, scens: int, agents: tuple[str, ...]) -> dict:
@@ -170,24 +170,13 @@ def run_mapf(
     return run_plan(plan_mapf(out, cfg, **options), workers, ray, progress)
 
 
-NAMES = {
-    "d2m2n": "D2M2N",
-    "d2m2n-own": "D2M2N + own map",
-    "oracle": "Oracle",
-    "oracle-alone": "Oracle, no comm.",
-    "magat": "MAGAT",
-    "expert": "expert (true map)",
-    "expert-freeze": "expert, freeze rule",
-}
-
-
 def table(result: dict) -> str:
     """Markdown: a row per (map, robots), CSR / SPL per agent; sum of costs and makespan of the
     expert with coordination."""
     agents = result["agents"]
     head = (
         "| map | robots | episodes | "
-        + " | ".join(f"{NAMES[a]} CSR / SPL" for a in agents)
+        + " | ".join(f"{label(a)} CSR / SPL" for a in agents)
         + " | expert sum of costs / makespan |"
     )
     lines = table_start(
@@ -230,14 +219,13 @@ def plot_mapf(path: str | os.PathLike, result: dict) -> None:
     per map."""
     maps = list(dict.fromkeys(p["map"] for p in result["points"]))
     fig, axes = plt.subplots(1, len(maps), figsize=(4 * len(maps), 3.8), dpi=110, squeeze=False)
-    styles = dict(AGENT_STYLE) | {"expert-freeze": ("#999999", "x", "expert, freeze rule")}
     for ax, m in zip(axes[0], maps, strict=True):
         pts = sorted((p for p in result["points"] if p["map"] == m), key=lambda p: p["robots"])
         for agent in result["agents"]:
             have = [(p["robots"], p["agents"][agent]) for p in pts if agent in p["agents"]]
             if not have:
                 continue
-            c, marker, label = styles.get(agent, ("#333333", ".", agent))
+            c, marker, label = style(agent)
             xs = [k for k, _ in have]
             ax.plot(xs, [a["csr"] for _, a in have], "-", color=c, marker=marker, label=label)
             ax.plot(xs, [a["spl"] for _, a in have], "--", color=c, marker=marker, alpha=0.6)

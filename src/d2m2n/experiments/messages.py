@@ -23,7 +23,7 @@ from pathlib import Path
 from d2m2n.configs import command_line
 from d2m2n.evaluation import evaluate
 from d2m2n.experiments import e3_e5, save_result
-from d2m2n.experiments.figures import AGENT_STYLE, plt
+from d2m2n.experiments.figures import plt, style
 from d2m2n.io import atomic_save
 from d2m2n.maps.generate import generate_scenarios
 from d2m2n.sweep import Plan, Task, run_plan
@@ -277,14 +277,14 @@ def plot_messages(path: str | os.PathLike, result: dict) -> None:
         )
         for agent in ("d2m2n", "d2m2n-own"):
             mine = [p for p in pts if p["agent"] == agent]
-            c, marker, label = AGENT_STYLE.get(agent, ("#333333", ".", agent))
+            c, marker, label = style(agent)
             for key, ls, mfc, what, _ in kinds:
                 have = sorted((p[key], p["spl"]) for p in mine if key in p)
                 if have:
                     what = what.format(max(x for x, _ in have))
                     xs, ys = zip(*have, strict=True)
                     ax.plot(xs, ys, ls, color=c, marker=marker, mfc=mfc, label=f"{label} ({what})")
-        c, marker, label = AGENT_STYLE.get("oracle", ("#000000", "*", "Oracle"))
+        c, marker, label = style("oracle")
         for p in pts:
             if p["agent"] != "oracle":
                 continue

@@ -52,6 +52,8 @@ from d2m2n.world.scenarios import Scenarios, leg_lengths
 ACTIVE, FINISHED, FAILED = 0, 1, 2
 COORDINATION = ("pibt", "central", "none")
 TIE_STREAM = 0x5EED  # the seed stream of the coordination's tie-breaks, apart from the noise's
+TEAM = 4
+"""The paper's default team size; :class:`WorldConfig` holds its default view (7×7) and range (8)."""
 
 
 @dataclass(frozen=True)
