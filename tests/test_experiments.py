@@ -530,6 +530,7 @@ def test_full_reproduce_trains_e1_by_steps_when_asked(tmp_path):
     """``--e1-steps``: every E1 cell of the full run trains that many steps, and the report's
     resume command keeps the length (a resume with another one would retrain the cells)."""
     from d2m2n.checkpoints import choose_memory
+    from d2m2n.experiments import RunSettings
     from d2m2n.experiments.reproduce import plan_experiment, resume_command
 
     default = choose_memory("default")
@@ -541,8 +542,7 @@ def test_full_reproduce_trains_e1_by_steps_when_asked(tmp_path):
     assert resume_command(tmp_path, True, 3, default, True, 120.0, 30_000) == (
         f"d2m2n reproduce --out {tmp_path} --quick --episodes 3 --skip-e8"
     )
-    settings = {"quick": False, "episodes": 500, "command": cmd, "magat_dir": None}
-    settings |= {"device": "cpu", "models": None, "e1_budget": 300.0, "e1_steps": 30_000}
+    settings = RunSettings(False, 500, cmd, e1_budget=300.0, e1_steps=30_000)
     for name in ("e1", "e1-windows"):
         trained = [t for t in plan_experiment(name, tmp_path, settings).tasks if t.writes]
         assert trained and all(t.kwargs["steps"] == 30_000 for t in trained)
@@ -624,11 +624,11 @@ def test_full_report_sets_each_retrained_model_beside_its_shipped_twin(tmp_path)
 def test_the_full_run_finds_the_benchmark_maps_from_any_folder(tmp_path, monkeypatch):
     """A reproduction started outside the checkout still runs E8 on the benchmark's maps (it
     used to fall back to COMPLEX alone, silently)."""
+    from d2m2n.experiments import RunSettings
     from d2m2n.experiments.reproduce import plan_experiment
 
     monkeypatch.chdir(tmp_path)
-    settings = {"quick": True, "episodes": 2, "command": "", "magat_dir": None}
-    settings |= {"device": "cpu", "models": None, "e1_budget": 300.0, "e1_steps": None}
+    settings = RunSettings(True, 2)
     tasks = plan_experiment("e8", tmp_path / "e8", settings).tasks
     assert {t.kwargs["family"] for t in tasks} == {"complex", "mapf"}
     assert all((t.kwargs["maps_dir"] / "room-64-64-8.map").is_file() for t in tasks)

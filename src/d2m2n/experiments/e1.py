@@ -26,6 +26,7 @@ import numpy as np
 from d2m2n.checkpoints import load_checkpoint, read_card, shipped_checkpoint
 from d2m2n.configs import command_line, flag
 from d2m2n.errors import D2M2NError
+from d2m2n.experiments import Experiment, RunSettings, section
 from d2m2n.io import atomic_write_bytes, atomic_write_json
 from d2m2n.maps.generators import make_grids
 from d2m2n.memory_eval import evaluate_memory
@@ -407,3 +408,32 @@ def command(cfg: E1Config, out: Path, **sweep) -> str:
     stem = out / result_name(cfg.protocol)
     drift = f" and {out / 'e1-drift.png'}" if cfg.protocol == "walks" else ""
     return f"{stem.with_suffix('.md').read_text()}\nwrote {stem}.json, {stem}.md{drift}"
+
+
+def plan_run(name: str, out: Path, run: RunSettings) -> Plan:
+    """E1 (``e1``: along walks; ``e1-windows``: the paper's protocol) in ``d2m2n reproduce``."""
+    n = run.episodes
+    return plan_e1(
+        out,
+        protocol="walks" if name == "e1" else "windows",
+        budget=E1Config.budget if run.e1_budget is None else run.e1_budget,
+        steps=run.e1_steps,
+        quick=run.quick,
+        maps=min(500, 5 * n),
+        pairs=min(2000, 20 * n),
+        walks=min(500, 5 * n),
+        device=run.device,
+        command=run.command,
+    )
+
+
+def report(results: dict, quick: bool, missing: dict) -> list[str]:
+    """The report's E1 sections: along walks, then the paper's protocol."""
+    return [
+        line
+        for name in ("e1", "e1-windows")
+        for line in section(REPORT_TITLES[name], name, results, missing, report_section)
+    ]
+
+
+EXPERIMENT = Experiment(("e1", "e1-windows"), plan_run, report, headline_rows)

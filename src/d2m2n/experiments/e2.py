@@ -25,6 +25,7 @@ from d2m2n.checkpoints import load_checkpoint, shipped_checkpoint, shipped_name,
 from d2m2n.configs import command_line
 from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import evaluate
+from d2m2n.experiments import Experiment, RunSettings, section
 from d2m2n.io import atomic_write_bytes, atomic_write_json
 from d2m2n.maps.generate import generate_scenarios
 from d2m2n.maps.labels import LabelSet, load_map_hashes, make_labels, map_hashes, unseen
@@ -576,3 +577,32 @@ def command(cfg: E2Config, out: Path, **sweep) -> str:
     res = run_e2(out, cfg.quick, maps_dir=maps_dir, **kw, **sweep)
     wrote = f"wrote {out / 'e2.json'} and {out / 'e2.md'}; below target: {missed(res)}"
     return f"{(out / 'e2.md').read_text()}\n{wrote}"
+
+
+def plan_run(name: str, out: Path, run: RunSettings) -> Plan:
+    """E2 in ``d2m2n reproduce``: the quick run at its sample sizes, without MovingAI crops."""
+    maps_dir = checkout_maps()
+    return plan_e2(
+        out,
+        quick=run.quick,
+        maps_dir=maps_dir if maps_dir.is_dir() and not run.quick else None,
+        episodes=run.episodes if run.quick else None,
+        states=200 * run.episodes if run.quick else None,
+        magat_dir=run.magat_dir,
+        device=run.device,
+        command=run.command,
+    )
+
+
+def report(results: dict, quick: bool, missing: dict) -> list[str]:
+    """The report's E2 section."""
+    return section(REPORT_TITLE, "e2", results, missing, report_section)
+
+
+EXPERIMENT = Experiment(
+    ("e2",),
+    plan_run,
+    report,
+    lambda results: headline_rows(results["e2"]) if "e2" in results else [],
+    uses=frozenset({"magat"}),
+)

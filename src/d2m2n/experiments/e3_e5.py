@@ -24,6 +24,7 @@ from d2m2n.agents import AGENTS, NAMES
 from d2m2n.checkpoints import MemoryChoice, choose_memory
 from d2m2n.configs import command_line
 from d2m2n.evaluation import evaluate
+from d2m2n.experiments import Experiment, RunSettings
 from d2m2n.experiments.figures import line, plt, style
 from d2m2n.io import atomic_save, atomic_write_json
 from d2m2n.maps.generate import generate_scenarios
@@ -546,9 +547,14 @@ def report_block(results: dict, quick: bool, missing: dict) -> list[str]:
     return lines
 
 
-def headline_rows(results: dict, spl) -> list[str]:
-    """E3's (both styles, and with bodies), E4's and E5's rows of the headline table (``spl``:
-    an agent's SPL cell of a point's agents)."""
+def _spl2(point: dict, agent: str) -> str:
+    v = point.get(agent)
+    return "—" if v is None else f"{v['spl']:.2f}"
+
+
+def headline_rows(results: dict) -> list[str]:
+    """E3's (both styles, and with bodies), E4's and E5's rows of the headline table."""
+    spl = _spl2
     lines = []
     pe3 = (results.get("e3") or results.get("e3-authors") or {}).get("paper")
     for e, what in (
@@ -682,3 +688,30 @@ def plot_multi(path: str | os.PathLike, result: dict) -> None:
     fig.tight_layout(rect=rect)
     atomic_save(path, lambda f: fig.savefig(f, format="png"))
     plt.close(fig)
+
+
+def plan_run(name: str, out: Path, run: RunSettings) -> Plan:
+    """One of E3–E5 on one floorplan style in ``d2m2n reproduce`` (the quick run: the authors'
+    floorplans at E3's defaults only)."""
+    experiment, style = TASKS[name]
+    kw = {"defaults_only": True} if run.quick and experiment == "e3" and style != "project" else {}
+    plan = {"e3": plan_e3, "e4": plan_e4, "e5": plan_e5}[experiment]
+    return plan(
+        out,
+        run.episodes,
+        magat_dir=run.magat_dir,
+        models=run.models,
+        style=style,
+        command=run.command,
+        **kw,
+    )
+
+
+EXPERIMENT = Experiment(
+    tuple(result_name(e, s) for s in STYLE_SEED for e in ("e3", "e4", "e5")),
+    plan_run,
+    report_block,
+    headline_rows,
+    quick_leaves_out=("e4-authors", "e5-authors"),
+    uses=frozenset({"d2m2n", "magat"}),
+)

@@ -38,7 +38,7 @@ from d2m2n.agents import AGENTS, label
 from d2m2n.configs import command_line, flag
 from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import evaluate
-from d2m2n.experiments import save_result, table_start
+from d2m2n.experiments import Experiment, RunSettings, save_result, table_start
 from d2m2n.experiments.figures import RULE_NAMES, plt, style
 from d2m2n.io import atomic_save
 from d2m2n.maps.generate import generate_scenarios
@@ -635,3 +635,33 @@ def plot_e8_scale(path: str | os.PathLike, result: dict, robots: int | None = No
     fig.tight_layout()
     atomic_save(path, lambda f: fig.savefig(f, format="png"))
     plt.close(fig)
+
+
+def plan_run(name: str, out: Path, run: RunSettings) -> Plan:
+    """E8 in ``d2m2n reproduce``: the quick run makes the headline's points only."""
+    maps_dir = checkout_maps()
+    quick = run.quick
+    return plan_e8(
+        out,
+        min(run.episodes, QUICK["episodes"] if quick else EPISODES),
+        SIZES,
+        tuple(sorted({k for _, _, k in HEADLINE})) if quick else TEAMS,
+        FAMILIES if (maps_dir / "room-64-64-8.map").is_file() else ("complex",),
+        maps_dir,
+        command=run.command,
+        only=tuple(HEADLINE) if quick else None,
+    )
+
+
+def report(results: dict, quick: bool, missing: dict) -> list[str]:
+    """The report's E8 section (nothing when the run left E8 out)."""
+    if "e8" in results:
+        return report_section(results["e8"])
+    if "e8" in missing:
+        return ["## E8 — scale (beyond the paper)", "", f"Missing: {missing['e8']}.", ""]
+    return []
+
+
+EXPERIMENT = Experiment(
+    ("e8",), plan_run, report, lambda results: headline_rows(results.get("e8")), beyond=True
+)

@@ -25,7 +25,7 @@ from typing import ClassVar
 from d2m2n.agents import agent_spec, label
 from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import evaluate
-from d2m2n.experiments import save_result, table_start
+from d2m2n.experiments import Experiment, RunSettings, save_result, section, table_start
 from d2m2n.experiments.figures import plt, style
 from d2m2n.io import atomic_save
 from d2m2n.sweep import Plan, Task, run_plan
@@ -242,3 +242,19 @@ def plot_mapf(path: str | os.PathLike, result: dict) -> None:
     fig.tight_layout()
     atomic_save(path, lambda f: fig.savefig(f, format="png"))
     plt.close(fig)
+
+
+def plan_run(name: str, out: Path, run: RunSettings) -> Plan:
+    """The MAPF-benchmark sweep in ``d2m2n reproduce`` (the quick run: its quick preset)."""
+    cfg = MapfConfig(**(MapfConfig.QUICK if run.quick else {}))
+    return plan_mapf(out, cfg, command=run.command)
+
+
+def report(results: dict, quick: bool, missing: dict) -> list[str]:
+    """The report's MAPF-benchmark section (nothing when the run left it out)."""
+    if "mapf" in results or "mapf" in missing:
+        return section(REPORT_TITLE, "mapf", results, missing, report_section)
+    return []
+
+
+EXPERIMENT = Experiment(("mapf",), plan_run, report, beyond=True)

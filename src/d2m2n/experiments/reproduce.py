@@ -1,9 +1,7 @@
-"""``d2m2n reproduce``: every experiment of the paper into one folder and one ``report.md``.
-
-E1 (memory table and drift), E2 (VIN table), E3–E5 (multi-robot curves), E6 (qualitative
-example), E7 (dataset samples), and beyond the paper E8 (scale: map and team size, collisions)
-and the MAPF-benchmark sweep with bodies (``skip_e8`` leaves both out); the report sets each number beside the paper's, with sample
-counts and seeds, and links the figures. ``--quick`` uses the shipped checkpoints and small
+"""``d2m2n reproduce``: every experiment of :mod:`d2m2n.experiments.registry` into one folder and
+one ``report.md``, a loop over the registry (each experiment plans its tasks, writes its section
+and its headline rows; ``skip_e8`` leaves out those beyond the paper's scale); the report sets
+each number beside the paper's, with sample counts and seeds, and links the figures. ``--quick`` uses the shipped checkpoints and small
 samples. The full run evaluates at the experiments' full sizes and trains every model it uses
 from scratch: E1's 18 memories and E1-WINDOWS' 16 at ``e1_budget`` seconds each (or
 ``e1_steps`` optimizer steps), E2's extra training seeds and ablation, every MAGAT with the
@@ -22,21 +20,20 @@ from pathlib import Path
 from d2m2n.checkpoints import MemoryChoice, choose_memory
 from d2m2n.configs import command_line
 from d2m2n.errors import D2M2NError
+from d2m2n.experiments import RunSettings
 from d2m2n.experiments.e1 import E1Config
+from d2m2n.experiments.registry import BY_NAME, EXPERIMENTS, names_using
 from d2m2n.io import atomic_write_bytes
 from d2m2n.sweep import Plan, SweepFailed, Task, run_tasks
 
-MULTI = ("e3", "e4", "e5", "e3-authors", "e4-authors", "e5-authors")
+MULTI = names_using("d2m2n")
 """The experiments that evaluate D2M2N on a memory: E3–E5 on both floorplan styles."""
-MAGAT_USERS = ("e2", *MULTI)  # the experiments that evaluate MAGAT
-QUICK_LEAVES_OUT = ("e4-authors", "e5-authors")
-"""``--quick`` runs the authors' floorplans at E3's defaults only (it must stay short)."""
-BEYOND_SCALE = ("e8", "mapf")
-"""What ``skip_e8`` leaves out: E8 and the MAPF-benchmark sweep with bodies (both beyond the
-paper, on the shipped checkpoints in the full run too)."""
-UNTRAINED = ("e8", "mapf", "e1", "e1-windows")
-"""The experiments that use no model the full run retrains: E8 and the MAPF sweep run the
-shipped checkpoints, E1 trains memories of its own."""
+MAGAT_USERS = names_using("magat")
+"""The experiments that evaluate MAGAT."""
+UNTRAINED = tuple(n for x in EXPERIMENTS if not x.uses for n in x.names)
+"""The experiments that use no model the full run retrains: those of their tasks that keep a
+result file run beside the trainings (E1 trains memories of its own; E6, E7, E8 and the MAPF
+sweep run the shipped checkpoints)."""
 E1_BUDGET = E1Config.budget
 """Seconds of training per E1 memory in the full run, unless steps are given."""
 
@@ -168,107 +165,20 @@ def train_d2m2n_models(
     return paths
 
 
-ORDER = (
-    "e8",
-    "mapf",
-    "e2",
-    "e3",
-    "e4",
-    "e5",
-    "e3-authors",
-    "e4-authors",
-    "e5-authors",
-    "e1",
-    "e1-windows",
-    "e6",
-    "e7",
-)
-"""Experiments, the longest first (the quick run's order when they run side by side)."""
-
-
 def experiments(quick: bool, skip_e8: bool = False) -> tuple[str, ...]:
-    """The experiments a run makes, in :data:`ORDER`."""
+    """The results a run makes, in the registry's order."""
     return tuple(
-        e
-        for e in ORDER
-        if not (quick and e in QUICK_LEAVES_OUT) and not (skip_e8 and e in BEYOND_SCALE)
+        n
+        for x in EXPERIMENTS
+        if not (skip_e8 and x.beyond)
+        for n in x.names
+        if not (quick and n in x.quick_leaves_out)
     )
 
 
-def plan_experiment(name: str, d: Path, settings: dict) -> Plan:
-    """The experiment ``name`` as a sweep into ``d`` with the reproduction's ``settings``: E3–E5
-    one task a point, E8 one an agent and rule at a point, E1 one a cell, E2 one a cell,
-    training seed and recipe, E6 and E7 one task each."""
-    from d2m2n.experiments import e3_e5, e8
-    from d2m2n.experiments.e1 import plan_e1
-    from d2m2n.experiments.e2 import plan_e2
-    from d2m2n.experiments.e6 import run_e6
-    from d2m2n.experiments.e7 import run_e7
-    from d2m2n.maps.movingai import checkout_maps
-
-    quick, n, command = settings["quick"], settings["episodes"], settings["command"]
-    magat_dir, device = settings["magat_dir"], settings["device"]
-    maps_dir = checkout_maps()
-    if name in MULTI:
-        experiment, style = e3_e5.TASKS[name]
-        kw = {"defaults_only": True} if quick and experiment == "e3" and style != "project" else {}
-        plan = getattr(e3_e5, f"plan_{experiment}")
-        return plan(
-            d,
-            n,
-            magat_dir=magat_dir,
-            models=settings["models"],
-            style=style,
-            command=command,
-            **kw,
-        )
-    if name == "e8":
-        return e8.plan_e8(
-            d,
-            min(n, e8.QUICK["episodes"] if quick else e8.EPISODES),
-            e8.SIZES,
-            tuple(sorted({k for _, _, k in e8.HEADLINE})) if quick else e8.TEAMS,
-            e8.FAMILIES if (maps_dir / "room-64-64-8.map").is_file() else ("complex",),
-            maps_dir,
-            command=command,
-            only=tuple(e8.HEADLINE) if quick else None,  # quick: the headline's points
-        )
-    if name == "mapf":
-        from d2m2n.experiments import mapf
-
-        cfg = mapf.MapfConfig(**(mapf.MapfConfig.QUICK if quick else {}))
-        return mapf.plan_mapf(
-            d,
-            cfg,
-            command=command,
-        )
-    if name in ("e1", "e1-windows"):
-        return plan_e1(
-            d,
-            protocol="walks" if name == "e1" else "windows",
-            budget=settings["e1_budget"],
-            steps=settings["e1_steps"],
-            quick=quick,
-            maps=min(500, 5 * n),
-            pairs=min(2000, 20 * n),
-            walks=min(500, 5 * n),
-            device=device,
-            command=command,
-        )
-    if name == "e2":
-        return plan_e2(
-            d,
-            quick=quick,
-            maps_dir=maps_dir if maps_dir.is_dir() and not quick else None,
-            episodes=n if quick else None,
-            states=200 * n if quick else None,
-            magat_dir=magat_dir,
-            device=device,
-            command=command,
-        )
-    fn = run_e6 if name == "e6" else run_e7
-    task = Task(name, fn, {"out": d}, command=command, cost=1, writes=True)
-    return Plan(name.upper(), [task], lambda results: results[name])
+def plan_experiment(name: str, d: Path, run: RunSettings) -> Plan:
+    """The result ``name`` as a sweep into ``d``: its experiment's plan."""
+    return BY_NAME[name].plan(name, d, run)
 
 
 def resume_command(
@@ -332,19 +242,20 @@ def run_reproduce(
         if done.is_file() and json.loads(done.read_text()).get("complete", True):
             results[name] = json.loads(done.read_text())
     todo = [name for name in names if name not in results]
-    settings = {
-        "quick": quick,
-        "episodes": n,
-        "e1_budget": e1_budget,
-        "e1_steps": e1_steps,
-        "device": device,
-        "magat_dir": magat_dir,
-        "models": e3_e5.memory_models(memory) if quick else None,
-        "command": command,
-    }
+    settings = RunSettings(
+        quick,
+        n,
+        command,
+        device,
+        magat_dir,
+        e3_e5.memory_models(memory) if quick else None,
+        e1_budget,
+        e1_steps,
+    )
     # the full run first trains what the experiments use: E3-E5's VIN and memory, every MAGAT
     if not quick and todo:
-        tasks, settings["models"] = d2m2n_model_tasks(out / "models", device, memory, command)
+        tasks, models = d2m2n_model_tasks(out / "models", device, memory, command)
+        settings = replace(settings, models=models)
         if any(e in MAGAT_USERS for e in todo):
             tasks += recipe_tasks(magat_dir, device=device, command=command)
         # ... and where its last trainings leave a worker idle, it runs the tasks of the
@@ -502,21 +413,12 @@ def headline(
     """The README's headline table: each experiment's key rows beside the paper's (``memory``:
     the D2M2N columns' memory, when not the default; ``missing``: experiments that did not
     finish, by name, with why — their rows are left out and named below the table)."""
-    from d2m2n.experiments import e1, e2, e3_e5, e8
-
-    def spl(res: dict, agent: str) -> str:
-        v = res.get(agent)
-        return "—" if v is None else f"{v['spl']:.2f}"
-
     tag = f" ({memory})" if memory else ""
     lines = [
         f"| result (held-out) | D2M2N{tag} | D2M2N + own map{tag} | MAGAT | Oracle "
         "| paper D2M2N / MAGAT |",
         "|---|---|---|---|---|---|",
-        *(e2.headline_rows(results["e2"]) if "e2" in results else []),
-        *e3_e5.headline_rows(results, spl),
-        *e1.headline_rows(results),
-        *e8.headline_rows(results.get("e8")),
+        *(row for x in EXPERIMENTS for row in x.headline(results)),
         "",
         f"{episodes} held-out episodes per multi-robot point; `d2m2n reproduce` writes this table "
         "(`headline.md`) and the E3 figure (`e3/e3.png`).",
@@ -542,12 +444,11 @@ def report(
     missing: dict | None = None,
     costs: list[str] | None = None,
 ) -> str:
-    """The Markdown report: each experiment's section (its own ``report_section``) in turn,
+    """The Markdown report: each experiment's section (its ``EXPERIMENT.report``) in the
+    registry's order,
     after the ``costs`` lines (:func:`trainings_section` in a full run,
     :func:`task_seconds`); an experiment in ``missing`` (did not finish) is named with why and
     how to resume."""
-    from d2m2n.experiments import e1, e2, e3_e5, e6, e7, e8, mapf
-
     missing = missing or {}
     mode = "quick (shipped checkpoints, small samples)" if quick else "full (every model retrained)"
     lines = [
@@ -562,25 +463,8 @@ def report(
         *(costs or []),
     ]
 
-    def section(name: str, title: str, body) -> None:
-        lines.extend([f"## {title}", ""])
-        if name in results:
-            lines.extend(body(results[name]))
-        else:
-            lines.extend([f"Missing: {missing.get(name, 'not run')}.", ""])
-
-    for name in ("e1", "e1-windows"):
-        section(name, e1.REPORT_TITLES[name], e1.report_section)
-    section("e2", e2.REPORT_TITLE, e2.report_section)
-    lines += e3_e5.report_block(results, quick, missing)
-    section("e6", e6.REPORT_TITLE, e6.report_section)
-    section("e7", e7.REPORT_TITLE, e7.report_section)
-    if "e8" in results:
-        lines += e8.report_section(results["e8"])
-    elif "e8" in missing:
-        lines += ["## E8 — scale (beyond the paper)", "", f"Missing: {missing['e8']}.", ""]
-    if "mapf" in results or "mapf" in missing:
-        section("mapf", mapf.REPORT_TITLE, mapf.report_section)
+    for x in EXPERIMENTS:
+        lines += x.report(results, quick, missing)
     return "\n".join(lines) + "\n"
 
 
