@@ -449,11 +449,11 @@ def test_e8_tiny_resumes_and_is_in_the_report(tmp_path, monkeypatch):
     res = e8.run_e8(tmp_path, episodes=2, sizes=(16, 32), teams=(2,), progress=False)
     assert len(res["points"]) == 3 * 3  # complex 16, 32; mapf 32; each under three rules
     by = {(p["family"], p["size"], p["rule"]): p for p in res["points"]}
-    assert set(by[("complex", 16, "ignore")]["agents"]) == set(e8.AGENTS)
+    assert set(by[("complex", 16, "ignore")]["agents"]) == set(e8.LINEUP)
     assert by[("complex", 16, "pibt")]["collisions"] == "block"
     assert by[("complex", 16, "pibt")]["agents"]["expert"]["csr"] == 1.0  # 2 robots always pass
     p = by[("mapf", 32, "freeze")]
-    assert set(p["agents"]) == set(e8.AGENTS)
+    assert set(p["agents"]) == set(e8.LINEUP)
     from d2m2n.checkpoints import load_memory
 
     grid = load_memory("default", 32)[0]
