@@ -696,3 +696,14 @@ def test_the_full_run_fills_its_trainings_sweep_with_the_experiments_that_need_n
     assert {"e2", "e3", "e6"} <= set(second) and set(first[trains:]) <= set(second)
     kept = {t.key: t.result for t in sweeps[1]}
     assert all(kept[t.key] == t.result for t in sweeps[0][trains:])
+
+
+def test_e8_and_the_shared_episodes_agree_on_the_families_and_seeds():
+    """E8 writes its families out for ``--help``; the shared episodes' seeds follow the same
+    order, and the message-size experiment reads E3's and E8's files through them."""
+    from d2m2n.experiments import e8, episodes, messages
+
+    assert e8.FAMILIES == episodes.E8_FAMILIES
+    assert e8.point_seed("mapf", 64, 16) == 8_000_029 + 100_000 + 64_000 + 16
+    assert messages.seed_of(64) == e8.point_seed("mapf", 64, 16)
+    assert messages.seed_of(16) == 9_000_017 + 100 * 3  # E3's robots sweep at its 4 robots

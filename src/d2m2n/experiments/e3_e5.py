@@ -25,27 +25,16 @@ from d2m2n.checkpoints import MemoryChoice, choose_memory
 from d2m2n.configs import command_line
 from d2m2n.evaluation import evaluate
 from d2m2n.experiments import Experiment, RunSettings
+from d2m2n.experiments.episodes import E3_DEFAULTS as DEFAULTS
+from d2m2n.experiments.episodes import E3_SEED as SEED
+from d2m2n.experiments.episodes import E3_SWEEPS as SWEEPS
+from d2m2n.experiments.episodes import STYLE_SEED
 from d2m2n.experiments.figures import line, plt, style
 from d2m2n.io import atomic_save, atomic_write_json
 from d2m2n.maps.generate import generate_scenarios
 from d2m2n.sweep import Plan, Task, run_plan
-from d2m2n.world.sim import TEAM, WorldConfig
 
-DEFAULTS = {
-    "robots": TEAM,
-    "comm_range": WorldConfig.comm_range,
-    "fov": WorldConfig.fov,
-    "noise": WorldConfig.noise,
-}
-"""E3's defaults: the paper's team, view and range, no noise; every sweep varies one of them."""
-SWEEPS = {
-    "robots": [1, 2, 3, 4, 5, 6],
-    "comm_range": [4, 6, 8, 10, 12, 14],
-    "fov": [5, 7, 9, 11, 13, 15],
-}
 NOISE = [0.0, 0.005, 0.01, 0.02, 0.05]
-SEED = 9_000_017  # scenario seeds, far from any training seed
-STYLE_SEED = {"project": 0, "authors": 50_000}  # added to every point's seed: maps of their own
 # Paper numbers (D2M2N, MAGAT); E3's figure gives no table, only D2M2N ≈ 0.66, MAGAT ≈ 0.13 and
 # Oracle ≈ D2M2N + 0.2 at the defaults.
 PAPER = {

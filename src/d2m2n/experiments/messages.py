@@ -22,7 +22,14 @@ from pathlib import Path
 
 from d2m2n.configs import command_line
 from d2m2n.evaluation import evaluate
-from d2m2n.experiments import e3_e5, save_result
+from d2m2n.experiments import save_result
+from d2m2n.experiments.episodes import (
+    E3_DEFAULTS,
+    STYLE_SEED,
+    e3_defaults_seed,
+    e8_point_seed,
+    e8_scenarios,
+)
 from d2m2n.experiments.figures import plt, style
 from d2m2n.io import atomic_save
 from d2m2n.maps.generate import generate_scenarios
@@ -35,32 +42,22 @@ SETTINGS = {16: ("complex", 4), 32: ("complex", 8), 64: ("mapf", 16)}
 """Map size → (maps, robots) of the messages experiment: E3's defaults, then E8's points."""
 
 
-def defaults_seed(style: str = "project") -> int:
-    """The seed of E3's scenario file at its defaults (the robots sweep's point of 4 robots)."""
-    i = e3_e5.SWEEPS["robots"].index(e3_e5.DEFAULTS["robots"])
-    return e3_e5.SEED + 100 * i + e3_e5.STYLE_SEED[style]
-
-
 def seed_of(size: int, style: str = "project") -> int:
     """The seed of one size's file (and of its evaluation): E3's at 16, E8's point above."""
     if size == SIZE:
-        return defaults_seed(style)
-    from d2m2n.experiments import e8
-
+        return e3_defaults_seed(style)
     family, robots = SETTINGS[size]
-    return e8.point_seed(family, size, robots)
+    return e8_point_seed(family, size, robots)
 
 
 def scenarios(size: int, episodes: int, style: str = "project"):
-    """The held-out file of one size (and its seed): E3's defaults at 16, E8's point above."""
+    """The held-out file of one size: E3's defaults at 16, E8's point above."""
     if size == SIZE:
-        seed = defaults_seed(style)
-        robots = e3_e5.DEFAULTS["robots"]
+        seed = e3_defaults_seed(style)
+        robots = E3_DEFAULTS["robots"]
         return generate_scenarios("complex", SIZE, episodes, robots=robots, seed=seed, style=style)
-    from d2m2n.experiments import e8
-
     family, robots = SETTINGS[size]
-    return e8.scenarios(family, size, robots, episodes)
+    return e8_scenarios(family, size, robots, episodes)
 
 
 def _run(
@@ -77,7 +74,7 @@ def _run(
     r = evaluate(
         sc,
         agent,
-        fov=e3_e5.DEFAULTS["fov"],
+        fov=E3_DEFAULTS["fov"],
         comm_range=comm_range,
         seed=seed,
         memory=memory,
@@ -126,7 +123,8 @@ class MessagesConfig:
             raise D2M2NError(
                 f"messages: sizes {bad} unknown (choose from {sorted(SETTINGS)}), or no episodes"
             )
-        e3_e5.result_name("e3", self.style)
+        if self.style not in STYLE_SEED:
+            raise D2M2NError(f"unknown style {self.style!r}; choose one of {', '.join(STYLE_SEED)}")
         choose_memory(self.memory)
 
 
@@ -144,7 +142,7 @@ def plan_messages(
     cfg = MessagesConfig(episodes, tuple(bits), str(memory), style, tuple(sizes))
     cfg.check()
     command = command or command_line("d2m2n experiment messages", cfg, out=out)
-    c8 = e3_e5.DEFAULTS["comm_range"]
+    c8 = E3_DEFAULTS["comm_range"]
     runs = [(s, a, b, c8) for s in sizes for a in AGENTS for b in (*bits, None)]
     runs += [(s, "oracle", None, c) for s in sizes for c in (c8, 0)]
     name = lambda s, a, b, c: (  # noqa: E731
@@ -191,9 +189,9 @@ def plan_messages(
                 for s in sizes
             },
             "episodes": episodes,
-            "seed": defaults_seed(style),
+            "seed": e3_defaults_seed(style),
             "memory": memory,
-            "defaults": e3_e5.DEFAULTS,
+            "defaults": E3_DEFAULTS,
             "points": points,
         }
 
