@@ -7,7 +7,7 @@ from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import ClassVar
 
-from d2m2n import metrics
+from d2m2n import __version__, metrics
 from d2m2n.agents import AGENTS, NAMES
 from d2m2n.agents.make import make_agent
 from d2m2n.configs import check_message_bits, flag
@@ -176,134 +176,143 @@ def evaluate(
     )
     world.check()
     cfg.check()
-    fov, comm_range, noise = world.fov, world.comm_range, world.noise
-    collisions, corner_cutting, coordination = (
-        world.collisions,
-        world.corner_cutting,
-        world.coordination,
-    )
-    agent, full_observability, seed, paths = cfg.agent, cfg.full_observability, cfg.seed, cfg.paths
-    dataset, messages, threshold, message_bits = (
-        cfg.dataset,
-        cfg.messages,
-        cfg.threshold,
-        cfg.message_bits,
-    )
-    from d2m2n import __version__
+    _check_scenarios(sc, cfg, world)
+    policy = make_agent(cfg.agent, cfg.full_observability, **_agent_options(sc, cfg, world))
+    t0 = time.perf_counter()
+    extra: dict = {}
+    if cfg.full_observability:
+        res = rollout_full_observability(sc, policy, world.corner_cutting, deadlock=True)
+    else:
+        res = simulate(sc, policy, world, cfg.seed, record_paths=cfg.paths is not None)
+        extra = _world_metrics(res, policy, world, cfg.messages)
+    if cfg.paths is not None:
+        from d2m2n.world.paths import save_paths
 
-    if paths is not None and full_observability:
+        meta = {
+            "agent": cfg.agent,
+            "world": asdict(world),
+            "seed": cfg.seed,
+            "version": __version__,
+        }
+        save_paths(cfg.paths, res.paths, res.present, meta)
+    out = summarize(sc, res)
+    out.update(extra)
+    out.update({"wall_seconds": time.perf_counter() - t0, **_settings(sc, cfg, world, policy)})
+    return out
+
+
+def _check_scenarios(sc: Scenarios, cfg: EvaluateConfig, world: WorldConfig) -> None:
+    """What ``sc`` must allow under ``cfg`` and ``world``, checked before any work."""
+    if cfg.paths is not None and cfg.full_observability:
         raise D2M2NError(
             f"{flag('paths')} records the multi-robot world, not {flag('full_observability')}"
         )
-    if collisions == "block" and not full_observability:
+    if world.collisions == "block" and not cfg.full_observability:
         from d2m2n.world.sim import check_bodies
 
-        check_bodies(sc)  # before any work
-    if corner_cutting != bool(sc.meta.get("corner_cutting", True)):
-        validate(sc, "scenarios", corner_cutting)  # every leg must be reachable under this rule
+        check_bodies(sc)
+    if world.corner_cutting != bool(sc.meta.get("corner_cutting", True)):
+        validate(sc, "scenarios", world.corner_cutting)  # every leg reachable under this rule
+
+
+def _agent_options(sc: Scenarios, cfg: EvaluateConfig, world: WorldConfig) -> dict:
+    """The options :func:`~d2m2n.agents.make.make_agent` builds ``cfg.agent`` with; one line
+    for an option the agent does not take."""
+    agent = cfg.agent
     h, w = sc.grids.shape[1:]
+    dataset = cfg.dataset
     if dataset is None and sc.meta.get("generator") in ("simple", "complex"):
         dataset = sc.meta["generator"]
-    extra_opts = {} if cfg.belief is None else {"belief": cfg.belief}
+    extra = {} if cfg.belief is None else {"belief": cfg.belief}
     if cfg.recent is not None:  # else the agent's default
-        extra_opts["recent"] = cfg.recent
-
+        extra["recent"] = cfg.recent
     # d2m2n, d2m2n-own only: quantised messages; the planning threshold (else the card's)
-    for name, value in (("message_bits", message_bits), ("threshold", threshold)):
+    for name, value in (("message_bits", cfg.message_bits), ("threshold", cfg.threshold)):
         if value is not None:
             if agent not in ("d2m2n", "d2m2n-own"):
                 raise D2M2NError(f"{flag(name)} is for d2m2n and d2m2n-own, not {agent}")
-            extra_opts[name] = value
-    if messages != "full":  # incremental messages: d2m2n, d2m2n-own and the Oracle
-        if agent not in ("d2m2n", "d2m2n-own", "oracle") or full_observability:
+            extra[name] = value
+    if cfg.messages != "full":  # incremental messages
+        if not AGENTS[agent].delta_messages or cfg.full_observability:
+            takers = ", ".join(a for a in NAMES if AGENTS[a].delta_messages)
             raise D2M2NError(
-                f"{flag('messages')} {messages} is for d2m2n, d2m2n-own and oracle in the "
-                f"multi-robot world, not {agent}"
-                + (f" with {flag('full_observability')}" if full_observability else "")
+                f"{flag('messages')} {cfg.messages} is for {takers} in the multi-robot world, "
+                f"not {agent}"
+                + (f" with {flag('full_observability')}" if cfg.full_observability else "")
             )
-        extra_opts["messages"] = messages
-    policy = make_agent(
-        agent,
-        full_observability,
-        corner_cutting=corner_cutting,
-        checkpoint=cfg.checkpoint,
-        vin_scope=cfg.vin_scope,
-        dataset=dataset,
-        size=h if h == w else None,
-        device=cfg.device,
-        grids=sc.grids,
-        memory=cfg.memory,
-        fov=fov,
-        sample=cfg.sample,
-        seed=seed,
-        repair=cfg.repair,
-        avoid_robots=cfg.avoid_robots,
-        **extra_opts,
-    )
-    t0 = time.perf_counter()
-    extra: dict = {}
-    if full_observability:
-        res = rollout_full_observability(sc, policy, corner_cutting, deadlock=True)
-    else:
-        res = simulate(sc, policy, world, seed, record_paths=paths is not None)
-        msg = int(policy.message_bytes())
-        extra = team_metrics(res.on_goal, res.goal_time) | {
-            "neighbours_per_step": res.neighbours,
-            "message_bytes": msg,
-            "bytes_received_per_robot_step": res.neighbours * msg,
-            "robot_steps": res.robot_steps,
-            "collisions": collisions,
-            "coordination": coordination if collisions == "block" else None,
-            "coordination_bytes_per_robot_step": res.coordination_bytes,
-            "coordination_fallbacks": res.fallbacks,
-            "horizon_steps": int(res.horizon.max()),
-            "blocked_moves": res.blocked,
-            "blocked_per_robot_step": res.blocked / max(res.correct.size, 1),
-            "messages": messages,
-        }
-        stats = getattr(policy, "message_stats", lambda: None)()
-        if stats is not None:  # incremental messages: what the links really carried
-            extra |= {
-                "message_bytes": round(stats["message_bytes"], 2),
-                "message_bytes_full": msg,
-                "message_bytes_max": stats["message_bytes_max"],
-                "messages_sent": stats["messages_sent"],
-                "bytes_received_per_robot_step": stats["bytes_sent"] / max(res.robot_steps, 1),
-            }
-    if paths is not None:
-        from d2m2n import __version__
-        from d2m2n.world.paths import save_paths
+        extra["messages"] = cfg.messages
+    return {
+        "corner_cutting": world.corner_cutting,
+        "checkpoint": cfg.checkpoint,
+        "vin_scope": cfg.vin_scope,
+        "dataset": dataset,
+        "size": h if h == w else None,
+        "device": cfg.device,
+        "grids": sc.grids,
+        "memory": cfg.memory,
+        "fov": world.fov,
+        "sample": cfg.sample,
+        "seed": cfg.seed,
+        "repair": cfg.repair,
+        "avoid_robots": cfg.avoid_robots,
+        **extra,
+    }
 
-        meta = {"agent": agent, "world": asdict(world), "seed": seed, "version": __version__}
-        save_paths(paths, res.paths, res.present, meta)
-    out = summarize(sc, res)
-    out.update(extra)
-    out.update(
-        {
-            "wall_seconds": time.perf_counter() - t0,
-            "agent": agent,
-            "full_observability": full_observability,
-            "fov": fov,
-            "comm_range": comm_range,
-            "noise": noise,
-            "seed": seed,
-            "corner_cutting": corner_cutting,
-            "scenario_meta": sc.meta,
-            "checkpoint": str(getattr(policy, "path", "")) or None,
-            "memory": str(getattr(policy, "memory_path", "")) or None,
-            "belief": getattr(policy, "belief_kind", None),
-            "repair": getattr(policy, "repair", None),
-            "recent": getattr(policy, "recent", None),  # d2m2n-own: None, all its readings
-            "message_bits": getattr(policy, "message_bits", None),
-            "threshold": getattr(policy, "threshold", None),
-            "variant": getattr(policy, "card", {}).get("variant"),
-            "parameters": getattr(policy, "card", {}).get("parameters"),
-            "sample": cfg.sample if agent == "magat" else None,
-            "avoid_robots": getattr(policy, "avoiding", None),
-            "version": __version__,
+
+def _world_metrics(res, policy, world: WorldConfig, messages: str) -> dict:
+    """What a multi-robot run adds to the metrics: the team's, messages, coordination, blocking."""
+    msg = int(policy.message_bytes())
+    out = team_metrics(res.on_goal, res.goal_time) | {
+        "neighbours_per_step": res.neighbours,
+        "message_bytes": msg,
+        "bytes_received_per_robot_step": res.neighbours * msg,
+        "robot_steps": res.robot_steps,
+        "collisions": world.collisions,
+        "coordination": world.coordination if world.collisions == "block" else None,
+        "coordination_bytes_per_robot_step": res.coordination_bytes,
+        "coordination_fallbacks": res.fallbacks,
+        "horizon_steps": int(res.horizon.max()),
+        "blocked_moves": res.blocked,
+        "blocked_per_robot_step": res.blocked / max(res.correct.size, 1),
+        "messages": messages,
+    }
+    stats = getattr(policy, "message_stats", lambda: None)()
+    if stats is not None:  # incremental messages: what the links really carried
+        out |= {
+            "message_bytes": round(stats["message_bytes"], 2),
+            "message_bytes_full": msg,
+            "message_bytes_max": stats["message_bytes_max"],
+            "messages_sent": stats["messages_sent"],
+            "bytes_received_per_robot_step": stats["bytes_sent"] / max(res.robot_steps, 1),
         }
-    )
     return out
+
+
+def _settings(sc: Scenarios, cfg: EvaluateConfig, world: WorldConfig, policy) -> dict:
+    """What ran: the agent, the world's rules, and the settings the agent resolved."""
+    card = getattr(policy, "card", {})
+    return {
+        "agent": cfg.agent,
+        "full_observability": cfg.full_observability,
+        "fov": world.fov,
+        "comm_range": world.comm_range,
+        "noise": world.noise,
+        "seed": cfg.seed,
+        "corner_cutting": world.corner_cutting,
+        "scenario_meta": sc.meta,
+        "checkpoint": str(getattr(policy, "path", "")) or None,
+        "memory": str(getattr(policy, "memory_path", "")) or None,
+        "belief": getattr(policy, "belief_kind", None),
+        "repair": getattr(policy, "repair", None),
+        "recent": getattr(policy, "recent", None),  # d2m2n-own: None, all its readings
+        "message_bits": getattr(policy, "message_bits", None),
+        "threshold": getattr(policy, "threshold", None),
+        "variant": card.get("variant"),
+        "parameters": card.get("parameters"),
+        "sample": cfg.sample if cfg.agent == "magat" else None,
+        "avoid_robots": getattr(policy, "avoiding", None),
+        "version": __version__,
+    }
 
 
 def summary_line(res: dict) -> str:

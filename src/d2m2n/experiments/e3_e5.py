@@ -429,6 +429,93 @@ def _spl3(point: dict, agent: str) -> str:
     return "—" if v is None else f"{v['spl']:.3f}"
 
 
+def _e3_lines(e3: dict, agents: list[str], suffix: str) -> list[str]:
+    """E3's table of its three sweeps, MAGAT sampled, the defaults with bodies, its figure."""
+    lines: list[str] = []
+    lines += [
+        "### E3 — multi-robot SPL vs robots, range, field of view (paper fig_3exp)",
+        "",
+        f"Paper at the defaults: D2M2N ≈ {e3['paper']['d2m2n']}, Oracle ≈ {e3['paper']['oracle']},"
+        f" MAGAT ≈ {e3['paper']['magat']}. {e3['episodes_per_point']} episodes per point.",
+        "",
+        "| sweep | value | " + " | ".join(agents) + " |",
+        "|---|---|" + "---|" * len(agents),
+    ]
+    for name, points in e3["sweeps"].items():
+        for p in points:
+            lines.append(
+                f"| {name} | {p['value']} | "
+                + " | ".join(_spl3(p["agents"], a) for a in agents)
+                + " |"
+            )
+    sampled = next(
+        (
+            p["agents"]
+            for p in e3["sweeps"]["robots"]
+            if "magat-sampled" in p["agents"] and "magat" in p["agents"]
+        ),
+        None,
+    )
+    if sampled:
+        m, ms = sampled["magat"], sampled["magat-sampled"]
+        lines += [
+            "",
+            f"MAGAT ({m.get('variant', 'F-128')}, {m.get('parameters', '?')} parameters) acts by "
+            f"argmax; sampling from its softmax at the defaults gives SPL {ms['spl']:.3f} "
+            f"(success {ms['success_rate']:.3f}) against {m['spl']:.3f} ({m['success_rate']:.3f}).",
+        ]
+    if "bodies" in e3:
+        b = e3["bodies"]["agents"]
+        lines += [
+            "",
+            "The defaults' episodes with bodies (collisions blocked, PIBT coordination among "
+            "robots in range), SPL (CSR): "
+            + ", ".join(
+                f"{a} {b[a]['spl']:.3f} ({b[a].get('csr', float('nan')):.2f})"
+                for a in agents
+                if a in b
+            )
+            + ".",
+        ]
+    lines += ["", f"![E3](e3{suffix}/e3{suffix}.png)", ""]
+    return lines
+
+
+def _e4_lines(e4: dict, agents: list[str], suffix: str) -> list[str]:
+    """E4's table over the noise levels beside the paper's, and its figure."""
+    lines: list[str] = []
+    lines += ["### E4 — sensor noise", ""]
+    lines += [
+        "| p | " + " | ".join(agents) + " | paper D2M2N | paper MAGAT |",
+        "|---|" + "---|" * (len(agents) + 2),
+    ]
+    for k, p in enumerate(e4["points"]):
+        lines.append(
+            f"| {p['value']} | "
+            + " | ".join(_spl3(p["agents"], a) for a in agents)
+            + f" | {e4['paper']['d2m2n'][k]} | {e4['paper']['magat'][k]} |"
+        )
+    lines += ["", f"![E4](e4{suffix}/e4{suffix}.png)", ""]
+    return lines
+
+
+def _e5_lines(e5: dict, agents: list[str], suffix: str) -> list[str]:
+    """E5's table of SPL per goal index beside the paper's, and its figure."""
+    lines: list[str] = []
+    lines += ["### E5 — multiple goals (SPL per goal index)", ""]
+    lines += [
+        "| agent | " + " | ".join(str(g + 1) for g in range(e5["goals"])) + " |",
+        "|---|" + "---|" * e5["goals"],
+    ]
+    for a in agents:
+        spls = e5["results"][a]["spl_per_goal"]
+        lines.append(f"| {a} | " + " | ".join(f"{x:.3f}" for x in spls) + " |")
+    for a, ys in e5["paper"].items():
+        lines.append(f"| paper {a} | " + " | ".join(str(x) for x in ys) + " |")
+    lines += ["", f"![E5](e5{suffix}/e5{suffix}.png)", ""]
+    return lines
+
+
 def report_lines(results: dict, suffix: str, missing: dict | None = None) -> list[str]:
     """The report's E3, E4 and E5 tables and figures of one floorplan style (``suffix``: ``""``
     or ``"-authors"``); an experiment the run left out is skipped, one that did not finish
@@ -445,77 +532,11 @@ def report_lines(results: dict, suffix: str, missing: dict | None = None) -> lis
         return lines + [""]
     agents = present[0]["agents"]
     if e3 is not None:
-        lines += [
-            "### E3 — multi-robot SPL vs robots, range, field of view (paper fig_3exp)",
-            "",
-            f"Paper at the defaults: D2M2N ≈ {e3['paper']['d2m2n']}, Oracle ≈ {e3['paper']['oracle']},"
-            f" MAGAT ≈ {e3['paper']['magat']}. {e3['episodes_per_point']} episodes per point.",
-            "",
-            "| sweep | value | " + " | ".join(agents) + " |",
-            "|---|---|" + "---|" * len(agents),
-        ]
-        for name, points in e3["sweeps"].items():
-            for p in points:
-                lines.append(
-                    f"| {name} | {p['value']} | "
-                    + " | ".join(_spl3(p["agents"], a) for a in agents)
-                    + " |"
-                )
-        sampled = next(
-            (
-                p["agents"]
-                for p in e3["sweeps"]["robots"]
-                if "magat-sampled" in p["agents"] and "magat" in p["agents"]
-            ),
-            None,
-        )
-        if sampled:
-            m, ms = sampled["magat"], sampled["magat-sampled"]
-            lines += [
-                "",
-                f"MAGAT ({m.get('variant', 'F-128')}, {m.get('parameters', '?')} parameters) acts by "
-                f"argmax; sampling from its softmax at the defaults gives SPL {ms['spl']:.3f} "
-                f"(success {ms['success_rate']:.3f}) against {m['spl']:.3f} ({m['success_rate']:.3f}).",
-            ]
-        if "bodies" in e3:
-            b = e3["bodies"]["agents"]
-            lines += [
-                "",
-                "The defaults' episodes with bodies (collisions blocked, PIBT coordination among "
-                "robots in range), SPL (CSR): "
-                + ", ".join(
-                    f"{a} {b[a]['spl']:.3f} ({b[a].get('csr', float('nan')):.2f})"
-                    for a in agents
-                    if a in b
-                )
-                + ".",
-            ]
-        lines += ["", f"![E3](e3{suffix}/e3{suffix}.png)", ""]
+        lines += _e3_lines(e3, agents, suffix)
     if e4 is not None:
-        lines += ["### E4 — sensor noise", ""]
-        lines += [
-            "| p | " + " | ".join(agents) + " | paper D2M2N | paper MAGAT |",
-            "|---|" + "---|" * (len(agents) + 2),
-        ]
-        for k, p in enumerate(e4["points"]):
-            lines.append(
-                f"| {p['value']} | "
-                + " | ".join(_spl3(p["agents"], a) for a in agents)
-                + f" | {e4['paper']['d2m2n'][k]} | {e4['paper']['magat'][k]} |"
-            )
-        lines += ["", f"![E4](e4{suffix}/e4{suffix}.png)", ""]
+        lines += _e4_lines(e4, agents, suffix)
     if e5 is not None:
-        lines += ["### E5 — multiple goals (SPL per goal index)", ""]
-        lines += [
-            "| agent | " + " | ".join(str(g + 1) for g in range(e5["goals"])) + " |",
-            "|---|" + "---|" * e5["goals"],
-        ]
-        for a in agents:
-            spls = e5["results"][a]["spl_per_goal"]
-            lines.append(f"| {a} | " + " | ".join(f"{x:.3f}" for x in spls) + " |")
-        for a, ys in e5["paper"].items():
-            lines.append(f"| paper {a} | " + " | ".join(str(x) for x in ys) + " |")
-        lines += ["", f"![E5](e5{suffix}/e5{suffix}.png)", ""]
+        lines += _e5_lines(e5, agents, suffix)
     return lines
 
 

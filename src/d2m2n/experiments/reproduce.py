@@ -226,7 +226,6 @@ def run_reproduce(
     import os
 
     from d2m2n.experiments import e3_e5
-    from d2m2n.experiments.recipes import recipe_tasks
 
     memory = choose_memory(memory)
     n = episodes or (100 if quick else 500)
@@ -252,27 +251,8 @@ def run_reproduce(
         e1_budget,
         e1_steps,
     )
-    # the full run first trains what the experiments use: E3-E5's VIN and memory, every MAGAT
-    if not quick and todo:
-        tasks, models = d2m2n_model_tasks(out / "models", device, memory, command)
-        settings = replace(settings, models=models)
-        if any(e in MAGAT_USERS for e in todo):
-            tasks += recipe_tasks(magat_dir, device=device, command=command)
-        # ... and where its last trainings leave a worker idle, it runs the tasks of the
-        # experiments that use no retrained model (kept: the experiments' sweep skips them)
-        tasks += [
-            replace(t, cost=t.cost * 1e-12)  # after every training
-            for name in todo
-            if name in UNTRAINED
-            for t in plan_experiment(name, out / name, settings).tasks
-            if t.result is not None
-        ]
-        sweep = run_tasks(tasks, workers, ray, progress=progress, desc="reproduce: trainings first")
-        for f in sweep.failures:  # an experiment's task is tried again with its experiment
-            users = {"train": MULTI, "magat": MAGAT_USERS}.get(f.key.split("/")[0])
-            if users:
-                failures.append(f)
-                lost |= {e: f"its training {f.key} did not finish" for e in todo if e in users}
+    if not quick and todo:  # the full run first trains what the experiments use
+        settings, failures, lost = _train_first(out, todo, settings, memory, workers, ray, progress)
     plans = {name: plan_experiment(name, out / name, settings) for name in todo if name not in lost}
     tasks = [t for p in plans.values() for t in p.tasks]
     sweep = run_tasks(tasks, workers, ray, progress=progress, desc="reproduce")
@@ -292,6 +272,35 @@ def run_reproduce(
     if failures:
         raise SweepFailed(failures)
     return results
+
+
+def _train_first(out, todo, settings: RunSettings, memory, workers, ray, progress):
+    """The full run's first sweep: E3–E5's VIN and memories and every MAGAT, then (where the
+    last trainings leave a worker idle) the tasks of the experiments that use no retrained
+    model, kept for the experiments' sweep. Returns the settings with the retrained models,
+    the failed trainings and the experiments they leave out (name -> why)."""
+    from d2m2n.experiments.recipes import recipe_tasks
+
+    command, device = settings.command, settings.device
+    tasks, models = d2m2n_model_tasks(out / "models", device, memory, command)
+    settings = replace(settings, models=models)
+    if any(e in MAGAT_USERS for e in todo):
+        tasks += recipe_tasks(settings.magat_dir, device=device, command=command)
+    tasks += [
+        replace(t, cost=t.cost * 1e-12)  # after every training
+        for name in todo
+        if name in UNTRAINED
+        for t in plan_experiment(name, out / name, settings).tasks
+        if t.result is not None
+    ]
+    sweep = run_tasks(tasks, workers, ray, progress=progress, desc="reproduce: trainings first")
+    failures, lost = [], {}
+    for f in sweep.failures:  # an experiment's task is tried again with its experiment
+        users = {"train": MULTI, "magat": MAGAT_USERS}.get(f.key.split("/")[0])
+        if users:
+            failures.append(f)
+            lost |= {e: f"its training {f.key} did not finish" for e in todo if e in users}
+    return settings, failures, lost
 
 
 def _check_memory(out: Path, memory: MemoryChoice, quick: bool) -> None:
