@@ -240,31 +240,7 @@ def plan_e2(
     if maps_dir is not None:
         tasks.append(task("crops", _crops, 2000, maps_dir=maps_dir))
     if not quick:
-        tasks += [
-            task(
-                f"seed-{s}-{seed}",
-                _seed_cell,
-                1e9,
-                out=out / "seeds" / f"{shipped_name('vin', 'complex', s)}-s{seed}",
-                size=s,
-                seed=seed,
-                device=device,
-            )
-            for s in (16, 24)
-            for seed in seeds
-        ]
-        tasks += [
-            task(
-                f"ablation-{i}",
-                _ablation_cell,
-                1e8,
-                out=out / "ablation" / f"recipe-{i}",
-                recipe=i,
-                budget=ablation_budget,
-                device=device,
-            )
-            for i in range(len(ABLATION))
-        ]
+        tasks += _training_tasks(task, out, seeds, ablation_budget, device)
 
     def finish(results: dict) -> dict:
         rows = []
@@ -273,33 +249,7 @@ def plan_e2(
             runs = [cell["vin"]]
             if d == "complex" and not quick:
                 runs += [results[f"e2/seed-{s}-{seed}"] for seed in seeds if s in (16, 24)]
-            rows.append({"dataset": d, "size": s, "runs": runs, "magat": cell["magat"]})
-        for row in rows:
-            paper = PAPER[(row["dataset"], row["size"])]
-            row["paper"] = {
-                "asa": paper[0] / 100,
-                "spl": paper[1],
-                "magat_asa": paper[2] / 100,
-                "magat_spl": paper[3],
-            }
-            row["target"] = dict(
-                zip(
-                    ("asa", "spl"),
-                    TARGET.get((row["dataset"], row["size"]), DEFAULT_TARGET),
-                    strict=True,
-                )
-            )
-            for key in ("dataset_asa", "rollout_asa", "spl", "success_rate"):
-                v = [r[key] for r in row["runs"]]
-                row[key] = {
-                    "mean": float(np.mean(v)),
-                    "min": float(np.min(v)),
-                    "max": float(np.max(v)),
-                }
-            row["meets_target"] = bool(
-                row["dataset_asa"]["min"] >= row["target"]["asa"]
-                and row["spl"]["min"] >= row["target"]["spl"]
-            )
+            rows.append(_row(d, s, runs, cell["magat"]))
         result = {
             "experiment": "E2",
             "quick": quick,
@@ -317,6 +267,59 @@ def plan_e2(
         return result
 
     return Plan("E2", tasks, finish)
+
+
+def _training_tasks(task, out: Path, seeds, ablation_budget: float, device: str) -> list[Task]:
+    """The full E2's trainings: the extra seeds of COMPLEX 16 and 24, and the ablation's recipes
+    (each training, then its evaluation)."""
+    seeded = [
+        task(
+            f"seed-{s}-{seed}",
+            _seed_cell,
+            1e9,
+            out=out / "seeds" / f"{shipped_name('vin', 'complex', s)}-s{seed}",
+            size=s,
+            seed=seed,
+            device=device,
+        )
+        for s in (16, 24)
+        for seed in seeds
+    ]
+    return seeded + [
+        task(
+            f"ablation-{i}",
+            _ablation_cell,
+            1e8,
+            out=out / "ablation" / f"recipe-{i}",
+            recipe=i,
+            budget=ablation_budget,
+            device=device,
+        )
+        for i in range(len(ABLATION))
+    ]
+
+
+def _row(dataset: str, size: int, runs: list[dict], magat: dict | None) -> dict:
+    """One row of E2's table: the VIN's runs (mean, min, max), MAGAT, the paper, the target."""
+    row = {"dataset": dataset, "size": size, "runs": runs, "magat": magat}
+    paper = PAPER[(dataset, size)]
+    row["paper"] = {
+        "asa": paper[0] / 100,
+        "spl": paper[1],
+        "magat_asa": paper[2] / 100,
+        "magat_spl": paper[3],
+    }
+    row["target"] = dict(
+        zip(("asa", "spl"), TARGET.get((dataset, size), DEFAULT_TARGET), strict=True)
+    )
+    for key in ("dataset_asa", "rollout_asa", "spl", "success_rate"):
+        v = [r[key] for r in runs]
+        row[key] = {"mean": float(np.mean(v)), "min": float(np.min(v)), "max": float(np.max(v))}
+    row["meets_target"] = bool(
+        row["dataset_asa"]["min"] >= row["target"]["asa"]
+        and row["spl"]["min"] >= row["target"]["spl"]
+    )
+    return row
 
 
 def run_e2(

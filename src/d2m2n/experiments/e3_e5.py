@@ -45,7 +45,7 @@ PAPER = {
 
 
 @dataclass(frozen=True)
-class MultiConfig:
+class E3E5Config:
     """What ``d2m2n experiment e3`` (``e4``, ``e5``) runs."""
 
     episodes: int = 500
@@ -193,8 +193,8 @@ def _memories(entries) -> dict[str, str]:
 
 def _command(experiment: str, out: Path, episodes: int, agents, models, style: str) -> str:
     """The command that resumes one of these experiments."""
-    memory = models["memory"] if models else MultiConfig.memory
-    cfg = MultiConfig(episodes, tuple(agents or ()), memory, style)
+    memory = models["memory"] if models else E3E5Config.memory
+    cfg = E3E5Config(episodes, tuple(agents or ()), memory, style)
     return command_line(f"d2m2n experiment {experiment}", cfg, out=out)
 
 
@@ -220,11 +220,11 @@ def _world(**changes) -> dict:
 
 def plan_e3(
     out: Path,
-    episodes: int = MultiConfig.episodes,
+    episodes: int = E3E5Config.episodes,
     magat_dir: Path | None = None,
     agents: list[str] | None = None,
     models: dict[str, str] | None = None,
-    style: str = MultiConfig.style,
+    style: str = E3E5Config.style,
     defaults_only: bool = False,
     command: str | None = None,
 ) -> Plan:
@@ -301,11 +301,11 @@ def plan_e3(
 
 def plan_e4(
     out: Path,
-    episodes: int = MultiConfig.episodes,
+    episodes: int = E3E5Config.episodes,
     magat_dir: Path | None = None,
     agents: list[str] | None = None,
     models: dict[str, str] | None = None,
-    style: str = MultiConfig.style,
+    style: str = E3E5Config.style,
     command: str | None = None,
 ) -> Plan:
     """E4 (sensor noise) as a sweep, one task a noise level; writes ``e4.json`` and ``e4.png``."""
@@ -355,7 +355,7 @@ def plan_e5(
     magat_dir: Path | None = None,
     agents: list[str] | None = None,
     models: dict[str, str] | None = None,
-    style: str = MultiConfig.style,
+    style: str = E3E5Config.style,
     command: str | None = None,
 ) -> Plan:
     """E5 (five goals per robot, SPL per goal index): one task per agent; writes ``e5.json``
@@ -393,7 +393,7 @@ def _runner(plan, doc: str):
 
     def run(
         out: Path,
-        episodes: int = MultiConfig.episodes,
+        episodes: int = E3E5Config.episodes,
         progress: bool = True,
         workers: int = 1,
         ray: str | None = None,
@@ -606,7 +606,7 @@ def headline_rows(results: dict) -> list[str]:
     return lines
 
 
-def command(name: str, cfg: MultiConfig, out: Path, **sweep) -> str:
+def command(name: str, cfg: E3E5Config, out: Path, **sweep) -> str:
     """``d2m2n experiment e3|e4|e5`` (``name``): run ``cfg`` into ``out``; returns what was
     written."""
     run = {"e3": run_e3, "e4": run_e4, "e5": run_e5}[name]
