@@ -236,16 +236,8 @@ def train_vin(
         )
     model = VIN(VINConfig(cfg.l_h, cfg.l_q, k, cfg.vi_init)).to(device)
     net = dctx.wrap(model)
-    if cfg.preset == "paper":
-        opt = torch.optim.RMSprop(model.parameters(), lr=cfg.lr, eps=1e-6)
-        # one labelled state per sample: (pair, row, col, tie-broken label)
-        pr, rr, cc = np.nonzero(train.dist[tr_idx] > 0)
-        samples = np.stack([tr_idx[pr], rr, cc], 1)
-        labels = FIRST_OPTIMAL[train.optimal[tr_idx[pr], rr, cc]]
-        n_items = len(samples)
-    else:
-        opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-        n_items = len(tr_idx)
+    opt, samples, labels = _optimizer(cfg, model, train, tr_idx)
+    n_items = len(tr_idx) if samples is None else len(samples)
     steps_per_epoch = (n_items + cfg.batch - 1) // cfg.batch
     total_steps = cfg.epochs * steps_per_epoch
     history: list[dict] = []
@@ -282,6 +274,9 @@ def train_vin(
             best = (asa, loss)
             best_state = {k_: v.detach().clone() for k_, v in model.state_dict().items()}
 
+    def save(metrics: dict | None = None) -> None:
+        _save(out, model, best_state, cfg, k, k_stats, train, test, history, metrics, __version__)
+
     if dctx.main and start_epoch == 0:
         evaluate(0.0)
     bar = tqdm(
@@ -300,38 +295,14 @@ def train_vin(
             if len(sel) < dctx.world:
                 continue  # a last batch too small to give every rank a share
             sel = dctx.shard(sel)
-            if cfg.preset == "paper":
-                s = samples[sel]
-                maps, goals, _, _ = _batch(train, s[:, 0], device)
-                pos = torch.from_numpy(s[:, 1:]).to(device)
-                logits = net(maps, goals, pos)  # (B, 8)
-                loss = F.cross_entropy(logits, torch.from_numpy(labels[sel]).to(device))
-                weight = len(sel)
-            else:
-                maps, goals, optimal, dist = _batch(train, tr_idx[sel], device)
-                if cfg.augment:
-                    maps, goals, optimal, dist = _transform(maps, goals, optimal, dist, t)
-                loss = set_valued_loss(net(maps, goals), optimal, dist)
-                weight = int((dist > 0).sum())
+            loss, weight = _batch_loss(cfg, net, train, tr_idx, samples, labels, sel, t, device)
             loss, value = dctx.global_mean(loss, weight)
             try:
                 value = check_finite(value, step)
             except NonFiniteLoss:
                 bar.close()
                 if out is not None and dctx.main:  # keep the best weights seen before the blow-up
-                    _save(
-                        out,
-                        model,
-                        best_state,
-                        cfg,
-                        k,
-                        k_stats,
-                        train,
-                        test,
-                        history,
-                        None,
-                        __version__,
-                    )
+                    save()
                 raise
             descend(opt, loss, model.parameters(), cfg.clip)
             step += 1
@@ -350,7 +321,7 @@ def train_vin(
             evaluate(epoch + 1.0 if not stop else epoch + lo / n_items)
             bar.set_postfix(loss=f"{value:.4f}", val_asa=f"{best[0]:.4f}")
         if out is not None and dctx.main:  # the best model so far is always on disk
-            _save(out, model, best_state, cfg, k, k_stats, train, test, history, None, __version__)
+            save()
             save_training(
                 state_path,
                 cfg,
@@ -372,8 +343,7 @@ def train_vin(
     model.load_state_dict(best_state)
     if not dctx.main:  # rank 0 tests and writes
         return TrainResult(model, {}, history)
-    test_idx = np.arange(len(test))
-    test_asa, test_loss, n_test = dense_asa(model, test, test_idx, device)
+    test_asa, test_loss, n_test = dense_asa(model, test, np.arange(len(test)), device)
     metrics = {
         "val_asa": best[0],
         "val_loss": best[1],
@@ -385,10 +355,35 @@ def train_vin(
         "data_seconds": data_seconds,
         "steps": step,
     }
-    card = _card(cfg, k, k_stats, train, test, metrics, __version__)
     if out is not None:
-        _save(out, model, best_state, cfg, k, k_stats, train, test, history, metrics, __version__)
-    return TrainResult(model, card, history)
+        save(metrics)
+    return TrainResult(model, _card(cfg, k, k_stats, train, test, metrics, __version__), history)
+
+
+def _optimizer(cfg: TrainVINConfig, model, train: LabelSet, tr_idx: np.ndarray):
+    """The recipe's optimizer, and for the paper's recipe its samples: one labelled state each
+    ``(pair, row, col)`` with its tie-broken label (``None, None`` for the project's dense one)."""
+    if cfg.preset != "paper":
+        return torch.optim.Adam(model.parameters(), lr=cfg.lr), None, None
+    opt = torch.optim.RMSprop(model.parameters(), lr=cfg.lr, eps=1e-6)
+    pr, rr, cc = np.nonzero(train.dist[tr_idx] > 0)
+    samples = np.stack([tr_idx[pr], rr, cc], 1)
+    return opt, samples, FIRST_OPTIMAL[train.optimal[tr_idx[pr], rr, cc]]
+
+
+def _batch_loss(cfg, net, train, tr_idx, samples, labels, sel, t: int, device):
+    """The loss of one batch ``sel`` (``t``: its D4 transform) and its weight (the states it
+    counts): cross-entropy on single states (the paper's recipe), else the dense set-valued loss."""
+    if samples is not None:
+        s = samples[sel]
+        maps, goals, _, _ = _batch(train, s[:, 0], device)
+        pos = torch.from_numpy(s[:, 1:]).to(device)
+        logits = net(maps, goals, pos)  # (B, 8)
+        return F.cross_entropy(logits, torch.from_numpy(labels[sel]).to(device)), len(sel)
+    maps, goals, optimal, dist = _batch(train, tr_idx[sel], device)
+    if cfg.augment:
+        maps, goals, optimal, dist = _transform(maps, goals, optimal, dist, t)
+    return set_valued_loss(net(maps, goals), optimal, dist), int((dist > 0).sum())
 
 
 def _card(cfg, k, k_stats, train, test, metrics, version) -> dict:
