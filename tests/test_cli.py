@@ -444,3 +444,19 @@ def test_trainers_refuse_an_unknown_dataset_before_any_work(tmp_path, capsys, mo
     code, _, err = run(capsys, "train", model, "--dataset", "bogus", "--out", str(tmp_path / "o"))
     assert code == 2 and "unknown dataset 'bogus'" in err and "state/s" not in err
     assert not any((tmp_path / "o").iterdir())  # the folder is checked writable, nothing written
+
+
+def test_the_cli_page_is_the_command_line():
+    """docs/cli.md's reference part is what the command line declares: every command, option,
+    help and default (``python -m d2m2n.cli.reference`` writes it)."""
+    from d2m2n.cli import reference
+
+    text = reference.PAGE.read_text()
+    assert reference.MARK in text
+    assert text == reference.page(text), "docs/cli.md is stale: python -m d2m2n.cli.reference"
+    for shown in (
+        "### `d2m2n train memory`",
+        "| `--vin-scope` | `auto` |",
+        "### `d2m2n bench sim`",
+    ):
+        assert shown in text
