@@ -204,19 +204,10 @@ def paths_svg(
         raise D2M2NError(f"episode {episode} is not in the paths file ({len(positions)} episodes)")
     if positions.shape[:2] != sc.starts.shape[:2]:
         raise D2M2NError("the paths file and the scenarios hold different episodes or robots")
-    pos, here = positions[episode], present[episode]  # (R, T+1, 2), (R, T+1)
+    pos, here = _unpadded(positions[episode], present[episode])  # (R, T+1, 2), (R, T+1)
     grid = sc.grids[episode]
     h, w = grid.shape
     r, t1 = here.shape
-    last = t1 - 1
-    while (
-        last > 0
-        and (pos[:, last] == pos[:, last - 1]).all()
-        and (here[:, last] == here[:, last - 1]).all()
-    ):
-        last -= 1  # drop the padding after the episode ended
-    pos, here = pos[:, : last + 1], here[:, : last + 1]
-    t1 = last + 1
     cell = max(6, min(24, 720 // max(h, w)))
     if pos.size == 0:
         raise D2M2NError("the paths file holds no robot")
@@ -240,31 +231,9 @@ def paths_svg(
             f' fill="none" stroke="{colours[i]}" stroke-width="2"/>'
         )
 
-    def values(xs) -> str:
-        return ";".join(str(x) for x in xs)
-
     anim = f'dur="{dur}" repeatCount="indefinite"'
-    for i in range(r):
-        cx = (pos[i, :, 1] * cell + cell // 2).tolist()
-        cy = (pos[i, :, 0] * cell + cell // 2).tolist()
-        wait = [0] + [
-            int(
-                here[i, t]
-                and (pos[i, t] == pos[i, t - 1]).all()
-                and (pos[i, t] != sc.goals[episode, i, -1]).any()
-            )
-            for t in range(1, t1)
-        ]
-        out.append(
-            f'<circle cx="{cx[0]}" cy="{cy[0]}" r="{cell * 0.38:.1f}" fill="{colours[i]}" '
-            f'stroke="#000" stroke-width="{max(1, cell // 8)}" stroke-opacity="0">'
-            f'<animate attributeName="cx" values="{values(cx)}" {anim}/>'
-            f'<animate attributeName="cy" values="{values(cy)}" {anim}/>'
-            f'<animate attributeName="stroke-opacity" values="{values(wait)}" calcMode="discrete" '
-            f"{anim}/>"
-            f'<animate attributeName="opacity" values="{values(here[i].astype(int).tolist())}" '
-            f'calcMode="discrete" {anim}/></circle>'
-        )
+    goals = sc.goals[episode, :, -1]  # (R, 2)
+    out += [_robot(pos[i], here[i], goals[i], colours[i], cell, anim) for i in range(r)]
     out.append(  # the episode's progress, left to right
         f'<rect x="0" y="{h * cell + 20}" width="0" height="4" fill="#1f77b4">'
         f'<animate attributeName="width" values="0;{w * cell}" {anim}/></rect>'
@@ -275,3 +244,41 @@ def paths_svg(
     )
     out.append("</svg>")
     atomic_write_bytes(path, "\n".join(out).encode())
+
+
+def _unpadded(pos: np.ndarray, here: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One episode's positions ``(R, T+1, 2)`` and presence ``(R, T+1)`` without the padding a
+    paths file repeats after the episode ended."""
+    last = here.shape[1] - 1
+    while (
+        last > 0
+        and (pos[:, last] == pos[:, last - 1]).all()
+        and (here[:, last] == here[:, last - 1]).all()
+    ):
+        last -= 1
+    return pos[:, : last + 1], here[:, : last + 1]
+
+
+def _robot(pos: np.ndarray, here: np.ndarray, goal: np.ndarray, colour: str, cell: int, anim: str):
+    """One robot of the SVG: a disc gliding along ``pos`` ``(T+1, 2)``, ringed while it waits off
+    its goal, fading out when it leaves the map."""
+
+    def values(xs) -> str:
+        return ";".join(str(x) for x in xs)
+
+    cx = (pos[:, 1] * cell + cell // 2).tolist()
+    cy = (pos[:, 0] * cell + cell // 2).tolist()
+    wait = [0] + [
+        int(here[t] and (pos[t] == pos[t - 1]).all() and (pos[t] != goal).any())
+        for t in range(1, len(pos))
+    ]
+    return (
+        f'<circle cx="{cx[0]}" cy="{cy[0]}" r="{cell * 0.38:.1f}" fill="{colour}" '
+        f'stroke="#000" stroke-width="{max(1, cell // 8)}" stroke-opacity="0">'
+        f'<animate attributeName="cx" values="{values(cx)}" {anim}/>'
+        f'<animate attributeName="cy" values="{values(cy)}" {anim}/>'
+        f'<animate attributeName="stroke-opacity" values="{values(wait)}" calcMode="discrete" '
+        f"{anim}/>"
+        f'<animate attributeName="opacity" values="{values(here.astype(int).tolist())}" '
+        f'calcMode="discrete" {anim}/></circle>'
+    )
