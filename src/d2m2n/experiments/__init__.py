@@ -8,7 +8,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from d2m2n.sweep import Plan
+from d2m2n.sweep import Plan, Task
 
 
 def save_result(
@@ -87,3 +87,17 @@ def section(title: str, name: str, results: dict, missing: dict, body) -> list[s
     if name in results:
         return lines + body(results[name])
     return lines + [f"Missing: {missing.get(name, 'not run')}.", ""]
+
+
+def one_task(name: str, fn: Callable, title: str, report_section: Callable) -> Experiment:
+    """The declaration of an experiment that is one task, ``fn(out=...)``, and one report section
+    (``title``, ``report_section(result)``)."""
+
+    def plan(name: str, out: Path, run: RunSettings) -> Plan:
+        task = Task(name, fn, {"out": out}, command=run.command, cost=1, writes=True)
+        return Plan(name.upper(), [task], lambda results: results[name])
+
+    def report(results: dict, quick: bool, missing: dict) -> list[str]:
+        return section(title, name, results, missing, report_section)
+
+    return Experiment((name,), plan, report)

@@ -19,10 +19,9 @@ import torch
 
 from d2m2n.agents.d2m2n import D2M2NAgent
 from d2m2n.agents.oracle import OracleAgent
-from d2m2n.experiments import Experiment, RunSettings, section
+from d2m2n.experiments import one_task
 from d2m2n.io import atomic_save, atomic_write_json
 from d2m2n.maps.generate import generate_scenarios
-from d2m2n.sweep import Plan, Task
 from d2m2n.world.sim import World, WorldConfig
 
 
@@ -188,14 +187,5 @@ def command(cfg: E6Config, out: Path) -> str:
     return summary(run_e6(out, cfg.seed), out)
 
 
-def plan_run(name: str, out: Path, run: RunSettings) -> Plan:
-    """E6 in ``d2m2n reproduce``: one task, on the shipped models."""
-    task = Task(name, run_e6, {"out": out}, command=run.command, cost=1, writes=True)
-    return Plan(name.upper(), [task], lambda results: results[name])
-
-
-EXPERIMENT = Experiment(
-    ("e6",),
-    plan_run,
-    lambda results, quick, missing: section(REPORT_TITLE, "e6", results, missing, report_section),
-)
+EXPERIMENT = one_task("e6", run_e6, REPORT_TITLE, report_section)
+"""In ``d2m2n reproduce``: one task, on the shipped models."""

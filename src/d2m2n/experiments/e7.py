@@ -9,12 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
-from d2m2n.experiments import Experiment, RunSettings, section
+from d2m2n.experiments import one_task
 from d2m2n.experiments.figures import plt
 from d2m2n.io import atomic_save, atomic_write_json
 from d2m2n.maps.generate import generate_scenarios
 from d2m2n.render import draw_grid
-from d2m2n.sweep import Plan, Task
 from d2m2n.world.scenarios import leg_lengths
 
 SIZES = (12, 16, 20, 24)
@@ -112,14 +111,5 @@ def plot_dataset_samples(path: str | os.PathLike, samples: dict[str, list]) -> i
     return panels
 
 
-def plan_run(name: str, out: Path, run: RunSettings) -> Plan:
-    """E7 in ``d2m2n reproduce``: one task."""
-    task = Task(name, run_e7, {"out": out}, command=run.command, cost=1, writes=True)
-    return Plan(name.upper(), [task], lambda results: results[name])
-
-
-EXPERIMENT = Experiment(
-    ("e7",),
-    plan_run,
-    lambda results, quick, missing: section(REPORT_TITLE, "e7", results, missing, report_section),
-)
+EXPERIMENT = one_task("e7", run_e7, REPORT_TITLE, report_section)
+"""In ``d2m2n reproduce``: one task."""

@@ -14,6 +14,14 @@ EXPERIMENTS: tuple[Experiment, ...] = (
     e8.EXPERIMENT,
     mapf.EXPERIMENT,
 )
+HEADLINE: tuple[Experiment, ...] = (
+    e2.EXPERIMENT,
+    e3_e5.EXPERIMENT,
+    e1.EXPERIMENT,
+    e8.EXPERIMENT,
+)
+"""The experiments with rows in ``headline.md``, in its order: the planner alone, the team, the
+memory alone, scale."""
 BY_NAME: dict[str, Experiment] = {name: x for x in EXPERIMENTS for name in x.names}
 """Each result name's experiment."""
 

@@ -22,7 +22,7 @@ from d2m2n.configs import command_line
 from d2m2n.errors import D2M2NError
 from d2m2n.experiments import RunSettings
 from d2m2n.experiments.e1 import E1Config
-from d2m2n.experiments.registry import BY_NAME, EXPERIMENTS, names_using
+from d2m2n.experiments.registry import BY_NAME, EXPERIMENTS, HEADLINE, names_using
 from d2m2n.io import atomic_write_bytes
 from d2m2n.sweep import Plan, SweepFailed, Task, run_tasks
 
@@ -427,7 +427,7 @@ def headline(
         f"| result (held-out) | D2M2N{tag} | D2M2N + own map{tag} | MAGAT | Oracle "
         "| paper D2M2N / MAGAT |",
         "|---|---|---|---|---|---|",
-        *(row for x in EXPERIMENTS for row in x.headline(results)),
+        *(row for x in HEADLINE for row in x.headline(results)),
         "",
         f"{episodes} held-out episodes per multi-robot point; `d2m2n reproduce` writes this table "
         "(`headline.md`) and the E3 figure (`e3/e3.png`).",
