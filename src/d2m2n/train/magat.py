@@ -400,19 +400,8 @@ def train_magat(
         t0 = time.perf_counter()
         if step and step % cfg.dagger_every == 0 and (step != start or exact):
             new_round(model)
-        obs, adj, alive, acting, optimal = (torch.from_numpy(x) for x in buf.sample(local, rng))
-        obs = obs.to(device, torch.float32)
-        optimal = optimal.to(device)
-        if cfg.augment:
-            t = int(torch.randint(8, (1,), generator=gen))
-            obs, optimal = _augment(obs, optimal, t)
-        logits = net(obs, adj.to(device), alive.to(device))  # (B, R, 8)
-        act = acting.to(device) & (optimal > 0)
-        lg = logits[act]  # (N, 8)
-        loss = set_valued_loss(
-            lg[:, :, None, None], optimal[act][:, None, None], torch.ones(len(lg), 1, 1)
-        )
-        loss, value = dctx.global_mean(loss, len(lg))
+        loss, weight = _batch_loss(cfg, net, buf.sample(local, rng), gen, device)
+        loss, value = dctx.global_mean(loss, weight)
         try:
             value = check_finite(value, step)
         except NonFiniteLoss:
@@ -497,6 +486,24 @@ def train_magat(
         if done >= cfg.steps:  # complete: no resume needs the buffer
             _drop_snapshots(out)
     return TrainResult(model, _card(model, cfg, metrics, __version__), history)
+
+
+def _batch_loss(cfg: TrainMAGATConfig, net, batch, gen, device):
+    """The set-valued loss of a batch of snapshots (a random D4 transform of it when ``augment``)
+    over the robots that act and have an optimal move, and how many they are."""
+    obs, adj, alive, acting, optimal = (torch.from_numpy(x) for x in batch)
+    obs = obs.to(device, torch.float32)
+    optimal = optimal.to(device)
+    if cfg.augment:
+        t = int(torch.randint(8, (1,), generator=gen))
+        obs, optimal = _augment(obs, optimal, t)
+    logits = net(obs, adj.to(device), alive.to(device))  # (B, R, 8)
+    act = acting.to(device) & (optimal > 0)
+    lg = logits[act]  # (N, 8)
+    loss = set_valued_loss(
+        lg[:, :, None, None], optimal[act][:, None, None], torch.ones(len(lg), 1, 1)
+    )
+    return loss, len(lg)
 
 
 def _card(model: MAGAT, cfg: TrainMAGATConfig, metrics: dict, version: str) -> dict:

@@ -264,21 +264,7 @@ def train_memory(
         rng = np.random.default_rng([cfg.seed, dctx.rank])
     share = lambda n: len(dctx.shard(np.arange(n)))  # noqa: E731 - this rank's share of n
     pool = pair_source(grids, cfg.protocol, max(cfg.max_walk, cfg.unroll), rng, cfg.fov)
-    mcfg = MemoryConfig(
-        size=cfg.size,
-        h=cfg.h,
-        kind=cfg.kind,
-        hidden=cfg.hidden,
-        agg_hidden=cfg.agg_hidden,
-        blocks=cfg.blocks,
-        channels=cfg.channels,
-        stride=cfg.stride,
-        separate_aggregators=cfg.separate_aggregators,
-        aggregator=cfg.aggregator,
-    )
-    model = MemoryModule(mcfg).to(device)
-    if cfg.init is not None:
-        _start_from(model, cfg.init, device)
+    model = _model(cfg, device)
     loss_fn = _Loss(model, cfg.team_weight)
     net = dctx.wrap(loss_fn, find_unused=True)
     teams = (
@@ -314,22 +300,7 @@ def train_memory(
     step = start - 1
     for step in bar:
         t0 = time.perf_counter()
-        if cfg.unroll and step % cfg.unroll_every == 1:
-            t_len = max(2, int(cfg.unroll * min(1.0, (step + 1) / (0.6 * cfg.steps))))
-            o, s = pool.sequences(share(max(16, cfg.batch // 4)), t_len, rng)
-            loss = net(
-                "unroll",
-                torch.from_numpy(o).float().to(device),
-                torch.from_numpy(s).float().to(device),
-                teams=teams,
-                device=device,
-            )
-        else:
-            m1, m2, m = (
-                torch.from_numpy(x).to(device)
-                for x in pool.pairs(share(cfg.batch), cfg.max_walk, rng)
-            )
-            loss = net("pairs", m1, m2, m, teams=teams, device=device)
+        loss = _step_loss(cfg, net, step, pool, share, rng, teams, device)
         loss, value = dctx.global_mean(loss, 1.0)  # equal shares: the mean of the rank means
         try:
             value = check_finite(value, step)
@@ -394,6 +365,40 @@ def train_memory(
     if out is not None:
         _save(out, model, cfg, history, metrics, __version__)
     return TrainResult(model, card, history)
+
+
+def _model(cfg: TrainMemoryConfig, device) -> MemoryModule:
+    """The memory ``cfg`` trains, on ``device`` (from ``cfg.init``'s weights where given)."""
+    mcfg = MemoryConfig(
+        size=cfg.size,
+        h=cfg.h,
+        kind=cfg.kind,
+        hidden=cfg.hidden,
+        agg_hidden=cfg.agg_hidden,
+        blocks=cfg.blocks,
+        channels=cfg.channels,
+        stride=cfg.stride,
+        separate_aggregators=cfg.separate_aggregators,
+        aggregator=cfg.aggregator,
+    )
+    model = MemoryModule(mcfg).to(device)
+    if cfg.init is not None:
+        _start_from(model, cfg.init, device)
+    return model
+
+
+def _step_loss(cfg: TrainMemoryConfig, net, step: int, pool, share, rng, teams, device):
+    """One step's loss: every ``unroll_every`` steps an unrolled sequence of aggregations (its
+    length growing over the first 60% of the run), else pairs of views."""
+    if cfg.unroll and step % cfg.unroll_every == 1:
+        t_len = max(2, int(cfg.unroll * min(1.0, (step + 1) / (0.6 * cfg.steps))))
+        o, s = pool.sequences(share(max(16, cfg.batch // 4)), t_len, rng)
+        o, s = (torch.from_numpy(x).float().to(device) for x in (o, s))
+        return net("unroll", o, s, teams=teams, device=device)
+    m1, m2, m = (
+        torch.from_numpy(x).to(device) for x in pool.pairs(share(cfg.batch), cfg.max_walk, rng)
+    )
+    return net("pairs", m1, m2, m, teams=teams, device=device)
 
 
 def _start_from(model: MemoryModule, init: str, device) -> None:
