@@ -436,7 +436,7 @@ def test_bfs_planner_plans_on_the_same_belief_without_the_vin():
     oracle = evaluate(sc16, "oracle")
     assert exact["spl"] == oracle["spl"] and exact["success_rate"] == oracle["success_rate"]
     bodies = evaluate(sc16, "d2m2n-bfs", collisions="block")
-    assert bodies["csr"] >= 0.5  # it ranks its options as the Oracle does, and PIBT moves them
+    assert bodies["csr"] >= 0.9  # 11 of 12, as the Oracle: it ranks its options as the Oracle does
 
 
 def test_the_default_memory_sends_at_most_the_papers_message_and_paper_names_h32():

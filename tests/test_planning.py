@@ -112,7 +112,7 @@ def test_non_square_scenarios_round_trip_and_run_in_the_simulator(tmp_path):
     assert agent.vin_scope == "local" and agent.mm.cfg.shape == (24, 52)
     res = simulate(back, agent, WorldConfig(), seed=0, record_paths=True)
     assert agent.last_belief.shape[2:] == (24, 52)
-    assert res.success.mean() >= 0.5  # measured 1.0; the D2M2N agent on a 24x52 map
+    assert res.success.mean() == 1.0  # the D2M2N agent on a 24x52 map: every robot home
     out = tmp_path / "e.png"
     plot_episode(out, back.grids[0], back.starts[0], back.goals[0], res.paths[0])
     assert out.stat().st_size > 1000
