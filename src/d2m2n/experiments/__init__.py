@@ -89,15 +89,12 @@ def section(title: str, name: str, results: dict, missing: dict, body) -> list[s
     return lines + [f"Missing: {missing.get(name, 'not run')}.", ""]
 
 
-def one_task(name: str, fn: Callable, title: str, report_section: Callable) -> Experiment:
-    """The declaration of an experiment that is one task, ``fn(out=...)``, and one report section
-    (``title``, ``report_section(result)``)."""
+def one_task(name: str, fn: Callable, out: Path, run: RunSettings) -> Plan:
+    """The plan of an experiment that is one task, ``fn(out=out)``, its result what it returns."""
+    task = Task(name, fn, {"out": out}, command=run.command, cost=1, writes=True)
+    return Plan(name.upper(), [task], lambda results: results[name])
 
-    def plan(name: str, out: Path, run: RunSettings) -> Plan:
-        task = Task(name, fn, {"out": out}, command=run.command, cost=1, writes=True)
-        return Plan(name.upper(), [task], lambda results: results[name])
 
-    def report(results: dict, quick: bool, missing: dict) -> list[str]:
-        return section(title, name, results, missing, report_section)
-
-    return Experiment((name,), plan, report)
+def one_section(title: str, name: str, body: Callable[[dict], list[str]]):
+    """The report of an experiment with one result: :func:`section` of ``body``."""
+    return lambda results, quick, missing: section(title, name, results, missing, body)

@@ -19,9 +19,10 @@ import torch
 
 from d2m2n.agents.d2m2n import D2M2NAgent
 from d2m2n.agents.oracle import OracleAgent
-from d2m2n.experiments import one_task
+from d2m2n.experiments import Experiment, RunSettings, one_section, one_task
 from d2m2n.io import atomic_save, atomic_write_json
 from d2m2n.maps.generate import generate_scenarios
+from d2m2n.sweep import Plan
 from d2m2n.world.sim import World, WorldConfig
 
 
@@ -187,5 +188,9 @@ def command(cfg: E6Config, out: Path) -> str:
     return summary(run_e6(out, cfg.seed), out)
 
 
-EXPERIMENT = one_task("e6", run_e6, REPORT_TITLE, report_section)
-"""In ``d2m2n reproduce``: one task, on the shipped models."""
+def plan_run(name: str, out: Path, run: RunSettings) -> Plan:
+    """E6 in ``d2m2n reproduce``: one task, on the shipped models."""
+    return one_task(name, run_e6, out, run)
+
+
+EXPERIMENT = Experiment(("e6",), plan_run, one_section(REPORT_TITLE, "e6", report_section))

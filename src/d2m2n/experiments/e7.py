@@ -9,11 +9,12 @@ from pathlib import Path
 
 import numpy as np
 
-from d2m2n.experiments import one_task
+from d2m2n.experiments import Experiment, RunSettings, one_section, one_task
 from d2m2n.experiments.figures import plt
 from d2m2n.io import atomic_save, atomic_write_json
 from d2m2n.maps.generate import generate_scenarios
 from d2m2n.render import draw_grid
+from d2m2n.sweep import Plan
 from d2m2n.world.scenarios import leg_lengths
 
 SIZES = (12, 16, 20, 24)
@@ -111,5 +112,9 @@ def plot_dataset_samples(path: str | os.PathLike, samples: dict[str, list]) -> i
     return panels
 
 
-EXPERIMENT = one_task("e7", run_e7, REPORT_TITLE, report_section)
-"""In ``d2m2n reproduce``: one task."""
+def plan_run(name: str, out: Path, run: RunSettings) -> Plan:
+    """E7 in ``d2m2n reproduce``: one task."""
+    return one_task(name, run_e7, out, run)
+
+
+EXPERIMENT = Experiment(("e7",), plan_run, one_section(REPORT_TITLE, "e7", report_section))
