@@ -124,3 +124,14 @@ def test_the_contributors_map_names_every_module_and_nothing_else():
     assert listed - real == set(), (
         f"docs/README.md names modules that do not exist: {sorted(listed - real)}"
     )
+
+
+def test_every_module_imports():
+    """The fast tier touches every module: each one imports (a module no test runs still fails
+    here when an import of it breaks)."""
+    import importlib
+
+    names = sorted(m for m in _modules() if not m.endswith("__main__"))
+    for name in names:
+        importlib.import_module(name)
+    assert len(names) > 60
