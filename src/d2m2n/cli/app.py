@@ -202,6 +202,7 @@ def _run(maker: functools.partial, given: dict, *lead) -> None:
 
 @app.command()
 def generate(
+    ctx: typer.Context,
     dataset: Annotated[str, GEN("dataset", argument=True)],
     out: Annotated[Path, Opt(help="Scenario file to write (.npz).", callback=_file_target)],
     size: Annotated[int | None, GEN("size")] = None,
@@ -218,11 +219,12 @@ def generate(
     style: Annotated[str | None, GEN("style")] = None,
 ) -> None:
     """Generate a scenario file: maps, starts and goal chains obeying the dataset's rule."""
-    _run(GEN, dict(locals(), corner_cutting=not no_corner_cutting))
+    _run(GEN, {**ctx.params, "corner_cutting": not no_corner_cutting})
 
 
 @app.command()
 def labels(
+    ctx: typer.Context,
     dataset: Annotated[Dataset, LABELS("dataset", argument=True)],
     out: OutDir,
     size: Annotated[int | None, LABELS("size")] = None,
@@ -233,7 +235,7 @@ def labels(
     style: Annotated[str | None, LABELS("style")] = None,
 ) -> None:
     """Dense expert-label dataset: every free cell of each (map, goal), train/test split by map."""
-    _run(LABELS, locals())
+    _run(LABELS, ctx.params)
 
 
 # -- evaluation ------------------------------------------------------------------------------
@@ -241,6 +243,7 @@ def labels(
 
 @app.command()
 def evaluate(
+    ctx: typer.Context,
     scenarios: Annotated[Path, Opt(help="Scenario .npz, or a .map (--crop N or a .scen).")],
     agent: Annotated[str | None, EVAL("agent")] = None,
     full_observability: Annotated[bool, EVAL("full_observability", "--full-observability")] = False,
@@ -276,7 +279,7 @@ def evaluate(
     """Roll an agent out on scenarios and report ASA, SPL and success rate."""
     from d2m2n.world.sim import WorldConfig
 
-    given = dict(locals(), corner_cutting=not no_corner_cutting)
+    given = {**ctx.params, "corner_cutting": not no_corner_cutting}
     _run(EVAL, given, scenarios, build(WorldConfig, False, **given))
 
 
@@ -324,6 +327,7 @@ def render(
 
 @app.command("evaluate-memory")
 def evaluate_memory_cmd(
+    ctx: typer.Context,
     maps: Annotated[Path, Opt(help="Scenario .npz whose grids are the (held-out) maps.")],
     checkpoint: Annotated[str | None, EMEM("checkpoint", "--memory")] = None,
     seed: Annotated[int | None, EMEM("seed")] = None,
@@ -333,7 +337,7 @@ def evaluate_memory_cmd(
     json_out: JsonOut = None,
 ) -> None:
     """Reconstruction of OR-ed views (accuracy, obstacle IoU); with walks the drift curve too."""
-    _run(EMEM, locals(), maps)
+    _run(EMEM, ctx.params, maps)
 
 
 # -- training --------------------------------------------------------------------------------
