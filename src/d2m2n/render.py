@@ -86,17 +86,9 @@ def animate_episode(
     Returns:
         The number of frames written.
     """
-    from PIL import Image, ImageDraw
+    from PIL import ImageDraw
 
-    h, w = grid.shape
-    base = Image.new("RGB", (w * cell, h * cell), "white")
-    d = ImageDraw.Draw(base)
-    for r, c in np.argwhere(grid == 1):
-        d.rectangle([c * cell, r * cell, (c + 1) * cell - 1, (r + 1) * cell - 1], fill=(90, 90, 90))
-    for x in range(0, w * cell, cell):
-        d.line([x, 0, x, h * cell], fill=(225, 225, 225))
-    for y in range(0, h * cell, cell):
-        d.line([0, y, w * cell, y], fill=(225, 225, 225))
+    base = _map_image(grid, cell)
 
     def centre(p):
         return (int(p[1]) * cell + cell // 2, int(p[0]) * cell + cell // 2)
@@ -144,6 +136,22 @@ def animate_episode(
         ),
     )
     return len(frames)
+
+
+def _map_image(grid: np.ndarray, cell: int):
+    """The map as an image: walls dark, free cells white, a light grid between cells."""
+    from PIL import Image, ImageDraw
+
+    h, w = grid.shape
+    base = Image.new("RGB", (w * cell, h * cell), "white")
+    d = ImageDraw.Draw(base)
+    for r, c in np.argwhere(grid == 1):
+        d.rectangle([c * cell, r * cell, (c + 1) * cell - 1, (r + 1) * cell - 1], fill=(90, 90, 90))
+    for x in range(0, w * cell, cell):
+        d.line([x, 0, x, h * cell], fill=(225, 225, 225))
+    for y in range(0, h * cell, cell):
+        d.line([0, y, w * cell, y], fill=(225, 225, 225))
+    return base
 
 
 def _with_beliefs(im, belief: np.ndarray, pos: np.ndarray, exact, cell: int = 10):

@@ -162,18 +162,7 @@ def plan_e1(
     )
     cfg.check()
     stem = result_name(protocol)
-    if protocol != "walks":
-        cells = [(s, h, protocol) for s in sizes for h in hs]
-        if quick:  # the shipped ones (windows only; subsets has none, and says so)
-            cells = [(s, 32, f"shipped-{protocol}") for s in WINDOWS_SHIPPED if s in sizes] or [
-                (16, 32, f"shipped-{protocol}")
-            ]
-    elif quick:
-        cells = [(16, 32, "shipped")]
-    else:
-        cells = [(s, h, "teams") for s in sizes for h in hs]
-        if 16 in sizes and 32 in hs:
-            cells += [(16, 32, "pairs"), (16, 32, "max")]
+    cells = _cells(protocol, quick, sizes, hs)
     command = command or command_line("d2m2n experiment e1", cfg, out=out)
     ev = {"maps": maps, "pairs": pairs, "walks": walks, "protocol": protocol}
     tasks = []
@@ -217,6 +206,25 @@ def plan_e1(
         return result
 
     return Plan(stem.upper(), tasks, finish)
+
+
+def _cells(protocol: str, quick: bool, sizes, hs) -> list[tuple[int, int, str]]:
+    """E1's cells ``(size, H, recipe)``: along walks the project's memories (the quick run: the
+    shipped one) and at 16×16 H=32 two more recipes; the paper's protocols their own memories
+    (the quick run: the shipped ones)."""
+    if protocol != "walks":
+        cells = [(s, h, protocol) for s in sizes for h in hs]
+        if quick:  # the shipped ones (windows only; subsets has none, and says so)
+            cells = [(s, 32, f"shipped-{protocol}") for s in WINDOWS_SHIPPED if s in sizes] or [
+                (16, 32, f"shipped-{protocol}")
+            ]
+        return cells
+    if quick:
+        return [(16, 32, "shipped")]
+    cells = [(s, h, "teams") for s in sizes for h in hs]
+    if 16 in sizes and 32 in hs:
+        cells += [(16, 32, "pairs"), (16, 32, "max")]
+    return cells
 
 
 def _cell(

@@ -243,30 +243,35 @@ def plan_e2(
         tasks += _training_tasks(task, out, seeds, ablation_budget, device)
 
     def finish(results: dict) -> dict:
-        rows = []
-        for d, s in cells:
-            cell = results[f"e2/{d}-{s}"]
-            runs = [cell["vin"]]
-            if d == "complex" and not quick:
-                runs += [results[f"e2/seed-{s}-{seed}"] for seed in seeds if s in (16, 24)]
-            rows.append(_row(d, s, runs, cell["magat"]))
-        result = {
-            "experiment": "E2",
-            "quick": quick,
-            "eval_seed": EVAL_SEED,
-            "rows": rows,
-            "authors_rows": [results[f"e2/complex-{s}"]["authors"] for s in (12, 16, 20, 24)],
-            "movingai_crops": results.get("e2/crops", []),
-            "ablation": [results[f"e2/ablation-{i}"] for i in range(len(ABLATION))]
-            if not quick
-            else [],
-        }
-        out.mkdir(parents=True, exist_ok=True)
-        atomic_write_json(out / "e2.json", result)
-        atomic_write_bytes(out / "e2.md", e2_table(result).encode())
-        return result
+        return _finish(out, results, cells, seeds, quick)
 
     return Plan("E2", tasks, finish)
+
+
+def _finish(out: Path, results: dict, cells, seeds, quick: bool) -> dict:
+    """E2's result from its tasks' results, written to ``out`` (``e2.json``, ``e2.md``)."""
+    rows = []
+    for d, s in cells:
+        cell = results[f"e2/{d}-{s}"]
+        runs = [cell["vin"]]
+        if d == "complex" and not quick:
+            runs += [results[f"e2/seed-{s}-{seed}"] for seed in seeds if s in (16, 24)]
+        rows.append(_row(d, s, runs, cell["magat"]))
+    result = {
+        "experiment": "E2",
+        "quick": quick,
+        "eval_seed": EVAL_SEED,
+        "rows": rows,
+        "authors_rows": [results[f"e2/complex-{s}"]["authors"] for s in (12, 16, 20, 24)],
+        "movingai_crops": results.get("e2/crops", []),
+        "ablation": [results[f"e2/ablation-{i}"] for i in range(len(ABLATION))]
+        if not quick
+        else [],
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(out / "e2.json", result)
+    atomic_write_bytes(out / "e2.md", e2_table(result).encode())
+    return result
 
 
 def _training_tasks(task, out: Path, seeds, ablation_budget: float, device: str) -> list[Task]:

@@ -190,23 +190,27 @@ def make_labels(
         "corner_cutting": corner_cutting,
         "test_fraction": test_fraction,
     }
-    out = []
-    for split, mask in (("train", ~is_test), ("test", is_test)):
-        maps = np.flatnonzero(mask)
-        remap = np.full(len(grids), -1, np.int64)
-        remap[maps] = np.arange(len(maps))
-        sel = mask[idx]
-        out.append(
-            LabelSet(
-                grids[maps],
-                remap[idx[sel]].astype(np.int32),
-                goals[sel].astype(np.int16),
-                dist[sel],
-                optimal[sel],
-                {**meta, "split": split},
-            )
-        )
-    return out[0], out[1]
+    train, test = (
+        _split(mask, grids, idx, goals, dist, optimal, {**meta, "split": split})
+        for split, mask in (("train", ~is_test), ("test", is_test))
+    )
+    return train, test
+
+
+def _split(mask, grids, idx, goals, dist, optimal, meta: dict) -> LabelSet:
+    """The labels of the maps ``mask`` selects, their map indices renumbered from 0."""
+    maps = np.flatnonzero(mask)
+    remap = np.full(len(grids), -1, np.int64)
+    remap[maps] = np.arange(len(maps))
+    sel = mask[idx]
+    return LabelSet(
+        grids[maps],
+        remap[idx[sel]].astype(np.int32),
+        goals[sel].astype(np.int16),
+        dist[sel],
+        optimal[sel],
+        meta,
+    )
 
 
 def save_labels(path: str | os.PathLike, ls: LabelSet) -> None:

@@ -160,30 +160,7 @@ def train_d2m2n(
     for step in bar:
         t0 = time.perf_counter()
         ts = pool.step(mm, device)
-        belief = torch.sigmoid(ts.logits)
-        belief = torch.where(
-            torch.from_numpy(ts.window).to(device),
-            torch.from_numpy(ts.obs).to(device, torch.float32),
-            belief,
-        )
-        pos, goal = ts.pos[ts.present], ts.goal[ts.present]  # (K, 2)
-        k = np.arange(len(pos))
-        free = torch.ones_like(belief)
-        free[k, pos[:, 0], pos[:, 1]] = 0.0
-        free[k, goal[:, 0], goal[:, 1]] = 0.0
-        belief = belief * free  # own cell and goal planned as free, as the agent does
-        if cfg.labels == "belief":
-            maps = ts.belief.astype(np.uint8)
-            maps[k, pos[:, 0], pos[:, 1]] = 0
-            maps[k, goal[:, 0], goal[:, 1]] = 0
-        else:
-            maps = grids[np.repeat(ts.slot, ts.present.sum(1))]
-        lab = expert_labels(maps, goal)
-        logits = vin.forward_maps(belief, torch.from_numpy(goal).to(device), agent.vin.k).logits
-        at = logits[k, :, pos[:, 0], pos[:, 1]][..., None, None]  # (K, 8, 1, 1)
-        opt_at = torch.from_numpy(lab.optimal[k, pos[:, 0], pos[:, 1]]).to(device)[:, None, None]
-        dist_at = torch.from_numpy(lab.dist[k, pos[:, 0], pos[:, 1]].astype(np.int64)).to(device)
-        plan = set_valued_loss(at, opt_at, dist_at[:, None, None])
+        plan = _plan_loss(cfg, agent, ts, grids, device)
         loss = plan + cfg.memory_weight * ts.loss
         try:
             value = check_finite(loss, step)
@@ -215,6 +192,37 @@ def train_d2m2n(
     mm.eval()
     metrics = {"start_spl": start_spl, "best_spl": best[0], "val_episodes": cfg.val_episodes}
     return TrainResult(agent, {"model": "d2m2n", "metrics": metrics}, history)
+
+
+def _plan_loss(cfg: TrainD2M2NConfig, agent: D2M2NAgent, ts, grids: np.ndarray, device):
+    """The VIN's set-valued loss at each present robot's cell, planning on the belief the team
+    step decoded (its window overwritten by what it sees, its own cell and goal free, as the agent
+    plans), against BFS labels on the true map (or on the exact belief: ``labels="belief"``)."""
+    belief = torch.sigmoid(ts.logits)
+    belief = torch.where(
+        torch.from_numpy(ts.window).to(device),
+        torch.from_numpy(ts.obs).to(device, torch.float32),
+        belief,
+    )
+    pos, goal = ts.pos[ts.present], ts.goal[ts.present]  # (K, 2)
+    k = np.arange(len(pos))
+    free = torch.ones_like(belief)
+    free[k, pos[:, 0], pos[:, 1]] = 0.0
+    free[k, goal[:, 0], goal[:, 1]] = 0.0
+    belief = belief * free
+    if cfg.labels == "belief":
+        maps = ts.belief.astype(np.uint8)
+        maps[k, pos[:, 0], pos[:, 1]] = 0
+        maps[k, goal[:, 0], goal[:, 1]] = 0
+    else:
+        maps = grids[np.repeat(ts.slot, ts.present.sum(1))]
+    lab = expert_labels(maps, goal)
+    vin = agent.vin
+    logits = vin.model.forward_maps(belief, torch.from_numpy(goal).to(device), vin.k).logits
+    at = logits[k, :, pos[:, 0], pos[:, 1]][..., None, None]  # (K, 8, 1, 1)
+    opt_at = torch.from_numpy(lab.optimal[k, pos[:, 0], pos[:, 1]]).to(device)[:, None, None]
+    dist_at = torch.from_numpy(lab.dist[k, pos[:, 0], pos[:, 1]].astype(np.int64)).to(device)
+    return set_valued_loss(at, opt_at, dist_at[:, None, None])
 
 
 def _save(out: Path, agent: D2M2NAgent, best, cfg, history, version) -> None:
