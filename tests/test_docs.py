@@ -7,7 +7,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _texts():
-    for p in [ROOT / "README.md", *(ROOT / "docs").glob("*.md"), *(ROOT / "src").rglob("*.py")]:
+    for p in [ROOT / "README.md", *(ROOT / "docs").rglob("*.md"), *(ROOT / "src").rglob("*.py")]:
         yield p, p.read_text()
     for p in (ROOT / "src" / "d2m2n" / "checkpoints").glob("*.json"):
         yield p, p.read_text()
