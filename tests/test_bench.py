@@ -13,8 +13,8 @@ from d2m2n.bench.planning import summary as plan_summary
 from d2m2n.bench.sim import BenchSimConfig, bench_sim
 from d2m2n.bench.train import _time_to
 from d2m2n.bench.vin import BenchVINConfig, vin_flops
-from d2m2n.cli.demo import _demo_scenario
 from d2m2n.errors import D2M2NError
+from d2m2n.experiments.demo import _demo_scenario
 from d2m2n.models.vin import VINConfig
 
 ROOT = Path(__file__).resolve().parents[1]
