@@ -296,6 +296,15 @@ class D2M2NAgent:
         out[bi, ri] = rank_with_wait(logits.cpu().numpy(), here, nxt)
         return out
 
+    def walls(self, step: StepInput) -> np.ndarray:
+        """The cells each robot believes walls ``(B, R, H, W)`` after ``step`` (a stalled
+        component searches on them): its decoded belief above the threshold, and the walls in
+        its view now."""
+        e = step.episodes
+        if self.belief_kind == "exact":
+            return self.exact[e]
+        return (self.last_belief[e] > (self.threshold or 0.5)) | (step.obs > 0)
+
     def _bfs_maps(self, step: StepInput):
         """``--planner bfs``: the acting robots, the walls of the maps they plan on (the VIN's
         input, above 0.5) and their positions and goals."""

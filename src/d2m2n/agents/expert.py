@@ -76,6 +76,14 @@ class TeamExpertAgent:
             )
         return out
 
+    knows_map = True
+    """Every robot knows the true map: a searching component sends no walls."""
+
+    def walls(self, step: StepInput) -> np.ndarray:
+        """The true walls ``(B, R, H, W)`` (a stalled component searches on them)."""
+        g = self.grids[step.episodes].astype(bool)
+        return np.broadcast_to(g[:, None], step.obs.shape)
+
     def _labels(self, step: StepInput, field: str):
         """The acting robots ``(bi, ri)``, their episodes and goals, and their BFS labels'
         ``field`` (``dist`` or ``optimal``, ``(K, H, W)``; from the cache when it is on)."""

@@ -121,6 +121,11 @@ class OracleAgent:
         out[bi, ri] = belief_scores(maps, step.pos[bi, ri], step.goal[bi, ri], self.corner_cutting)
         return out
 
+    def walls(self, step: StepInput) -> np.ndarray:
+        """The cells each robot believes walls ``(B, R, H, W)`` after ``step`` (a stalled
+        component searches on them)."""
+        return self.belief[step.episodes]
+
     def _plan_maps(self, step: StepInput) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Update the beliefs from ``step``; the maps the acting robots ``(bi, ri)`` plan on."""
         e = step.episodes

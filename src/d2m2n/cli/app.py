@@ -252,6 +252,7 @@ def evaluate(
     noise: Annotated[float | None, WORLD("noise")] = None,
     collisions: Annotated[str | None, WORLD("collisions")] = None,
     coordination: Annotated[str | None, WORLD("coordination")] = None,
+    horizon: Annotated[int | None, WORLD("horizon")] = None,
     no_corner_cutting: NoCornerCutting = False,
     paths: Annotated[Path | None, EVAL("paths", callback=_file_target)] = None,
     checkpoint: Annotated[str | None, EVAL("checkpoint", "--planner")] = None,

@@ -9,6 +9,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from d2m2n.errors import D2M2NError
+
 from d2m2n.world.coordination import OPTIONS, RECORD_BYTES, WAIT, conflicts, pibt_reference
 from d2m2n.world.expert import expert_labels
 from d2m2n.world.grid import ACTIONS, move_allowed
@@ -79,8 +81,15 @@ def simulate_reference(
     seed: int = 0,
     record_paths: bool = False,
 ) -> SimResult:
-    """The plain reference of :func:`d2m2n.world.sim.simulate`: same arguments, same result."""
+    """The plain reference of :func:`d2m2n.world.sim.simulate`: same arguments, same result,
+    for the SPL rule and the PIBT and freeze coordinations (the search over joint moves and
+    the MAPF horizon are tested on their own)."""
     cfg.check()
+    if cfg.horizon or cfg.searching:
+        raise D2M2NError(
+            "the reference simulator runs the 3 x L budgets with --coordination pibt, "
+            "pibt-central or none"
+        )
     if cfg.collisions == "block":
         check_bodies(sc)
     n, r, g, _ = sc.goals.shape
@@ -378,7 +387,7 @@ def _coordinate_reference(a, obs, window, pos, alive, moving, away, tie, adj, cf
                     )
                 if seen_free:
                     scores[i, k] = -k * 1e-3
-        if cfg.coordination == "central":
+        if cfg.central:
             group[i] = 0
         elif group[i] < 0:  # label the robots of its component
             todo = [i]

@@ -48,9 +48,10 @@ from d2m2n.world.coordination import (
 from d2m2n.world.expert import expert_labels
 from d2m2n.world.grid import ACTIONS, allowed_moves, check_fov, window_masks
 from d2m2n.world.scenarios import Scenarios, leg_lengths
+from d2m2n.world.search import GOAL_BYTES, NODE_BUDGET, ComponentSearch
 
 ACTIVE, FINISHED, FAILED = 0, 1, 2
-COORDINATION = ("pibt", "central", "none")
+COORDINATION = ("lacam", "lacam-central", "pibt", "pibt-central", "none")
 TIE_STREAM = 0x5EED  # the seed stream of the coordination's tie-breaks, apart from the noise's
 TEAM = 4
 """The paper's default team size; :class:`WorldConfig` holds its default view (7×7) and range (8)."""
@@ -70,13 +71,21 @@ class WorldConfig:
     """ignore (robots may share a cell, as in the paper) or block (robots have bodies)."""
     corner_cutting: bool = True
     """Diagonal moves between two occupied orthogonal cells (see d2m2n.world.grid)."""
-    coordination: str = "pibt"
-    """Under blocking: pibt (priority inheritance with backtracking among the robots that can
-    communicate), central (the same rule over the whole team, a reference that ignores range) or
-    none (the freeze rule: a move into a held cell waits)."""
+    coordination: str = "lacam"
+    """Under blocking: lacam (PIBT among the robots that can communicate, and a search over
+    joint moves in a component that stalls), pibt (PIBT alone), lacam-central / pibt-central
+    (the same rules over the whole team, references that ignore range) or none (the freeze
+    rule: a move into a held cell waits)."""
+
+    horizon: int = 0
+    """0: each leg has 3 × L steps (the SPL rule; a robot out of steps fails). N > 0: the
+    MAPF rule: no leg runs out of steps, every robot stays on the map until step N, and an
+    episode ends when every robot stands on its final goal."""
 
     def check(self) -> None:
         check_fov(self.fov)
+        if self.horizon < 0:
+            raise D2M2NError(f"horizon must be >= 0 (0: the 3 x L budgets), got {self.horizon}")
         if self.comm_range < 0:
             raise D2M2NError(f"communication range must be >= 0, got {self.comm_range}")
         if not (0.0 <= self.noise <= 1.0) or not np.isfinite(self.noise):
@@ -90,8 +99,18 @@ class WorldConfig:
 
     @property
     def coordinating(self) -> bool:
-        """True when the robots coordinate their moves (blocking with pibt or central)."""
+        """True when the robots coordinate their moves (blocking, any rule but the freeze)."""
         return self.collisions == "block" and self.coordination != "none"
+
+    @property
+    def searching(self) -> bool:
+        """True when stalled components search over joint moves (the lacam rules)."""
+        return self.coordinating and self.coordination.startswith("lacam")
+
+    @property
+    def central(self) -> bool:
+        """True when the rule runs over the whole team, ignoring range."""
+        return self.coordination.endswith("-central")
 
 
 @dataclass(frozen=True)
@@ -210,7 +229,9 @@ class World:
         # bodies: every robot's horizon (its legs' 3 x L budgets), its last arrival on its
         # final goal, and the coordination's priorities (steps away from the current goal plus
         # a fixed seeded tie-break)
-        self.horizon = (3 * self.length).sum(-1).max(-1)  # (N,)
+        self.horizon = (
+            np.full(n, cfg.horizon, np.int64) if cfg.horizon else (3 * self.length).sum(-1).max(-1)
+        )  # (N,)
         self.home_at = np.full((n, r), -1, np.int64)
         self.away = np.zeros((n, r), np.int64)
         self.tie = np.random.default_rng([seed, TIE_STREAM]).random((n, r))
@@ -218,6 +239,11 @@ class World:
         self.fallbacks = 0
         self.coordination_seconds = 0.0  # wall time of the coordination (d2m2n bench coordination)
         self.coordination_log: list | None = None  # a list: every PIBT call's inputs go there
+        self.search = (
+            ComponentSearch(n, r, (h, w), cfg.corner_cutting, NODE_BUDGET)
+            if cfg.searching
+            else None
+        )
         self._last: StepInput | None = None
 
     def _displaced(self) -> np.ndarray:
@@ -230,6 +256,8 @@ class World:
         """``(N, R)``: robots that must act: on a leg, or pushed off their final goal within
         the episode's horizon."""
         late = self.t >= self.horizon[:, None]
+        if self.cfg.horizon:
+            return ((self.status == ACTIVE) | self._displaced()) & ~late
         return (self.status == ACTIVE) | (self._displaced() & ~late)
 
     @property
@@ -260,11 +288,15 @@ class World:
         )
         return self._last
 
-    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def step(
+        self, actions: np.ndarray, walls: np.ndarray | None = None, walls_sent: bool = True
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Apply the agents' choice for the episodes of the last :meth:`observe`: actions
         ``(B, R)`` in 0..7, or option scores ``(B, R, 9)`` (the eight moves and wait, higher
         first; see :mod:`d2m2n.world.coordination`), whose best move is the action when robots do
-        not coordinate.
+        not coordinate. ``walls`` ``(B, R, H, W)`` bool: the cells each robot believes walls,
+        which a stalled component searches on (without them it keeps PIBT); ``walls_sent``:
+        whether the robots must send them (not when every robot knows the map).
 
         Returns ``(arrived, crashed, timed_out)``, each ``(B, R)`` bool: on this step a robot
         reached its current goal / moved into an obstacle / ran out of steps on its leg.
@@ -296,7 +328,7 @@ class World:
             ).astype(bool)
         )
         if self.cfg.coordinating:
-            moved_to, legal_all, taken = self._coordinate(inp, top, scores)
+            moved_to, legal_all, taken = self._coordinate(inp, top, scores, walls, walls_sent)
             opt = taken[bi, ri]
             legal = legal_all[bi, ri]
             legal_move = legal & (opt != WAIT)
@@ -320,6 +352,7 @@ class World:
         arrived = legal & (newp == goal[bi, ri]).all(1) & leg
         home = legal & ~leg & (newp == self.home[ei, ri]).all(1)  # back on its final goal
         timeout = leg & ~arrived & (self.steps[ei, ri, lk] >= 3 * self.length[ei, ri, lk])
+        timeout &= not self.cfg.horizon
         failed = ~legal | timeout
         self.success[ei[arrived], ri[arrived], lk[arrived]] = True
         self.leg[ei[arrived], ri[arrived]] += 1
@@ -342,10 +375,11 @@ class World:
         return out[0], out[1], out[2]
 
     def _coordinate(
-        self, inp: StepInput, top: np.ndarray, scores: np.ndarray | None
+        self, inp: StepInput, top: np.ndarray, scores: np.ndarray | None, walls, walls_sent
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """One joint move by PIBT: the robots' new cells ``(B, R, 2)``, whether each move is
-        legal on the true map ``(B, R)`` (waits are), and the option each robot took."""
+        """One joint move by PIBT (and the search, in stalled components): the robots' new
+        cells ``(B, R, 2)``, whether each move is legal on the true map ``(B, R)`` (waits are),
+        and the option each robot took."""
         t0 = time.perf_counter()
         e, p, alive, acting = inp.episodes, inp.pos, inp.alive, inp.acting
         b, r = acting.shape
@@ -357,7 +391,7 @@ class World:
             prefs[:] = scores
         prefs[~acting] = resting_scores(inp.obs, inp.window, p, self.cfg.corner_cutting)[~acting]
         priority = self.away[e] + self.tie[e]
-        if self.cfg.coordination == "central":
+        if self.cfg.central:
             group = np.where(alive, np.arange(b)[:, None], -1)
         else:
             group = components(inp.neighbours, alive)
@@ -366,6 +400,12 @@ class World:
         taken = pibt(p, prefs, priority, alive, group, (self.h, self.w))
         if self.coordination_log is not None:
             self.coordination_log.append((p, prefs, priority, alive, group, taken))
+        if self.search is not None and walls is not None:
+            taken, sizes = self.search.moves(e, p, inp.goal, alive, group, priority, walls, taken)
+            if not self.cfg.central:  # a searching member also floods its goal and its walls
+                extra = GOAL_BYTES + (self.h * self.w + 7) // 8 * walls_sent
+                self.coordination_bytes += sum(k * k for k in sizes) * extra
+            self.search.record(e, alive, taken, prefs.argmax(-1))
         opt = np.where(alive, taken, WAIT)
         new = p + OPTIONS[opt]
         new, undone = resolve_conflicts(p, new, alive, priority)
@@ -462,8 +502,12 @@ def simulate(
     world = World(sc, cfg, seed, record_paths)
     agent.reset(world.n, world.r, (world.h, world.w), cfg)
     choose = agent_choice(agent, cfg)
+    walls = getattr(agent, "walls", None) if cfg.searching else None
+    sent = not getattr(agent, "knows_map", False)
     while world.running:
-        world.step(choose(world.observe()))
+        step = world.observe()
+        choice = choose(step)
+        world.step(choice, walls(step) if walls is not None else None, sent)
     return world.result()
 
 

@@ -1,0 +1,398 @@
+"""A search over joint moves (LaCAM, Okumura, AAAI 2023), for a team that agrees on one map.
+
+High-level nodes are joint configurations (every robot's cell). Each node keeps a queue of
+low-level constraints — "robot ``i`` goes to cell ``v``", grown one robot at a time in the node's
+priority order — and every time the node is visited it pops one and asks PIBT for a successor
+that honours it, with the conflict rules of the world (no two robots in one cell, no swap, no two
+robots crossing one 2×2 square diagonally; nine options a robot). The search is depth-first: the
+newest configuration is expanded first, so the first successor of every node is plain PIBT's
+move and the search costs what PIBT costs until PIBT loops; a configuration seen before is pushed
+back onto the stack and tried with its next constraint, which is what reorders robots in a dead
+end. It returns the first path of configurations to the goal configuration.
+
+Everything is a deterministic function of its inputs — the map, the robots' cells, goals and
+priorities, in the robots' order — so every robot that runs it on the same records gets the same
+plan. With a node budget the search stops there and returns the path to the configuration it
+found closest to the goals (least summed distance), ties to the earliest found.
+Cells are flat ids ``row · W + col``; each robot's ranking of the options at a cell is computed
+once and cached. Tests replay every plan through the world's pairwise conflict check
+(:func:`d2m2n.world.coordination.conflicts`).
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+
+import numpy as np
+
+from d2m2n.world.coordination import OPTIONS, WAIT, _deep_recursion
+from d2m2n.world.expert import expert_labels
+from d2m2n.world.grid import allowed_moves
+
+NODE_BUDGET = 4000
+"""PIBT calls (successors tried) a search may spend before it settles for its best node."""
+
+
+class Problem:
+    """One search: the map ``grid`` ``(H, W)`` (1: wall), the robots' cells ``starts`` and
+    ``goals`` ``(M, 2)`` and priorities ``(M,)``. Holds each robot's BFS distances and its
+    ranking of the options at every cell (nearer the goal first, ties to the lower option)."""
+
+    def __init__(
+        self,
+        grid: np.ndarray,
+        starts: np.ndarray,
+        goals: np.ndarray,
+        priority: np.ndarray,
+        corner_cutting: bool = True,
+        dist: np.ndarray | None = None,
+    ) -> None:
+        h, w = grid.shape
+        self.h, self.w, self.m = h, w, len(starts)
+        self.grid = grid
+        self.moves = allowed_moves(grid[None], corner_cutting)[0]  # (H, W, 8)
+        if dist is None:
+            dist = expert_labels(np.repeat(grid[None], self.m, 0), goals, corner_cutting).dist
+        self.dist = np.asarray(dist, np.int64)  # (M, H, W), -1: cannot reach
+        self.start = tuple(int(r) * w + int(c) for r, c in starts)
+        self.goal = tuple(int(r) * w + int(c) for r, c in goals)
+        self.priority = [float(p) for p in priority]
+        self._ranks: dict[tuple[int, int], list[tuple[int, int]]] = {}
+        self._flat = self.dist.reshape(self.m, -1)
+
+    def solvable(self) -> bool:
+        """Every robot can reach its goal on the map."""
+        return all(self._flat[i, self.start[i]] >= 0 for i in range(self.m))
+
+    def options(self, c: int) -> list[tuple[int, int]]:
+        """``(option, cell)`` of the moves legal at cell ``c`` on the map, then wait."""
+        r, col = divmod(c, self.w)
+        out = [
+            (k, (r + int(OPTIONS[k, 0])) * self.w + col + int(OPTIONS[k, 1]))
+            for k in range(8)
+            if self.moves[r, col, k]
+        ]
+        return out + [(WAIT, c)]
+
+    def ranked(self, i: int, c: int) -> list[tuple[int, int]]:
+        """Robot ``i``'s options at cell ``c``, nearest to its goal first (cached)."""
+        key = (i, c)
+        got = self._ranks.get(key)
+        if got is None:
+            d = self._flat[i]
+            got = sorted(
+                ((k, v) for k, v in self.options(c) if d[v] >= 0), key=lambda kv: (d[kv[1]], kv[0])
+            )
+            self._ranks[key] = got
+        return got
+
+    def out_of_way(self, ranked: list, i: int, pusher: int) -> list[tuple[int, int]]:
+        """``ranked`` (robot ``i``'s options) with ties in ``i``'s distance broken towards the
+        cells farther from ``pusher``'s goal."""
+        d, p = self._flat[i], self._flat[pusher]
+        return sorted(ranked, key=lambda kv: (d[kv[1]], -p[kv[1]], kv[0]))
+
+    def h_value(self, q: tuple[int, ...]) -> int:
+        """Summed distance of configuration ``q`` to the goals."""
+        return int(sum(self._flat[i, c] for i, c in enumerate(q)))
+
+    def sides(self, u: int, v: int) -> tuple[int, int] | None:
+        """The two cells a diagonal move ``u -> v`` passes between (``None``: not diagonal)."""
+        ur, uc = divmod(u, self.w)
+        vr, vc = divmod(v, self.w)
+        if ur == vr or uc == vc:
+            return None
+        return ur * self.w + vc, vr * self.w + uc
+
+
+class _Node:
+    """A high-level node: a configuration, its parent, its robots' priorities and order, and
+    its queue of low-level constraints (pairs of tuples: robots, their cells)."""
+
+    __slots__ = ("q", "parent", "priority", "order", "todo", "h")
+
+    def __init__(self, q, parent, priority, h):
+        self.q, self.parent, self.priority, self.h = q, parent, priority, h
+        self.order = sorted(range(len(q)), key=lambda i: (-priority[i], i))
+        self.todo: deque = deque([((), ())])
+
+
+def _priorities(pb: Problem, q: tuple[int, ...], parent: list[float] | None) -> list[float]:
+    """A robot's priority rises by one a step away from its goal and drops to its fractional
+    part on it (LaCAM's rule); the first node takes the world's priorities."""
+    if parent is None:
+        return list(pb.priority)
+    return [p - int(p) if c == g else p + 1 for p, c, g in zip(parent, q, pb.goal)]
+
+
+def _successor(pb: Problem, node: _Node, who: tuple, where: tuple) -> tuple[int, ...] | None:
+    """PIBT from ``node`` with the robots ``who`` fixed to the cells ``where``: the next
+    configuration, or ``None`` when the constraints themselves conflict."""
+    q = node.q
+    m = len(q)
+    nxt = [-1] * m
+    taken: dict[int, int] = {}
+    at = {c: i for i, c in enumerate(q)}
+    for i, v in zip(who, where):
+        if v in taken:
+            return None
+        nxt[i], taken[v] = v, i
+    for i in who:  # swaps and crossings among the fixed moves
+        j = at.get(nxt[i], -1)
+        if j >= 0 and j != i and nxt[j] == q[i]:
+            return None
+        if _crosses(pb, q, at, nxt, q[i], nxt[i]):
+            return None
+
+    def decide(i: int, parent: int) -> bool:
+        u = q[i]
+        ranked = pb.ranked(i, u)
+        if parent >= 0:  # pushed: among equally near cells, the one farthest off the pusher's way
+            ranked = pb.out_of_way(ranked, i, parent)
+        follower = _swap_partner(pb, q, at, nxt, i, ranked)
+        if follower >= 0:  # back off first, the robot in the way follows (a swap further on)
+            ranked = ranked[::-1]
+        for _, v in ranked:
+            if v in taken or (parent >= 0 and v == q[parent]):
+                continue
+            j = at.get(v, -1)
+            if j >= 0 and j != i and nxt[j] == u:
+                continue
+            if _crosses(pb, q, at, nxt, u, v):
+                continue
+            nxt[i], taken[v] = v, i
+            if j >= 0 and j != i and nxt[j] < 0 and not decide(j, i):
+                continue
+            if follower >= 0 and nxt[follower] < 0 and u not in taken:
+                if not _crosses(pb, q, at, nxt, q[follower], u):
+                    nxt[follower], taken[u] = u, follower
+            return True
+        nxt[i], taken[u] = u, i
+        return False
+
+    with _deep_recursion(m):
+        for i in node.order:
+            if nxt[i] < 0:
+                decide(i, -1)
+    if len(set(nxt)) < m:
+        return None
+    return tuple(nxt)
+
+
+def _swap_partner(pb: Problem, q, at: dict, nxt: list, i: int, ranked: list) -> int:
+    """The robot ``j`` that robot ``i`` must swap with (``-1``: none): ``j`` stands on ``i``'s
+    best cell and heads for ``i``'s, there is no room to pass on ``i``'s way ahead, and there is
+    room behind ``i`` (PIBT's swap operation, Okumura, AAMAS 2024)."""
+    if not ranked:
+        return -1
+    u, v = q[i], ranked[0][1]
+    j = at.get(v, -1)
+    if j < 0 or j == i or nxt[j] >= 0:
+        return -1
+    if _swap_required(pb, q, at, i, j, u, v) and _swap_possible(pb, q, at, v, u):
+        return j
+    return -1
+
+
+def _passage(pb: Problem, q, at: dict, behind: int, here: int) -> list[int]:
+    """The cells one can go on to from ``here`` coming from ``behind``, leaving out dead ends
+    where a robot already rests on its goal."""
+    out = []
+    for _, c in pb.options(here)[:-1]:
+        if c == behind:
+            continue
+        k = at.get(c, -1)
+        if k >= 0 and pb.goal[k] == c and len(pb.options(c)) == 2:
+            continue
+        out.append(c)
+    return out
+
+
+def _far(d: int) -> int:
+    return d if d >= 0 else 1 << 30
+
+
+def _swap_required(pb: Problem, q, at: dict, pusher: int, puller: int, a: int, b: int) -> bool:
+    """Walking from ``b`` away from ``a`` while it brings ``pusher`` nearer its goal, no cell
+    lets the two pass, and ``puller`` wants to go back past ``pusher``."""
+    dp, dq = pb._flat[pusher], pb._flat[puller]
+    for _ in range(pb.h * pb.w):
+        if not _far(dp[b]) < _far(dp[a]):
+            break
+        ahead = _passage(pb, q, at, a, b)
+        if len(ahead) >= 2:
+            return False
+        if not ahead:
+            break
+        a, b = b, ahead[0]
+    return _far(dq[a]) < _far(dq[b]) and (dp[a] == 0 or _far(dp[b]) < _far(dp[a]))
+
+
+def _swap_possible(pb: Problem, q, at: dict, a: int, b: int) -> bool:
+    """Walking from ``b`` away from ``a``, a cell with room for two to pass comes before a
+    dead end (or the walk returning to ``a``)."""
+    origin = a
+    for _ in range(pb.h * pb.w):
+        if b == origin:
+            return False
+        ahead = _passage(pb, q, at, a, b)
+        if len(ahead) >= 2:
+            return True
+        if not ahead:
+            return False
+        a, b = b, ahead[0]
+    return False
+
+
+def _crosses(pb: Problem, q, at: dict, nxt: list, u: int, v: int) -> bool:
+    """A diagonal move ``u -> v`` crosses a move already decided."""
+    s = pb.sides(u, v)
+    if s is None:
+        return False
+    a, b = s
+    ja, jb = at.get(a, -1), at.get(b, -1)
+    return (ja >= 0 and nxt[ja] == b) or (jb >= 0 and nxt[jb] == a)
+
+
+def _path(node: _Node) -> list[tuple[int, ...]]:
+    out = []
+    while node is not None:
+        out.append(node.q)
+        node = node.parent
+    return out[::-1]
+
+
+def search(pb: Problem, budget: int = NODE_BUDGET) -> tuple[list[tuple[int, ...]], bool]:
+    """LaCAM from ``pb.start`` to ``pb.goal``: the configurations of the plan (flat cell ids,
+    the start first) and whether it reaches the goals (else: the path to the best node)."""
+    root = _Node(pb.start, None, _priorities(pb, pb.start, None), pb.h_value(pb.start))
+    seen = {root.q: root}
+    stack = [root]
+    best = root
+    calls = 0
+    while stack and calls < budget:
+        node = stack[-1]
+        if node.q == pb.goal:
+            return _path(node), True
+        if not node.todo:
+            stack.pop()
+            continue
+        who, where = node.todo.popleft()
+        depth = len(who)
+        if depth < pb.m:  # the next robot in the node's order, at each of its options
+            i = node.order[depth]
+            for _, v in pb.ranked(i, node.q[i]):
+                node.todo.append((who + (i,), where + (v,)))
+        calls += 1
+        q = _successor(pb, node, who, where)
+        if q is None:
+            continue
+        known = seen.get(q)
+        if known is not None:
+            stack.append(known)
+            continue
+        new = _Node(q, node, _priorities(pb, q, node.priority), pb.h_value(q))
+        seen[q] = new
+        stack.append(new)
+        if new.h < best.h:
+            best = new
+    return _path(best), best.q == pb.goal
+
+
+GOAL_BYTES = 4
+"""What a robot adds to its record while its component searches: its goal (two int16)."""
+
+STALL = 2
+"""Steps on which a robot gave way (took an option below its own first) before it asks its
+component to search: PIBT alone until then."""
+
+
+class ComponentSearch:
+    """The search as a coordination rule: each component of the communication graph with a
+    stalled member plans its joint moves with :func:`search` on the map its members agree on
+    and follows the plan while it holds; the other components keep PIBT's moves.
+
+    A robot is stalled once it has given way :data:`STALL` times (it stays so for the
+    episode). A component's plan is kept while its members, their goals and their cells are
+    those the plan expects and no cell left on it has become a believed wall; otherwise it is
+    planned again from where the robots stand. The agreed map is every cell some member
+    believes a wall (the members' own cells and goals free): a robot never enters a cell one
+    of them does not believe free."""
+
+    def __init__(self, n: int, robots: int, shape: tuple[int, int], cc: bool, budget: int):
+        self.h, self.w = shape
+        self.cc, self.budget = cc, budget
+        self.gave_way = np.zeros((n, robots), np.int64)
+        self.plans: dict[tuple, tuple] = {}
+        self.searches = 0  # plans made
+        self.seconds = 0.0
+
+    def stalled(self, e: np.ndarray) -> np.ndarray:
+        return self.gave_way[e] >= STALL
+
+    def record(self, e: np.ndarray, alive: np.ndarray, taken: np.ndarray, first: np.ndarray):
+        """Count the robots that took an option other than their own first."""
+        self.gave_way[e] += alive & (taken != first)
+
+    def moves(self, e, pos, goal, alive, group, priority, walls, taken) -> tuple[np.ndarray, list]:
+        """``taken`` ``(B, R)`` with the options of every searching component replaced by its
+        plan's next step; and the sizes of the searching components."""
+        t0 = time.perf_counter()
+        taken = taken.copy()
+        stalled = self.stalled(e) & alive
+        sizes, keep = [], {}
+        for g in np.unique(group[stalled]):
+            b = int(np.flatnonzero((group == g).any(1))[0])
+            members = np.flatnonzero(group[b] == g)  # ascending id: every member's order
+            key = (int(e[b]),) + tuple(members.tolist())
+            nxt = self._next(key, walls[b, members], pos[b, members], goal[b, members],
+                             priority[b, members], keep)
+            if nxt is not None:
+                step = nxt - pos[b, members]
+                taken[b, members] = _option_of(step)
+            sizes.append(len(members))
+        self.plans = keep
+        self.seconds += time.perf_counter() - t0
+        return taken, sizes
+
+    def _next(self, key, walls, pos, goal, priority, keep) -> np.ndarray | None:
+        """The members' next cells ``(M, 2)`` by their plan (``None``: no plan, keep PIBT)."""
+        w = self.w
+        grid = walls.any(0)
+        grid[pos[:, 0], pos[:, 1]] = False
+        grid[goal[:, 0], goal[:, 1]] = False
+        cur = tuple((pos[:, 0] * w + pos[:, 1]).tolist())
+        goals = tuple((goal[:, 0] * w + goal[:, 1]).tolist())
+        held = self.plans.get(key)
+        if held is not None:
+            g0, plan, k = held
+            if g0 == goals and k + 1 < len(plan) and plan[k] == cur:
+                rest = np.array(plan[k + 1 :])
+                if not grid.reshape(-1)[rest].any():
+                    keep[key] = (goals, plan, k + 1)
+                    return _cells(plan[k + 1], w)
+        if cur == goals:
+            return None
+        pb = Problem(grid.astype(np.uint8), pos, goal, priority, self.cc)
+        if not pb.solvable():
+            return None
+        plan, _ = search(pb, self.budget)
+        self.searches += 1
+        if len(plan) < 2:
+            return None
+        keep[key] = (goals, plan, 1)
+        return _cells(plan[1], w)
+
+
+def _cells(q: tuple[int, ...], w: int) -> np.ndarray:
+    a = np.array(q, np.int64)
+    return np.stack([a // w, a % w], 1)
+
+
+_OPTION_INDEX = {(int(dr), int(dc)): k for k, (dr, dc) in enumerate(OPTIONS.tolist())}
+
+
+def _option_of(step: np.ndarray) -> np.ndarray:
+    """Option indices of displacements ``(M, 2)``."""
+    return np.array([_OPTION_INDEX[(int(a), int(b))] for a, b in step], np.int64)
