@@ -186,10 +186,13 @@ def _corridor():
     return Scenarios(g, starts, goals)
 
 
-@pytest.mark.parametrize("sim", [simulate, simulate_reference])
-def test_a_robot_resting_on_its_goal_is_pushed_aside_and_returns(sim):
+@pytest.mark.parametrize(
+    "sim, rule", [(simulate, "lacam"), (simulate, "pibt"), (simulate_reference, "pibt")]
+)
+def test_a_robot_resting_on_its_goal_is_pushed_aside_and_returns(sim, rule):
     sc = _corridor()
-    res = sim(sc, TeamExpertAgent(sc.grids), WorldConfig(collisions="block"), record_paths=True)
+    cfg = WorldConfig(collisions="block", coordination=rule)
+    res = sim(sc, TeamExpertAgent(sc.grids), cfg, record_paths=True)
     assert res.success.all() and res.on_goal.all()
     visited = {tuple(p) for p in res.paths[0, 0]}
     assert (0, 3) in visited  # robot 0 stepped into the pocket to let robot 1 through

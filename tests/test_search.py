@@ -1,0 +1,133 @@
+"""Dense traffic: the search over joint moves, the lacam coordination and the MAPF horizon."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from d2m2n.agents.expert import TeamExpertAgent
+from d2m2n.maps.generate import generate_scenarios
+from d2m2n.world.coordination import conflicts
+from d2m2n.world.grid import allowed_moves
+from d2m2n.world.paths import check_paths
+from d2m2n.world.scenarios import Scenarios
+from d2m2n.world.search import Problem, _cells, _option_of, search
+from d2m2n.world.sim import WorldConfig, simulate
+
+
+def _grid(*rows: str) -> np.ndarray:
+    return np.array([[c == "#" for c in r] for r in rows], np.uint8)[None]
+
+
+def _run(sc: Scenarios, rule: str, horizon: int = 0, **world):
+    cfg = WorldConfig(collisions="block", coordination=rule, horizon=horizon, **world)
+    return simulate(sc, TeamExpertAgent(sc.grids), cfg, seed=3, record_paths=True)
+
+
+DEAD_END = Scenarios(  # robot 0 arrives first on the shallow goal; robot 1's lies behind it
+    _grid(".......", "#####.#", "#####.#", "#####.#", "#######"),
+    np.array([[[0, 6], [0, 0]]]),
+    np.array([[[[2, 5]], [[3, 5]]]]),
+)
+TUNNEL = Scenarios(  # head-on in a one-cell tunnel; the only pocket is at the left end
+    _grid("#.#######", ".........", "#########"),
+    np.array([[[1, 1], [1, 7]]]),
+    np.array([[[[1, 8]], [[1, 0]]]]),
+)
+LOOP = Scenarios(  # four robots half way round a corridor loop
+    _grid("#####", "#...#", "#.#.#", "#...#", "#####"),
+    np.array([[[1, 1], [1, 3], [3, 3], [3, 1]]]),
+    np.array([[[[3, 3]], [[3, 1]], [[1, 1]], [[1, 3]]]]),
+)
+
+
+@pytest.mark.parametrize("horizon", [0, 60])
+@pytest.mark.parametrize("case", [DEAD_END, TUNNEL], ids=["dead-end", "tunnel"])
+def test_the_search_reorders_robots_where_pibt_alone_cannot(case, horizon):
+    """PIBT alone pushes the robots back and forth until the horizon; the search backs one
+    out and lets the other through. Under both rules, and the checker finds no conflict."""
+    alone = _run(case, "pibt", horizon)
+    assert not alone.on_goal.all()
+    res = _run(case, "lacam", horizon)
+    assert res.on_goal.all() and res.success.all()
+    assert check_paths(res.paths, res.present, case).ok
+    assert res.paths.shape[2] <= 17  # solved in at most 16 steps, well inside the horizon
+
+
+def test_a_corridor_loop_is_solved_and_conflict_free():
+    res = _run(LOOP, "lacam")
+    assert res.on_goal.all() and check_paths(res.paths, res.present, LOOP).ok
+
+
+def _random_instance(seed: int, robots: int, side: int):
+    rng = np.random.default_rng(seed)
+    g = (rng.random((side, side)) < 0.2).astype(np.uint8)
+    free = np.flatnonzero(g.reshape(-1) == 0)
+    cells = rng.choice(free, 2 * robots, replace=False)
+    rc = np.stack([cells // side, cells % side], 1)
+    return g, rc[:robots], rc[robots:], rng.random(robots)
+
+
+@given(st.integers(0, 10_000), st.integers(1, 10), st.booleans())
+@settings(max_examples=40, deadline=None)
+def test_every_plan_is_legal_and_free_of_conflicts(seed, robots, cc):
+    """Each step of a plan moves every robot by one legal option of the map, with no vertex
+    conflict, swap or diagonal crossing; a plan said to reach the goals ends on them; the
+    same records give the same plan."""
+    g, starts, goals, prio = _random_instance(seed, robots, 7)
+    pb = Problem(g, starts, goals, prio, cc)
+    if not pb.solvable():
+        return
+    plan, ok = search(pb, 2000)
+    moves = allowed_moves(g[None], cc)[0]
+    present = np.ones(robots, bool)
+    for a, b in zip(plan, plan[1:]):
+        u, v = _cells(a, 7), _cells(b, 7)
+        assert conflicts(u, v, present) == []
+        d = v - u
+        assert (np.abs(d) <= 1).all()
+        k = np.flatnonzero(d.any(1))
+        assert all(moves[u[i, 0], u[i, 1], _option_of(d[i : i + 1])[0]] for i in k)
+    assert plan[0] == pb.start
+    assert (plan[-1] == pb.goal) == ok
+    assert search(Problem(g, starts, goals, prio, cc), 2000) == (plan, ok)
+
+
+def _crowd(robots: int = 16, seed: int = 11) -> Scenarios:
+    return generate_scenarios(
+        "complex", 16, episodes=2, robots=robots, seed=seed
+    )
+
+
+def test_with_the_whole_team_in_range_the_component_rule_is_the_central_one():
+    """Range 40 on 16×16: one component, so the decentralized search is the central one; a
+    fixed seed gives the same paths twice."""
+    sc = _crowd()
+    a = _run(sc, "lacam", comm_range=40)
+    b = _run(sc, "lacam-central", comm_range=40)
+    np.testing.assert_array_equal(a.paths, b.paths)
+    np.testing.assert_array_equal(a.paths, _run(sc, "lacam", comm_range=40).paths)
+    assert check_paths(a.paths, a.present, sc).ok
+
+
+def test_the_mapf_horizon_keeps_robots_on_the_map_and_ends_when_all_are_home():
+    """Under the MAPF rule no robot runs out of steps (the freeze rule's blocked robot stays
+    to the horizon instead of failing), and a solved episode ends at once."""
+    frozen = _run(DEAD_END, "none", 40)
+    assert frozen.present[:, :, -1].all() and frozen.paths.shape[2] == 41
+    assert not _run(DEAD_END, "none").present[:, :, -1].all()
+    solved = _run(LOOP, "lacam", 100)
+    assert solved.on_goal.all() and solved.paths.shape[2] < 20
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["empty-32-32", "room-32-32-4"])
+def test_64_robots_on_open_benchmark_maps_are_all_solved(name):
+    from d2m2n.maps.generate import load_any_scenarios
+    from d2m2n.maps.mapf_suite import benchmark_files
+
+    path, files = benchmark_files(name, 2)
+    sc = load_any_scenarios(path, scen=files, robots=64)
+    res = _run(sc, "lacam")
+    assert res.on_goal.all()
+    assert check_paths(res.paths, res.present, sc).ok
