@@ -98,7 +98,7 @@ def crowd():
     "cfg",
     [
         WorldConfig(collisions="block", coordination="pibt"),
-        WorldConfig(collisions="block", coordination="central", noise=0.03),
+        WorldConfig(collisions="block", coordination="pibt-central", noise=0.03),
         WorldConfig(collisions="block", coordination="pibt", comm_range=2, fov=5),
         WorldConfig(collisions="block", coordination="none"),
     ],
@@ -161,12 +161,12 @@ def test_with_a_range_of_four_or_more_the_decentralized_rule_is_the_central_one(
     within communication components decides exactly what one rule over the team does."""
     sc = generate_scenarios("complex", 16, 6, robots=16, seed=5)
     for rng in (4, 8, 40):
-        world = dict(collisions="block", comm_range=rng)
+        world = dict(collisions="block", comm_range=rng, coordination="pibt")
         a = simulate(sc, OracleAgent(), WorldConfig(**world), seed=1, record_paths=True)
         b = simulate(
             sc,
             OracleAgent(),
-            WorldConfig(**world, coordination="central"),
+            WorldConfig(**world | {"coordination": "pibt-central"}),
             seed=1,
             record_paths=True,
         )

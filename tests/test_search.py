@@ -81,7 +81,7 @@ def test_every_plan_is_legal_and_free_of_conflicts(seed, robots, cc):
     plan, ok = search(pb, 2000)
     moves = allowed_moves(g[None], cc)[0]
     present = np.ones(robots, bool)
-    for a, b in zip(plan, plan[1:]):
+    for a, b in zip(plan[:-1], plan[1:], strict=True):
         u, v = _cells(a, 7), _cells(b, 7)
         assert conflicts(u, v, present) == []
         d = v - u
@@ -94,9 +94,7 @@ def test_every_plan_is_legal_and_free_of_conflicts(seed, robots, cc):
 
 
 def _crowd(robots: int = 16, seed: int = 11) -> Scenarios:
-    return generate_scenarios(
-        "complex", 16, episodes=2, robots=robots, seed=seed
-    )
+    return generate_scenarios("complex", 16, episodes=2, robots=robots, seed=seed)
 
 
 def test_with_the_whole_team_in_range_the_component_rule_is_the_central_one():

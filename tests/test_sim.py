@@ -32,8 +32,8 @@ def _same(a, b):
     [
         WorldConfig(),
         WorldConfig(noise=0.05),
-        WorldConfig(collisions="block"),
-        WorldConfig(fov=5, comm_range=4, noise=0.02, collisions="block"),
+        WorldConfig(collisions="block", coordination="pibt"),
+        WorldConfig(fov=5, comm_range=4, noise=0.02, collisions="block", coordination="pibt"),
         WorldConfig(fov=15),
     ],
 )
@@ -205,7 +205,8 @@ def test_oracle_avoiding_robots_plans_around_an_adjacent_one():
 
 
 @pytest.mark.parametrize(
-    "cfg", [WorldConfig(noise=0.03), WorldConfig(collisions="block", comm_range=4)]
+    "cfg",
+    [WorldConfig(noise=0.03), WorldConfig(collisions="block", comm_range=4, coordination="pibt")],
 )
 def test_reused_plans_give_the_same_episodes(sc, cfg):
     """The expert's plan cache recomputes BFS only where a goal changed: the outcomes and every

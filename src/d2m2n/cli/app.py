@@ -417,8 +417,9 @@ for _name, _maker, _fields, _doc in (
     (
         "coordination",
         B_COORD,
-        "quick agent size robots seed",
-        "The coordination's share of a run's time, and batched PIBT vs the plain rule, same run.",
+        "quick agent size robots seed map coordination",
+        "The coordination's (and the search's) share of a run's time, and batched PIBT vs the "
+        "plain rule, same run.",
     ),
     (
         "plan",
@@ -501,12 +502,12 @@ _command(
     E,
     "mapf",
     MAPF,
-    "maps teams scens agents",
+    "maps teams scens agents coordination horizon",
     _out("runs/mapf"),
     QUICK,
     sweep=True,
-    doc="Whole MAPF-benchmark maps with their .scen tasks, bodies and PIBT: CSR, ISR, sum of "
-    "costs.",
+    doc="Whole MAPF-benchmark maps with their .scen tasks, bodies and coordination: CSR, ISR, sum "
+    "of costs; under the 3 x L budgets or a MAPF horizon.",
 )
 _command(
     E,

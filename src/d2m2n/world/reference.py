@@ -10,7 +10,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from d2m2n.errors import D2M2NError
-
 from d2m2n.world.coordination import OPTIONS, RECORD_BYTES, WAIT, conflicts, pibt_reference
 from d2m2n.world.expert import expert_labels
 from d2m2n.world.grid import ACTIONS, move_allowed

@@ -123,7 +123,7 @@ def _priorities(pb: Problem, q: tuple[int, ...], parent: list[float] | None) -> 
     part on it (LaCAM's rule); the first node takes the world's priorities."""
     if parent is None:
         return list(pb.priority)
-    return [p - int(p) if c == g else p + 1 for p, c, g in zip(parent, q, pb.goal)]
+    return [p - int(p) if c == g else p + 1 for p, c, g in zip(parent, q, pb.goal, strict=True)]
 
 
 def _successor(pb: Problem, node: _Node, who: tuple, where: tuple) -> tuple[int, ...] | None:
@@ -134,7 +134,7 @@ def _successor(pb: Problem, node: _Node, who: tuple, where: tuple) -> tuple[int,
     nxt = [-1] * m
     taken: dict[int, int] = {}
     at = {c: i for i, c in enumerate(q)}
-    for i, v in zip(who, where):
+    for i, v in zip(who, where, strict=True):
         if v in taken:
             return None
         nxt[i], taken[v] = v, i
@@ -346,8 +346,14 @@ class ComponentSearch:
             b = int(np.flatnonzero((group == g).any(1))[0])
             members = np.flatnonzero(group[b] == g)  # ascending id: every member's order
             key = (int(e[b]),) + tuple(members.tolist())
-            nxt = self._next(key, walls[b, members], pos[b, members], goal[b, members],
-                             priority[b, members], keep)
+            nxt = self._next(
+                key,
+                walls[b, members],
+                pos[b, members],
+                goal[b, members],
+                priority[b, members],
+                keep,
+            )
             if nxt is not None:
                 step = nxt - pos[b, members]
                 taken[b, members] = _option_of(step)

@@ -500,6 +500,14 @@ def simulate(
 ) -> SimResult:
     """Run every episode of ``sc`` with ``agent``, all episodes in one batch."""
     world = World(sc, cfg, seed, record_paths)
+    run_world(world, agent)
+    return world.result()
+
+
+def run_world(world: World, agent: Agent) -> None:
+    """Step ``world`` with ``agent`` until no robot travels: its choice each step, and the
+    walls it believes in where stalled components search (see :meth:`World.step`)."""
+    cfg = world.cfg
     agent.reset(world.n, world.r, (world.h, world.w), cfg)
     choose = agent_choice(agent, cfg)
     walls = getattr(agent, "walls", None) if cfg.searching else None
@@ -508,7 +516,6 @@ def simulate(
         step = world.observe()
         choice = choose(step)
         world.step(choice, walls(step) if walls is not None else None, sent)
-    return world.result()
 
 
 def agent_choice(agent: Agent, cfg: WorldConfig):
