@@ -15,7 +15,7 @@ from importlib import import_module
 
 from d2m2n.errors import D2M2NError
 
-__version__ = "0.2.0"
+__version__ = "0.3.0"
 
 _API = {
     "generate_scenarios": "d2m2n.maps.generate",

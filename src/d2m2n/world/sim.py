@@ -71,11 +71,11 @@ class WorldConfig:
     """ignore (robots may share a cell, as in the paper) or block (robots have bodies)."""
     corner_cutting: bool = True
     """Diagonal moves between two occupied orthogonal cells (see d2m2n.world.grid)."""
-    coordination: str = "lacam"
-    """Under blocking: lacam (PIBT among the robots that can communicate, and a search over
-    joint moves in a component that stalls), pibt (PIBT alone), lacam-central / pibt-central
-    (the same rules over the whole team, references that ignore range) or none (the freeze
-    rule: a move into a held cell waits)."""
+    coordination: str = "pibt"
+    """Under blocking: pibt (priority inheritance with backtracking among the robots that can
+    communicate), lacam (the same, and a search over joint moves in a component that stalls),
+    pibt-central / lacam-central (the same rules over the whole team, references that ignore
+    range) or none (the freeze rule: a move into a held cell waits)."""
 
     horizon: int = 0
     """0: each leg has 3 × L steps (the SPL rule; a robot out of steps fails). N > 0: the
