@@ -303,6 +303,9 @@ def search(pb: Problem, budget: int = NODE_BUDGET) -> tuple[list[tuple[int, ...]
 GOAL_BYTES = 4
 """What a robot adds to its record while its component searches: its goal (two int16)."""
 
+MAX_EFFORT = 16
+"""A search that fails doubles the next one's budget in its episode, up to this multiple."""
+
 STALL = 2
 """Steps on which a robot gave way (took an option below its own first) before it asks its
 component to search: PIBT alone until then."""
@@ -324,6 +327,7 @@ class ComponentSearch:
         self.h, self.w = shape
         self.cc, self.budget = cc, budget
         self.gave_way = np.zeros((n, robots), np.int64)
+        self.effort = np.ones(n, np.int64)  # budget multiple: doubles after a search that fails
         self.plans: dict[tuple, tuple] = {}
         self.searches = 0  # plans made
         self.seconds = 0.0
@@ -383,7 +387,9 @@ class ComponentSearch:
         pb = Problem(grid.astype(np.uint8), pos, goal, priority, self.cc)
         if not pb.solvable():
             return None
-        plan, _ = search(pb, self.budget)
+        ep = key[0]
+        plan, ok = search(pb, self.budget * int(self.effort[ep]))
+        self.effort[ep] = 1 if ok else min(2 * self.effort[ep], MAX_EFFORT)
         self.searches += 1
         if len(plan) < 2:
             return None
