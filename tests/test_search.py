@@ -51,7 +51,7 @@ def test_the_search_reorders_robots_where_pibt_alone_cannot(case, horizon):
     res = _run(case, "lacam", horizon)
     assert res.on_goal.all() and res.success.all()
     assert check_paths(res.paths, res.present, case).ok
-    assert res.paths.shape[2] <= 17  # solved in at most 16 steps, well inside the horizon
+    assert res.paths.shape[2] <= 25  # within the leg budgets (3 x 7 steps for the longest)
 
 
 def test_a_corridor_loop_is_solved_and_conflict_free():

@@ -306,9 +306,9 @@ GOAL_BYTES = 4
 MAX_EFFORT = 16
 """A search that fails doubles the next one's budget in its episode, up to this multiple."""
 
-STALL = 2
-"""Steps on which a robot gave way (took an option below its own first) before it asks its
-component to search: PIBT alone until then."""
+STALL = 6
+"""Steps in a row on which a robot gave way (took an option below its own first) before it asks
+its component to search: PIBT alone until then."""
 
 
 class ComponentSearch:
@@ -326,18 +326,22 @@ class ComponentSearch:
     def __init__(self, n: int, robots: int, shape: tuple[int, int], cc: bool, budget: int):
         self.h, self.w = shape
         self.cc, self.budget = cc, budget
-        self.gave_way = np.zeros((n, robots), np.int64)
+        self.gave_way = np.zeros((n, robots), np.int64)  # steps in a row it gave way
+        self.stuck = np.zeros((n, robots), bool)
         self.effort = np.ones(n, np.int64)  # budget multiple: doubles after a search that fails
         self.plans: dict[tuple, tuple] = {}
         self.searches = 0  # plans made
         self.seconds = 0.0
 
     def stalled(self, e: np.ndarray) -> np.ndarray:
-        return self.gave_way[e] >= STALL
+        return self.stuck[e]
 
     def record(self, e: np.ndarray, alive: np.ndarray, taken: np.ndarray, first: np.ndarray):
-        """Count the robots that took an option other than their own first."""
-        self.gave_way[e] += alive & (taken != first)
+        """Count the steps in a row on which each robot took an option other than its own
+        first; at :data:`STALL` it is stalled for the rest of the episode."""
+        gave = alive & (taken != first)
+        self.gave_way[e] = np.where(gave, self.gave_way[e] + 1, 0)
+        self.stuck[e] |= self.gave_way[e] >= STALL
 
     def moves(self, e, pos, goal, alive, group, priority, walls, taken) -> tuple[np.ndarray, list]:
         """``taken`` ``(B, R)`` with the options of every searching component replaced by its
