@@ -129,3 +129,12 @@ def test_64_robots_on_open_benchmark_maps_are_all_solved(name):
     res = _run(sc, "lacam")
     assert res.on_goal.all()
     assert check_paths(res.paths, res.present, sc).ok
+
+
+def test_the_default_rule_searches_under_the_mapf_horizon_only():
+    assert WorldConfig(collisions="block").rule == "pibt"
+    assert WorldConfig(collisions="block", horizon=64).rule == "lacam"
+    assert WorldConfig(collisions="block", horizon=64).searching
+    assert not WorldConfig(horizon=64).coordinating  # no bodies, nothing to coordinate
+    res = _run(DEAD_END, "auto", 60)
+    assert res.on_goal.all()

@@ -268,7 +268,7 @@ def _world_metrics(res, policy, world: WorldConfig, messages: str) -> dict:
         "bytes_received_per_robot_step": res.neighbours * msg,
         "robot_steps": res.robot_steps,
         "collisions": world.collisions,
-        "coordination": world.coordination if world.collisions == "block" else None,
+        "coordination": world.rule if world.collisions == "block" else None,
         "coordination_bytes_per_robot_step": res.coordination_bytes,
         "coordination_fallbacks": res.fallbacks,
         "horizon_steps": int(res.horizon.max()),

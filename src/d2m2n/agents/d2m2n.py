@@ -296,6 +296,9 @@ class D2M2NAgent:
         out[bi, ri] = rank_with_wait(logits.cpu().numpy(), here, nxt)
         return out
 
+    walls_vote = True
+    """Its walls are estimates: a searching component takes those most members believe in."""
+
     def walls(self, step: StepInput) -> np.ndarray:
         """The cells each robot believes walls ``(B, R, H, W)`` after ``step`` (a stalled
         component searches on them): its decoded belief above the threshold, and the walls in

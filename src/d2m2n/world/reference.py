@@ -256,7 +256,7 @@ def _coordinated(a, obs, window, e, start, alive_now, moving, tie, adj, cfg, tal
         start, taken, alive_now, [e.away[i] + tie[i] for i in range(r)]
     )
     tally.fallbacks += undone
-    if cfg.coordination == "pibt":
+    if cfg.rule == "pibt":
         for i in range(r):
             if alive_now[i]:
                 tally.sent += RECORD_BYTES * _component_size(adj, alive_now, i)

@@ -316,16 +316,18 @@ class ComponentSearch:
     stalled member plans its joint moves with :func:`search` on the map its members agree on
     and follows the plan while it holds; the other components keep PIBT's moves.
 
-    A robot is stalled once it has given way :data:`STALL` times (it stays so for the
+    A robot is stalled once it has given way :data:`STALL` steps in a row (it stays so for the
     episode). A component's plan is kept while its members, their goals and their cells are
     those the plan expects and no cell left on it has become a believed wall; otherwise it is
     planned again from where the robots stand. The agreed map is every cell some member
-    believes a wall (the members' own cells and goals free): a robot never enters a cell one
-    of them does not believe free."""
+    believes a wall, or, where the walls are estimates (``vote``: a decoded belief), every
+    cell most members believe a wall and every wall in a member's view now (the members' own
+    cells and goals free): a robot only ever moves into a cell its own view shows free."""
 
     def __init__(self, n: int, robots: int, shape: tuple[int, int], cc: bool, budget: int):
         self.h, self.w = shape
         self.cc, self.budget = cc, budget
+        self.vote = False  # the walls are estimates: a majority of the members decides
         self.gave_way = np.zeros((n, robots), np.int64)  # steps in a row it gave way
         self.stuck = np.zeros((n, robots), bool)
         self.effort = np.ones(n, np.int64)  # budget multiple: doubles after a search that fails
@@ -343,7 +345,9 @@ class ComponentSearch:
         self.gave_way[e] = np.where(gave, self.gave_way[e] + 1, 0)
         self.stuck[e] |= self.gave_way[e] >= STALL
 
-    def moves(self, e, pos, goal, alive, group, priority, walls, taken) -> tuple[np.ndarray, list]:
+    def moves(
+        self, e, pos, goal, alive, group, priority, walls, seen, taken
+    ) -> tuple[np.ndarray, list]:
         """``taken`` ``(B, R)`` with the options of every searching component replaced by its
         plan's next step; and the sizes of the searching components."""
         t0 = time.perf_counter()
@@ -356,7 +360,9 @@ class ComponentSearch:
             key = (int(e[b]),) + tuple(members.tolist())
             nxt = self._next(
                 key,
-                walls[b, members],
+                walls[b, members]
+                if not self.vote
+                else self._voted(walls[b, members], seen[b, members]),
                 pos[b, members],
                 goal[b, members],
                 priority[b, members],
@@ -370,10 +376,16 @@ class ComponentSearch:
         self.seconds += time.perf_counter() - t0
         return taken, sizes
 
+    @staticmethod
+    def _voted(walls: np.ndarray, seen: np.ndarray) -> np.ndarray:
+        """The agreed walls ``(H, W)`` when the members' walls ``(M, H, W)`` are estimates
+        (a decoded belief): those most members believe in, and those in a member's view now."""
+        return (2 * walls.sum(0) > len(walls)) | seen.any(0)
+
     def _next(self, key, walls, pos, goal, priority, keep) -> np.ndarray | None:
         """The members' next cells ``(M, 2)`` by their plan (``None``: no plan, keep PIBT)."""
         w = self.w
-        grid = walls.any(0)
+        grid = walls.any(0) if walls.ndim == 3 else walls.copy()
         grid[pos[:, 0], pos[:, 1]] = False
         grid[goal[:, 0], goal[:, 1]] = False
         cur = tuple((pos[:, 0] * w + pos[:, 1]).tolist())

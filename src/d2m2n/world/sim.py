@@ -51,7 +51,7 @@ from d2m2n.world.scenarios import Scenarios, leg_lengths
 from d2m2n.world.search import GOAL_BYTES, NODE_BUDGET, ComponentSearch
 
 ACTIVE, FINISHED, FAILED = 0, 1, 2
-COORDINATION = ("lacam", "lacam-central", "pibt", "pibt-central", "none")
+COORDINATION = ("auto", "lacam", "lacam-central", "pibt", "pibt-central", "none")
 TIE_STREAM = 0x5EED  # the seed stream of the coordination's tie-breaks, apart from the noise's
 TEAM = 4
 """The paper's default team size; :class:`WorldConfig` holds its default view (7×7) and range (8)."""
@@ -71,11 +71,12 @@ class WorldConfig:
     """ignore (robots may share a cell, as in the paper) or block (robots have bodies)."""
     corner_cutting: bool = True
     """Diagonal moves between two occupied orthogonal cells (see d2m2n.world.grid)."""
-    coordination: str = "pibt"
+    coordination: str = "auto"
     """Under blocking: pibt (priority inheritance with backtracking among the robots that can
     communicate), lacam (the same, and a search over joint moves in a component that stalls),
     pibt-central / lacam-central (the same rules over the whole team, references that ignore
-    range) or none (the freeze rule: a move into a held cell waits)."""
+    range), none (the freeze rule: a move into a held cell waits) or auto (lacam under a
+    --horizon, pibt under the 3 x L budgets: where each brings more teams home)."""
 
     horizon: int = 0
     """0: each leg has 3 × L steps (the SPL rule; a robot out of steps fails). N > 0: the
@@ -100,17 +101,24 @@ class WorldConfig:
     @property
     def coordinating(self) -> bool:
         """True when the robots coordinate their moves (blocking, any rule but the freeze)."""
-        return self.collisions == "block" and self.coordination != "none"
+        return self.collisions == "block" and self.rule != "none"
+
+    @property
+    def rule(self) -> str:
+        """The coordination, ``auto`` resolved."""
+        if self.coordination == "auto":
+            return "lacam" if self.horizon else "pibt"
+        return self.coordination
 
     @property
     def searching(self) -> bool:
         """True when stalled components search over joint moves (the lacam rules)."""
-        return self.coordinating and self.coordination.startswith("lacam")
+        return self.coordinating and self.rule.startswith("lacam")
 
     @property
     def central(self) -> bool:
         """True when the rule runs over the whole team, ignoring range."""
-        return self.coordination.endswith("-central")
+        return self.rule.endswith("-central")
 
 
 @dataclass(frozen=True)
@@ -401,7 +409,10 @@ class World:
         if self.coordination_log is not None:
             self.coordination_log.append((p, prefs, priority, alive, group, taken))
         if self.search is not None and walls is not None:
-            taken, sizes = self.search.moves(e, p, inp.goal, alive, group, priority, walls, taken)
+            seen = inp.obs.astype(bool)
+            taken, sizes = self.search.moves(
+                e, p, inp.goal, alive, group, priority, walls, seen, taken
+            )
             if not self.cfg.central:  # a searching member also floods its goal and its walls
                 extra = GOAL_BYTES + (self.h * self.w + 7) // 8 * walls_sent
                 self.coordination_bytes += sum(k * k for k in sizes) * extra
@@ -512,6 +523,8 @@ def run_world(world: World, agent: Agent) -> None:
     choose = agent_choice(agent, cfg)
     walls = getattr(agent, "walls", None) if cfg.searching else None
     sent = not getattr(agent, "knows_map", False)
+    if world.search is not None:
+        world.search.vote = bool(getattr(agent, "walls_vote", False))
     while world.running:
         step = world.observe()
         choice = choose(step)
