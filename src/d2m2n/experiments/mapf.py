@@ -195,6 +195,14 @@ def run_mapf(
     return run_plan(plan_mapf(out, cfg, **options), workers, ray, progress)
 
 
+def _rule(result: dict) -> str:
+    """The coordination and episode rule of a sweep's result, in words."""
+    horizon = result.get("horizon", 0)
+    rule = WorldConfig(coordination=result.get("coordination", "pibt"), horizon=horizon).rule
+    what = "PIBT" if rule == "pibt" else "PIBT and the search where a component stalls"
+    return f"{what} among robots in range 8" + (f", MAPF horizon {horizon}" if horizon else "")
+
+
 def table(result: dict) -> str:
     """Markdown: a row per (map, robots), CSR / SPL per agent; sum of costs and makespan of the
     expert with coordination."""
@@ -206,7 +214,7 @@ def table(result: dict) -> str:
     )
     lines = table_start(
         f"MAPF benchmark: whole 32x32 maps, the first k tasks of each of {result['scens_per_map']} "
-        ".scen files a map, collisions blocked, PIBT among robots in range 8, 7x7 view.",
+        f".scen files a map, collisions blocked, {_rule(result)}, 7x7 view.",
         head,
     )
     for p in result["points"]:
@@ -263,7 +271,7 @@ def plot_mapf(path: str | os.PathLike, result: dict) -> None:
         ax.grid(alpha=0.3)
     axes[0, 0].set_ylabel("CSR (solid), SPL (dashed)")
     axes[0, -1].legend(fontsize=7, loc="lower left")
-    fig.suptitle("MAPF benchmark, 32x32, collisions blocked, PIBT among robots in range 8")
+    fig.suptitle(f"MAPF benchmark, 32x32, collisions blocked, {_rule(result)}")
     fig.tight_layout()
     atomic_save(path, lambda f: fig.savefig(f, format="png"))
     plt.close(fig)
