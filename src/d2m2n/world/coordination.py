@@ -84,7 +84,7 @@ def ranked_cells(
 
 
 @contextmanager
-def _deep_recursion(robots: int):
+def deep_recursion(robots: int):
     """Room for a push chain through every robot of an episode (PIBT recurses once a push)."""
     limit = sys.getrecursionlimit()
     sys.setrecursionlimit(max(limit, 4 * robots + 100))
@@ -145,7 +145,7 @@ def pibt_reference(
         nxt[i], taken[(g, cur[i])], choice[i] = cur[i], i, WAIT
         return False
 
-    with _deep_recursion(r):
+    with deep_recursion(r):
         for i in sorted(cur, key=lambda i: (-priority[i], i)):
             if i not in nxt:
                 decide(i, None)
@@ -215,7 +215,7 @@ def pibt(
         return False
 
     prio = priority.reshape(-1)[idx]
-    with _deep_recursion(r):
+    with deep_recursion(r):
         for i in np.lexsort((np.arange(idx.size), -prio)).tolist():
             if nxt[i] < 0:
                 decide(i, -1)

@@ -26,7 +26,7 @@ from collections import deque
 
 import numpy as np
 
-from d2m2n.world.coordination import OPTIONS, WAIT, _deep_recursion
+from d2m2n.world.coordination import OPTIONS, WAIT, deep_recursion
 from d2m2n.world.expert import expert_labels
 from d2m2n.world.grid import allowed_moves
 
@@ -59,6 +59,7 @@ class Problem:
         self.goal = tuple(int(r) * w + int(c) for r, c in goals)
         self.priority = [float(p) for p in priority]
         self._ranks: dict[tuple[int, int], list[tuple[int, int]]] = {}
+        self._options: dict[int, list[tuple[int, int]]] = {}
         self._flat = self.dist.reshape(self.m, -1)
 
     def solvable(self) -> bool:
@@ -66,14 +67,17 @@ class Problem:
         return all(self._flat[i, self.start[i]] >= 0 for i in range(self.m))
 
     def options(self, c: int) -> list[tuple[int, int]]:
-        """``(option, cell)`` of the moves legal at cell ``c`` on the map, then wait."""
-        r, col = divmod(c, self.w)
-        out = [
-            (k, (r + int(OPTIONS[k, 0])) * self.w + col + int(OPTIONS[k, 1]))
-            for k in range(8)
-            if self.moves[r, col, k]
-        ]
-        return out + [(WAIT, c)]
+        """``(option, cell)`` of the moves legal at cell ``c`` on the map, then wait (cached)."""
+        out = self._options.get(c)
+        if out is None:
+            r, col = divmod(c, self.w)
+            out = [
+                (k, (r + int(OPTIONS[k, 0])) * self.w + col + int(OPTIONS[k, 1]))
+                for k in range(8)
+                if self.moves[r, col, k]
+            ] + [(WAIT, c)]
+            self._options[c] = out
+        return out
 
     def ranked(self, i: int, c: int) -> list[tuple[int, int]]:
         """Robot ``i``'s options at cell ``c``, nearest to its goal first (cached)."""
@@ -171,7 +175,7 @@ def _successor(pb: Problem, node: _Node, who: tuple, where: tuple) -> tuple[int,
         nxt[i], taken[u] = u, i
         return False
 
-    with _deep_recursion(m):
+    with deep_recursion(m):
         for i in node.order:
             if nxt[i] < 0:
                 decide(i, -1)
@@ -360,9 +364,7 @@ class ComponentSearch:
             key = (int(e[b]),) + tuple(members.tolist())
             nxt = self._next(
                 key,
-                walls[b, members]
-                if not self.vote
-                else self._voted(walls[b, members], seen[b, members]),
+                self._agreed(walls[b, members], seen[b, members]),
                 pos[b, members],
                 goal[b, members],
                 priority[b, members],
@@ -376,16 +378,18 @@ class ComponentSearch:
         self.seconds += time.perf_counter() - t0
         return taken, sizes
 
-    @staticmethod
-    def _voted(walls: np.ndarray, seen: np.ndarray) -> np.ndarray:
-        """The agreed walls ``(H, W)`` when the members' walls ``(M, H, W)`` are estimates
-        (a decoded belief): those most members believe in, and those in a member's view now."""
+    def _agreed(self, walls: np.ndarray, seen: np.ndarray) -> np.ndarray:
+        """The walls ``(H, W)`` the members agree on from their walls ``(M, H, W)``: any
+        member's, or where they are estimates (``vote``: a decoded belief) those most members
+        believe in and those in a member's view now (``seen``)."""
+        if not self.vote:
+            return walls.any(0)
         return (2 * walls.sum(0) > len(walls)) | seen.any(0)
 
-    def _next(self, key, walls, pos, goal, priority, keep) -> np.ndarray | None:
-        """The members' next cells ``(M, 2)`` by their plan (``None``: no plan, keep PIBT)."""
+    def _next(self, key, grid, pos, goal, priority, keep) -> np.ndarray | None:
+        """The members' next cells ``(M, 2)`` by their plan on the agreed walls ``grid``
+        ``(H, W)`` (``None``: no plan, keep PIBT)."""
         w = self.w
-        grid = walls.any(0) if walls.ndim == 3 else walls.copy()
         grid[pos[:, 0], pos[:, 1]] = False
         grid[goal[:, 0], goal[:, 1]] = False
         cur = tuple((pos[:, 0] * w + pos[:, 1]).tolist())
