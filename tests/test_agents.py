@@ -5,10 +5,10 @@ import dataclasses
 
 import pytest
 
-from d2m2n.agents import AGENTS, NAMES, agent_spec, check_agent, memory_agents
+from d2m2n.agents import AGENTS, NAMES, PLANNING_AGENTS, agent_spec, check_agent, memory_agents
 from d2m2n.agents.make import FULL_AGENTS, SIM_AGENTS, make_agent
+from d2m2n.configs.evaluate import EvaluateConfig
 from d2m2n.errors import D2M2NError
-from d2m2n.evaluation import PLANNING_AGENTS, EvaluateConfig
 from d2m2n.experiments.figures import style
 
 
@@ -39,15 +39,7 @@ def test_what_the_declarations_say_is_what_the_experiments_and_evaluate_use():
 
 
 def test_the_evaluate_help_names_every_agent():
-    doc = next(f for f in dataclasses.fields(EvaluateConfig) if f.name == "agent")
-    from pathlib import Path
-
-    import d2m2n
-    from d2m2n.configs import documented_fields
-
-    _, text, _ = documented_fields(Path(d2m2n.__file__).parent / "evaluation.py", "EvaluateConfig")[
-        doc.name
-    ]
+    text = next(f for f in dataclasses.fields(EvaluateConfig) if f.name == "agent").metadata["help"]
     missing = [a for a in NAMES if f"{a} (" not in text]
     assert not missing, missing
 

@@ -11,25 +11,30 @@ from d2m2n.cli.app import app
 from d2m2n.configs import build, command_line
 
 COMMANDS = {
-    "evaluate": ["evaluation:EvaluateConfig", "world.sim:WorldConfig"],
-    "evaluate-memory": ["memory_eval:EvaluateMemoryConfig"],
-    "train vin": ["train.vin:TrainVINConfig"],
-    "train memory": ["train.memory:TrainMemoryConfig"],
-    "train d2m2n": ["train.d2m2n:TrainD2M2NConfig"],
-    "train magat": ["train.magat:TrainMAGATConfig"],
-    "experiment e1": ["experiments.e1:E1Config"],
-    "experiment e2": ["experiments.e2:E2Config"],
-    "experiment e3": ["experiments.e3_e5:E3E5Config"],
-    "experiment e4": ["experiments.e3_e5:E3E5Config"],
-    "experiment e5": ["experiments.e3_e5:E3E5Config"],
-    "experiment e6": ["experiments.e6:E6Config"],
-    "experiment e7": ["experiments.e7:E7Config"],
-    "experiment e8": ["experiments.e8:E8Config"],
-    "experiment mapf": ["experiments.mapf:MapfConfig"],
-    "experiment messages": ["experiments.messages:MessagesConfig"],
-    "reproduce": ["experiments.reproduce:ReproduceConfig"],
+    "generate": ["data:GenerateConfig"],
+    "labels": ["data:LabelsConfig"],
+    "evaluate": ["evaluate:EvaluateConfig", "world:WorldConfig"],
+    "evaluate-memory": ["evaluate:EvaluateMemoryConfig"],
+    "train vin": ["train:TrainVINConfig"],
+    "train memory": ["train:TrainMemoryConfig"],
+    "train d2m2n": ["train:TrainD2M2NConfig"],
+    "train magat": ["train:TrainMAGATConfig"],
+    "experiment e1": ["experiments:E1Config", "d2m2n.sweep:SweepConfig"],
+    "experiment e2": ["experiments:E2Config", "d2m2n.sweep:SweepConfig"],
+    "experiment e3": ["experiments:E3E5Config", "d2m2n.sweep:SweepConfig"],
+    "experiment e4": ["experiments:E3E5Config", "d2m2n.sweep:SweepConfig"],
+    "experiment e5": ["experiments:E3E5Config", "d2m2n.sweep:SweepConfig"],
+    "experiment e6": ["experiments:E6Config"],
+    "experiment e7": ["experiments:E7Config"],
+    "experiment e8": ["experiments:E8Config", "d2m2n.sweep:SweepConfig"],
+    "experiment mapf": ["experiments:MapfConfig", "d2m2n.sweep:SweepConfig"],
+    "experiment messages": ["experiments:MessagesConfig", "d2m2n.sweep:SweepConfig"],
+    "reproduce": ["experiments:ReproduceConfig", "d2m2n.sweep:SweepConfig"],
+    "demo": ["experiments:DemoConfig"],
+    "bench sim": ["bench:BenchSimConfig"],
+    "bench train": ["bench:BenchTrainConfig"],
 }
-OWN = {"out", "json_out", "workers", "ray", "quick", "resume", "scenarios", "maps"}
+OWN = {"out", "json_out", "quick", "resume", "scenarios", "maps"}
 """The commands' own options (where to write, how to run), not fields of a config; ``quick``
 picks the config's preset, ``no_*`` flags set a field to False."""
 
@@ -38,7 +43,8 @@ def _classes(names):
     out = []
     for n in names:
         module, cls = n.split(":")
-        out.append(getattr(importlib.import_module(f"d2m2n.{module}"), cls))
+        module = module if module.startswith("d2m2n.") else f"d2m2n.configs.{module}"
+        out.append(getattr(importlib.import_module(module), cls))
     return out
 
 
@@ -56,7 +62,9 @@ def _default(f):
 def _shown(value) -> str:
     if isinstance(value, tuple):
         return ",".join(map(str, value)) or "all"
-    return str(value)
+    if isinstance(value, bool):
+        return "on" if value else "off"
+    return f"{value:g}" if isinstance(value, float) else str(value)
 
 
 @pytest.mark.parametrize("path", COMMANDS)
@@ -98,3 +106,16 @@ def test_command_line_runs_the_same_config_again(tmp_path):
         given[key] = True if key == "quick" else words.pop(0)
     given = {k: float(v) if k == "budget" else v for k, v in given.items()}
     assert build(E1Config, False, **given) == cfg
+
+
+def test_the_command_line_and_every_config_import_no_torch():
+    """``--help`` reads the configs directly: neither they nor the CLI may pull in torch."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, d2m2n.cli.app, d2m2n.configs.train, d2m2n.configs.experiments; "
+        "print(sorted(m for m in ('torch', 'scipy', 'matplotlib') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout

@@ -3,10 +3,11 @@ import pytest
 import torch
 
 from d2m2n.checkpoints import load_checkpoint
+from d2m2n.configs.evaluate import DRIFT
 from d2m2n.errors import D2M2NError
 from d2m2n.maps.generators import make_grids
 from d2m2n.maps.views import ViewPool, observations, walks
-from d2m2n.memory_eval import DRIFT, drift_steps, evaluate_memory
+from d2m2n.memory_eval import drift_steps, evaluate_memory
 from d2m2n.models.memory import MemoryConfig, MemoryModule
 from d2m2n.train.memory import TrainMemoryConfig, train_memory
 from d2m2n.train.teams import TeamPool

@@ -3,14 +3,14 @@
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, fields, replace
 from pathlib import Path
-from typing import ClassVar
 
 from d2m2n import __version__, metrics
-from d2m2n.agents import AGENTS, NAMES
+from d2m2n.agents import AGENTS, NAMES, PLANNING_AGENTS, check_agent
 from d2m2n.agents.make import make_agent
-from d2m2n.configs import check_message_bits, flag
+from d2m2n.configs import flag
+from d2m2n.configs.evaluate import EvaluateConfig
 from d2m2n.errors import D2M2NError
 from d2m2n.world.paths import team_metrics
 from d2m2n.world.rollout import RolloutResult, rollout_full_observability
@@ -41,111 +41,13 @@ def summarize(sc: Scenarios, res: RolloutResult | SimResult) -> dict:
     return out
 
 
-PLANNING_AGENTS = tuple(a for a in NAMES if AGENTS[a].vin)
-"""The agents whose VIN plans the whole map or a window (``--vin-scope``)."""
+def scenarios_of(cfg: EvaluateConfig, path: Path) -> Scenarios:
+    """The scenarios of ``path``: a scenario file, or a ``.map`` read by ``cfg``'s crop,
+    episodes, scen and robots."""
+    from d2m2n.maps.generate import load_any_scenarios
 
-
-@dataclass(frozen=True)
-class EvaluateConfig:
-    """What ``d2m2n evaluate`` runs beside the world's rules (:class:`d2m2n.world.sim.WorldConfig`):
-    the agent and its options, and how a MovingAI ``.map`` becomes scenarios."""
-
-    agent: str = "expert"
-    """expert (BFS on the true map), vin (with --full-observability), d2m2n (memory + VIN,
-    decentralized), d2m2n-own (also planning on its own map of what it saw), d2m2n-bfs (BFS on
-    its decoded belief), d2m2n-paper (on the paper's H=32 memory), magat (also with
-    --full-observability), oracle (exact shared beliefs + BFS; --comm-range 0: without
-    communication), oracle-bayes (a Bayesian occupancy grid under noise)."""
-    full_observability: bool = False
-    """Every robot sees the whole map (the single-robot table E2)."""
-    checkpoint: str = "default"
-    """The planner: a VIN or MAGAT checkpoint, a path or default (the shipped one of the map
-    size)."""
-    vin_scope: str = "auto"
-    """vin, d2m2n, d2m2n-own: full (the VIN over the whole map), local (the VIN in a 17x17
-    window around the robot toward a sub-goal on a BFS shortest path of the planning map) or
-    auto (local on maps with a side above 64, full otherwise); see docs/planner.md."""
-    memory: str = "default"
-    """d2m2n, d2m2n-own: memory checkpoint, 'default' for the shipped one of the map size
-    (16x16: H=128 at 8 bits a value, 128-byte messages; 32x32 and 64x64: the grid memory),
-    'paper' (the paper's H=32, float32), 'max' (the max aggregator, no drift),
-    'max128' (the max aggregator at H=128), 'grid' (an embedding laid out on the map, any size
-    divisible by 4), or a path; see docs/memory.md."""
-    belief: str | None = None
-    """d2m2n, d2m2n-own: the VIN reads the decoded probabilities (prob) or the thresholded
-    belief (threshold, the default); exact is a diagnostic: the Oracle's exact belief."""
-    repair: bool = True
-    """d2m2n, d2m2n-own: when the belief cuts the goal off, plan on the more confident decoded
-    walls only until a path opens (--no-repair: plan on it as it is)."""
-    recent: int | None = None
-    """d2m2n: steps of its own readings a robot plans on beside its decoded memory (1: what it
-    sees now; default 16; d2m2n-own keeps all)."""
-    message_bits: int | None = None
-    """d2m2n, d2m2n-own: send each of the H memory values as a code of this many bits (1-16;
-    default: float32), ranges fixed per memory."""
-    messages: str = "full"
-    """full: every message whole, every step; delta: only the blocks changed since the sender
-    last reached that neighbour (d2m2n, d2m2n-own, oracle; the receiver patches its copy, so the
-    agent acts the same and only the bytes differ)."""
-    threshold: float | None = None
-    """d2m2n, d2m2n-own: a decoded cell is planned as a wall above this probability (default:
-    the memory card's 'planning' entry, else 0.95)."""
-    sample: bool = False
-    """magat: sample its softmax."""
-    avoid_robots: bool | None = None
-    """oracle: plan around the adjacent robots (default: with --collisions block
-    --coordination none; PIBT needs their cells in the ranking); --ignore-robots plans through
-    them."""
-    seed: int = 0
-    """Seed of every random draw: same seed, same result."""
-    dataset: str | None = None
-    """Which shipped checkpoint 'default' means where the file does not say (simple or complex;
-    MovingAI maps, your own files)."""
-    device: str = "cpu"
-    """cpu or cuda (cuda:N)."""
-    paths: str | None = None
-    """Write every robot's position at every step here (.npz)."""
-    crop: int | None = None
-    """A .map: cut random windows of this side."""
-    episodes: int = 200
-    """A .map with --crop: how many windows."""
-    scen: tuple[str, ...] = ()
-    """A .map without --crop: MovingAI .scen file(s) (repeat the option for several); with
-    --robots K each gives one K-robot episode from its first K tasks of nonzero length, else
-    every task is a single-robot episode."""
-    robots: int | None = None
-    """A .map: robots per episode (with --scen: the first K tasks)."""
-
-    SOURCE: ClassVar[tuple[str, ...]] = ("crop", "episodes", "scen", "robots")
-    """The fields that say how a .map becomes scenarios (:meth:`scenarios`)."""
-
-    def check(self) -> None:
-        from d2m2n.agents import check_agent
-        from d2m2n.agents.d2m2n import BELIEFS
-        from d2m2n.agents.planning import check_vin_scope
-        from d2m2n.world.comms import check_messages
-
-        check_agent(self.agent)
-        check_vin_scope(self.vin_scope)
-        if self.vin_scope != "auto" and self.agent not in PLANNING_AGENTS:
-            raise D2M2NError(
-                f"{flag('vin_scope')} is for {', '.join(PLANNING_AGENTS)}, not {self.agent}"
-            )
-        if self.belief not in (None, *BELIEFS):
-            raise D2M2NError(f"unknown belief {self.belief!r}; choose one of {', '.join(BELIEFS)}")
-        if self.threshold is not None and not 0.0 < self.threshold < 1.0:
-            raise D2M2NError(
-                f"{flag('threshold')} is a probability in (0, 1), got {self.threshold}"
-            )
-        check_message_bits(self.message_bits)
-        check_messages(self.messages)
-
-    def scenarios(self, path: Path) -> Scenarios:
-        """The scenarios of ``path``: a scenario file, or a ``.map`` read by the source fields."""
-        from d2m2n.maps.generate import load_any_scenarios
-
-        scen = [Path(f) for f in self.scen]
-        return load_any_scenarios(path, self.crop, self.episodes, self.seed, scen, self.robots)
+    scen = [Path(f) for f in cfg.scen]
+    return load_any_scenarios(path, cfg.crop, cfg.episodes, cfg.seed, scen, cfg.robots)
 
 
 WORLD_FIELDS = tuple(f.name for f in fields(WorldConfig))
@@ -176,6 +78,7 @@ def evaluate(
     )
     world.check()
     cfg.check()
+    check(cfg)
     _check_scenarios(sc, cfg, world)
     policy = make_agent(cfg.agent, cfg.full_observability, **_agent_options(sc, cfg, world))
     t0 = time.perf_counter()
@@ -334,12 +237,28 @@ def summary_line(res: dict) -> str:
     )
 
 
-def command(scenarios: Path, world: WorldConfig, cfg: EvaluateConfig, json_out: Path | None) -> str:
+def check(cfg: EvaluateConfig) -> None:
+    """What the config's own check cannot see: that the agent is one, and that ``--vin-scope``
+    goes to an agent with a VIN; and that ``--paths`` can be written."""
+    from d2m2n.io import check_output
+
+    check_agent(cfg.agent)
+    if cfg.paths is not None:
+        check_output(cfg.paths)
+    if cfg.vin_scope != "auto" and cfg.agent not in PLANNING_AGENTS:
+        raise D2M2NError(
+            f"{flag('vin_scope')} is for {', '.join(PLANNING_AGENTS)}, not {cfg.agent}"
+        )
+
+
+def command(scenarios: Path, cfg: EvaluateConfig, world: WorldConfig, json_out: Path | None) -> str:
     """``d2m2n evaluate``: ``cfg`` in ``world`` on the scenario file (or ``.map``)
     ``scenarios``; writes the metrics to ``json_out`` (if given) and returns their line."""
     from d2m2n.io import atomic_write_json
 
-    res = evaluate(cfg.scenarios(scenarios), config=cfg, world=world) | {
+    check(cfg)
+
+    res = evaluate(scenarios_of(cfg, scenarios), config=cfg, world=world) | {
         "scenarios": str(scenarios)
     }
     if json_out is not None:

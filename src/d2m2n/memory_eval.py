@@ -13,63 +13,32 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from d2m2n.configs import flag
+from d2m2n.configs.evaluate import EvaluateMemoryConfig
 from d2m2n.errors import D2M2NError
-from d2m2n.maps.views import check_protocol, pair_source
+from d2m2n.maps.views import pair_source
 from d2m2n.metrics import cell_accuracy, obstacle_iou
 from d2m2n.models.memory import MemoryModule
 
 DRIFT_STEPS = (1, 2, 5, 10, 20, 50, 100, 200, 300)
-DRIFT = 100
-"""Aggregations of the drift curve unless asked otherwise (E1's)."""
 
 
-@dataclass(frozen=True)
-class EvaluateMemoryConfig:
-    """What ``d2m2n evaluate-memory`` runs."""
+def run(cfg: EvaluateMemoryConfig, maps: Path) -> dict:
+    """Evaluate ``cfg``'s memory on the grids of the scenario file ``maps``."""
+    from d2m2n.checkpoints import load_memory
+    from d2m2n.world.scenarios import load_scenarios
 
-    checkpoint: str = "default"
-    """The memory: a path, default (the shipped one for the maps' size; with --protocol windows
-    or subsets the one trained on those views), max, max128, windows or grid."""
-    seed: int = 0
-    """Seed of every random draw: same seed, same result."""
-    fov: int = 7
-    """Receptive field F = 2Z+1 (odd) of the walks' views."""
-    protocol: str = "walks"
-    """Views: walks (what robots see along walks, plus the drift curve), windows (random
-    rectangles of the map) or subsets (random cells): the paper's E1."""
-    drift: int = DRIFT
-    """walks: aggregations of the drift curve (100: E1's; 300: an episode on a 32x32 or 64x64
-    map)."""
-
-    def check(self) -> None:
-        from d2m2n.world.grid import check_fov
-
-        check_fov(self.fov)
-        check_protocol(self.protocol)
-        if self.drift < 1:
-            raise D2M2NError(f"{flag('drift')} must be at least 1 aggregation, got {self.drift}")
-
-    def run(self, maps: Path) -> dict:
-        """Evaluate the memory on the grids of the scenario file ``maps``."""
-        from d2m2n.checkpoints import load_memory
-        from d2m2n.world.scenarios import load_scenarios
-
-        grids = load_scenarios(maps).grids
-        if grids.shape[1] != grids.shape[2]:
-            raise D2M2NError(f"{maps}: the memory needs square maps, got {grids.shape[1:]}")
-        name = self.protocol if self.checkpoint == "default" and self.protocol != "walks" else None
-        model, _, path = load_memory(name or self.checkpoint, grids.shape[1])
-        res = evaluate_memory(
-            model, grids, self.seed, self.fov, protocol=self.protocol, drift=self.drift
-        )
-        return res | {"checkpoint": str(path)}
+    grids = load_scenarios(maps).grids
+    if grids.shape[1] != grids.shape[2]:
+        raise D2M2NError(f"{maps}: the memory needs square maps, got {grids.shape[1:]}")
+    name = cfg.protocol if cfg.checkpoint == "default" and cfg.protocol != "walks" else None
+    model, _, path = load_memory(name or cfg.checkpoint, grids.shape[1])
+    res = evaluate_memory(model, grids, cfg.seed, cfg.fov, protocol=cfg.protocol, drift=cfg.drift)
+    return res | {"checkpoint": str(path)}
 
 
 def drift_steps(drift: int) -> tuple[int, ...]:
@@ -175,7 +144,7 @@ def command(maps: Path, cfg: EvaluateMemoryConfig, json_out: Path | None) -> str
     ``json_out`` (if given) and returns its lines."""
     from d2m2n.io import atomic_write_json
 
-    res = cfg.run(maps)
+    res = run(cfg, maps)
     if json_out is not None:
         atomic_write_json(json_out, res)
     return summary_lines(res)

@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from d2m2n.configs import option
 from d2m2n.errors import D2M2NError
 from d2m2n.io import atomic_write_bytes, atomic_write_json
 
@@ -43,13 +44,18 @@ RETRIES = 1
 class SweepConfig:
     """Where a command's tasks run (``--workers``, ``--ray``)."""
 
-    workers: int | None = None
-    """Tasks (experiment points, trainings) side by side in local processes, each on cores/N
-    threads (default: one per core; 1: one after another in this process)."""
-    ray: str | None = None
-    """Run the tasks on Ray (pip install 'd2m2n\\[cluster]'): 'local' starts an embedded cluster
-    of --workers CPUs, 'auto' joins one started with 'ray start', or host:port. One CPU a task;
-    see docs/cluster.md."""
+    workers: int | None = option(
+        None,
+        "Tasks (experiment points, trainings) side by side in local processes, each on cores/N "
+        "threads (default: one per core; 1: one after another in this process).",
+    )
+    ray: str | None = option(
+        None,
+        "Run the tasks on Ray (pip install 'd2m2n\\[cluster]'): 'local' starts an embedded "
+        "cluster of --workers CPUs, 'auto' joins one started with 'ray start', or host:port. One "
+        "CPU a task; see docs/cluster.md.",
+        "--ray",
+    )
 
     def check(self) -> None:
         if self.workers is not None and self.workers < 1:

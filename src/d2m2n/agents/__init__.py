@@ -96,6 +96,8 @@ AGENTS: dict[str, AgentSpec] = _agents(
 
 NAMES = tuple(a for a, s in AGENTS.items() if s.base is None)
 """The agents ``d2m2n evaluate --agent`` takes."""
+PLANNING_AGENTS = tuple(a for a in NAMES if AGENTS[a].vin)
+"""The agents whose VIN plans the whole map or a window (``--vin-scope``)."""
 
 
 def agent_spec(name: str) -> AgentSpec:

@@ -35,6 +35,7 @@ import torch.nn.functional as F
 from d2m2n.agents.oracle import belief_scores, plan_on_beliefs
 from d2m2n.agents.planning import RADIUS, LocalPlanner, check_vin_scope, uses_window
 from d2m2n.checkpoints import default_message_bits, load_memory
+from d2m2n.configs.evaluate import BELIEFS
 from d2m2n.errors import D2M2NError
 from d2m2n.models.grid_crops import CROPS_FROM, decode_changed
 from d2m2n.world.coordination import rank_with_wait
@@ -42,7 +43,6 @@ from d2m2n.world.expert import reachable
 from d2m2n.world.grid import ACTIONS, moves_at, share_beliefs
 from d2m2n.world.sim import StepInput, WorldConfig
 
-BELIEFS = ("prob", "threshold", "exact")
 THRESHOLDS = {"threshold": 0.95, "own_threshold": 0.95}
 """Thresholds on the decoded belief when the memory's card has no ``planning`` entry (the ones
 measured best for the shipped H = 32 memory); a card's ``planning`` entry holds its own."""

@@ -30,17 +30,14 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from d2m2n.errors import D2M2NError
+from d2m2n.configs import check_choice
+from d2m2n.configs.evaluate import VIN_SCOPES
 from d2m2n.models.vin import K_FACTOR, K_MARGIN
 from d2m2n.world.expert import expert_labels, optimal_moves
 from d2m2n.world.grid import ACTIONS
 
 RADIUS = 8
 """Half side of the local planner's window: ``(2r+1)²`` = 17×17 cells around the robot."""
-
-VIN_SCOPES = ("auto", "full", "local")
-"""How a VIN agent plans: the whole map, a window (:class:`LocalPlanner`), or ``auto``: the
-window on maps with a side above :data:`FULL_MAX_SIDE`, the whole map otherwise."""
 
 FULL_MAX_SIDE = 64
 """The largest map side ``auto`` plans whole: up to it the full-map VIN plans as the expert does
@@ -65,8 +62,7 @@ def one_thread():
 
 def check_vin_scope(scope: str) -> None:
     """One line naming the choices when ``scope`` is not one of them."""
-    if scope not in VIN_SCOPES:
-        raise D2M2NError(f"unknown VIN scope {scope!r}; choose one of {', '.join(VIN_SCOPES)}")
+    check_choice(scope, VIN_SCOPES, "VIN scope")
 
 
 def uses_window(scope: str, shape: tuple[int, int]) -> bool:

@@ -15,43 +15,17 @@ give the same joint moves. The unit is robot decisions per second.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from d2m2n.agents.make import make_agent
+from d2m2n.configs.bench import BenchCoordinationConfig
 from d2m2n.errors import D2M2NError
 from d2m2n.maps.generate import generate_scenarios
 from d2m2n.world.coordination import pibt, pibt_reference
 from d2m2n.world.sim import World, WorldConfig, run_world
-
-
-@dataclass(frozen=True)
-class BenchCoordinationConfig:
-    """What ``d2m2n bench coordination`` runs."""
-
-    quick: bool = False
-    """2 episodes instead of 8."""
-
-    agent: str = "d2m2n"
-    """d2m2n, d2m2n-own, oracle, expert or magat."""
-
-    size: int = 64
-    """Map side (COMPLEX)."""
-
-    robots: int = 64
-    """Robots per episode."""
-
-    seed: int = 0
-    """Seed of every random draw: same seed, same result."""
-
-    map: str = ""
-    """A MAPF-benchmark map (e.g. maze-32-32-2): its first .scen files instead of COMPLEX maps
-    (--size is then the map's)."""
-
-    coordination: str = "lacam"
-    """The rule timed: lacam (PIBT, and the search where a component stalls) or pibt."""
 
 
 def bench_coordination(cfg: BenchCoordinationConfig = BenchCoordinationConfig(), **fields) -> dict:

@@ -8,28 +8,15 @@ second. The outputs are compared cell for cell, so a fast wrong answer cannot pa
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
+from d2m2n.configs.bench import BenchExpertConfig
 from d2m2n.maps.generators import make_grids
 from d2m2n.world.expert import expert_labels, expert_labels_scipy
-
-
-@dataclass(frozen=True)
-class BenchExpertConfig:
-    """What ``d2m2n bench expert`` runs."""
-
-    quick: bool = False
-    """500 maps instead of 4000."""
-
-    seed: int = 0
-    """Seed of every random draw: same seed, same result."""
-
-    size: int = 16
-    """Map side (COMPLEX)."""
 
 
 def bench_expert(

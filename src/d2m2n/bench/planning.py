@@ -13,13 +13,14 @@ leg: the map does not change, so its plan serves the whole leg).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from d2m2n.agents.vin import LocalVINAgent, VINAgent
+from d2m2n.configs.bench import BenchPlanConfig
 from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import summarize
 from d2m2n.maps.generate import generate_scenarios
@@ -40,26 +41,6 @@ class _Timed:
         self.seconds += time.perf_counter() - t
         self.calls += len(pos)
         return a
-
-
-@dataclass(frozen=True)
-class BenchPlanConfig:
-    """What ``d2m2n bench plan`` runs."""
-
-    quick: bool = False
-    """1 episode instead of 2."""
-
-    size: int = 256
-    """Map side (COMPLEX)."""
-
-    robots: int = 32
-    """Robots per episode."""
-
-    full_steps: int = 2
-    """Steps the full-map VIN is timed on."""
-
-    seed: int = 0
-    """Seed of every random draw: same seed, same result."""
 
 
 def bench_plan(cfg: BenchPlanConfig = BenchPlanConfig(), **fields) -> dict:

@@ -9,39 +9,17 @@ decodes 16×16 maps); the Oracle and the expert can be timed too, at any size.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from d2m2n.agents.make import SIM_AGENTS, make_agent
+from d2m2n.configs.bench import BenchSimConfig
 from d2m2n.errors import D2M2NError
 from d2m2n.maps.generate import generate_scenarios
 from d2m2n.world.reference import simulate_reference
 from d2m2n.world.sim import WorldConfig, simulate
-
-
-@dataclass(frozen=True)
-class BenchSimConfig:
-    """What ``d2m2n bench sim`` runs."""
-
-    quick: bool = False
-    """40 episodes instead of 200."""
-
-    agent: str = "d2m2n"
-    """d2m2n (the default; 16x16 only), oracle or expert."""
-
-    seed: int = 0
-    """Seed of every random draw: same seed, same result."""
-
-    repeat: int = 1
-    """Rounds of both loops, alternately; medians."""
-
-    size: int = 16
-    """Map side (COMPLEX); d2m2n needs 16."""
-
-    robots: int = 4
-    """Robots per episode."""
 
 
 def bench_sim(cfg: BenchSimConfig = BenchSimConfig(), **fields) -> dict:

@@ -10,9 +10,10 @@ ratio is never flattering.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
+from d2m2n.configs.bench import BenchTrainConfig
 from d2m2n.maps.labels import make_labels
 from d2m2n.train.vin import TrainVINConfig, train_vin
 
@@ -24,20 +25,6 @@ def _time_to(history: list[dict], target: float) -> float | None:
         if rec["val_asa"] >= target:
             return rec["train_seconds"]
     return None
-
-
-@dataclass(frozen=True)
-class BenchTrainConfig:
-    """What ``d2m2n bench train`` runs."""
-
-    quick: bool = False
-    """3 minutes per recipe, not 30."""
-
-    budget_minutes: float | None = None
-    """Minutes per recipe (overrides --quick)."""
-
-    seed: int = 0
-    """Seed of every random draw: same seed, same result."""
 
 
 def bench_train(

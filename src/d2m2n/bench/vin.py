@@ -15,13 +15,13 @@ float32 matrices on the same threads. Maps are held-out COMPLEX floorplans, K is
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
 import torch
 
 from d2m2n.agents.vin import VINAgent
-from d2m2n.errors import D2M2NError
+from d2m2n.configs.bench import BenchVINConfig
 from d2m2n.maps.generate import generate_scenarios
 
 SIZES = (16, 32, 64)
@@ -54,24 +54,6 @@ def _time(fn, repeat: int) -> float:
         fn()
         best = min(best, time.perf_counter() - t)
     return best
-
-
-@dataclass(frozen=True)
-class BenchVINConfig:
-    """What ``d2m2n bench vin`` runs."""
-
-    quick: bool = False
-    """A quarter of the maps per size."""
-
-    seed: int = 0
-    """Seed of every random draw: same seed, same result."""
-
-    repeat: int = 3
-    """Timed passes per size (the best counts)."""
-
-    def check(self) -> None:
-        if self.repeat < 1:
-            raise D2M2NError(f"repeat must be at least 1, got {self.repeat}")
 
 
 def bench_vin(cfg: BenchVINConfig = BenchVINConfig(), **fields) -> dict:

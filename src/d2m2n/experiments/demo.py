@@ -8,12 +8,12 @@ episode, with every robot's decoded belief beside the map.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from d2m2n.agents.make import FULL_AGENTS, SIM_AGENTS, make_agent
+from d2m2n.configs.experiments import DemoConfig
 from d2m2n.evaluation import summarize
 from d2m2n.io import atomic_write_json
 from d2m2n.maps.generate import generate_scenarios
@@ -21,22 +21,6 @@ from d2m2n.render import animate_episode, plot_episode
 from d2m2n.world.rollout import rollout_full_observability
 from d2m2n.world.scenarios import Scenarios, save_scenarios
 from d2m2n.world.sim import World, WorldConfig, simulate
-
-
-@dataclass(frozen=True)
-class DemoConfig:
-    """What ``d2m2n demo`` runs."""
-
-    seed: int = 0
-    """Seed of the scenario."""
-    robots: int = 4
-    """Number of robots."""
-    size: int = 16
-    """Map side length."""
-    map_file: str | None = None
-    """A scenario .npz or a MovingAI .map."""
-    memory: str = "default"
-    """D2M2N's memory module, as --memory of evaluate."""
 
 
 def _demo_scenario(seed: int, robots: int, size: int, map_file: str | Path | None) -> Scenarios:

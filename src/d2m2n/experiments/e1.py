@@ -18,14 +18,13 @@ nothing: it evaluates the shipped 16×16, H=32 checkpoint alone).
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from d2m2n.checkpoints import load_checkpoint, read_card, shipped_checkpoint
-from d2m2n.configs import command_line, flag
-from d2m2n.errors import D2M2NError
+from d2m2n.configs import command_line
+from d2m2n.configs.experiments import E1Config
 from d2m2n.experiments import Experiment, RunSettings, section
 from d2m2n.io import atomic_write_bytes, atomic_write_json
 from d2m2n.maps.generators import make_grids
@@ -39,47 +38,7 @@ PAPER = {
     20: {16: 93.3, 32: 97.7, 64: 99.2, 128: 99.8},
     24: {16: 90.1, 32: 95.8, 64: 98.4, 128: 99.4},
 }
-SIZES, HS = (12, 16, 20, 24), (16, 32, 64, 128)
 EVAL_SEED = 5_000_011  # evaluation maps and views, far from training seeds
-
-
-@dataclass(frozen=True)
-class E1Config:
-    """What ``d2m2n experiment e1`` runs (its options, defaults and checks)."""
-
-    budget: float = 300.0
-    """Training seconds per size x H cell."""
-    steps: int | None = None
-    """Train each cell this many optimizer steps instead of --budget seconds (the same memories
-    on any machine, however loaded)."""
-    sizes: tuple[int, ...] = SIZES
-    """Map sizes, comma-separated."""
-    hs: tuple[int, ...] = HS
-    """Embedding sizes H, comma-separated."""
-    maps: int = 500
-    """Held-out maps per size."""
-    train_maps: int = 20_000
-    """Training maps per cell."""
-    quick: bool = False
-    """Shipped memories only: the 16x16 H=32 one (walks), the 16 and 24 H=32 ones trained on
-    random windows (windows)."""
-    protocol: str = "walks"
-    """walks: pairs of robots' views and the drift (e1.json); windows or subsets: the paper's
-    protocol, memories trained on its views (e1-windows.json, ...)."""
-    device: str = "cpu"
-    """Where the memories train (cpu, cuda); they are evaluated on the CPU."""
-
-    def check(self) -> None:
-        from d2m2n.maps.views import check_protocol
-
-        check_protocol(self.protocol)
-        if self.budget <= 0 or self.maps < 1 or self.train_maps < 10:
-            raise D2M2NError(
-                f"{flag('budget')} must be positive, {flag('maps')} >= 1 and "
-                f"{flag('train_maps')} >= 10"
-            )
-        if (self.steps is not None and self.steps < 1) or min(self.sizes + self.hs) < 4:
-            raise D2M2NError(f"{flag('steps')} must be >= 1, every size and H >= 4")
 
 
 def eval_maps(size: int, n: int) -> np.ndarray:

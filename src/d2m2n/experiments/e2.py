@@ -15,14 +15,14 @@ from __future__ import annotations
 
 import functools
 import json
-from dataclasses import dataclass, fields
+from dataclasses import fields
 from pathlib import Path
-from typing import ClassVar
 
 import numpy as np
 
 from d2m2n.checkpoints import load_checkpoint, shipped_checkpoint, shipped_name, training_done
 from d2m2n.configs import command_line
+from d2m2n.configs.experiments import E2Config
 from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import evaluate
 from d2m2n.experiments import Experiment, RunSettings, section
@@ -52,29 +52,6 @@ AUTHORS_SEED_OFFSET = 500  # the authors'-style held-out maps: seeds of their ow
 AUTHORS_TARGET = {12: (0.995, 0.99), 16: (0.995, 0.99), 20: (0.99, 0.98), 24: (0.99, 0.98)}
 """ASA and SPL targets of the VIN on the authors' floorplans (the paper's numbers were measured
 on them)."""
-
-
-@dataclass(frozen=True)
-class E2Config:
-    """What ``d2m2n experiment e2`` runs."""
-
-    quick: bool = False
-    """Shipped models only and smaller samples (200 episodes, 20 000 states a cell)."""
-    maps: str = "data/movingai"
-    """Folder of MovingAI .map files, crops of them one more row (default: the checkout's, from
-    any working folder; a folder that is not there: the row left out)."""
-    episodes: int = 1000
-    """Episodes per cell."""
-    states: int = 200_000
-    """Labelled states per cell (the dataset-level ASA)."""
-    device: str = "cpu"
-    """Where the extra training seeds and the ablation train (cpu, cuda)."""
-
-    QUICK: ClassVar[dict] = {"episodes": 200, "states": 20_000}
-
-    def check(self) -> None:
-        if self.episodes < 1 or self.states < 1:
-            raise D2M2NError("E2 needs at least one episode and one state a cell")
 
 
 def training_hashes(card: dict, path: Path | None = None) -> frozenset[str]:

@@ -17,12 +17,12 @@ or the authors' (``e3-authors.json``, …, on scenario seeds of their own).
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
 from pathlib import Path
 
 from d2m2n.agents import AGENTS, NAMES
 from d2m2n.checkpoints import MemoryChoice, choose_memory
 from d2m2n.configs import command_line
+from d2m2n.configs.experiments import E3E5Config
 from d2m2n.evaluation import evaluate
 from d2m2n.experiments import Experiment, RunSettings
 from d2m2n.experiments.episodes import E3_DEFAULTS as DEFAULTS
@@ -42,29 +42,6 @@ PAPER = {
     "E4": {"d2m2n": [0.66, 0.63, 0.59, 0.53, 0.42], "magat": [0.13, 0.13, 0.12, 0.11, 0.10]},
     "E5": {"d2m2n": [0.60, 0.66, 0.70, 0.74, 0.78], "magat": [0.13] * 5},
 }
-
-
-@dataclass(frozen=True)
-class E3E5Config:
-    """What ``d2m2n experiment e3`` (``e4``, ``e5``) runs."""
-
-    episodes: int = 500
-    """Held-out episodes per point."""
-    agents: tuple[str, ...] = ()
-    """Comma-separated agents to run (default: all); the other agents' results already in --out
-    for the same --episodes are kept (e.g. after retraining one model)."""
-    memory: str = "default"
-    """d2m2n, d2m2n-own: the memory (default, max, max128, grid or a path; docs/memory.md)."""
-    style: str = "project"
-    """complex: whose floorplans (project or authors)."""
-
-    def check(self) -> None:
-        from d2m2n.errors import D2M2NError
-
-        if self.episodes < 1:
-            raise D2M2NError("every point needs at least one episode")
-        result_name("e3", self.style)  # a clear error for an unknown style
-        choose_memory(self.memory)  # ... and for an unknown memory, before the first point
 
 
 def memory_models(memory: str | MemoryChoice) -> dict[str, str] | None:
@@ -609,6 +586,7 @@ def headline_rows(results: dict) -> list[str]:
 def command(name: str, cfg: E3E5Config, out: Path, **sweep) -> str:
     """``d2m2n experiment e3|e4|e5`` (``name``): run ``cfg`` into ``out``; returns what was
     written."""
+    choose_memory(cfg.memory)  # a clear error for an unknown memory, before the first point
     run = {"e3": run_e3, "e4": run_e4, "e5": run_e5}[name]
     kw = {"agents": list(cfg.agents) or None, "models": memory_models(cfg.memory)}
     res = run(out, cfg.episodes, style=cfg.style, **kw, **sweep)

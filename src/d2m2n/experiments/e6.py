@@ -11,7 +11,6 @@ probability of its best action, on the belief it plans with, for ``i``'s goal).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +18,7 @@ import torch
 
 from d2m2n.agents.d2m2n import D2M2NAgent
 from d2m2n.agents.oracle import OracleAgent
+from d2m2n.configs.experiments import E6Config
 from d2m2n.experiments import Experiment, RunSettings, one_section, one_task
 from d2m2n.io import atomic_save, atomic_write_json
 from d2m2n.maps.generate import generate_scenarios
@@ -61,14 +61,6 @@ def _pick(steps) -> tuple[int, int, int] | None:
             if nxt["acting"][i] and hears.size:
                 return t, i, int(hears[0])
     return None
-
-
-@dataclass(frozen=True)
-class E6Config:
-    """What ``d2m2n experiment e6`` runs."""
-
-    seed: int = 0
-    """First scenario seed to try (the first with a message between two robots is drawn)."""
 
 
 def run_e6(out: Path, seed: int = E6Config.seed, tries: int = 50) -> dict:

@@ -4,11 +4,12 @@ every size, each with its start and goal, drawn from freshly generated scenario 
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from d2m2n.configs.experiments import E7_SEED as SEED
+from d2m2n.configs.experiments import E7Config
 from d2m2n.experiments import Experiment, RunSettings, one_section, one_task
 from d2m2n.experiments.figures import plt
 from d2m2n.io import atomic_save, atomic_write_json
@@ -18,15 +19,6 @@ from d2m2n.sweep import Plan
 from d2m2n.world.scenarios import leg_lengths
 
 SIZES = (12, 16, 20, 24)
-SEED = 6_000_001
-
-
-@dataclass(frozen=True)
-class E7Config:
-    """What ``d2m2n experiment e7`` runs."""
-
-    seed: int = SEED
-    """Seed of the samples (+ size per panel)."""
 
 
 def run_e7(out: Path, sizes: tuple[int, ...] = SIZES, seed: int = SEED) -> dict:

@@ -28,14 +28,18 @@ from __future__ import annotations
 
 import contextlib
 import os
-from dataclasses import dataclass
 from pathlib import Path
-from typing import ClassVar
 
 import numpy as np
 
 from d2m2n.agents import AGENTS, label
 from d2m2n.configs import command_line, flag
+from d2m2n.configs.experiments import E8_EPISODES as EPISODES
+from d2m2n.configs.experiments import E8_FAMILIES as FAMILIES
+from d2m2n.configs.experiments import E8_LARGE_TEAMS as LARGE_TEAMS
+from d2m2n.configs.experiments import E8_SIZES as SIZES
+from d2m2n.configs.experiments import E8_TEAMS as TEAMS
+from d2m2n.configs.experiments import E8Config
 from d2m2n.errors import D2M2NError
 from d2m2n.evaluation import evaluate
 from d2m2n.experiments import Experiment, RunSettings, save_result, table_start
@@ -49,72 +53,12 @@ from d2m2n.sweep import Plan, Task, run_plan
 from d2m2n.world.scenarios import Scenarios, load_scenarios, save_scenarios
 from d2m2n.world.sim import WorldConfig
 
-SIZES = (16, 32, 64)
-TEAMS = (4, 8, 16, 32)
-LARGE_SIZES = (128, 256)
-"""Sizes E8 runs with ``--sizes``, not by default (the VIN planned locally there,
-:mod:`d2m2n.agents.planning`; hours of work beside the default grid's)."""
-LARGE_TEAMS = (16, 32, 64)
-"""The teams of the sizes above 64."""
-FAMILIES = ("complex", "mapf")
-"""E8's map families (written out for ``--help``; the same as
-:data:`d2m2n.experiments.episodes.E8_FAMILIES`, whose order its point seeds follow)."""
 RULES = {"ignore": ("ignore", "pibt"), "freeze": ("block", "none"), "pibt": ("block", "pibt")}
 """E8's interaction rules: (collisions, coordination) — ignored (the paper's), blocked under the
 freeze rule, blocked with PIBT coordination (:mod:`d2m2n.world.coordination`)."""
 LINEUP = ("oracle", "oracle-alone", "magat", "d2m2n", "d2m2n-own", "expert")
 """E8's agents and variants, in its tables' order."""
 MEMORY_AGENTS = tuple(a for a in LINEUP if AGENTS[a].memory)
-EPISODES = 100  # per point; the 64x64 points with 32 robots take minutes each
-
-
-@dataclass(frozen=True)
-class E8Config:
-    """What ``d2m2n experiment e8`` runs."""
-
-    episodes: int = EPISODES
-    """Episodes per point."""
-    sizes: tuple[int, ...] = SIZES
-    """Map sides, comma-separated."""
-    teams: tuple[int, ...] = TEAMS
-    """Team sizes, comma-separated."""
-    families: tuple[str, ...] = FAMILIES
-    """complex and/or mapf, comma-separated."""
-    maps: str = "data/movingai"
-    """Folder of the MAPF-benchmark .map files (default: the checkout's, from any working folder)."""
-    large_teams: tuple[int, ...] = LARGE_TEAMS
-    """Team sizes at the map sizes above 64 (128, 256), comma-separated."""
-    large_episodes: int = 10
-    """Episodes per point at the map sizes above 64."""
-
-    QUICK: ClassVar[dict] = {
-        "teams": (4, 16),
-        "episodes": 10,
-        "sizes": SIZES + LARGE_SIZES,
-        "large_teams": (16,),
-        "large_episodes": 1,
-    }
-    """``--quick``: every size (16 to 256); teams 4 and 16 with 10 episodes a point up to 64
-    a side, 16 robots and 1 episode above."""
-
-    def check(self) -> None:
-        bad = [x for x in self.families if x not in FAMILIES] + [x for x in self.sizes if x < 4]
-        teams = self.teams + self.large_teams
-        if bad or min(self.episodes, self.large_episodes) < 1 or not teams or min(teams) < 1:
-            raise D2M2NError(
-                f"E8: unknown map families or sizes {bad} (families {', '.join(FAMILIES)}, "
-                "sizes >= 4), or no episodes or teams"
-            )
-        d = checkout_maps(self.maps)
-        if "mapf" in self.families and not all(
-            (d / f"{m}.map").is_file()
-            for s in self.sizes
-            if s <= max(SIZES)
-            for m in MAPF_MAPS.get(s, ())
-        ):
-            raise D2M2NError(
-                f"E8: the MAPF-benchmark maps are not in {d} (give {flag('maps')} DIR)"
-            )
 
 
 QUICK = E8Config.QUICK
@@ -468,9 +412,22 @@ def report_section(e8: dict) -> list[str]:
     ]
 
 
+def check(cfg: E8Config) -> None:
+    """The maps folder holds the MAPF-benchmark maps of the sizes asked (before any work)."""
+    d = checkout_maps(cfg.maps)
+    if "mapf" in cfg.families and not all(
+        (d / f"{m}.map").is_file()
+        for s in cfg.sizes
+        if s <= max(SIZES)
+        for m in MAPF_MAPS.get(s, ())
+    ):
+        raise D2M2NError(f"E8: the MAPF-benchmark maps are not in {d} (give {flag('maps')} DIR)")
+
+
 def command(cfg: E8Config, out: Path, **sweep) -> str:
     """``d2m2n experiment e8``: run ``cfg`` into ``out``; returns what was written and the table."""
     c = cfg
+    check(c)
     big = {"large_teams": c.large_teams, "large_episodes": c.large_episodes}
     res = run_e8(
         out, c.episodes, c.sizes, c.teams, c.families, maps_dir=Path(c.maps), **big, **sweep

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from d2m2n.configs.experiments import E8_FAMILIES
 from d2m2n.errors import D2M2NError
 from d2m2n.maps.generate import generate_scenarios
 from d2m2n.maps.movingai import MAPS, crop_scenarios, read_map
@@ -37,7 +38,6 @@ def e3_defaults_seed(style: str = "project") -> int:
 
 
 E8_SEED = 8_000_029
-E8_FAMILIES = ("complex", "mapf")
 MAPF_MAPS = {
     32: ("maze-32-32-4", "random-32-32-20", "room-32-32-4"),
     64: ("room-64-64-8", "random-64-64-10"),

@@ -17,15 +17,16 @@ agent, bits) is one task of a sweep (:mod:`d2m2n.sweep`); ``messages.json``, ``m
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
 from pathlib import Path
 
 from d2m2n.configs import command_line
+from d2m2n.configs.experiments import MESSAGES_SETTINGS as SETTINGS
+from d2m2n.configs.experiments import MESSAGES_SIZE as SIZE
+from d2m2n.configs.experiments import MessagesConfig
 from d2m2n.evaluation import evaluate
 from d2m2n.experiments import save_result
 from d2m2n.experiments.episodes import (
     E3_DEFAULTS,
-    STYLE_SEED,
     e3_defaults_seed,
     e8_point_seed,
     e8_scenarios,
@@ -35,11 +36,7 @@ from d2m2n.io import atomic_save
 from d2m2n.maps.generate import generate_scenarios
 from d2m2n.sweep import Plan, Task, run_plan
 
-BITS = (1, 2, 3, 4, 6, 8, 16)
 AGENTS = ("d2m2n", "d2m2n-own")
-SIZE = 16
-SETTINGS = {16: ("complex", 4), 32: ("complex", 8), 64: ("mapf", 16)}
-"""Map size → (maps, robots) of the messages experiment: E3's defaults, then E8's points."""
 
 
 def seed_of(size: int, style: str = "project") -> int:
@@ -91,41 +88,6 @@ def _run(
         "delta_bytes_max": r["message_bytes_max"],
         "bytes_received_per_robot_step": r["bytes_received_per_robot_step"],
     }
-
-
-@dataclass(frozen=True)
-class MessagesConfig:
-    """What ``d2m2n experiment messages`` runs."""
-
-    episodes: int = 500
-    """Held-out episodes (E3's defaults file)."""
-    bits: tuple[int, ...] = BITS
-    """Bits per memory value, comma-separated (1-16)."""
-    memory: str = "paper"
-    """The 16x16 memory (paper: the paper's H=32 one; default, max, max128, grid or a path;
-    docs/memory.md)."""
-    style: str = "project"
-    """complex: whose floorplans (project or authors)."""
-    sizes: tuple[int, ...] = (SIZE,)
-    """Map sizes, comma-separated: 16 (E3's defaults, --memory), 32 (COMPLEX, 8 robots) and 64
-    (whole MAPF-benchmark maps, 16 robots), E8's points with the default memory of their
-    size."""
-
-    def check(self) -> None:
-        from d2m2n.checkpoints import choose_memory
-        from d2m2n.configs import check_message_bits
-        from d2m2n.errors import D2M2NError
-
-        for b in self.bits:
-            check_message_bits(b, "bits")
-        bad = [s for s in self.sizes if s not in SETTINGS]
-        if bad or self.episodes < 1:
-            raise D2M2NError(
-                f"messages: sizes {bad} unknown (choose from {sorted(SETTINGS)}), or no episodes"
-            )
-        if self.style not in STYLE_SEED:
-            raise D2M2NError(f"unknown style {self.style!r}; choose one of {', '.join(STYLE_SEED)}")
-        choose_memory(self.memory)
 
 
 def plan_messages(
@@ -254,6 +216,9 @@ def command(cfg: MessagesConfig, out: Path, **sweep) -> str:
     written."""
     from dataclasses import asdict
 
+    from d2m2n.checkpoints import choose_memory
+
+    choose_memory(cfg.memory)  # a clear error for an unknown memory, before the first point
     res = run_messages(out, **asdict(cfg), **sweep)
     files = f"{out / 'messages.json'}, {out / 'messages.md'} and {out / 'messages.png'}"
     return f"{table(res)}\nwrote {files}"

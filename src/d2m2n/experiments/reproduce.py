@@ -14,11 +14,12 @@ whose results file is already there and trainings whose card is complete.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
 from d2m2n.checkpoints import MemoryChoice, choose_memory
 from d2m2n.configs import command_line
+from d2m2n.configs.experiments import ReproduceConfig
 from d2m2n.errors import D2M2NError
 from d2m2n.experiments import RunSettings
 from d2m2n.experiments.e1 import E1Config
@@ -36,40 +37,6 @@ result file run beside the trainings (E1 trains memories of its own; E6, E7, E8 
 sweep run the shipped checkpoints)."""
 E1_BUDGET = E1Config.budget
 """Seconds of training per E1 memory in the full run, unless steps are given."""
-
-
-@dataclass(frozen=True)
-class ReproduceConfig:
-    """What ``d2m2n reproduce`` runs."""
-
-    quick: bool = False
-    """Shipped checkpoints, small samples."""
-    episodes: int | None = None
-    """Episodes a multi-robot point (default: 100 with --quick, else 500)."""
-    e1_budget: float | None = None
-    """Full run: seconds of training per E1 memory (default: E1's --budget)."""
-    e1_steps: int | None = None
-    """Full run: optimizer steps per E1 memory instead of --e1-budget."""
-    device: str = "cpu"
-    """Full run: where models train (cpu, cuda); evaluations run on the CPU."""
-    memory: str = "default"
-    """E3-E5's D2M2N memory: 'default' (H=128 at 8 bits a value, 128-byte messages), 'paper'
-    (H=32 float32, the paper's; always its own row too), 'max', 'max128' or a path; the full run
-    retrains it with its card's settings. Another memory's results in --out are refused."""
-    skip_e8: bool = False
-    """Leave out E8 (scale) and the MAPF-benchmark sweep, the longest part of the quick run."""
-
-    def check(self) -> None:
-        from d2m2n.train.common import resolve_device
-
-        if (
-            (self.episodes is not None and self.episodes < 1)
-            or (self.e1_budget is not None and self.e1_budget <= 0)
-            or (self.e1_steps is not None and self.e1_steps < 1)
-        ):
-            raise D2M2NError("episodes, the E1 budget and the E1 steps must be positive")
-        resolve_device(self.device)
-        choose_memory(self.memory)  # a wrong memory fails now, not after E1 and E2
 
 
 def d2m2n_model_tasks(
@@ -481,6 +448,10 @@ def command(cfg: ReproduceConfig, out: Path, **sweep) -> str:
     """``d2m2n reproduce``: run ``cfg`` into ``out``; returns the headline and what was written."""
     from dataclasses import asdict
 
+    from d2m2n.train.common import resolve_device
+
+    resolve_device(cfg.device)
+    choose_memory(cfg.memory)  # a wrong memory fails now, not after E1 and E2
     run_reproduce(out, **asdict(cfg), **sweep)
     wrote = f"wrote {out / 'report.md'} (E1-E8, figures beside it) and {out / 'headline.md'}"
     return f"{(out / 'headline.md').read_text()}\n{wrote}"

@@ -3,17 +3,16 @@ from a .map to scenarios."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from d2m2n.configs import flag
+from d2m2n.configs.data import GenerateConfig
 from d2m2n.errors import D2M2NError
 from d2m2n.maps.generators import (
     DATASET_RULE,
     RULES,
-    STYLES,
     collect_scenarios,
     make_grids,
     sample_tasks,
@@ -66,79 +65,23 @@ def generate_scenarios(
     )
 
 
-DATASETS = ("simple", "complex", "movingai", "mapf")
-"""What ``d2m2n generate`` makes: the paper's two generators, crops of a .map, a whole .map."""
-
-
-@dataclass(frozen=True)
-class GenerateConfig:
-    """What ``d2m2n generate`` makes."""
-
-    dataset: str = "complex"
-    """simple (tetrominoes), complex (floorplans), movingai (crops of --map) or mapf (the whole
-    --map: one --robots episode per --scen file, its first tasks, as the MAPF benchmark does;
-    without --scen, --episodes episodes of random tasks)."""
-    size: int = 16
-    """Map side length (12, 16, 20, 24 in the paper; up to 256); the height when --width is
-    given."""
-    width: int | None = None
-    """simple, complex: the map's width when it differs from its height (--size)."""
-    episodes: int = 1000
-    """Number of episodes (maps)."""
-    robots: int = 1
-    """Robots per episode (distinct starts)."""
-    goals: int = 1
-    """Goals per robot, visited in order."""
-    seed: int = 0
-    """Seed of every random draw: same seed, same result."""
-    map_file: str | None = None
-    """MovingAI .map (movingai, mapf)."""
-    scen: tuple[str, ...] = ()
-    """MovingAI .scen file(s) of the .map (repeat the option for several); with --robots K each
-    gives one K-robot episode from its first K tasks of nonzero length, else every task is a
-    single-robot episode."""
-    rule: str = "any"
-    """movingai's and mapf's pair rule (simple, complex, any)."""
-    corner_cutting: bool = True
-    """Diagonals may pass an occupied side (off: both sides free)."""
-    style: str = "project"
-    """complex: whose floorplans (project, authors)."""
-    stats: bool = False
-    """Print occupancy and path spreads."""
-
-    def check(self) -> None:
-        if self.dataset not in DATASETS:
-            raise D2M2NError(f"unknown dataset {self.dataset!r}; choose from {', '.join(DATASETS)}")
-        if self.rule not in RULES:
-            raise D2M2NError(f"unknown pair rule {self.rule!r}; choose one of {', '.join(RULES)}")
-        if self.style not in STYLES:
-            raise D2M2NError(f"unknown style {self.style!r}; choose one of {', '.join(STYLES)}")
-        if self.scen and self.dataset != "mapf":
-            raise D2M2NError("--scen is for mapf")
-        if self.width is not None and self.dataset in ("movingai", "mapf"):
-            raise D2M2NError("--width is for simple and complex")
-        if self.dataset in ("movingai", "mapf") and not str(self.map_file or "").lower().endswith(
-            ".map"
-        ):
-            raise D2M2NError(f"{self.dataset} needs --map FILE.map")
-
-    def make(self) -> Scenarios:
-        """The scenarios this config describes."""
-        if self.dataset not in ("movingai", "mapf"):
-            args = (self.episodes, self.robots, self.goals, self.seed, self.corner_cutting)
-            size = self.size if self.width is None else (self.size, self.width)
-            return generate_scenarios(self.dataset, size, *args, self.style)
-        crop = None if self.dataset == "mapf" else self.size
-        scen = [Path(s) for s in self.scen]
-        opts = {"goals": self.goals, "rule": self.rule, "whole": self.dataset == "mapf"}
-        return load_any_scenarios(
-            Path(self.map_file), crop, self.episodes, self.seed, scen, self.robots, **opts
-        )
+def make(cfg: GenerateConfig) -> Scenarios:
+    """The scenarios ``cfg`` describes."""
+    if cfg.dataset not in ("movingai", "mapf"):
+        args = (cfg.episodes, cfg.robots, cfg.goals, cfg.seed, cfg.corner_cutting)
+        size = cfg.size if cfg.width is None else (cfg.size, cfg.width)
+        return generate_scenarios(cfg.dataset, size, *args, cfg.style)
+    crop = None if cfg.dataset == "mapf" else cfg.size
+    scen = [Path(s) for s in cfg.scen]
+    opts = {"goals": cfg.goals, "rule": cfg.rule, "whole": cfg.dataset == "mapf"}
+    return load_any_scenarios(
+        Path(cfg.map_file), crop, cfg.episodes, cfg.seed, scen, cfg.robots, **opts
+    )
 
 
 def command(cfg: GenerateConfig, out: Path) -> str:
     """``d2m2n generate``: write ``cfg``'s scenarios to ``out``; returns what was written."""
-    sc = cfg.make()
+    sc = make(cfg)
     save_scenarios(out, sc)
     h, w = sc.grids.shape[1:]
     text = (

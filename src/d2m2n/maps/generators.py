@@ -23,11 +23,12 @@ import numpy as np
 import scipy.ndimage
 
 from d2m2n.configs import flag
+from d2m2n.configs.data import GENERATORS, STYLES, check_dataset
 from d2m2n.errors import D2M2NError
 from d2m2n.world.expert import expert_labels
 from d2m2n.world.scenarios import Scenarios
 
-DATASETS = ("simple", "complex")
+DATASETS = GENERATORS
 SIZES = (12, 16, 20, 24)
 
 # --- SIMPLE -------------------------------------------------------------------------------------
@@ -257,9 +258,6 @@ def _authors_floorplan(shape: tuple[int, int], rng: np.random.Generator) -> np.n
 MAX_SIDE = 256
 """The largest side the generators draw (benchmark maps and files of any size up to 4096 load)."""
 
-STYLES = ("project", "authors")
-"""COMPLEX floorplan styles: this project's generator, or the authors' (module docstring)."""
-
 
 def complex_grids(
     n: int, size: int | tuple[int, int], rng: np.random.Generator, style: str = "project"
@@ -273,12 +271,6 @@ def complex_grids(
         raise D2M2NError(f"unknown floorplan style {style!r}; choose one of {', '.join(STYLES)}")
     one = _floorplan if style == "project" else _authors_floorplan
     return np.stack([one(shape, rng) for _ in range(n)]) if n else np.zeros((0, *shape), np.uint8)
-
-
-def check_dataset(dataset: str) -> None:
-    """A map generator's name (:data:`DATASETS`); a clear error otherwise."""
-    if dataset not in DATASETS:
-        raise D2M2NError(f"unknown dataset {dataset!r}; choose one of {', '.join(DATASETS)}")
 
 
 def make_grids(

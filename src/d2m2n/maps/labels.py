@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from d2m2n.configs.data import LabelsConfig
 from d2m2n.errors import D2M2NError
 from d2m2n.io import atomic_save
 from d2m2n.maps.generators import make_grids
@@ -76,43 +77,19 @@ def unseen(grids: np.ndarray, seen: set[str] | frozenset[str] | np.ndarray) -> n
     return np.array([h not in seen for h in map_hashes(grids)], bool)
 
 
-@dataclass(frozen=True)
-class LabelsConfig:
-    """What ``d2m2n labels`` makes."""
-
-    dataset: str = "complex"
-    """simple or complex."""
-    size: int = 16
-    """Map side length."""
-    states: int = 1_500_000
-    """Labelled states (train + test)."""
-    seed: int = 0
-    """Seed of every random draw: same seed, same result."""
-    goals_per_map: int = 2
-    """Goals labelled per map."""
-    test_fraction: float = 1 / 6
-    """Share of maps held out (5:1 = 1/6)."""
-    style: str = "project"
-    """complex: whose floorplans (project, authors)."""
-
-    def make(self, progress: bool = False) -> tuple[LabelSet, LabelSet]:
-        """(train, test) as :func:`make_labels` draws them."""
-        return make_labels(
-            self.dataset,
-            self.size,
-            self.states,
-            self.seed,
-            self.test_fraction,
-            self.goals_per_map,
-            progress=progress,
-            style=self.style,
-        )
-
-
 def command(cfg: LabelsConfig, out: Path) -> str:
     """``d2m2n labels``: write ``cfg``'s train and test sets into ``out``; returns what was
     written."""
-    train, test = cfg.make(progress=True)
+    train, test = make_labels(
+        cfg.dataset,
+        cfg.size,
+        cfg.states,
+        cfg.seed,
+        cfg.test_fraction,
+        cfg.goals_per_map,
+        progress=True,
+        style=cfg.style,
+    )
     save_labels(out / "train.npz", train)
     save_labels(out / "test.npz", test)
     return (

@@ -119,23 +119,6 @@ class ViewPool:
         return obs, seen, np.logical_or.accumulate(win, axis=1)
 
 
-PROTOCOLS = ("walks", "windows", "subsets")
-"""How partial views are made: what robots see along walks (:class:`ViewPool`, the views the
-memory meets in an episode), random rectangular windows of the map, or random subsets of its
-cells (the paper's E1: "random subsets or windows from the COMPLEX dataset")."""
-
-
-def check_protocol(protocol: str) -> None:
-    """One line naming the protocols when ``protocol`` is not one of them."""
-    from d2m2n.configs import flag
-    from d2m2n.errors import D2M2NError
-
-    if protocol not in PROTOCOLS:
-        raise D2M2NError(
-            f"unknown {flag('protocol')} {protocol!r}; choose one of {', '.join(PROTOCOLS)}"
-        )
-
-
 def random_windows(n: int, shape: tuple[int, int], rng: np.random.Generator) -> np.ndarray:
     """``n`` random axis-aligned rectangles, bool ``(n, H, W)``: the rectangle spanned by two
     cells drawn uniformly at random (opposite corners, inclusive): from one cell to the whole

@@ -26,13 +26,20 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from d2m2n.configs.train import MAGAT_VARIANTS
 from d2m2n.world.grid import NUM_ACTIONS
 
-VARIANTS = {
-    "F-128": {"features": 128, "heads": 1, "skip_concat": False},
-    "F-32-P4": {"features": 32, "heads": 4, "skip_concat": False},
-    "B-32-P4": {"features": 32, "heads": 4, "skip_concat": True},
-}
+VARIANTS = dict(
+    zip(
+        MAGAT_VARIANTS,
+        (
+            {"features": 128, "heads": 1, "skip_concat": False},
+            {"features": 32, "heads": 4, "skip_concat": False},
+            {"features": 32, "heads": 4, "skip_concat": True},
+        ),
+        strict=True,
+    )
+)
 
 
 @dataclass(frozen=True)

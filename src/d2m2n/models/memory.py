@@ -32,8 +32,8 @@ from dataclasses import asdict, dataclass
 import torch
 from torch import nn
 
-KINDS = ("mlp", "conv", "grid")
-AGGREGATORS = ("mlp", "max")
+from d2m2n.configs.train import AGGREGATORS, GRID_CELL, grid_stride_ok
+from d2m2n.configs.train import MEMORY_KINDS as KINDS
 
 
 @dataclass(frozen=True)
@@ -151,17 +151,6 @@ class ConvDecoder(nn.Module):
     def forward(self, m: torch.Tensor) -> torch.Tensor:  # (B, C) -> (B, S, S) logits
         x = self.fc(m).view(-1, 2 * self.c, self.s4, self.s4)
         return self.net(x)[:, 0, : self.size, : self.size]
-
-
-GRID_CELL = 4
-"""Grid kind: the nets work on ``4 × 4`` patches of the map from the first layer on (space to
-depth), so their cost is that of a net on a map 16 times smaller."""
-
-
-def grid_stride_ok(stride: int, size: int) -> bool:
-    """Whether a grid memory can lay ``stride × stride`` blocks on ``size × size`` maps: a power
-    of 2, at least :data:`GRID_CELL`, dividing the side."""
-    return stride >= GRID_CELL and not stride & (stride - 1) and size % stride == 0
 
 
 class GridEncoder(nn.Module):

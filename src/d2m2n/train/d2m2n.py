@@ -16,9 +16,8 @@ from __future__ import annotations
 
 import copy
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
-from typing import ClassVar
 
 import numpy as np
 import torch
@@ -26,8 +25,7 @@ from tqdm import tqdm
 
 from d2m2n.agents.d2m2n import D2M2NAgent
 from d2m2n.checkpoints import save_checkpoint
-from d2m2n.configs import flag
-from d2m2n.errors import D2M2NError
+from d2m2n.configs.train import TrainD2M2NConfig
 from d2m2n.io import atomic_write_json
 from d2m2n.maps.generate import generate_scenarios
 from d2m2n.maps.generators import make_grids
@@ -47,72 +45,6 @@ from d2m2n.world.expert import expert_labels
 from d2m2n.world.sim import WorldConfig, simulate
 
 VAL_SEED = 4_000_037  # validation scenarios (E3 uses other seeds)
-
-
-@dataclass(frozen=True)
-class TrainD2M2NConfig:
-    """Everything an end-to-end fine-tuning run depends on (stored in both cards)."""
-
-    size: int = 16
-    """Map side length (COMPLEX maps)."""
-    checkpoint: str = "default"
-    """VIN to start from (default: the shipped COMPLEX one)."""
-    memory: str = "default"
-    """Memory module to start from (default: the shipped one)."""
-    maps: int = 5_000
-    """Training maps."""
-    teams: int = 32
-    """Simulated teams per step."""
-    robots: int = 6
-    """Largest team."""
-    team_length: int = 120
-    """Longest team lifetime in steps."""
-    steps: int = 1_500
-    """Optimizer steps."""
-    lr: float = 1e-4
-    """Adam learning rate (cosine schedule)."""
-    memory_weight: float = 1.0
-    """Weight of the belief BCE beside the planning loss."""
-    labels: str = "true"
-    """Planning labels: BFS optimal actions on the true map (``true``) or on each robot's exact
-    shared belief, unknown = free (``belief``: imitate the Oracle, which needs no unseen walls)."""
-    vin_lr_scale: float = 1.0
-    """The VIN's learning rate as a multiple of ``lr`` (0 freezes the planner: only the memory
-    learns, from the planning loss through the decoded belief)."""
-    eval_every: int = 250
-    """Validate (D2M2N SPL on held-out teams) every this many steps."""
-    val_episodes: int = 100
-    """Validation episodes (4 robots, E3 defaults)."""
-    seed: int = 0
-    """Seed of maps, walks and noise."""
-    time_budget: float | None = None
-    """Stop after this many training seconds."""
-    device: str = "cpu"
-    """cpu or cuda."""
-
-    QUICK: ClassVar[dict] = {
-        "steps": 20,
-        "maps": 300,
-        "teams": 8,
-        "val_episodes": 10,
-        "eval_every": 10,
-    }
-    """``--quick``: a tiny run that checks the pipeline."""
-
-    def check(self) -> None:
-        if self.labels not in ("true", "belief"):
-            raise D2M2NError(f"{flag('labels')} must be true or belief, got {self.labels!r}")
-        if (
-            self.steps < 1
-            or self.lr <= 0
-            or self.eval_every < 1
-            or self.vin_lr_scale < 0
-            or self.memory_weight < 0
-        ):
-            raise D2M2NError(
-                f"{flag('steps')} and {flag('eval_every')} must be >= 1, {flag('lr')} positive, "
-                f"{flag('vin_lr_scale')} and {flag('memory_weight')} >= 0"
-            )
 
 
 def _validate(agent: D2M2NAgent, sc) -> float:

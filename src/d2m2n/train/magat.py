@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import copy
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import ClassVar
 
@@ -34,7 +34,7 @@ from tqdm import tqdm
 
 from d2m2n.agents.magat import MAGATAgent, ego_observations, full_observations, observation_window
 from d2m2n.checkpoints import save_checkpoint
-from d2m2n.errors import D2M2NError
+from d2m2n.configs.train import TrainMAGATConfig
 from d2m2n.evaluation import summarize
 from d2m2n.io import atomic_save, atomic_write_json
 from d2m2n.maps.generate import generate_scenarios
@@ -60,95 +60,12 @@ from d2m2n.train.distributed import (
     training_state_path,
 )
 from d2m2n.world.expert import FIRST_OPTIMAL
-from d2m2n.world.grid import check_fov
 from d2m2n.world.rollout import rollout_full_observability
 from d2m2n.world.scenarios import Scenarios
 from d2m2n.world.sim import World, WorldConfig, simulate
 from d2m2n.world.symmetry import d4, permute_action_bits
 
-SETTINGS = ("multi", "full")
 VAL_SEED = 4_100_043  # validation tasks; the experiments use other seeds
-
-
-@dataclass(frozen=True)
-class TrainMAGATConfig:
-    """Everything a MAGAT training run depends on (stored in the checkpoint card)."""
-
-    setting: str = "multi"
-    """multi (ego windows in the multi-robot simulator) or full (one robot, whole map: E2)."""
-    dataset: str = "complex"
-    """Map generator: simple or complex."""
-    size: int = 16
-    """Map side length."""
-    fov: int = 7
-    """Field of view F of the ego windows (multi)."""
-    variant: str = "F-128"
-    """F-128 (1 head), F-32-P4 or B-32-P4."""
-    robots: int = 6
-    """Largest team (multi: teams of 1..robots robots)."""
-    comm_ranges: tuple[int, int] = (4, 14)
-    """Communication ranges drawn uniformly from this interval (multi)."""
-    noisy: float = 0.3
-    """Share of the collection rounds' teams with sensor noise (p up to 0.05; multi)."""
-    maps: int = 20_000
-    """Training map pool."""
-    episodes_per_round: int = 600
-    """Tasks per collection round (split over team sizes)."""
-    dagger_every: int = 400
-    """Optimizer steps between on-policy collection rounds."""
-    buffer: int = 250_000
-    """Snapshots kept (ring buffer)."""
-    steps: int = 12_000
-    """Optimizer steps."""
-    batch: int = 64
-    """Snapshots per step."""
-    lr: float = 1e-3
-    """Adam learning rate (cosine schedule)."""
-    weight_decay: float = 1e-5
-    augment: bool = True
-    """D4 rotations/reflections of whole snapshots."""
-    eval_every: int = 1_000
-    """Validate every this many steps."""
-    val_episodes: int = 200
-    """Validation tasks (multi: 4 robots, range 8)."""
-    seed: int = 0
-    """Seed of maps, tasks, rounds and initialisation."""
-    time_budget: float | None = None
-    """Stop after this many seconds (training and collection; validation not counted)."""
-    device: str = "cpu"
-    """cpu or cuda."""
-
-    QUICK: ClassVar[dict] = {
-        "steps": 60,
-        "dagger_every": 30,
-        "eval_every": 30,
-        "val_episodes": 20,
-        "episodes_per_round": 60,
-        "maps": 300,
-    }
-    """``--quick``: a tiny run that checks the pipeline."""
-
-    def check(self) -> None:
-        from d2m2n.maps.generators import check_dataset
-        from d2m2n.models.magat import VARIANTS
-
-        check_dataset(self.dataset)
-        if self.variant not in VARIANTS:
-            raise D2M2NError(
-                f"unknown MAGAT variant {self.variant!r}; choose one of {', '.join(VARIANTS)}"
-            )
-        if self.setting not in SETTINGS:
-            raise D2M2NError(f"unknown setting {self.setting!r}; choose multi or full")
-        check_fov(self.fov)
-        if self.robots < 1 or self.steps < 1 or self.batch < 1 or self.maps < 1:
-            raise D2M2NError("robots, steps, batch and maps must all be at least 1")
-        lo, hi = self.comm_ranges
-        if not 0 <= lo <= hi:
-            raise D2M2NError(f"communication ranges must satisfy 0 <= lo <= hi, got {lo}, {hi}")
-
-    @property
-    def mode(self) -> str:
-        return "full" if self.setting == "full" else "ego"
 
 
 def training_grids(cfg: TrainMAGATConfig) -> np.ndarray:

@@ -15,9 +15,8 @@ the held-out maps):
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
-from typing import ClassVar
 
 import numpy as np
 import torch
@@ -26,14 +25,15 @@ from torch import nn
 from tqdm import tqdm
 
 from d2m2n.checkpoints import save_checkpoint
-from d2m2n.configs import check_message_bits, flag
+from d2m2n.configs import flag
+from d2m2n.configs.train import TrainMemoryConfig
 from d2m2n.errors import D2M2NError
 from d2m2n.io import atomic_write_json
 from d2m2n.maps.generators import make_grids
 from d2m2n.maps.labels import unseen
 from d2m2n.maps.views import pair_source
 from d2m2n.metrics import cell_accuracy, obstacle_iou
-from d2m2n.models.memory import MemoryConfig, MemoryModule, grid_stride_ok
+from d2m2n.models.memory import MemoryConfig, MemoryModule
 from d2m2n.train.common import (
     NonFiniteLoss,
     TrainResult,
@@ -52,121 +52,6 @@ from d2m2n.train.distributed import (
     training_state_path,
 )
 from d2m2n.train.teams import TeamPool
-
-
-@dataclass(frozen=True)
-class TrainMemoryConfig:
-    """Everything a memory training run depends on (stored in the checkpoint card)."""
-
-    size: int = 16
-    """Map side length (COMPLEX maps)."""
-    h: int = 32
-    """Embedding size H."""
-    kind: str = "mlp"
-    """Encoder/decoder kind: mlp (the paper's flat H-vector), conv, or grid (H values a block)."""
-    fov: int = 7
-    """Field of view of the robots whose views are learned."""
-    maps: int = 20_000
-    """Training maps (test maps are generated apart and never overlap)."""
-    mix_authors: float = 0.0
-    """Fraction of the training (and validation) maps drawn in the authors' floorplan style."""
-    steps: int = 6_000
-    """Optimizer steps."""
-    batch: int = 128
-    """Examples per step."""
-    lr: float = 1e-3
-    """Adam learning rate (cosine schedule)."""
-    max_walk: int = 60
-    """Longest walk a pair view is made of."""
-    protocol: str = "walks"
-    """Where pair views come from: walks (what robots see along goal-directed walks), windows
-    (random rectangles of the map) or subsets (random sets of its cells), E1's protocols."""
-    unroll: int = 0
-    """Longest unrolled sequence (0: pairs only)."""
-    unroll_every: int = 2
-    """Every this many steps, one unrolled batch (when unroll > 0)."""
-    teams: int = 64
-    """Persistent simulated teams trained beside the pairs every step (0: none; see TeamPool)."""
-    robots: int = 6
-    """Largest team of the team pool."""
-    team_length: int = 120
-    """Longest team lifetime in steps (aggregations of the observation alone)."""
-    team_noise: bool = True
-    """Teams draw sensor noise from E4's levels (40% of them), beliefs supervised noise-free."""
-    team_weight: float = 1.0
-    """Weight of the team loss against the pair loss."""
-    hidden: int = 512
-    """Hidden width of the mlp encoder/decoder."""
-    agg_hidden: int = 256
-    """Hidden width of the aggregator."""
-    blocks: int = 0
-    """Conv and grid kinds: residual blocks per resolution (0: the plain conv autoencoder)."""
-    channels: int = 32
-    """Conv and grid kinds: base channels of the encoder and decoder."""
-    stride: int = 4
-    """Grid kind: map cells per embedding cell along each side (a power of 2 dividing the size)."""
-
-    init: str | None = None
-    """Start from this memory checkpoint (a path or a --memory name; the same kind, H, stride and
-    widths; a grid memory of another size is resized), e.g. to fine-tune it for --message-bits."""
-    message_bits: int | None = None
-    """Train for messages of this many bits a value: every message a robot receives (the first
-    view of each pair, the teams' messages) passes through the message quantiser, straight
-    through; the ranges are measured on the current memory at the start and every validation."""
-
-    separate_aggregators: bool = False
-    """Observation and message aggregators with their own weights."""
-    aggregator: str = "mlp"
-    """Aggregator kind: mlp (the paper, learned) or max (element-wise maximum, cannot drift)."""
-    eval_every: int = 250
-    """Validate (and save the training state) every this many steps."""
-    seed: int = 0
-    """Seed of maps, views and initialisation."""
-    time_budget: float | None = None
-    """Stop after this many training seconds."""
-    anneal_to_budget: bool = False
-    """The cosine schedule ends at the time budget if that comes before the last step (a run
-    its budget stops ends annealed, not at a high learning rate); off: it follows the steps."""
-    device: str = "cpu"
-    """cpu or cuda."""
-
-    QUICK: ClassVar[dict] = {"steps": 40, "maps": 500}
-    """``--quick``: a tiny run that checks the pipeline."""
-
-    def check(self) -> None:
-        from d2m2n.models.memory import AGGREGATORS, KINDS
-
-        if self.kind not in KINDS:
-            raise D2M2NError(f"unknown memory kind {self.kind!r}; choose one of {', '.join(KINDS)}")
-        if self.aggregator not in AGGREGATORS:
-            raise D2M2NError(
-                f"unknown aggregator {self.aggregator!r}; choose one of {', '.join(AGGREGATORS)}"
-            )
-        if self.blocks < 0 or (self.blocks and self.kind == "mlp"):
-            raise D2M2NError(
-                f"{flag('blocks')} must be >= 0 and needs {flag('kind')} conv or grid, got "
-                f"{self.blocks} ({self.kind})"
-            )
-        if self.kind == "grid" and not grid_stride_ok(self.stride, self.size):
-            raise D2M2NError(
-                f"{flag('stride')} must be a power of 2 >= 4 that divides {flag('size')}, got "
-                f"{self.stride} for {self.size}"
-            )
-        if self.kind == "grid" and self.aggregator != "max":
-            raise D2M2NError(f"the grid memory takes the max aggregator ({flag('aggregator')} max)")
-        if not 0.0 <= self.mix_authors <= 1.0:
-            raise D2M2NError(f"{flag('mix_authors')} must be in [0, 1], got {self.mix_authors}")
-        from d2m2n.maps.views import check_protocol
-
-        check_protocol(self.protocol)
-        if self.protocol != "walks" and self.unroll:
-            raise D2M2NError(f"{flag('unroll')} needs walks: it unrolls a robot's views")
-        check_message_bits(self.message_bits)
-        if self.batch < 1 or self.steps < 1:
-            raise D2M2NError(
-                f"{flag('batch')} and {flag('steps')} must be >= 1, got {self.batch}, {self.steps}"
-            )
-
 
 UNROLL_DECODES = 12
 """Max aggregator: prefixes decoded per sequence and step (all of them take T decodes)."""

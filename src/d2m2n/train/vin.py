@@ -18,9 +18,8 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict
 from pathlib import Path
-from typing import ClassVar
 
 import numpy as np
 import torch
@@ -28,8 +27,7 @@ import torch.nn.functional as F
 from tqdm import tqdm
 
 from d2m2n.checkpoints import save_checkpoint
-from d2m2n.configs import flag
-from d2m2n.errors import D2M2NError
+from d2m2n.configs.train import TrainVINConfig
 from d2m2n.io import atomic_write_json
 from d2m2n.maps.labels import LabelSet, concat_labels, make_labels, save_map_hashes
 from d2m2n.models.vin import K_MARGIN, VIN, VINConfig
@@ -54,80 +52,6 @@ from d2m2n.train.distributed import (
 )
 from d2m2n.world.expert import FIRST_OPTIMAL
 from d2m2n.world.symmetry import d4, d4_bitmask
-
-PRESETS = ("project", "paper")
-PRESET_DEFAULTS = {
-    "project": {"epochs": 12, "batch": 64, "lr": 0.01, "vi_init": True, "augment": True},
-    "paper": {"epochs": 30, "batch": 128, "lr": 0.002, "vi_init": False, "augment": False},
-}
-
-
-@dataclass(frozen=True)
-class TrainVINConfig:
-    """Everything a VIN training run depends on (stored in the checkpoint card)."""
-
-    dataset: str = "complex"
-    """Map generator of the training data: simple or complex."""
-    size: int = 16
-    """Map side length."""
-    preset: str = "project"
-    """project (dense, set-valued, D4, VI init) or paper (one state per sample, RMSprop)."""
-    states: int = 1_500_000
-    """Labelled states to generate (train + validation + test)."""
-    seed: int = 0
-    """Seed of the data and of the initialisation."""
-    epochs: int | None = None
-    """Passes over the training data (default: 12 project, 30 paper)."""
-    batch: int | None = None
-    """(map, goal) pairs per step for project (64); labelled states per step for paper (128)."""
-    lr: float | None = None
-    """Learning rate (default: 0.01 project with Adam, 0.002 paper with RMSprop)."""
-    k: int | None = None
-    """Value-iteration steps; default: the longest BFS distance in the training labels + 4."""
-    l_h: int = 150
-    """Hidden channels of the reward network."""
-    l_q: int = 10
-    """Q channels."""
-    vi_init: bool | None = None
-    """Start q, w and the head as exact value iteration (default: project yes, paper no)."""
-    augment: bool | None = None
-    """D4 rotation/reflection augmentation (default: project yes, paper no)."""
-    clip: float = 1.0
-    """Gradient-norm clipping."""
-    val_fraction: float = 0.05
-    """Share of the training maps held out for checkpoint selection."""
-    mix_simple: float = 0.0
-    """Extra SIMPLE-map training states, as a share of ``states`` (COMPLEX runs): scattered
-    obstacles with diagonal gaps, which floorplans rarely have. Test metrics stay on ``dataset``."""
-    mix_authors: float = 0.0
-    """Extra floorplans of the authors' style, as a share of ``states`` (COMPLEX runs): trees of
-    rooms, whose paths are longer than this project's floorplans'. Test metrics stay on
-    ``dataset``."""
-    time_budget: float | None = None
-    """Stop after this many seconds of training (evaluation time not counted)."""
-    eval_every: float | None = None
-    """Also validate every this many training seconds (for learning curves)."""
-    device: str = "cpu"
-    """cpu or cuda."""
-
-    QUICK: ClassVar[dict] = {"states": 60_000, "epochs": 2}
-    """``--quick``: a tiny run that checks the pipeline."""
-
-    def check(self) -> None:
-        from d2m2n.maps.generators import check_dataset
-
-        check_dataset(self.dataset)
-        if self.preset not in PRESETS:
-            raise D2M2NError(f"unknown preset {self.preset!r}; choose one of {', '.join(PRESETS)}")
-        if self.states < 1 or (self.epochs is not None and self.epochs < 1):
-            raise D2M2NError(f"{flag('states')} and {flag('epochs')} must be at least 1")
-
-    def resolved(self) -> TrainVINConfig:
-        """Fill the unset fields with the preset's recipe."""
-        if self.preset not in PRESETS:
-            raise D2M2NError(f"unknown preset {self.preset!r}; choose one of {', '.join(PRESETS)}")
-        base = PRESET_DEFAULTS[self.preset]
-        return replace(self, **{k: base[k] for k in base if getattr(self, k) is None})
 
 
 def training_data(cfg: TrainVINConfig, progress: bool = False) -> tuple[LabelSet, LabelSet]:

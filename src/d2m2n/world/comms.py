@@ -20,19 +20,13 @@ from __future__ import annotations
 
 import numpy as np
 
-MESSAGES = ("full", "delta")
-"""``full``: the whole message every step; ``delta``: the blocks changed since the last one."""
+from d2m2n.configs import check_choice, flag
+from d2m2n.configs.evaluate import MESSAGES
 
 
 def check_messages(messages: str) -> str:
     """``messages`` if it names a kind of message, else a one-line :class:`D2M2NError`."""
-    from d2m2n.configs import flag
-    from d2m2n.errors import D2M2NError
-
-    if messages not in MESSAGES:
-        raise D2M2NError(
-            f"unknown {flag('messages')} {messages!r}; choose one of {', '.join(MESSAGES)}"
-        )
+    check_choice(messages, MESSAGES, flag("messages"))
     return messages
 
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from d2m2n.errors import D2M2NError
+from d2m2n.configs.world import check_fov  # noqa: F401  (the world's check, here beside the views)
 
 ACTIONS = np.array(
     [(-1, 0), (1, 0), (0, 1), (0, -1), (-1, 1), (-1, -1), (1, 1), (1, -1)], dtype=np.int64
@@ -77,12 +77,6 @@ def moves_at(grids: np.ndarray, pos: np.ndarray, corner_cutting: bool = True) ->
     padded = np.pad(grids != 0, [(0, 0), (1, 1), (1, 1)], constant_values=True)
     rows, cols = pos[:, 0, None, None] + span[:, None], pos[:, 1, None, None] + span[None, :]
     return allowed_moves(padded[k, rows, cols], corner_cutting)[:, 1, 1]
-
-
-def check_fov(fov: int) -> None:
-    """A field of view is a positive odd side ``F = 2Z + 1``; a clear error otherwise."""
-    if fov < 1 or fov % 2 == 0:
-        raise D2M2NError(f"field of view must be a positive odd number (2Z+1), got {fov}")
 
 
 def window_masks(pos: np.ndarray, shape: tuple[int, int], fov: int | np.ndarray) -> np.ndarray:

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from d2m2n.configs.world import WorldConfig
 from d2m2n.errors import D2M2NError
 from d2m2n.world.coordination import OPTIONS, RECORD_BYTES, WAIT, conflicts, pibt_reference
 from d2m2n.world.expert import expert_labels
@@ -22,7 +23,6 @@ from d2m2n.world.sim import (
     Agent,
     SimResult,
     StepInput,
-    WorldConfig,
     agent_choice,
     check_bodies,
     episode_generators,

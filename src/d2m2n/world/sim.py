@@ -36,6 +36,7 @@ from typing import Protocol
 
 import numpy as np
 
+from d2m2n.configs.world import WorldConfig
 from d2m2n.errors import D2M2NError
 from d2m2n.world.coordination import (
     OPTIONS,
@@ -46,79 +47,14 @@ from d2m2n.world.coordination import (
     resolve_conflicts,
 )
 from d2m2n.world.expert import expert_labels
-from d2m2n.world.grid import ACTIONS, allowed_moves, check_fov, window_masks
+from d2m2n.world.grid import ACTIONS, allowed_moves, window_masks
 from d2m2n.world.scenarios import Scenarios, leg_lengths
 from d2m2n.world.search import GOAL_BYTES, NODE_BUDGET, ComponentSearch
 
 ACTIVE, FINISHED, FAILED = 0, 1, 2
-COORDINATION = ("auto", "lacam", "lacam-central", "pibt", "pibt-central", "none")
 TIE_STREAM = 0x5EED  # the seed stream of the coordination's tie-breaks, apart from the noise's
 TEAM = 4
 """The paper's default team size; :class:`WorldConfig` holds its default view (7×7) and range (8)."""
-
-
-@dataclass(frozen=True)
-class WorldConfig:
-    """Observation, communication and interaction rules of an evaluation."""
-
-    fov: int = 7
-    """Receptive field F = 2Z+1 (odd)."""
-    comm_range: int = 8
-    """Manhattan distance within which two robots are neighbours."""
-    noise: float = 0.0
-    """Per-step flip probability of each observed cell."""
-    collisions: str = "ignore"
-    """ignore (robots may share a cell, as in the paper) or block (robots have bodies)."""
-    corner_cutting: bool = True
-    """Diagonal moves between two occupied orthogonal cells (see d2m2n.world.grid)."""
-    coordination: str = "auto"
-    """Under blocking: pibt (priority inheritance with backtracking among the robots that can
-    communicate), lacam (the same, and a search over joint moves in a component that stalls),
-    pibt-central / lacam-central (the same rules over the whole team, references that ignore
-    range), none (the freeze rule: a move into a held cell waits) or auto (lacam under a
-    --horizon, pibt under the 3 x L budgets: where each brings more teams home)."""
-
-    horizon: int = 0
-    """0: each leg has 3 × L steps (the SPL rule; a robot out of steps fails). N > 0: the
-    MAPF rule: no leg runs out of steps, every robot stays on the map until step N, and an
-    episode ends when every robot stands on its final goal."""
-
-    def check(self) -> None:
-        check_fov(self.fov)
-        if self.horizon < 0:
-            raise D2M2NError(f"horizon must be >= 0 (0: the 3 x L budgets), got {self.horizon}")
-        if self.comm_range < 0:
-            raise D2M2NError(f"communication range must be >= 0, got {self.comm_range}")
-        if not (0.0 <= self.noise <= 1.0) or not np.isfinite(self.noise):
-            raise D2M2NError(f"noise must lie in [0, 1], got {self.noise}")
-        if self.collisions not in ("ignore", "block"):
-            raise D2M2NError(f"collisions must be 'ignore' or 'block', got {self.collisions!r}")
-        if self.coordination not in COORDINATION:
-            raise D2M2NError(
-                f"coordination must be one of {', '.join(COORDINATION)}, got {self.coordination!r}"
-            )
-
-    @property
-    def coordinating(self) -> bool:
-        """True when the robots coordinate their moves (blocking, any rule but the freeze)."""
-        return self.collisions == "block" and self.rule != "none"
-
-    @property
-    def rule(self) -> str:
-        """The coordination, ``auto`` resolved."""
-        if self.coordination == "auto":
-            return "lacam" if self.horizon else "pibt"
-        return self.coordination
-
-    @property
-    def searching(self) -> bool:
-        """True when stalled components search over joint moves (the lacam rules)."""
-        return self.coordinating and self.rule.startswith("lacam")
-
-    @property
-    def central(self) -> bool:
-        """True when the rule runs over the whole team, ignoring range."""
-        return self.rule.endswith("-central")
 
 
 @dataclass(frozen=True)

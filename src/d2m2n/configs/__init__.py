@@ -1,23 +1,33 @@
-"""What every command's config shares: building one from the options given, and writing the
-command line that runs it again.
+"""Every command's config, and what they share: declaring a field as an option, building a
+config from the options given, and writing the command line that runs it again.
 
-A command's config is a frozen dataclass (``TrainVINConfig``, ``EvaluateConfig``, ``E1Config``,
-…): each field's docstring is the option's help, its default the option's default, a ``QUICK``
-class dict the ``--quick`` preset, ``check()`` the checks. The CLI declares one option per field
-(an option left out is ``None``, so the config's default runs, the one ``--help`` shows) and
-library code names an option only through :func:`flag`, the one rule from a field to its flag.
+A command's config is a frozen dataclass in a module of this package, which imports no torch (so
+the CLI reads them for ``--help`` at once): each field is an :func:`option` (its default and its
+help), a ``QUICK`` class dict is the ``--quick`` preset, ``check()`` the checks (importing what
+they need when they run). The CLI declares one option per field (an option left out is ``None``,
+so the config's default runs, the one ``--help`` shows) and library code names an option only
+through :func:`flag`, the one rule from a field to its flag.
 """
 
 from __future__ import annotations
 
-import ast
-import functools
 import shlex
-from dataclasses import MISSING, fields, replace
+from dataclasses import MISSING, field, fields, replace
 from pathlib import Path
 from typing import Any
 
 from d2m2n.errors import D2M2NError
+
+
+def option(
+    default: Any, help: str, *flags: str, argument: bool = False, repeated: bool = False
+) -> Any:
+    """A config field that is a command-line option: its ``default``, its ``help`` (one
+    sentence or a few) and, where its flag is not :func:`flag` of its name, its ``flags``
+    (``argument``: a positional argument; ``repeated``: a tuple given by repeating the option,
+    not as comma-separated text)."""
+    meta = {"help": help, "flags": flags, "argument": argument, "repeated": repeated}
+    return field(default=default, metadata=meta)
 
 
 def flag(name: str) -> str:
@@ -94,6 +104,12 @@ def command_line(prog: str, cfg, **first: Any) -> str:
     return shlex.join(words)
 
 
+def check_choice(value: str, choices, what: str) -> None:
+    """One line naming the ``choices`` when ``value`` is not one of them."""
+    if value not in choices:
+        raise D2M2NError(f"unknown {what} {value!r}; choose one of {', '.join(choices)}")
+
+
 MESSAGE_BITS = (1, 16)
 """Bits a quantised memory value may take (a code of 1 to 16 bits)."""
 
@@ -103,32 +119,3 @@ def check_message_bits(bits: int | None, name: str = "message_bits") -> None:
     lo, hi = MESSAGE_BITS
     if bits is not None and not lo <= bits <= hi:
         raise D2M2NError(f"{flag(name)} must be {lo}..{hi}, got {bits}")
-
-
-@functools.cache
-def documented_fields(source: Path, cls: str) -> dict[str, tuple[str, str, str]]:
-    """``{field: (default as shown, docstring, annotation)}`` of the config class ``cls`` in the
-    module file ``source``, read from the source, not imported (so ``--help`` stays fast); a
-    default naming a constant of the module shows the constant's value, a tuple its
-    comma-separated items."""
-    tree = ast.parse(Path(source).read_text())
-    consts = {}
-    for n in (n for n in tree.body if isinstance(n, ast.Assign)):
-        for t in n.targets:  # NAME = value, and A, B = a, b
-            tup = isinstance(t, ast.Tuple)
-            pairs = zip(t.elts, n.value.elts, strict=True) if tup else [(t, n.value)]
-            consts |= {x.id: v for x, v in pairs if isinstance(x, ast.Name)}
-    node = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == cls)
-    out = {}
-    for a, b in zip(node.body, [*node.body[1:], None], strict=True):
-        if isinstance(a, ast.AnnAssign) and isinstance(a.target, ast.Name) and a.value:
-            value = a.value
-            if isinstance(value, ast.Name) and value.id in consts:
-                value = consts[value.id]
-            shown = ast.unparse(value).strip("'\"")
-            if isinstance(value, ast.Tuple):  # a comma-separated option
-                elts = [consts.get(getattr(e, "id", None), e) for e in value.elts]
-                shown = ",".join(ast.unparse(e).strip("'\"") for e in elts) or "all"
-            doc = b.value.value if isinstance(b, ast.Expr) else ""  # the string under it
-            out[a.target.id] = (shown, " ".join(str(doc).split()), ast.unparse(a.annotation))
-    return out
