@@ -4,6 +4,7 @@ animated SVG of a paths file (never trains, never simulates)."""
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import matplotlib
 
@@ -11,6 +12,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from d2m2n.configs.evaluate import RenderConfig  # noqa: E402
 from d2m2n.io import atomic_save  # noqa: E402
 
 ROBOT_COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf", "#e377c2")
@@ -290,3 +292,13 @@ def _robot(pos: np.ndarray, here: np.ndarray, goal: np.ndarray, colour: str, cel
         f'<animate attributeName="opacity" values="{values(here.astype(int).tolist())}" '
         f'calcMode="discrete" {anim}/></circle>'
     )
+
+
+def command(scenarios: Path, cfg: RenderConfig, out: Path) -> str:
+    """``d2m2n render``: episode ``cfg.episode`` of ``cfg.paths`` on ``scenarios`` into ``out``."""
+    from d2m2n.world.paths import load_paths
+    from d2m2n.world.scenarios import load_scenarios
+
+    pos, present, _ = load_paths(Path(cfg.paths))
+    paths_svg(out, pos, present, load_scenarios(scenarios), cfg.episode, cfg.fps)
+    return f"wrote {out}"

@@ -1,12 +1,12 @@
 """The ``d2m2n`` command: parses options, calls library functions, prints.
 
-Every command but ``check-paths`` and ``render`` is a table row below: its configs (frozen
-dataclasses of :mod:`d2m2n.configs`, which import no torch, so ``--help`` is instant), its own
-options (``--out``, ``--quick``, …) and the module whose ``command`` runs it, imported only when
-it runs. Each config field is one option: its type the field's, its help and flags the field's
-:func:`~d2m2n.configs.option`, its shown default the field's; left out, it is ``None`` and the
-config's default runs. Every user mistake ends as one line ``d2m2n: error: …`` on stderr and
-exit code 2; every ``--out`` / ``--json`` target is checked before any work.
+Every command is a row below: its configs (frozen dataclasses of :mod:`d2m2n.configs`, which
+import no torch, so ``--help`` is instant), its own options (``--out``, ``--quick``, …) and the
+module whose ``command`` runs it, imported only when it runs. Each config field is one option:
+its type the field's, its help and flags the field's :func:`~d2m2n.configs.option`, its shown
+default the field's; left out, it is ``None`` and the config's default runs. Every user mistake
+ends as one line ``d2m2n: error: …`` on stderr and exit code 2; every ``--out`` / ``--json``
+target is checked before any work.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ import click
 import typer
 
 from d2m2n.configs import bench, build, data, evaluate, experiments, train, world
-from d2m2n.errors import D2M2NError
+from d2m2n.errors import D2M2NError, Failed
 from d2m2n.sweep import SweepConfig, SweepFailed
 
 Opt = typer.Option
@@ -42,8 +42,7 @@ GROUPS = {
     "experiment": "The paper's experiments, one command each: results + table.",
 }
 groups = {"": app} | {name: typer.Typer(help=text) for name, text in GROUPS.items()}
-for _name in GROUPS:
-    app.add_typer(groups[_name], name=_name)
+_ = [app.add_typer(groups[name], name=name) for name in GROUPS]
 
 
 def _target(folder: bool):
@@ -59,19 +58,19 @@ def _own(name: str, annotation, default=None) -> inspect.Parameter:
     return inspect.Parameter(name, kind, default=default, annotation=annotation)
 
 
+def path(name: str, help: str, callback=None, default=inspect._empty, *decls) -> inspect.Parameter:
+    """A file option: an input passed first to the command (``lead``), or where it writes."""
+    kind = Path | None if default is None else Path
+    return _own(name, Annotated[kind, Opt(*decls, help=help, callback=callback)], default)
+
+
 def out_dir(default: str | None) -> inspect.Parameter:
     help = "Folder for what the command writes (created; checked writable before any work)."
-    value = inspect._empty if default is None else Path(default)
-    return _own("out", Annotated[Path, Opt(help=help, callback=_target(True))], value)
+    return path("out", help, _target(True), inspect._empty if default is None else Path(default))
 
 
 def out_file(help: str) -> inspect.Parameter:
-    return _own("out", Annotated[Path, Opt(help=help, callback=_target(False))], inspect._empty)
-
-
-def lead(name: str, help: str) -> inspect.Parameter:
-    """A command's input file, passed first to its ``command``."""
-    return _own(name, Annotated[Path, Opt(help=help)], inspect._empty)
+    return path("out", help, _target(False))
 
 
 def switch(name: str, help: str) -> inspect.Parameter:
@@ -80,8 +79,7 @@ def switch(name: str, help: str) -> inspect.Parameter:
 
 QUICK = switch("quick", "A small run on the shipped checkpoints or tiny data.")
 RESUME = switch("resume", "Continue the interrupted run in --out from its saved state.")
-JSON_OPT = Opt("--json", help="Write the results here.", callback=_target(False))
-JSON = _own("json_out", Annotated[Path | None, JSON_OPT])
+JSON = path("json_out", "Write the results here.", _target(False), None, "--json")
 
 
 def _shown(value) -> str | None:
@@ -107,33 +105,31 @@ def _parameter(cls, f) -> inspect.Parameter:
     if kind is bool and not decls:
         name = "--" + f.name.replace("_", "-")
         decls = [name] if default is False else [f"{name}/--no-{name[2:]}"]
-    if kind is bool and default is False and "/" not in decls[0]:
-        value = False
-    else:
-        kind = kind | None
+    value = False if kind is bool and default is False and "/" not in decls[0] else None
+    kind = kind if value is False else kind | None
     opt = Opt(*decls, help=meta["help"], show_default=_shown(default) if value is None else False)
     return _own(f.name, Annotated[kind, opt], value)
 
 
-def command(group: str, name: str, runner: str, configs, *own, doc="", sweep=False, pre=()):
-    """Register ``d2m2n [group] name``: its own options ``own``, one option per field of each
-    config in ``configs``, then ``--workers`` / ``--ray`` if ``sweep``. It builds the configs
-    from the options (``--quick``: their presets), then runs ``command(*pre, *lead, *configs,
-    target, **extra)`` of the module ``d2m2n.<runner>`` (``lead``: the own options that are input
-    files; ``target``: ``--out`` or ``--json``; ``extra``: ``resume`` and the sweep's options
-    where the command has them) and prints what it returns (a torchrun rank that does not write
-    returns nothing). Its help is ``doc``, else the first config's docstring."""
+SWEEP = tuple(_parameter(SweepConfig, f) for f in fields(SweepConfig))
+RUN = tuple(p.name for p in SWEEP)
+
+
+def command(group: str, name: str, runner: str, configs, *own, doc="", pre=()):
+    """Register ``d2m2n [group] name`` (help: ``doc``, else the first config's docstring): its
+    own options ``own``, then one option per field of each config. It builds the configs (with
+    ``--quick``, their presets) and prints what ``d2m2n.<runner>.command(*pre, *inputs,
+    *configs, --out or --json, resume=..., workers=..., ray=...)`` returns (the keywords where
+    the command has the options; a torchrun rank that does not write returns nothing)."""
     configs = configs if isinstance(configs, tuple) else (configs,)
     params = [*own, *(_parameter(c, f) for c in configs for f in fields(c))]
-    if sweep:
-        params += [_parameter(SweepConfig, f) for f in fields(SweepConfig)]
-    leads = [p.name for p in own if p.name not in ("out", "json_out", "quick", "resume")]
+    leads = [p.name for p in own if p.name not in ("out", "json_out", "quick", "resume", *RUN)]
 
     def run(**given) -> None:
         quick = given.get("quick", False)
         cfgs = [build(c, quick, **given) for c in configs]
         extra = {"resume": given["resume"]} if "resume" in given else {}
-        if sweep:  # --workers (default: the cores) and --ray, checked before any work
+        if "workers" in given:  # --workers (default: the cores) and --ray, checked before work
             extra |= build(SweepConfig, False, **given).options()
         target = given.get("out", given.get("json_out"))
         mod = importlib.import_module(f"d2m2n.{runner}")
@@ -148,134 +144,58 @@ def command(group: str, name: str, runner: str, configs, *own, doc="", sweep=Fal
 
 # -- data and evaluation ---------------------------------------------------------------------
 
-command(
-    "", "generate", "maps.generate", data.GenerateConfig, out_file("Scenario file to write (.npz).")
-)
+SCENARIOS = path("scenarios", "Scenario .npz, or a .map (--crop N or a .scen).")
+RAN_ON = path("scenarios", "The scenario file the paths were run on.")
+command("", "generate", "maps.generate", data.GenerateConfig, out_file("Scenario file (.npz)."))
 command("", "labels", "maps.labels", data.LabelsConfig, out_dir(None))
-command(
-    "",
-    "evaluate",
-    "evaluation",
-    (evaluate.EvaluateConfig, world.WorldConfig),
-    lead("scenarios", "Scenario .npz, or a .map (--crop N or a .scen)."),
-    JSON,
-)
-command(
-    "",
-    "evaluate-memory",
-    "memory_eval",
-    evaluate.EvaluateMemoryConfig,
-    lead("maps", "Scenario .npz whose grids are the (held-out) maps."),
-    JSON,
-)
+command("", "evaluate", "evaluation", (evaluate.EvaluateConfig, world.WorldConfig), SCENARIOS, JSON)
+MAPS = path("maps", "Scenario .npz whose grids are the (held-out) maps.")
+command("", "evaluate-memory", "memory_eval", evaluate.EvaluateMemoryConfig, MAPS, JSON)
+command("", "check-paths", "world.paths", evaluate.CheckPathsConfig, RAN_ON, JSON)
+command("", "render", "render", evaluate.RenderConfig, RAN_ON, out_file("The animated SVG."))
 
-PathsFile = Annotated[Path, typer.Argument(help="A paths file (d2m2n evaluate --paths).")]
-PathsScenarios = Annotated[Path, Opt(help="The scenario file the paths were run on.")]
-
-
-@app.command("check-paths")
-def check_paths_cmd(
-    paths: PathsFile,
-    scenarios: PathsScenarios,
-    bodies: Annotated[bool, Opt("--bodies/--no-bodies", help="Robots may not collide.")] = True,
-    no_corner_cutting: Annotated[bool, Opt(help="Diagonals need free sides.")] = False,
-    json_out: JSON.annotation = None,
-) -> None:
-    """Replay a paths file against its scenarios and the world's rules, without the simulator:
-    list every conflict and rule broken (exit 1 if any) and recompute the metrics (the corner
-    rule: the file's, unless --no-corner-cutting)."""
-    from d2m2n.world.paths import command as check
-
-    text, ok = check(paths, scenarios, bodies, not no_corner_cutting, json_out)
-    typer.echo(text)
-    if not ok:
-        raise typer.Exit(1)
-
-
-@app.command()
-def render(
-    paths: PathsFile,
-    scenarios: PathsScenarios,
-    out: out_file("The animated SVG to write.").annotation,
-    episode: Annotated[int, Opt(help="Which episode of the file.", min=0)] = 0,
-    fps: Annotated[float, Opt(help="Steps per second of the animation.", min=0.1)] = 4.0,
-) -> None:
-    """Draw an episode of a paths file as an animated SVG: robots as bodies, their goals, waits
-    marked, robots that fail fading out (open it in a browser)."""
-    from d2m2n.render import paths_svg
-    from d2m2n.world.paths import load_paths
-    from d2m2n.world.scenarios import load_scenarios
-
-    pos, present, _ = load_paths(paths)
-    paths_svg(out, pos, present, load_scenarios(scenarios), episode, fps)
-    typer.echo(f"wrote {out}")
-
-
-# -- training and benchmarks -----------------------------------------------------------------
-
-command("train", "vin", "train.vin", train.TrainVINConfig, out_dir("runs/vin"), QUICK, RESUME)
-command(
-    "train", "memory", "train.memory", train.TrainMemoryConfig, out_dir("runs/mm"), QUICK, RESUME
-)
-command("train", "d2m2n", "train.d2m2n", train.TrainD2M2NConfig, out_dir("runs/d2m2n"), QUICK)
-command(
-    "train", "magat", "train.magat", train.TrainMAGATConfig, out_dir("runs/magat"), QUICK, RESUME
-)
-
-command("bench", "expert", "bench.expert", bench.BenchExpertConfig, JSON)
-command("bench", "sim", "bench.sim", bench.BenchSimConfig, JSON)
-command("bench", "coordination", "bench.coordination", bench.BenchCoordinationConfig, JSON)
-command("bench", "plan", "bench.planning", bench.BenchPlanConfig, JSON)
-command("bench", "vin", "bench.vin", bench.BenchVINConfig, JSON)
-command("bench", "train", "bench.train", bench.BenchTrainConfig, JSON)
-
-# -- experiments -----------------------------------------------------------------------------
+for _name, _cfg, _out, *_opts in (
+    ("vin", train.TrainVINConfig, "runs/vin", QUICK, RESUME),
+    ("memory", train.TrainMemoryConfig, "runs/mm", QUICK, RESUME),
+    ("d2m2n", train.TrainD2M2NConfig, "runs/d2m2n", QUICK),
+    ("magat", train.TrainMAGATConfig, "runs/magat", QUICK, RESUME),
+):
+    command("train", _name, f"train.{_name}", _cfg, out_dir(_out), *_opts)
+for _name, _module, _cfg in (
+    ("expert", "expert", bench.BenchExpertConfig),
+    ("sim", "sim", bench.BenchSimConfig),
+    ("coordination", "coordination", bench.BenchCoordinationConfig),
+    ("plan", "planning", bench.BenchPlanConfig),
+    ("vin", "vin", bench.BenchVINConfig),
+    ("train", "train", bench.BenchTrainConfig),
+):
+    command("bench", _name, f"bench.{_module}", _cfg, JSON)
 
 x = experiments
-command("experiment", "e1", "experiments.e1", x.E1Config, out_dir("runs/e1"), sweep=True)
-command("experiment", "e2", "experiments.e2", x.E2Config, out_dir("runs/e2"), sweep=True)
-for _name, _doc in (
-    ("e3", "E3: SPL vs robots (1-6), communication range (4-14), field of view (5-15)."),
-    ("e4", "E4: SPL vs sensor noise p in {0, .005, .01, .02, .05}."),
-    ("e5", "E5: five goals per robot, SPL of each goal index."),
+MULTI = {  # one config, one module, three experiments
+    "e3": "E3: SPL vs robots (1-6), communication range (4-14), field of view (5-15).",
+    "e4": "E4: SPL vs sensor noise p in {0, .005, .01, .02, .05}.",
+    "e5": "E5: five goals per robot, SPL of each goal index.",
+}
+for _name, _cfg, *_opts in (
+    ("e1", x.E1Config, *SWEEP),
+    ("e2", x.E2Config, *SWEEP),
+    *((name, x.E3E5Config, *SWEEP) for name in MULTI),
+    ("e6", x.E6Config),
+    ("e7", x.E7Config),
+    ("e8", x.E8Config, QUICK, *SWEEP),
+    ("mapf", x.MapfConfig, QUICK, *SWEEP),
+    ("messages", x.MessagesConfig, *SWEEP),
 ):
-    out = out_dir(f"runs/{_name}")
-    command(
-        "experiment",
-        _name,
-        "experiments.e3_e5",
-        x.E3E5Config,
-        out,
-        sweep=True,
-        pre=(_name,),
-        doc=_doc,
-    )
-command("experiment", "e6", "experiments.e6", x.E6Config, out_dir("runs/e6"))
-command("experiment", "e7", "experiments.e7", x.E7Config, out_dir("runs/e7"))
-command("experiment", "e8", "experiments.e8", x.E8Config, out_dir("runs/e8"), QUICK, sweep=True)
+    multi = {"pre": (_name,), "doc": MULTI[_name]} if _name in MULTI else {}
+    runner = f"experiments.{'e3_e5' if multi else _name}"
+    command("experiment", _name, runner, _cfg, out_dir(f"runs/{_name}"), *_opts, **multi)
 command(
-    "experiment", "mapf", "experiments.mapf", x.MapfConfig, out_dir("runs/mapf"), QUICK, sweep=True
-)
-command(
-    "experiment",
-    "messages",
-    "experiments.messages",
-    x.MessagesConfig,
-    out_dir("runs/messages"),
-    sweep=True,
-)
-command(
-    "",
-    "reproduce",
-    "experiments.reproduce",
-    x.ReproduceConfig,
-    out_dir("runs/reproduce"),
-    sweep=True,
+    "", "reproduce", "experiments.reproduce", x.ReproduceConfig, out_dir("runs/reproduce"), *SWEEP
 )
 command("", "demo", "experiments.demo", x.DemoConfig, out_dir("d2m2n-demo"))
 
-# Typer's parser errors (bad option, missing value, invalid choice) and click's, under it
-_PARSER_ERRORS = (typer.exceptions.TyperException, click.ClickException)
+_PARSER_ERRORS = (typer.exceptions.TyperException, click.ClickException)  # typer's and click's
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -285,6 +205,9 @@ def main(argv: list[str] | None = None) -> int:
     except D2M2NError as e:
         print(f"d2m2n: error: {e}", file=sys.stderr)
         return 2
+    except Failed as e:  # a check that found what it reports (check-paths: a conflict)
+        print(e.report)
+        return 1
     except SweepFailed as e:  # some tasks died or raised; the others' results are kept
         print(f"d2m2n: {len(e.failures)} task(s) did not finish:", file=sys.stderr)
         for f in e.failures:

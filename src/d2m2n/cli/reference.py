@@ -4,7 +4,6 @@ rewrites it; a test fails when the page and the command line disagree."""
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import typer
@@ -50,11 +49,8 @@ def reference() -> str:
         if params:
             lines += ["| option | default | what it sets |", "|---|---|---|"]
             for p in params:
-                name = (
-                    p.name.upper()
-                    if p.param_type_name == "argument"
-                    else " / ".join([*p.opts, *p.secondary_opts])
-                )
+                arg = p.param_type_name == "argument"
+                name = p.name.upper() if arg else " / ".join([*p.opts, *p.secondary_opts])
                 lines.append(f"| `{name}` | {_default(p)} | {_cell(getattr(p, 'help', ''))} |")
             lines.append("")
     return "\n".join(lines)
@@ -62,15 +58,9 @@ def reference() -> str:
 
 def page(current: str) -> str:
     """``current`` (the page as it is) with its reference part written anew."""
-    head = current.split(MARK)[0].rstrip("\n")
-    return f"{head}\n\n{reference()}"
-
-
-def main() -> int:
-    PAGE.write_text(page(PAGE.read_text()))
-    print(f"wrote {PAGE}")
-    return 0
+    return f"{current.split(MARK)[0].rstrip()}\n\n{reference()}"
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    PAGE.write_text(page(PAGE.read_text()))
+    print(f"wrote {PAGE}")

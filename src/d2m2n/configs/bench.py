@@ -100,6 +100,8 @@ class BenchTrainConfig:
 
     quick: bool = option(False, "3 minutes per recipe, not 30.")
 
-    budget_minutes: float | None = option(None, "Minutes per recipe (overrides --quick).", "--budget")
+    budget_minutes: float | None = option(
+        None, "Minutes per recipe (overrides --quick).", "--budget"
+    )
 
     seed: int = option(0, "Seed of every random draw: same seed, same result.")

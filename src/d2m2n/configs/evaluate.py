@@ -158,3 +158,29 @@ class EvaluateMemoryConfig:
         check_protocol(self.protocol)
         if self.drift < 1:
             raise D2M2NError(f"{flag('drift')} must be at least 1 aggregation, got {self.drift}")
+
+
+@dataclass(frozen=True)
+class CheckPathsConfig:
+    """Replay a paths file against its scenarios and the world's rules, without the simulator:
+    list every conflict and rule broken (exit 1 if any) and recompute the metrics."""
+
+    paths: str = option("", "A paths file (d2m2n evaluate --paths).", argument=True)
+    bodies: bool = option(True, "Robots may not collide.")
+    corner_cutting: bool = option(
+        True, "The paths file's corner rule (off: every diagonal needs both sides free)."
+    )
+
+
+@dataclass(frozen=True)
+class RenderConfig:
+    """Draw an episode of a paths file as an animated SVG: robots as bodies, their goals, waits
+    marked, robots that fail fading out (open it in a browser)."""
+
+    paths: str = option("", "A paths file (d2m2n evaluate --paths).", argument=True)
+    episode: int = option(0, "Which episode of the file.")
+    fps: float = option(4.0, "Steps per second of the animation.")
+
+    def check(self) -> None:
+        if self.episode < 0 or self.fps <= 0:
+            raise D2M2NError(f"{flag('episode')} must be >= 0 and {flag('fps')} positive")

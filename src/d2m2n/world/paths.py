@@ -27,7 +27,8 @@ from pathlib import Path
 import numpy as np
 
 from d2m2n import metrics
-from d2m2n.errors import D2M2NError
+from d2m2n.configs.evaluate import CheckPathsConfig
+from d2m2n.errors import D2M2NError, Failed
 from d2m2n.io import atomic_save, atomic_write_json
 from d2m2n.world.coordination import conflicts
 from d2m2n.world.grid import move_allowed
@@ -199,16 +200,17 @@ def team_metrics(on_goal: np.ndarray, goal_time: np.ndarray) -> dict:
     }
 
 
-def command(
-    paths: Path, scenarios: Path, bodies: bool, corner_cutting: bool, json_out: Path | None
-) -> tuple[str, bool]:
-    """``d2m2n check-paths``: replay the paths file ``paths`` against ``scenarios`` (the corner
-    rule: the file's, unless ``corner_cutting`` is off); writes the metrics and counts to
-    ``json_out`` (if given); returns the report's lines and whether no rule was broken."""
-    pos, present, meta = load_paths(paths)
-    cc = corner_cutting and meta.get("world", {}).get("corner_cutting", True)
-    rep = check_paths(pos, present, load_scenarios(scenarios), bodies, cc)
+def command(scenarios: Path, cfg: CheckPathsConfig, json_out: Path | None) -> str:
+    """``d2m2n check-paths``: replay ``cfg.paths`` against ``scenarios`` (the corner rule: the
+    file's, unless ``cfg.corner_cutting`` is off); writes the metrics and counts to ``json_out``
+    (if given); returns the report's lines, or raises :class:`Failed` with them when a rule was
+    broken."""
+    pos, present, meta = load_paths(Path(cfg.paths))
+    cc = cfg.corner_cutting and meta.get("world", {}).get("corner_cutting", True)
+    rep = check_paths(pos, present, load_scenarios(scenarios), cfg.bodies, cc)
     counts = {"conflicts": len(rep.conflicts), "violations": len(rep.violations)}
     if json_out is not None:
         atomic_write_json(json_out, rep.metrics | counts)
-    return report_lines(rep), rep.ok
+    if not rep.ok:
+        raise Failed(report_lines(rep))
+    return report_lines(rep)
