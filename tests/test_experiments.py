@@ -7,7 +7,7 @@ import pytest
 from d2m2n.errors import D2M2NError
 from d2m2n.experiments import e3_e5
 from d2m2n.experiments.e2 import e2_table
-from d2m2n.experiments.e3_e5 import plot_multi
+from d2m2n.experiments.e3_e5_report import plot_multi
 from d2m2n.sweep import Plan
 
 
