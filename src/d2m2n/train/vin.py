@@ -18,7 +18,8 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -124,6 +125,115 @@ def dense_asa(model: VIN, ls: LabelSet, idx: np.ndarray, device: torch.device, b
     return hits / max(total, 1), loss_sum / max(total, 1), total
 
 
+@dataclass
+class _Progress:
+    """What a VIN run has done: saved with its state after every epoch, restored on resume."""
+
+    history: list[dict]
+    best: tuple[float, float]  # (val ASA, val loss) of best_state
+    best_state: dict
+    step: int = 0
+    train_seconds: float = 0.0
+    next_eval: float | None = None
+    epoch: int = 0
+
+
+def _validate(p: _Progress, model, train, val_idx, device, epoch: float, on_eval=None) -> None:
+    """Validation ASA and loss at ``epoch`` into the history; the best weights kept."""
+    asa, loss, n = dense_asa(model, train, val_idx, device)
+    rec = {
+        "epoch": epoch,
+        "step": p.step,
+        "train_seconds": p.train_seconds,
+        "val_asa": asa,
+        "val_loss": loss,
+        "val_states": n,
+    }
+    p.history.append(rec)
+    if on_eval is not None:
+        on_eval(rec)
+    if (asa, -loss) > (p.best[0], -p.best[1]):
+        p.best = (asa, loss)
+        p.best_state = {k_: v.detach().clone() for k_, v in model.state_dict().items()}
+
+
+def _prepare(cfg: TrainVINConfig, data, progress: bool, device):
+    """The run's RNGs, labels (train, test, the validation split), K and model, in the order
+    that fixes every draw."""
+    gen = seed_everything(cfg.seed)
+    rng = np.random.default_rng(cfg.seed + 1)
+    t_data = time.perf_counter()
+    train, test = data or training_data(cfg, progress)
+    data_seconds = time.perf_counter() - t_data
+    tr_idx, val_idx = split_val(train, cfg.val_fraction, rng)
+    k_auto, k_stats = choose_k(train)
+    k = cfg.k or k_auto
+    if progress:
+        print(
+            f"data: {len(train)} train (map, goal) pairs, {train.states} labelled states; "
+            f"longest BFS distance p50 {k_stats['p50']:.0f} p99 {k_stats['p99']:.0f} "
+            f"max {k_stats['max']:.0f} -> K = {k}"
+        )
+    model = VIN(VINConfig(cfg.l_h, cfg.l_q, k, cfg.vi_init)).to(device)
+    return gen, rng, train, test, data_seconds, tr_idx, val_idx, k, k_stats, model
+
+
+def _test_metrics(p: _Progress, model, test, device, data_seconds: float) -> dict:
+    test_asa, test_loss, n_test = dense_asa(model, test, np.arange(len(test)), device)
+    return {
+        "val_asa": p.best[0],
+        "val_loss": p.best[1],
+        "test_asa": test_asa,
+        "test_loss": test_loss,
+        "test_states": n_test,
+        "test_maps": int(len(test.grids)),
+        "train_seconds": p.train_seconds,
+        "data_seconds": data_seconds,
+        "steps": p.step,
+    }
+
+
+def _batches(cfg: TrainVINConfig, tr_idx, samples) -> tuple[int, int]:
+    """(items, batches) of an epoch: the training pairs, or the paper's recipe's samples."""
+    n_items = len(tr_idx) if samples is None else len(samples)
+    return n_items, (n_items + cfg.batch - 1) // cfg.batch
+
+
+def _epoch(cfg, dctx, net, model, opt, p: _Progress, bar, gen, batches, epoch: int, validate):
+    """One pass over the training items (``batches``: the labels, the training pairs and, for the
+    paper's recipe, its samples and labels); returns whether the time budget stopped it."""
+    train, tr_idx, samples, labels = batches
+    n_items, per_epoch = _batches(cfg, tr_idx, samples)
+    perm, stop = torch.randperm(n_items, generator=gen).numpy(), False
+    for lo in range(0, n_items, cfg.batch):
+        t0 = time.perf_counter()
+        sel = perm[lo : lo + cfg.batch]
+        t = int(torch.randint(8, (1,), generator=gen)) if cfg.augment else 0
+        if len(sel) < dctx.world:
+            continue  # a last batch too small to give every rank a share
+        sel = dctx.shard(sel)
+        loss, weight = _batch_loss(cfg, net, *batches, sel, t, dctx.device)
+        loss, value = dctx.global_mean(loss, weight)
+        value = check_finite(value, p.step)
+        descend(opt, loss, model.parameters(), cfg.clip)
+        p.step += 1
+        anneal(opt, p.step, cfg.epochs * per_epoch)
+        p.train_seconds += time.perf_counter() - t0
+        bar.update(1)
+        if p.step % 20 == 0:
+            bar.set_postfix(loss=f"{value:.4f}", val_asa=f"{p.best[0]:.4f}")
+        if dctx.main and p.next_eval is not None and p.train_seconds >= p.next_eval:
+            validate(epoch + lo / n_items)
+            p.next_eval += cfg.eval_every
+        if dctx.agree(cfg.time_budget is not None and p.train_seconds >= cfg.time_budget):
+            stop = True
+            break
+    if dctx.main:
+        validate(epoch + 1.0 if not stop else epoch + lo / n_items)
+        bar.set_postfix(loss=f"{value:.4f}", val_asa=f"{p.best[0]:.4f}")
+    return stop
+
+
 def train_vin(
     cfg: TrainVINConfig,
     out: Path | None = None,
@@ -144,144 +254,59 @@ def train_vin(
     dctx = setup(cfg.device)
     device = dctx.device
     progress = progress and dctx.main
-    gen = seed_everything(cfg.seed)
-    rng = np.random.default_rng(cfg.seed + 1)
-    t_data = time.perf_counter()
-    train, test = data or training_data(cfg, progress)
-    data_seconds = time.perf_counter() - t_data
-    tr_idx, val_idx = split_val(train, cfg.val_fraction, rng)
-    k_auto, k_stats = choose_k(train)
-    k = cfg.k or k_auto
-    if progress:
-        print(
-            f"data: {len(train)} train (map, goal) pairs, {train.states} labelled states; "
-            f"longest BFS distance p50 {k_stats['p50']:.0f} p99 {k_stats['p99']:.0f} "
-            f"max {k_stats['max']:.0f} -> K = {k}"
-        )
-    model = VIN(VINConfig(cfg.l_h, cfg.l_q, k, cfg.vi_init)).to(device)
+    gen, rng, train, test, data_seconds, tr_idx, val_idx, k, k_stats, model = _prepare(
+        cfg, data, progress, device
+    )
     net = dctx.wrap(model)
     opt, samples, labels = _optimizer(cfg, model, train, tr_idx)
-    n_items = len(tr_idx) if samples is None else len(samples)
-    steps_per_epoch = (n_items + cfg.batch - 1) // cfg.batch
-    total_steps = cfg.epochs * steps_per_epoch
-    history: list[dict] = []
-    best = (-1.0, float("inf"))
-    best_state = {k_: v.clone() for k_, v in model.state_dict().items()}
-    train_seconds = 0.0
-    next_eval = cfg.eval_every
-    step = 0
-    stop = False
-    start_epoch = 0
-    state_path = training_state_path(out)
+    total_steps = cfg.epochs * _batches(cfg, tr_idx, samples)[1]
+    first = {k_: v.clone() for k_, v in model.state_dict().items()}
+    p = _Progress([], (-1.0, float("inf")), first, next_eval=cfg.eval_every)
     if resume:
         st = resume_from(out, plain_config(cfg), model, opt)
         set_rng_state(st["rng"], rng, gen)
-        history, best, best_state = st["history"], tuple(st["best"]), st["best_state"]
-        start_epoch, step, train_seconds = st["epoch"], st["step"], st["train_seconds"]
-        next_eval = st["next_eval"]
-
-    def evaluate(epoch: float) -> None:
-        nonlocal best, best_state
-        asa, loss, n = dense_asa(model, train, val_idx, device)
-        rec = {
-            "epoch": epoch,
-            "step": step,
-            "train_seconds": train_seconds,
-            "val_asa": asa,
-            "val_loss": loss,
-            "val_states": n,
-        }
-        history.append(rec)
-        if on_eval is not None:
-            on_eval(rec)
-        if (asa, -loss) > (best[0], -best[1]):
-            best = (asa, loss)
-            best_state = {k_: v.detach().clone() for k_, v in model.state_dict().items()}
+        p = _Progress(st["history"], tuple(st["best"]), st["best_state"], st["step"])
+        p.train_seconds, p.next_eval, p.epoch = st["train_seconds"], st["next_eval"], st["epoch"]
+    validate = partial(_validate, p, model, train, val_idx, device, on_eval=on_eval)
 
     def save(metrics: dict | None = None) -> None:
-        _save(out, model, best_state, cfg, k, k_stats, train, test, history, metrics, __version__)
+        _save(
+            out, model, p.best_state, cfg, k, k_stats, train, test, p.history, metrics, __version__
+        )
 
-    if dctx.main and start_epoch == 0:
-        evaluate(0.0)
-    bar = tqdm(
-        total=cfg.epochs * steps_per_epoch,
-        initial=step,
-        desc=f"train vin ({cfg.preset})",
-        disable=not progress,
-        unit="step",
-    )
-    for epoch in range(start_epoch, cfg.epochs):
-        perm = torch.randperm(n_items, generator=gen).numpy()
-        for lo in range(0, n_items, cfg.batch):
-            t0 = time.perf_counter()
-            sel = perm[lo : lo + cfg.batch]
-            t = int(torch.randint(8, (1,), generator=gen)) if cfg.augment else 0
-            if len(sel) < dctx.world:
-                continue  # a last batch too small to give every rank a share
-            sel = dctx.shard(sel)
-            loss, weight = _batch_loss(cfg, net, train, tr_idx, samples, labels, sel, t, device)
-            loss, value = dctx.global_mean(loss, weight)
-            try:
-                value = check_finite(value, step)
-            except NonFiniteLoss:
-                bar.close()
-                if out is not None and dctx.main:  # keep the best weights seen before the blow-up
-                    save()
-                raise
-            descend(opt, loss, model.parameters(), cfg.clip)
-            step += 1
-            anneal(opt, step, total_steps)
-            train_seconds += time.perf_counter() - t0
-            bar.update(1)
-            if step % 20 == 0:
-                bar.set_postfix(loss=f"{value:.4f}", val_asa=f"{best[0]:.4f}")
-            if dctx.main and next_eval is not None and train_seconds >= next_eval:
-                evaluate(epoch + lo / n_items)
-                next_eval += cfg.eval_every
-            if dctx.agree(cfg.time_budget is not None and train_seconds >= cfg.time_budget):
-                stop = True
+    if dctx.main and p.epoch == 0:
+        validate(0.0)
+    desc = f"train vin ({cfg.preset})"
+    bar = tqdm(total=total_steps, initial=p.step, desc=desc, disable=not progress, unit="step")
+    try:
+        for epoch in range(p.epoch, cfg.epochs):
+            batches = (train, tr_idx, samples, labels)
+            stop = _epoch(cfg, dctx, net, model, opt, p, bar, gen, batches, epoch, validate)
+            if out is not None and dctx.main:  # the best model so far is always on disk
+                save()
+                p.epoch = epoch + 1
+                state = {k_: v for k_, v in vars(p).items() if k_ != "history"}
+                rngs = rng_state(rng, gen)
+                path = training_state_path(out)
+                save_training(
+                    path, cfg, model, opt, p.history, rng=rngs, **state | {"best": list(p.best)}
+                )
+            if stop:
                 break
-        if dctx.main:
-            evaluate(epoch + 1.0 if not stop else epoch + lo / n_items)
-            bar.set_postfix(loss=f"{value:.4f}", val_asa=f"{best[0]:.4f}")
-        if out is not None and dctx.main:  # the best model so far is always on disk
+    except NonFiniteLoss:
+        bar.close()
+        if out is not None and dctx.main:  # keep the best weights seen before the blow-up
             save()
-            save_training(
-                state_path,
-                cfg,
-                model,
-                opt,
-                history,
-                rng=rng_state(rng, gen),
-                best=list(best),
-                best_state=best_state,
-                epoch=epoch + 1,
-                step=step,
-                train_seconds=train_seconds,
-                next_eval=next_eval,
-            )
-        if stop:
-            break
+        raise
     bar.close()
     dctx.close()
-    model.load_state_dict(best_state)
+    model.load_state_dict(p.best_state)
     if not dctx.main:  # rank 0 tests and writes
-        return TrainResult(model, {}, history)
-    test_asa, test_loss, n_test = dense_asa(model, test, np.arange(len(test)), device)
-    metrics = {
-        "val_asa": best[0],
-        "val_loss": best[1],
-        "test_asa": test_asa,
-        "test_loss": test_loss,
-        "test_states": n_test,
-        "test_maps": int(len(test.grids)),
-        "train_seconds": train_seconds,
-        "data_seconds": data_seconds,
-        "steps": step,
-    }
+        return TrainResult(model, {}, p.history)
+    metrics = _test_metrics(p, model, test, device, data_seconds)
     if out is not None:
         save(metrics)
-    return TrainResult(model, _card(cfg, k, k_stats, train, test, metrics, __version__), history)
+    return TrainResult(model, _card(cfg, k, k_stats, train, test, metrics, __version__), p.history)
 
 
 def _optimizer(cfg: TrainVINConfig, model, train: LabelSet, tr_idx: np.ndarray):
