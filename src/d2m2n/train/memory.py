@@ -126,6 +126,54 @@ class _Loss(nn.Module):
         return loss
 
 
+def _views(cfg: TrainMemoryConfig, dctx):
+    """The training and test maps (the same on every rank), this rank's RNG and share of a batch,
+    and the source of pair views."""
+    seed_everything(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    grids, test = training_maps(cfg, rng)
+    grids = grids[unseen(grids, test)]
+    if dctx.rank:  # the same maps on every rank, each rank its own views and teams
+        rng = np.random.default_rng([cfg.seed, dctx.rank])
+    share = lambda n: len(dctx.shard(np.arange(n)))  # noqa: E731 - this rank's share of n
+    pool = pair_source(grids, cfg.protocol, max(cfg.max_walk, cfg.unroll), rng, cfg.fov)
+    return grids, test, rng, share, pool
+
+
+def _validation_pairs(cfg: TrainMemoryConfig, test: np.ndarray):
+    """The 512 validation pairs of views of the test maps (their own seed)."""
+    val_rng = np.random.default_rng(cfg.seed + 1)
+    val = pair_source(test, cfg.protocol, cfg.max_walk, val_rng, cfg.fov)
+    return val.pairs(512, cfg.max_walk, val_rng)
+
+
+def _validate(model, loss_fn, val, device, history: list, best: tuple, at: tuple, bar) -> tuple:
+    """Validation accuracy and IoU at ``at`` = (step, training seconds, loss) into ``history``;
+    returns the best (IoU, weights) so far."""
+    step, train_seconds, value = at
+    acc, iou = pair_metrics(model, val, device, loss_fn.codec)
+    history.append(
+        {
+            "step": step,
+            "train_seconds": train_seconds,
+            "loss": value,
+            "val_accuracy": acc,
+            "val_iou": iou,
+        }
+    )
+    bar.set_postfix(loss=f"{value:.4f}", acc=f"{acc:.4f}", iou=f"{iou:.3f}")
+    if iou > best[0]:
+        return (iou, {k: v.detach().clone() for k, v in model.state_dict().items()})
+    return best
+
+
+def _keep(out: Path, cfg, model, opt, history: list, rngs: dict, teams, state: dict) -> None:
+    """The history and the full training state (with the team pool's) into ``out``."""
+    atomic_write_json(out / "history.json", history)
+    pool = teams.state() if teams is not None else {}
+    save_training(training_state_path(out), cfg, model, opt, history, rng=rngs, teams=pool, **state)
+
+
 def train_memory(
     cfg: TrainMemoryConfig, out: Path | None = None, progress: bool = True, resume: bool = False
 ) -> TrainResult:
@@ -141,31 +189,18 @@ def train_memory(
     dctx = setup(cfg.device)
     device = dctx.device
     progress = progress and dctx.main
-    seed_everything(cfg.seed)
-    rng = np.random.default_rng(cfg.seed)
-    grids, test = training_maps(cfg, rng)
-    grids = grids[unseen(grids, test)]
-    if dctx.rank:  # the same maps on every rank, each rank its own views and teams
-        rng = np.random.default_rng([cfg.seed, dctx.rank])
-    share = lambda n: len(dctx.shard(np.arange(n)))  # noqa: E731 - this rank's share of n
-    pool = pair_source(grids, cfg.protocol, max(cfg.max_walk, cfg.unroll), rng, cfg.fov)
+    grids, test, rng, share, pool = _views(cfg, dctx)
     model = _model(cfg, device)
     loss_fn = _Loss(model, cfg.team_weight)
     net = dctx.wrap(loss_fn, find_unused=True)
-    teams = (
-        TeamPool(grids, share(cfg.teams), cfg.robots, cfg.team_length, rng, cfg.team_noise)
-        if cfg.teams
-        else None
-    )
+    team = (share(cfg.teams), cfg.robots, cfg.team_length, rng, cfg.team_noise)
+    teams = TeamPool(grids, *team) if cfg.teams else None
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    val_rng = np.random.default_rng(cfg.seed + 1)
-    val = pair_source(test, cfg.protocol, cfg.max_walk, val_rng, cfg.fov)
-    val = val.pairs(512, cfg.max_walk, val_rng)
+    val = _validation_pairs(cfg, test)
     history: list[dict] = []
     train_seconds = 0.0
     best = (-1.0, None)
     start = 0
-    state_path = training_state_path(out)
     if resume:
         st = resume_from(out, plain_config(cfg), model, opt)
         set_rng_state(st["rng"], rng, None)
@@ -175,13 +210,8 @@ def train_memory(
         best = (st["best_iou"], st["best_state"])
     recalibrate = lambda: _calibrate(loss_fn, model, cfg.message_bits)  # noqa: E731
     recalibrate()
-    bar = tqdm(
-        range(start, cfg.steps),
-        initial=start,
-        total=cfg.steps,
-        desc=f"train memory ({cfg.kind}, H={cfg.h})",
-        disable=not progress,
-    )
+    desc = f"train memory ({cfg.kind}, H={cfg.h})"
+    bar = tqdm(range(start, cfg.steps), desc, cfg.steps, initial=start, disable=not progress)
     step = start - 1
     for step in bar:
         t0 = time.perf_counter()
@@ -202,34 +232,12 @@ def train_memory(
         if at_eval:
             recalibrate()  # on every rank: the ranges of the memory as it is now
         if at_eval and dctx.main:
-            acc, iou = pair_metrics(model, val, device, loss_fn.codec)
-            history.append(
-                {
-                    "step": step,
-                    "train_seconds": train_seconds,
-                    "loss": value,
-                    "val_accuracy": acc,
-                    "val_iou": iou,
-                }
-            )
-            bar.set_postfix(loss=f"{value:.4f}", acc=f"{acc:.4f}", iou=f"{iou:.3f}")
-            if iou > best[0]:
-                best = (iou, {k: v.detach().clone() for k, v in model.state_dict().items()})
+            at = (step, train_seconds, value)
+            best = _validate(model, loss_fn, val, device, history, best, at, bar)
             if out is not None:
-                atomic_write_json(out / "history.json", history)
-                save_training(
-                    state_path,
-                    cfg,
-                    model,
-                    opt,
-                    history,
-                    rng=rng_state(rng, None),
-                    teams=teams.state() if teams is not None else {},
-                    step=step + 1,
-                    train_seconds=train_seconds,
-                    best_iou=best[0],
-                    best_state=best[1],
-                )
+                state = {"step": step + 1, "train_seconds": train_seconds}
+                state |= {"best_iou": best[0], "best_state": best[1]}
+                _keep(out, cfg, model, opt, history, rng_state(rng, None), teams, state)
         if stop:
             break
     dctx.close()
@@ -239,13 +247,8 @@ def train_memory(
         model.load_state_dict(best[1])
     recalibrate()
     acc, iou = pair_metrics(model, val, device, loss_fn.codec)
-    metrics = {
-        "val_accuracy": acc,
-        "val_iou": iou,
-        "train_seconds": train_seconds,
-        "steps": step + 1,
-        "train_maps": int(len(grids)),
-    }
+    done = {"train_seconds": train_seconds, "steps": step + 1, "train_maps": int(len(grids))}
+    metrics = {"val_accuracy": acc, "val_iou": iou, **done}
     card = _card(model, cfg, metrics, __version__)
     if out is not None:
         _save(out, model, cfg, history, metrics, __version__)
