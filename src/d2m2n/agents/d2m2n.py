@@ -35,6 +35,7 @@ import torch.nn.functional as F
 from d2m2n.agents.oracle import belief_scores, plan_on_beliefs
 from d2m2n.agents.planning import RADIUS, LocalPlanner, check_vin_scope, uses_window
 from d2m2n.checkpoints import default_message_bits, load_memory
+from d2m2n.configs import check_choice
 from d2m2n.configs.evaluate import BELIEFS
 from d2m2n.errors import D2M2NError
 from d2m2n.models.grid_crops import CROPS_FROM, decode_changed
@@ -107,8 +108,7 @@ class D2M2NAgent:
         side = shape[0] if shape[0] == shape[1] else max(shape)
         check_vin_scope(vin_scope)
         check_messages(messages)
-        if belief not in BELIEFS:
-            raise D2M2NError(f"unknown belief {belief!r}; choose one of {', '.join(BELIEFS)}")
+        check_choice(belief, BELIEFS, "belief")
         self.bfs = str(checkpoint) == "bfs"  # BFS on the decoded belief instead of the VIN
         self.local = None  # the VIN in a window around each robot (d2m2n.agents.planning), or None
         self.vin = None

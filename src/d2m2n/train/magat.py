@@ -24,7 +24,8 @@ from __future__ import annotations
 
 import copy
 import time
-from dataclasses import asdict
+from dataclasses import asdict, dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import ClassVar
 
@@ -251,158 +252,182 @@ def train_magat(
 
     cfg.check()
     dctx = setup(cfg.device)
-    device = dctx.device
-    progress = progress and dctx.main
+    device, quiet = dctx.device, not (progress and dctx.main)
     gen = seed_everything(cfg.seed)
     rng = np.random.default_rng([cfg.seed, dctx.rank])
-    grids = training_grids(cfg)
-    if out is not None and dctx.main:  # kept beside the checkpoint for held-out checks
-        Path(out).mkdir(parents=True, exist_ok=True)
-        save_map_hashes(Path(out) / "magat.maps.npy", grids)
-    val = validation_tasks(cfg)
-    grids = grids[unseen(grids, val.grids)]
+    grids, val = _maps(cfg, out if dctx.main else None)
     window = observation_window(cfg.mode, cfg.fov, cfg.size)
     model = MAGAT(MAGATConfig.of_variant(cfg.variant, window=window, mode=cfg.mode)).to(device)
     net = dctx.wrap(model)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    robots = 1 if cfg.setting == "full" else cfg.robots
-    buf = SnapshotBuffer(cfg.buffer, robots, window)
-    history: list[dict] = []
-    best: tuple[tuple[float, float], dict | None, dict] = ((-1.0, -1.0), None, {})
-    seconds = collect_seconds = 0.0
-    rounds = 0
-    start = 0
-    state_path = training_state_path(out)
-    exact = False  # resumed with the saved buffer and RNGs: the uninterrupted run's course
+    buf = SnapshotBuffer(cfg.buffer, 1 if cfg.setting == "full" else cfg.robots, window)
+    p, exact = _Progress(), False  # exact: resumed with the saved buffer and RNGs
     if resume:
-        st = resume_from(out, plain_config(cfg), model, opt)
-        history, start = st["history"], st["step"]
-        seconds, collect_seconds, rounds = st["seconds"], st["collect_seconds"], st["rounds"]
-        best = ((st["best_key"][0], st["best_key"][1]), st["best_state"], st["best_metrics"])
-        exact = not dctx.active and "rng" in st and snapshots_path(out, start).is_file()
-        if exact:
-            buf.load(snapshots_path(out, start))
-            set_rng_state(st["rng"], rng, gen)
-        else:
-            rng = np.random.default_rng([cfg.seed, dctx.rank, start])
-            gen.manual_seed(cfg.seed + start)
-            buf.added = st["snapshots_seen"]
-
-    def new_round(policy: MAGAT | None) -> None:
-        nonlocal rounds, collect_seconds
-        t0 = time.perf_counter()
-        if policy is not None:
-            policy.eval()
-        for sc, world in _round_tasks(cfg, grids, rng):
-            buf.add(*collect(policy, sc, world, cfg.mode, int(rng.integers(2**31)), device))
-        model.train()
-        rounds += 1
-        collect_seconds += time.perf_counter() - t0
-
-    if not exact and start < cfg.steps:
+        rng, exact = _resume(cfg, out, dctx, model, opt, p, buf, rng, gen)
+    new_round = partial(_round, cfg, grids, rng, buf, p, model, device)
+    if not exact and p.start < cfg.steps:
         new_round(None)  # expert trajectories
-        if start:
+        if p.start:
             new_round(model)  # and the restored model's own states
-    bar = tqdm(
-        range(start, cfg.steps),
-        initial=start,
-        total=cfg.steps,
-        desc=f"train magat ({cfg.setting})",
-        disable=not progress,
-    )
-    value = float("nan")
-    done = start
-    local = len(dctx.shard(np.arange(cfg.batch)))
+    desc = f"train magat ({cfg.setting})"
+    bar = tqdm(range(p.start, cfg.steps), desc, cfg.steps, initial=p.start, disable=quiet)
+    value, done, local = float("nan"), p.start, len(dctx.shard(np.arange(cfg.batch)))
     for step in bar:
         t0 = time.perf_counter()
-        if step and step % cfg.dagger_every == 0 and (step != start or exact):
+        if step and step % cfg.dagger_every == 0 and (step != p.start or exact):
             new_round(model)
         loss, weight = _batch_loss(cfg, net, buf.sample(local, rng), gen, device)
         loss, value = dctx.global_mean(loss, weight)
         try:
             value = check_finite(value, step)
         except NonFiniteLoss:
-            if out is not None and best[1] is not None and dctx.main:
-                model.load_state_dict(best[1])
-                _save(out, model, cfg, history, best[2], __version__, command)
+            if out is not None and p.best[1] is not None and dctx.main:
+                model.load_state_dict(p.best[1])
+                _save(out, model, cfg, p.history, p.best[2], __version__, command)
             raise
         descend(opt, loss, model.parameters(), 1.0)
         done = step + 1
-        seconds += time.perf_counter() - t0
-        anneal(opt, step + 1, cfg.steps, seconds, cfg.time_budget)  # steps or budget, first
-        last = dctx.agree(
-            step == cfg.steps - 1 or (cfg.time_budget is not None and seconds >= cfg.time_budget)
-        )
+        p.seconds += time.perf_counter() - t0
+        anneal(opt, step + 1, cfg.steps, p.seconds, cfg.time_budget)  # steps or budget, first
+        budget = cfg.time_budget is not None and p.seconds >= cfg.time_budget
+        last = dctx.agree(step == cfg.steps - 1 or budget)
         if ((step + 1) % cfg.eval_every == 0 or last) and dctx.main:
-            m = validate(model, cfg, val, device)
-            history.append(
-                {
-                    "step": step + 1,
-                    "train_seconds": seconds,
-                    "collect_seconds": collect_seconds,
-                    "loss": value,
-                    "snapshots_seen": buf.added,
-                    "rounds": rounds,
-                    "val_" + "success_rate": m["success_rate"],
-                    "val_spl": m["spl"],
-                    "val_asa": m["asa"],
-                }
-            )
-            bar.set_postfix(
-                loss=f"{value:.3f}", succ=f"{m['success_rate']:.3f}", spl=f"{m['spl']:.3f}"
-            )
-            key = (m["success_rate"], m["spl"])
-            if key > best[0]:
-                state = copy.deepcopy(model.state_dict())
-                best = (key, state, m)
+            _record(model, cfg, val, device, p, buf, (step + 1, value), bar)
             if out is not None:
-                out.mkdir(parents=True, exist_ok=True)
-                atomic_write_json(out / "history.json", history)
-                if not dctx.active:
-                    buf.save(snapshots_path(out, step + 1))
-                save_training(
-                    state_path,
-                    cfg,
-                    model,
-                    opt,
-                    history,
-                    step=step + 1,
-                    snapshots_seen=buf.added,
-                    seconds=seconds,
-                    collect_seconds=collect_seconds,
-                    rounds=rounds,
-                    best_key=list(best[0]),
-                    best_state=best[1],
-                    best_metrics=best[2],
-                    rng=rng_state(rng, gen),
-                )
-                _drop_snapshots(out, keep=step + 1)
+                _keep(out, cfg, model, opt, p, buf, not dctx.active, step + 1, rng_state(rng, gen))
         if last:
             break
     dctx.close()
     if not dctx.main:
-        return TrainResult(model, {}, history)
-    if best[1] is not None:
-        model.load_state_dict(best[1])
+        return TrainResult(model, {}, p.history)
+    if p.best[1] is not None:
+        model.load_state_dict(p.best[1])
     model.eval()
-    metrics = {
-        "val_success_rate": best[2].get("success_rate"),
-        "val_spl": best[2].get("spl"),
-        "val_asa": best[2].get("asa"),
+    metrics = _metrics(p, val, done, buf, model, grids)
+    if out is not None:
+        _save(out, model, cfg, p.history, metrics, __version__, command)
+        if done >= cfg.steps:  # complete: no resume needs the buffer
+            _drop_snapshots(out)
+    return TrainResult(model, _card(model, cfg, metrics, __version__), p.history)
+
+
+@dataclass
+class _Progress:
+    """What a MAGAT run has done: saved with its state at every validation."""
+
+    history: list[dict] = field(default_factory=list)
+    best: tuple = ((-1.0, -1.0), None, {})  # (success, SPL), weights, validation metrics
+    seconds: float = 0.0
+    collect_seconds: float = 0.0
+    rounds: int = 0
+    start: int = 0
+
+
+def _maps(cfg: TrainMAGATConfig, out: Path | None) -> tuple[np.ndarray, Scenarios]:
+    """The training maps, none of them a validation task's map, and the validation tasks; the
+    training maps' hashes go beside the checkpoint in ``out`` (if given) for held-out checks."""
+    grids = training_grids(cfg)
+    if out is not None:
+        Path(out).mkdir(parents=True, exist_ok=True)
+        save_map_hashes(Path(out) / "magat.maps.npy", grids)
+    val = validation_tasks(cfg)
+    return grids[unseen(grids, val.grids)], val
+
+
+def _resume(cfg, out, dctx, model, opt, p: _Progress, buf, rng, gen):
+    """Restore the run saved in ``out`` into ``model``, ``opt``, ``p`` and ``buf``; returns the
+    RNG to go on with and whether the run goes on exactly (its buffer and RNGs restored)."""
+    st = resume_from(out, plain_config(cfg), model, opt)
+    p.history, p.start = st["history"], st["step"]
+    p.seconds, p.collect_seconds, p.rounds = st["seconds"], st["collect_seconds"], st["rounds"]
+    p.best = ((st["best_key"][0], st["best_key"][1]), st["best_state"], st["best_metrics"])
+    exact = not dctx.active and "rng" in st and snapshots_path(out, p.start).is_file()
+    if exact:
+        buf.load(snapshots_path(out, p.start))
+        set_rng_state(st["rng"], rng, gen)
+    else:
+        rng = np.random.default_rng([cfg.seed, dctx.rank, p.start])
+        gen.manual_seed(cfg.seed + p.start)
+        buf.added = st["snapshots_seen"]
+    return rng, exact
+
+
+def _round(cfg, grids, rng, buf, p: _Progress, model, device, policy: MAGAT | None) -> None:
+    """One round of collection into ``buf``: the expert's trajectories (``policy`` None) or the
+    policy's own, every state labelled by the expert (DAgger)."""
+    t0 = time.perf_counter()
+    if policy is not None:
+        policy.eval()
+    for sc, world in _round_tasks(cfg, grids, rng):
+        buf.add(*collect(policy, sc, world, cfg.mode, int(rng.integers(2**31)), device))
+    model.train()
+    p.rounds += 1
+    p.collect_seconds += time.perf_counter() - t0
+
+
+def _record(model, cfg, val, device, p: _Progress, buf, at: tuple, bar) -> None:
+    """Validate at ``at`` = (steps done, loss) into the history; the best weights kept."""
+    step, value = at
+    m = validate(model, cfg, val, device)
+    p.history.append(
+        {
+            "step": step,
+            "train_seconds": p.seconds,
+            "collect_seconds": p.collect_seconds,
+            "loss": value,
+            "snapshots_seen": buf.added,
+            "rounds": p.rounds,
+            "val_" + "success_rate": m["success_rate"],
+            "val_spl": m["spl"],
+            "val_asa": m["asa"],
+        }
+    )
+    bar.set_postfix(loss=f"{value:.3f}", succ=f"{m['success_rate']:.3f}", spl=f"{m['spl']:.3f}")
+    key = (m["success_rate"], m["spl"])
+    if key > p.best[0]:
+        p.best = (key, copy.deepcopy(model.state_dict()), m)
+
+
+def _keep(out: Path, cfg, model, opt, p: _Progress, buf, with_buffer: bool, step: int, rngs):
+    """The history, the snapshot buffer (one process only) and the training state after
+    ``step`` steps into ``out``; older buffers removed."""
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(out / "history.json", p.history)
+    if with_buffer:
+        buf.save(snapshots_path(out, step))
+    save_training(
+        training_state_path(out),
+        cfg,
+        model,
+        opt,
+        p.history,
+        step=step,
+        snapshots_seen=buf.added,
+        seconds=p.seconds,
+        collect_seconds=p.collect_seconds,
+        rounds=p.rounds,
+        best_key=list(p.best[0]),
+        best_state=p.best[1],
+        best_metrics=p.best[2],
+        rng=rngs,
+    )
+    _drop_snapshots(out, keep=step)
+
+
+def _metrics(p: _Progress, val, done: int, buf, model, grids) -> dict:
+    return {
+        "val_success_rate": p.best[2].get("success_rate"),
+        "val_spl": p.best[2].get("spl"),
+        "val_asa": p.best[2].get("asa"),
         "val_episodes": int(val.episodes),
-        "train_seconds": seconds,
-        "collect_seconds": collect_seconds,
+        "train_seconds": p.seconds,
+        "collect_seconds": p.collect_seconds,
         "steps": done,
         "snapshots_seen": buf.added,
-        "rounds": rounds,
+        "rounds": p.rounds,
         "parameters": parameter_count(model),
         "train_maps": int(len(grids)),
     }
-    if out is not None:
-        _save(out, model, cfg, history, metrics, __version__, command)
-        if done >= cfg.steps:  # complete: no resume needs the buffer
-            _drop_snapshots(out)
-    return TrainResult(model, _card(model, cfg, metrics, __version__), history)
 
 
 def _batch_loss(cfg: TrainMAGATConfig, net, batch, gen, device):

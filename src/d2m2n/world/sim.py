@@ -263,13 +263,7 @@ class World:
         lk = li[bi, ri]
         ai = top[bi, ri]
         self.correct.append(
-            (
-                (
-                    self.optimal[ei[leg], ri[leg], lk[leg], pr[leg], pc[leg]]
-                    >> ai[leg].astype(np.uint8)
-                )
-                & 1
-            ).astype(bool)
+            self._optimal_taken(ei[leg], ri[leg], lk[leg], pr[leg], pc[leg], ai[leg])
         )
         if self.cfg.coordinating:
             moved_to, legal_all, taken = self._coordinate(inp, top, scores, walls, walls_sent)
@@ -317,6 +311,10 @@ class World:
         out[1, bi, ri] = ~legal
         out[2, bi, ri] = timeout & legal
         return out[0], out[1], out[2]
+
+    def _optimal_taken(self, ei, ri, lk, pr, pc, ai) -> np.ndarray:
+        """Whether each chosen action ``ai`` is optimal for its robot's leg at its cell (ASA)."""
+        return ((self.optimal[ei, ri, lk, pr, pc] >> ai.astype(np.uint8)) & 1).astype(bool)
 
     def _coordinate(
         self, inp: StepInput, top: np.ndarray, scores: np.ndarray | None, walls, walls_sent
