@@ -18,8 +18,9 @@ PROTOCOLS = ("walks", "windows", "subsets")
 """How partial views are made: what robots see along walks (the views the memory meets in an
 episode), random rectangular windows of the map, or random subsets of its cells (the paper's E1:
 "random subsets or windows from the COMPLEX dataset")."""
-DATASETS = ("simple", "complex", "movingai", "mapf")
-"""What ``d2m2n generate`` makes: the paper's two generators, crops of a .map, a whole .map."""
+DATASETS = ("simple", "complex", "movingai", "mapf", "pogema")
+"""What ``d2m2n generate`` makes: the paper's two generators, crops of a .map, a whole .map,
+POGEMA's instances."""
 
 
 def check_dataset(dataset: str) -> None:
@@ -38,9 +39,11 @@ class GenerateConfig:
 
     dataset: str = option(
         "complex",
-        "simple (tetrominoes), complex (floorplans), movingai (crops of --map) or mapf (the whole "
+        "simple (tetrominoes), complex (floorplans), movingai (crops of --map), mapf (the whole "
         "--map: one --robots episode per --scen file, its first tasks, as the MAPF benchmark "
-        "does; without --scen, --episodes episodes of random tasks).",
+        "does; without --scen, --episodes episodes of random tasks) or pogema (one --agents "
+        "episode per scenario of a POGEMA MAPF config, its first starts and targets; "
+        "docs/pogema.md).",
         argument=True,
     )
     size: int = option(
@@ -53,7 +56,12 @@ class GenerateConfig:
         "simple, complex: the map's width when it differs from its height (--size).",
     )
     episodes: int = option(1000, "Number of episodes (maps).")
-    robots: int = option(1, "Robots per episode (distinct starts).")
+    robots: int = option(
+        1,
+        "Robots per episode (distinct starts); --agents is POGEMA's word.",
+        "--robots",
+        "--agents",
+    )
     goals: int = option(1, "Goals per robot, visited in order.")
     seed: int = option(0, "Seed of every random draw: same seed, same result.")
     map_file: str | None = option(None, "MovingAI .map (movingai, mapf).", "--map")
@@ -71,6 +79,11 @@ class GenerateConfig:
     )
     style: str = option("project", "complex: whose floorplans (project, authors).")
     stats: bool = option(False, "Print occupancy and path spreads.")
+    suite: str | None = option(
+        None, "pogema: a shipped suite (random, mazes) in place of --maps and --scenarios."
+    )
+    maps: str | None = option(None, "pogema: the suite's maps.yaml.")
+    scenarios: str | None = option(None, "pogema: the MAPF config whose scenarios to read.")
 
     def check(self) -> None:
         check_choice(self.dataset, DATASETS, "dataset")
@@ -84,6 +97,11 @@ class GenerateConfig:
             ".map"
         ):
             raise D2M2NError(f"{self.dataset} needs --map FILE.map")
+        files = self.maps is not None and self.scenarios is not None
+        if self.dataset == "pogema" and (self.suite is None) == (not files):
+            raise D2M2NError("pogema needs --suite NAME, or --maps FILE and --scenarios FILE")
+        if self.dataset != "pogema" and (self.suite or self.maps or self.scenarios):
+            raise D2M2NError("--suite, --maps and --scenarios are for pogema")
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,85 @@
+"""POGEMA's instances: the shipped suites read whole and exact, bad files refused in one line."""
+
+import numpy as np
+import pytest
+import yaml
+
+from d2m2n.cli.app import main
+from d2m2n.errors import D2M2NError
+from d2m2n.maps.pogema import pogema_scenarios, read_maps, suite_files
+from d2m2n.world.scenarios import load_scenarios
+
+
+@pytest.mark.parametrize("suite", ["random", "mazes"])
+def test_a_shipped_suite_is_every_scenario_with_its_first_agents_and_its_own_map(suite):
+    maps_file, config_file = suite_files(suite)
+    sc = pogema_scenarios(maps_file, config_file, 16)
+    raw = yaml.load(config_file.read_text(), Loader=yaml.CSafeLoader)["scenarios"]
+    maps = read_maps(maps_file)
+    assert sc.episodes == 128 and sc.robots == 16 and sc.goals_per_robot == 1
+    assert sc.grids.shape[1:] == (21, 21)  # the largest map; the smallest are 17 a side
+    assert {tuple(s) for s in sc.meta["shapes"]} >= {(17, 17), (21, 21), (19, 21)}
+    for i, name in enumerate(sc.meta["scenarios"]):
+        h, w = sc.meta["shapes"][i]
+        own = maps[raw[name]["map_name"]]
+        assert (sc.grids[i, :h, :w] == own).all()
+        assert sc.grids[i, h:].all() and sc.grids[i, :, w:].all()  # padding is wall
+        assert (sc.starts[i] == np.array(raw[name]["agents_xy"][:16])).all()
+        assert (sc.goals[i, :, 0] == np.array(raw[name]["targets_xy"][:16])).all()
+
+
+def test_the_first_k_agents_of_64_are_the_k_agent_instance():
+    files = suite_files("mazes")
+    small, large = pogema_scenarios(*files, 8), pogema_scenarios(*files, 64)
+    assert (large.starts[:, :8] == small.starts).all() and (large.goals[:, :8] == small.goals).all()
+
+
+def _write(tmp_path, maps: str, config: str):
+    m, c = tmp_path / "maps.yaml", tmp_path / "mapf.yaml"
+    m.write_text(maps)
+    c.write_text(config)
+    return m, c
+
+
+MAPS = "a: |-\n  ...\n  .#.\n  ...\n"
+
+
+@pytest.mark.parametrize(
+    "config, message",
+    [
+        (
+            "scenarios:\n  s0: {map_name: b, agents_xy: [[0, 0]], targets_xy: [[2, 2]]}\n",
+            "names map 'b'",
+        ),
+        (
+            "scenarios:\n  s0: {map_name: a, agents_xy: [[1, 1]], targets_xy: [[2, 2]]}\n",
+            "on a wall",
+        ),
+        (
+            "scenarios:\n  s0: {map_name: a, agents_xy: [[0, 0]], targets_xy: [[5, 2]]}\n",
+            "off the map",
+        ),
+        (
+            "scenarios:\n  s0: {map_name: a, agents_xy: [[0, 0]], targets_xy: [[2, 2]]}\n",
+            "fewer than 2",
+        ),
+        ("scenarios: [1,\n", "not valid YAML"),
+        ("environment: {}\n", "no 'scenarios'"),
+    ],
+)
+def test_a_bad_instance_file_is_one_line(tmp_path, config, message):
+    files = _write(tmp_path, MAPS, config)
+    agents = 2 if "fewer" in message else 1
+    with pytest.raises(D2M2NError, match=message):
+        pogema_scenarios(*files, agents)
+
+
+def test_generate_pogema_writes_the_instances_and_refuses_a_half_given_suite(tmp_path, capsys):
+    out = tmp_path / "m.npz"
+    assert (
+        main(["generate", "pogema", "--suite", "random", "--agents", "8", "--out", str(out)]) == 0
+    )
+    sc = load_scenarios(out)
+    assert sc.starts.shape == (128, 8, 2) and sc.meta["generator"] == "pogema"
+    assert main(["generate", "pogema", "--maps", "m.yaml", "--out", str(out)]) == 2
+    assert "pogema needs --suite NAME" in capsys.readouterr().err
