@@ -83,3 +83,49 @@ def test_generate_pogema_writes_the_instances_and_refuses_a_half_given_suite(tmp
     assert sc.starts.shape == (128, 8, 2) and sc.meta["generator"] == "pogema"
     assert main(["generate", "pogema", "--maps", "m.yaml", "--out", str(out)]) == 2
     assert "pogema needs --suite NAME" in capsys.readouterr().err
+
+
+def _pogema_metrics(pos: np.ndarray, goals: np.ndarray, horizon: int) -> dict:
+    """POGEMA's definitions (its metrics wrappers with agents that stay on their targets),
+    written again from positions ``(R, T+1, 2)``: the episode ends when all stand on their
+    targets or at the horizon; a robot's cost is one more than the last step index at which
+    it came to its target and stayed, else the episode's length."""
+    r, t1, _ = pos.shape
+    solve = [None] * r
+    for step in range(t1 - 1):  # step 0: after the first move
+        on = [tuple(pos[i, step + 1]) == tuple(goals[i]) for i in range(r)]
+        finished = all(on) or step == horizon - 1
+        for i in range(r):
+            if solve[i] is None and (on[i] or finished):
+                solve[i] = step
+            if not on[i] and not finished:
+                solve[i] = None
+        if finished:
+            break
+    return {
+        "csr": float(all(on)),
+        "isr": sum(on) / r,
+        "sum_of_costs": sum(solve) + r,
+        "makespan": max(solve) + 1,
+    }
+
+
+@pytest.mark.slow
+def test_the_horizon_metrics_are_pogemas_in_the_simulator_and_in_check_paths(tmp_path):
+    from dataclasses import replace
+
+    from d2m2n.evaluation import evaluate
+    from d2m2n.world.paths import check_paths, load_paths
+
+    sc = pogema_scenarios(*suite_files("mazes"), 24)
+    sc = replace(sc, grids=sc.grids[:6], starts=sc.starts[:6], goals=sc.goals[:6])
+    horizon, paths = 40, tmp_path / "p.npz"  # short enough that some robots are not home
+    res = evaluate(sc, agent="expert", collisions="block", horizon=horizon, paths=str(paths))
+    pos, present, _ = load_paths(paths)
+    want = [_pogema_metrics(pos[e], sc.goals[e, :, 0], horizon) for e in range(sc.episodes)]
+    for key in ("csr", "isr", "sum_of_costs", "makespan"):
+        assert res["per_episode"][key] == pytest.approx([w[key] for w in want]), key
+        assert res[key] == pytest.approx(np.mean([w[key] for w in want])), key
+    assert 0 < res["isr"] < 1  # robots on and off their goals: the horizon cost is exercised
+    rep = check_paths(pos, present, sc, horizon=horizon)
+    assert rep.ok and rep.metrics["per_episode"] == res["per_episode"]

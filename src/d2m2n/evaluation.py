@@ -165,7 +165,7 @@ def _agent_options(sc: Scenarios, cfg: EvaluateConfig, world: WorldConfig) -> di
 def _world_metrics(res, policy, world: WorldConfig, messages: str) -> dict:
     """What a multi-robot run adds to the metrics: the team's, messages, coordination, blocking."""
     msg = int(policy.message_bytes())
-    out = team_metrics(res.on_goal, res.goal_time) | {
+    out = team_metrics(res.on_goal, res.goal_time, world.horizon) | {
         "neighbours_per_step": res.neighbours,
         "message_bytes": msg,
         "bytes_received_per_robot_step": res.neighbours * msg,

@@ -10,7 +10,8 @@ tasks, robots with bodies, measured the way multi-robot path finding is measured
   the known-map reference; the expert under the freeze rule shows what coordination adds.
 - Agents: D2M2N, D2M2N + own map (the grid memory), the Oracle, the Oracle without
   communication, MAGAT, the expert. Metrics per point: CSR (every robot on its goal at the end),
-  ISR, SPL, sum of costs and makespan over the solved episodes, blocked moves, coordination bytes.
+  ISR, SPL, sum of costs and makespan (over the solved episodes; under a horizon POGEMA's, over
+  every episode), blocked moves, coordination bytes.
 
 Each (map, k) is one task of a sweep, kept in ``out/tasks``; then ``mapf.json``, ``mapf.md`` and
 ``mapf.png`` (CSR against k, one panel per map).

@@ -98,6 +98,7 @@ def check_paths(
     sc: Scenarios,
     bodies: bool = True,
     corner_cutting: bool = True,
+    horizon: int = 0,
 ) -> PathsReport:
     """Replay ``positions`` / ``present`` against ``sc`` (plain loops, independent of the
     simulator); with ``bodies`` robots may not collide. See the module docstring."""
@@ -136,7 +137,7 @@ def check_paths(
                 both = present[e, :, t] & present[e, :, t + 1]
                 for kind, i, j in conflicts(positions[e, :, t], positions[e, :, t + 1], both):
                     rep.conflicts.append((e, t + 1, kind, i, j))
-    rep.metrics = path_metrics(positions, present, sc, corner_cutting)
+    rep.metrics = path_metrics(positions, present, sc, corner_cutting, horizon)
     return rep
 
 
@@ -147,9 +148,14 @@ def _action(dr: int, dc: int) -> int:
 
 
 def path_metrics(
-    positions: np.ndarray, present: np.ndarray, sc: Scenarios, corner_cutting: bool = True
+    positions: np.ndarray,
+    present: np.ndarray,
+    sc: Scenarios,
+    corner_cutting: bool = True,
+    horizon: int = 0,
 ) -> dict:
-    """CSR, ISR, sum of costs, makespan, SPL and success rate from positions alone."""
+    """CSR, ISR, sum of costs, makespan, SPL and success rate from positions alone (``horizon``
+    N > 0: the MAPF rule, where no leg runs out of steps; the metrics of :func:`team_metrics`)."""
     n, r, t1, _ = positions.shape
     g = sc.goals_per_robot
     length = leg_lengths(sc, corner_cutting)  # (N, R, G)
@@ -169,7 +175,7 @@ def path_metrics(
                     break
                 if tuple(positions[e, i, t]) == tuple(sc.goals[e, i, leg]):
                     taken[e, i, leg] = t - start
-                    success[e, i, leg] = t - start <= 3 * length[e, i, leg]
+                    success[e, i, leg] = horizon > 0 or t - start <= 3 * length[e, i, leg]
                     failed = not success[e, i, leg]
                     leg, start = leg + 1, t
             if leg < g and not failed:
@@ -181,19 +187,34 @@ def path_metrics(
                 while t > start and tuple(positions[e, i, t - 1]) == home:
                     t -= 1
                 cost[e, i] = t
-    return team_metrics(on_goal, cost) | {
+    return team_metrics(on_goal, cost, horizon) | {
         "spl": metrics.spl(success, length, taken),
         "success_rate": metrics.success_rate(success),
     }
 
 
-def team_metrics(on_goal: np.ndarray, goal_time: np.ndarray) -> dict:
+def team_metrics(on_goal: np.ndarray, goal_time: np.ndarray, horizon: int = 0) -> dict:
     """The simulator's CSR, ISR, sum of costs and makespan (the same rules as
-    :func:`path_metrics`) from each robot's end state ``(N, R)`` and last arrival step."""
+    :func:`path_metrics`) from each robot's end state ``(N, R)`` and last arrival step.
+
+    CSR: the share of episodes with every robot on its goal at the end; ISR: the share of robots
+    on their goals at the end. Under the budgets (``horizon`` 0) the sum of costs and makespan
+    are means over the solved episodes. Under a horizon they are POGEMA's: a robot's cost is its
+    last arrival step, the horizon for a robot not on its goal at the end, and the means run over
+    every episode; the per-episode values are under ``per_episode``."""
     solved = on_goal.all(1)
-    return {
-        "csr": float(solved.mean()),
-        "isr": float(on_goal.mean()),
+    out = {"csr": float(solved.mean()), "isr": float(on_goal.mean())}
+    if horizon:
+        cost = np.where(on_goal, goal_time, horizon)
+        soc, span = cost.sum(1), cost.max(1)
+        each = {"csr": solved.astype(float), "isr": on_goal.mean(1), "sum_of_costs": soc}
+        return out | {
+            "sum_of_costs": float(soc.mean()),
+            "makespan": float(span.mean()),
+            "solved_episodes": int(solved.sum()),
+            "per_episode": {k: v.tolist() for k, v in (each | {"makespan": span}).items()},
+        }
+    return out | {
         "sum_of_costs": float(goal_time[solved].sum(1).mean()) if solved.any() else None,
         "makespan": float(goal_time[solved].max(1).mean()) if solved.any() else None,
         "solved_episodes": int(solved.sum()),
@@ -206,8 +227,11 @@ def command(scenarios: Path, cfg: CheckPathsConfig, json_out: Path | None) -> st
     (if given); returns the report's lines, or raises :class:`Failed` with them when a rule was
     broken."""
     pos, present, meta = load_paths(Path(cfg.paths))
-    cc = cfg.corner_cutting and meta.get("world", {}).get("corner_cutting", True)
-    rep = check_paths(pos, present, load_scenarios(scenarios), cfg.bodies, cc)
+    world = meta.get("world", {})
+    cc = cfg.corner_cutting and world.get("corner_cutting", True)
+    rep = check_paths(
+        pos, present, load_scenarios(scenarios), cfg.bodies, cc, world.get("horizon", 0)
+    )
     counts = {"conflicts": len(rep.conflicts), "violations": len(rep.violations)}
     if json_out is not None:
         atomic_write_json(json_out, rep.metrics | counts)
