@@ -138,3 +138,36 @@ def test_the_default_rule_searches_under_the_mapf_horizon_only():
     assert not WorldConfig(horizon=64).coordinating  # no bodies, nothing to coordinate
     res = _run(DEAD_END, "auto", 60)
     assert res.on_goal.all()
+
+
+class _Stubborn:
+    """Robot 0 pushes north (into the wall above it) every step; the others go west after it."""
+
+    def reset(self, n, robots, shape, world):
+        pass
+
+    def message_bytes(self):
+        return 0
+
+    def act(self, step):
+        out = np.full(step.acting.shape, 3)  # W
+        out[:, 0] = 0  # N
+        return out
+
+
+@pytest.mark.parametrize("rule", ["pibt", "lacam", "none"])
+def test_under_the_horizon_a_move_into_a_wall_stays_and_who_follows_it_waits(rule):
+    """POGEMA's rule: a robot that moves into a wall stays where it is (counted), not out of the
+    episode; a robot that meant to take its cell waits, so no two share one."""
+    sc = Scenarios(
+        _grid("#####", "#...#", "#####"),
+        np.array([[[1, 1], [1, 2]]]),
+        np.array([[[[1, 3]], [[1, 1]]]]),
+    )
+    cfg = WorldConfig(collisions="block", coordination=rule, horizon=6)
+    res = simulate(sc, _Stubborn(), cfg, seed=0, record_paths=True)
+    assert res.present[:, :, -1].all() and res.wall_moves == 6
+    assert (res.paths[0, 0] == [1, 1]).all() and (res.paths[0, 1] == [1, 2]).all()
+    assert check_paths(res.paths, res.present, sc).ok
+    budget = simulate(sc, _Stubborn(), WorldConfig(collisions="block", coordination=rule), seed=0)
+    assert budget.wall_moves == 0 and not budget.success[0, 0, 0]

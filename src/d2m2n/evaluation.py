@@ -177,6 +177,7 @@ def _world_metrics(res, policy, world: WorldConfig, messages: str) -> dict:
         "horizon_steps": int(res.horizon.max()),
         "blocked_moves": res.blocked,
         "blocked_per_robot_step": res.blocked / max(res.correct.size, 1),
+        "wall_moves": res.wall_moves,
         "messages": messages,
     }
     stats = getattr(policy, "message_stats", lambda: None)()

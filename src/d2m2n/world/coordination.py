@@ -355,3 +355,57 @@ def distance_scores(
         none = stuck & ~free.any(1)  # boxed in by its belief: every move on the map, by distance
         moves[none] = np.where(inside[none], -cheb[none] - 1e6, -np.inf)
     return rank_with_wait(moves, here, moves)
+
+
+def resting_scores(
+    obs: np.ndarray, window: np.ndarray, pos: np.ndarray, corner_cutting: bool
+) -> np.ndarray:
+    """Option scores ``(B, R, 9)`` of robots resting on their goals: wait, then (if pushed) the
+    moves into cells their own view shows free, in action order."""
+    b, r = pos.shape[:2]
+    h, w = obs.shape[2:]
+    out = np.full((b, r, 9), -np.inf)
+    out[..., WAIT] = 1.0
+    bb, rr = np.meshgrid(np.arange(b), np.arange(r), indexing="ij")
+    tgt = pos[..., None, :] + ACTIONS  # (B, R, 8, 2)
+    inside = (tgt[..., 0] >= 0) & (tgt[..., 0] < h) & (tgt[..., 1] >= 0) & (tgt[..., 1] < w)
+    tr, tc = np.clip(tgt[..., 0], 0, h - 1), np.clip(tgt[..., 1], 0, w - 1)
+
+    def free(rows, cols):
+        return window[bb[..., None], rr[..., None], rows, cols] & (
+            obs[bb[..., None], rr[..., None], rows, cols] == 0
+        )
+
+    ok = inside & free(tr, tc)
+    if not corner_cutting:
+        diag = (ACTIONS[:, 0] != 0) & (ACTIONS[:, 1] != 0)
+        ok &= ~diag | (free(tr, pos[..., None, 1]) & free(pos[..., None, 0], tc))
+    out[..., :8] = np.where(ok, -np.arange(8) * 1e-3, -np.inf)
+    return out
+
+
+def freeze_rule(p, bi, ri, target, legal, alive) -> np.ndarray:
+    """The freeze rule: robots move in ascending id; a move into a cell held by another robot
+    that has not failed, or across the diagonal another robot has just crossed, waits. One pass
+    per robot id, batched over the episodes (a robot appears once per episode, so this is the
+    one-robot-at-a-time rule of :func:`d2m2n.world.reference.simulate_reference`)."""
+    ok = legal.copy()
+    cur = p.copy()  # (B, R, 2) positions as they are updated, robot by robot
+    for i in np.unique(ri):  # ascending
+        k = np.flatnonzero((ri == i) & ok)  # robot i's legal moves, one per episode
+        b = bi[k]
+        u, v = p[b, i], target[k]  # (m, 2)
+        hit = (cur[b] == v[:, None, :]).all(-1)  # (m, R)
+        diag = ((v - u) != 0).all(1)
+        side_a = np.stack([u[:, 0], v[:, 1]], 1)[:, None]  # (m, 1, 2)
+        side_b = np.stack([v[:, 0], u[:, 1]], 1)[:, None]
+        crossed = ((p[b] == side_a).all(-1) & (cur[b] == side_b).all(-1)) | (
+            (p[b] == side_b).all(-1) & (cur[b] == side_a).all(-1)
+        )
+        hit = (hit | (crossed & diag[:, None])) & alive[b]
+        hit[:, i] = False
+        wait = hit.any(1)
+        ok[k[wait]] = False
+        go = k[~wait]
+        cur[bi[go], i] = target[go]
+    return ok

@@ -43,8 +43,10 @@ from d2m2n.world.coordination import (
     RECORD_BYTES,
     WAIT,
     components,
+    freeze_rule,
     pibt,
     resolve_conflicts,
+    resting_scores,
 )
 from d2m2n.world.expert import expert_labels
 from d2m2n.world.grid import ACTIONS, allowed_moves, window_masks
@@ -110,6 +112,7 @@ class SimResult:
     coordination_bytes: float = 0.0  # coordination records a robot sends per robot-step
     fallbacks: int = 0  # moves the physics undid after the coordination (robots out of range)
     horizon: np.ndarray | None = None  # (N,) longest leg budget sum of an episode's robots
+    wall_moves: int = 0  # under a horizon: moves into a wall or off the map, the robot stayed
 
 
 def episode_generators(seed: int, n: int) -> list[np.random.Generator]:
@@ -168,7 +171,7 @@ class World:
         self.present_trace = [np.ones((n, r), bool)] if record_paths else None
         self.neighbour_sum = 0
         self.robot_steps = 0
-        self.blocked = 0
+        self.blocked = self.wall_moves = 0
         self.t = 0
         # bodies: every robot's horizon (its legs' 3 x L budgets), its last arrival on its
         # final goal, and the coordination's priorities (steps away from the current goal plus
@@ -279,11 +282,14 @@ class World:
             legal = self.moves[ei, pr, pc, ai]
             target = p[bi, ri] + ACTIONS[ai]
             if self.cfg.collisions == "block":
-                legal_move = _block(p, bi, ri, target, legal, alive)
+                legal_move = freeze_rule(p, bi, ri, target, legal, alive)
                 self.blocked += int((legal & ~legal_move).sum())
             else:
                 legal_move = legal
             newp = np.where(legal_move[:, None], target, p[bi, ri])
+        bump = ~legal & bool(self.cfg.horizon)  # POGEMA's rule: into a wall, the robot stays
+        self.wall_moves += int(bump.sum())
+        legal = legal | bump
         self.pos[ei, ri] = newp
         li_leg = lk[leg]
         self.steps[ei[leg], ri[leg], li_leg] += 1
@@ -307,9 +313,7 @@ class World:
             self.present_trace.append(self.status != FAILED)
         self.t += 1
         out = np.zeros((3,) + inp.acting.shape, bool)
-        out[0, bi, ri] = arrived
-        out[1, bi, ri] = ~legal
-        out[2, bi, ri] = timeout & legal
+        out[:, bi, ri] = arrived, ~legal, timeout & legal
         return out[0], out[1], out[2]
 
     def _optimal_taken(self, ei, ri, lk, pr, pc, ai) -> np.ndarray:
@@ -361,15 +365,22 @@ class World:
         legal = np.ones((b, r), bool)
         legal[bb, rr] = self.moves[e[bb], p[bb, rr, 0], p[bb, rr, 1], opt[bb, rr]]
         new = np.where(legal[..., None], new, p)
+        if self.cfg.horizon and not legal.all():  # it stays (POGEMA): who followed it stays too
+            new, _ = resolve_conflicts(p, new, alive, priority)
+            opt = np.where((new == p).all(-1), WAIT, opt)
         self.coordination_seconds += time.perf_counter() - t0
         return new, legal, opt
 
     def _move_resting(self, e, inp, rb, rr, moved_to, legal) -> None:
         """Robots resting on their final goals that were pushed aside: they move (or, into a
-        cell their noisy view showed free but is not, fail); they plan their way back."""
+        cell their noisy view showed free but is not, fail — under a horizon, stay); they plan
+        their way back."""
         ok = legal[rb, rr]
         self.pos[e[rb[ok]], rr[ok]] = moved_to[rb[ok], rr[ok]]
-        self.status[e[rb[~ok]], rr[~ok]] = FAILED
+        if self.cfg.horizon:  # POGEMA's rule: into a wall, the robot stays
+            self.wall_moves += int((~ok).sum())
+        else:
+            self.status[e[rb[~ok]], rr[~ok]] = FAILED
         self.away[e[rb], rr] += 1
 
     def result(self) -> SimResult:
@@ -390,6 +401,7 @@ class World:
             self.coordination_bytes / max(self.robot_steps, 1),
             self.fallbacks,
             self.horizon,
+            self.wall_moves,
         )
 
 
@@ -407,33 +419,6 @@ def check_bodies(sc: Scenarios) -> None:
                 f"episode {ep}: two robots share the {what} {cell}; with collisions blocked "
                 "robots have bodies and need their own"
             )
-
-
-def resting_scores(
-    obs: np.ndarray, window: np.ndarray, pos: np.ndarray, corner_cutting: bool
-) -> np.ndarray:
-    """Option scores ``(B, R, 9)`` of robots resting on their goals: wait, then (if pushed) the
-    moves into cells their own view shows free, in action order."""
-    b, r = pos.shape[:2]
-    h, w = obs.shape[2:]
-    out = np.full((b, r, 9), -np.inf)
-    out[..., WAIT] = 1.0
-    bb, rr = np.meshgrid(np.arange(b), np.arange(r), indexing="ij")
-    tgt = pos[..., None, :] + ACTIONS  # (B, R, 8, 2)
-    inside = (tgt[..., 0] >= 0) & (tgt[..., 0] < h) & (tgt[..., 1] >= 0) & (tgt[..., 1] < w)
-    tr, tc = np.clip(tgt[..., 0], 0, h - 1), np.clip(tgt[..., 1], 0, w - 1)
-
-    def free(rows, cols):
-        return window[bb[..., None], rr[..., None], rows, cols] & (
-            obs[bb[..., None], rr[..., None], rows, cols] == 0
-        )
-
-    ok = inside & free(tr, tc)
-    if not corner_cutting:
-        diag = (ACTIONS[:, 0] != 0) & (ACTIONS[:, 1] != 0)
-        ok &= ~diag | (free(tr, pos[..., None, 1]) & free(pos[..., None, 0], tc))
-    out[..., :8] = np.where(ok, -np.arange(8) * 1e-3, -np.inf)
-    return out
 
 
 def simulate(
@@ -471,30 +456,3 @@ def agent_choice(agent: Agent, cfg: WorldConfig):
     if cfg.coordinating and hasattr(agent, "scores"):
         return agent.scores
     return agent.act
-
-
-def _block(p, bi, ri, target, legal, alive) -> np.ndarray:
-    """The freeze rule: robots move in ascending id; a move into a cell held by another robot
-    that has not failed, or across the diagonal another robot has just crossed, waits. One pass
-    per robot id, batched over the episodes (a robot appears once per episode, so this is the
-    one-robot-at-a-time rule of :func:`simulate_reference`)."""
-    ok = legal.copy()
-    cur = p.copy()  # (B, R, 2) positions as they are updated, robot by robot
-    for i in np.unique(ri):  # ascending
-        k = np.flatnonzero((ri == i) & ok)  # robot i's legal moves, one per episode
-        b = bi[k]
-        u, v = p[b, i], target[k]  # (m, 2)
-        hit = (cur[b] == v[:, None, :]).all(-1)  # (m, R)
-        diag = ((v - u) != 0).all(1)
-        side_a = np.stack([u[:, 0], v[:, 1]], 1)[:, None]  # (m, 1, 2)
-        side_b = np.stack([v[:, 0], u[:, 1]], 1)[:, None]
-        crossed = ((p[b] == side_a).all(-1) & (cur[b] == side_b).all(-1)) | (
-            (p[b] == side_b).all(-1) & (cur[b] == side_a).all(-1)
-        )
-        hit = (hit | (crossed & diag[:, None])) & alive[b]
-        hit[:, i] = False
-        wait = hit.any(1)
-        ok[k[wait]] = False
-        go = k[~wait]
-        cur[bi[go], i] = target[go]
-    return ok
