@@ -13,7 +13,7 @@ from d2m2n.world.expert import (
     optimal_set,
     reachable,
 )
-from d2m2n.world.grid import ACTIONS
+from d2m2n.world.grid import ACTIONS, DIAGONAL, NO_DIAGONALS, allowed_moves
 
 
 def _agree(grids, goals, cc):
@@ -39,7 +39,7 @@ def maps_and_goals(draw):
     grids = (rng.random((n, h, w)) < density).astype(np.uint8)
     goals = np.stack([rng.integers(0, h, n), rng.integers(0, w, n)], 1)
     grids[np.arange(n), goals[:, 0], goals[:, 1]] = 0
-    return grids, goals, draw(st.booleans())
+    return grids, goals, draw(st.sampled_from([True, False, NO_DIAGONALS]))
 
 
 @pytest.mark.slow
@@ -64,7 +64,7 @@ def test_reachable_agrees_with_the_reference_distances(case, seed):
     np.testing.assert_array_equal(reachable(grids, goals, starts, cc), want)
 
 
-@pytest.mark.parametrize("cc", [True, False])
+@pytest.mark.parametrize("cc", [True, False, NO_DIAGONALS])
 def test_floorplans_and_tetrominoes(cc):
     rng = np.random.default_rng(1)
     for ds in ("simple", "complex"):
@@ -107,6 +107,18 @@ def test_corner_cutting_changes_distances():
     on = _agree(g, np.array([[1, 1]]), True)
     off = _agree(g, np.array([[1, 1]]), False)
     assert on.dist[0, 0, 0] == 1 and off.dist[0, 0, 0] == -1
+
+
+def test_four_moves_give_manhattan_distances_and_no_diagonal_is_ever_optimal():
+    g = np.zeros((1, 6, 7), np.uint8)
+    lab = _agree(g, np.array([[5, 6]]), NO_DIAGONALS)
+    rows, cols = np.mgrid[:6, :7]
+    assert (lab.dist[0] == (5 - rows) + (6 - cols)).all()
+    bits = np.uint8(sum(1 << int(a) for a in np.flatnonzero(DIAGONAL)))
+    assert not (lab.optimal & bits).any()
+    assert not allowed_moves(g, NO_DIAGONALS)[..., DIAGONAL].any()
+    corner = np.array([[[0, 1], [1, 0]]], np.uint8)  # joined by a diagonal only
+    assert _agree(corner, np.array([[1, 1]]), NO_DIAGONALS).dist[0, 0, 0] == -1
 
 
 def test_optimal_actions_decrease_distance():

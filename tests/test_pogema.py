@@ -129,3 +129,29 @@ def test_the_horizon_metrics_are_pogemas_in_the_simulator_and_in_check_paths(tmp
     assert 0 < res["isr"] < 1  # robots on and off their goals: the horizon cost is exercised
     rep = check_paths(pos, present, sc, horizon=horizon)
     assert rep.ok and rep.metrics["per_episode"] == res["per_episode"]
+
+
+def test_four_moves_through_the_world_the_expert_and_check_paths(tmp_path):
+    from dataclasses import replace
+
+    from d2m2n.evaluation import evaluate
+    from d2m2n.world.paths import check_paths, load_paths
+
+    sc = pogema_scenarios(*suite_files("random"), 8)
+    sc = replace(sc, grids=sc.grids[:3], starts=sc.starts[:3], goals=sc.goals[:3])
+    paths = tmp_path / "p.npz"
+    res = evaluate(sc, collisions="block", horizon=128, moves=4, paths=str(paths))
+    pos, present, meta = load_paths(paths)
+    steps = np.abs(np.diff(pos, axis=2)).sum(-1)
+    assert steps.max() == 1 and meta["world"]["moves"] == 4  # never a diagonal
+    assert res["csr"] == 1.0 and res["wall_moves"] == 0
+    assert check_paths(pos, present, sc, corner_cutting="no-diagonals", horizon=128).ok
+    cut, h, w = pos.copy(), *sc.grids.shape[1:]
+    for t in np.flatnonzero(steps[0, 0]):  # robot 0's moves: make one diagonal into a free cell
+        move = pos[0, 0, t + 1] - pos[0, 0, t]
+        r, c = pos[0, 0, t] + move + move[::-1]
+        if 0 <= r < h and 0 <= c < w and not sc.grids[0, r, c]:
+            cut[0, 0, t + 1] = r, c
+            break
+    rep = check_paths(cut, present, sc, corner_cutting="no-diagonals", horizon=128)
+    assert (0, t + 1, "moves diagonally (four moves)", 0) in rep.violations

@@ -12,6 +12,7 @@ from d2m2n.agents.make import make_agent
 from d2m2n.configs import flag
 from d2m2n.configs.evaluate import EvaluateConfig
 from d2m2n.errors import D2M2NError
+from d2m2n.world.grid import corner_rule
 from d2m2n.world.paths import team_metrics
 from d2m2n.world.rollout import RolloutResult, rollout_full_observability
 from d2m2n.world.scenarios import Scenarios, validate
@@ -84,7 +85,7 @@ def evaluate(
     t0 = time.perf_counter()
     extra: dict = {}
     if cfg.full_observability:
-        res = rollout_full_observability(sc, policy, world.corner_cutting, deadlock=True)
+        res = rollout_full_observability(sc, policy, world.move_rule, deadlock=True)
     else:
         res = simulate(sc, policy, world, cfg.seed, record_paths=cfg.paths is not None)
         extra = _world_metrics(res, policy, world, cfg.messages)
@@ -114,8 +115,8 @@ def _check_scenarios(sc: Scenarios, cfg: EvaluateConfig, world: WorldConfig) -> 
         from d2m2n.world.sim import check_bodies
 
         check_bodies(sc)
-    if world.corner_cutting != bool(sc.meta.get("corner_cutting", True)):
-        validate(sc, "scenarios", world.corner_cutting)  # every leg reachable under this rule
+    if world.move_rule != corner_rule(sc.meta.get("corner_cutting", True)):
+        validate(sc, "scenarios", world.move_rule)  # every leg reachable under this rule
 
 
 def _agent_options(sc: Scenarios, cfg: EvaluateConfig, world: WorldConfig) -> dict:
@@ -145,7 +146,7 @@ def _agent_options(sc: Scenarios, cfg: EvaluateConfig, world: WorldConfig) -> di
             )
         extra["messages"] = cfg.messages
     return {
-        "corner_cutting": world.corner_cutting,
+        "corner_cutting": world.move_rule,
         "checkpoint": cfg.checkpoint,
         "vin_scope": cfg.vin_scope,
         "dataset": dataset,
@@ -203,6 +204,7 @@ def _settings(sc: Scenarios, cfg: EvaluateConfig, world: WorldConfig, policy) ->
         "noise": world.noise,
         "seed": cfg.seed,
         "corner_cutting": world.corner_cutting,
+        "moves": world.moves,
         "scenario_meta": sc.meta,
         "checkpoint": str(getattr(policy, "path", "")) or None,
         "memory": str(getattr(policy, "memory_path", "")) or None,

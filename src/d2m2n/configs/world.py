@@ -44,6 +44,12 @@ class WorldConfig:
         "under a --horizon, pibt under the 3 x L budgets: where each brings more teams home).",
     )
 
+    moves: int = option(
+        8,
+        "8: eight moves and wait; 4: four moves and wait, no diagonal (POGEMA's actions; the "
+        "expert, the Oracles and the BFS agents plan them, a VIN or MAGAT choosing a diagonal "
+        "moves into a wall).",
+    )
     horizon: int = option(
         0,
         "0: each leg has 3 × L steps (the SPL rule; a robot out of steps fails). N > 0: the MAPF "
@@ -53,6 +59,8 @@ class WorldConfig:
 
     def check(self) -> None:
         check_fov(self.fov)
+        if self.moves not in (4, 8):
+            raise D2M2NError(f"moves must be 4 or 8, got {self.moves}")
         if self.horizon < 0:
             raise D2M2NError(f"horizon must be >= 0 (0: the 3 x L budgets), got {self.horizon}")
         if self.comm_range < 0:
@@ -65,6 +73,12 @@ class WorldConfig:
             raise D2M2NError(
                 f"coordination must be one of {', '.join(COORDINATION)}, got {self.coordination!r}"
             )
+
+    @property
+    def move_rule(self) -> bool | str:
+        """The corner rule every move, BFS and check follows: ``corner_cutting``, or with four
+        moves ``"no-diagonals"`` (:data:`d2m2n.world.grid.NO_DIAGONALS`)."""
+        return "no-diagonals" if self.moves == 4 else self.corner_cutting
 
     @property
     def coordinating(self) -> bool:

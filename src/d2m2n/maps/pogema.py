@@ -17,6 +17,7 @@ import numpy as np
 
 from d2m2n.configs import flag
 from d2m2n.errors import D2M2NError
+from d2m2n.world.grid import NO_DIAGONALS
 from d2m2n.world.scenarios import Scenarios, validate
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "pogema"
@@ -126,8 +127,9 @@ def pogema_scenarios(
         "shapes": [list(g.shape) for _, g in chosen],
         "robots": agents,
         "goals": 1,
+        "corner_cutting": NO_DIAGONALS,  # POGEMA's four moves: run with --moves 4
         "version": __version__,
     }
     sc = Scenarios(padded, np.stack(starts), np.stack(goals), meta)
-    validate(sc, str(config))
+    validate(sc, str(config), NO_DIAGONALS)
     return sc

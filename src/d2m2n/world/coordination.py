@@ -39,7 +39,7 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 
-from d2m2n.world.grid import ACTIONS
+from d2m2n.world.grid import ACTIONS, DIAGONAL, NO_DIAGONALS
 
 WAIT = 8
 """Index of "wait" among a robot's nine options (after the eight moves)."""
@@ -335,7 +335,9 @@ def distance_scores(
     inside = (tgt[..., 0] >= 0) & (tgt[..., 0] < h) & (tgt[..., 1] >= 0) & (tgt[..., 1] < w)
     tr, tc = np.clip(tgt[..., 0], 0, h - 1), np.clip(tgt[..., 1], 0, w - 1)
     free = inside & (maps[kk[:, None], tr, tc] == 0)
-    if not corner_cutting:
+    if corner_cutting == NO_DIAGONALS:
+        free &= ~DIAGONAL[None]
+    elif not corner_cutting:
         diag = (ACTIONS[:, 0] != 0) & (ACTIONS[:, 1] != 0)
         r0 = np.clip(pos[:, None, 0] + ACTIONS[None, :, 0], 0, h - 1)
         c0 = np.clip(pos[:, None, 1] + ACTIONS[None, :, 1], 0, w - 1)
@@ -377,7 +379,9 @@ def resting_scores(
         )
 
     ok = inside & free(tr, tc)
-    if not corner_cutting:
+    if corner_cutting == NO_DIAGONALS:
+        ok &= ~DIAGONAL
+    elif not corner_cutting:
         diag = (ACTIONS[:, 0] != 0) & (ACTIONS[:, 1] != 0)
         ok &= ~diag | (free(tr, pos[..., None, 1]) & free(pos[..., None, 0], tc))
     out[..., :8] = np.where(ok, -np.arange(8) * 1e-3, -np.inf)

@@ -27,7 +27,7 @@ import scipy.sparse
 import scipy.sparse.csgraph
 
 from d2m2n.errors import D2M2NError
-from d2m2n.world.grid import ACTIONS, NUM_ACTIONS, allowed_moves, move_allowed
+from d2m2n.world.grid import ACTIONS, NO_DIAGONALS, NUM_ACTIONS, allowed_moves, move_allowed
 
 UNREACHABLE = -1
 
@@ -129,7 +129,9 @@ def _allowed(free: np.ndarray, corner_cutting: bool) -> list[np.ndarray]:
     free: it is in the frontier). With corner cutting every move from a free cell is fine."""
     allow = []
     for dr, dc in ACTIONS:
-        if not corner_cutting and dr != 0 and dc != 0:
+        if corner_cutting == NO_DIAGONALS and dr != 0 and dc != 0:
+            allow.append(np.zeros_like(free))
+        elif not corner_cutting and dr != 0 and dc != 0:
             allow.append(free & _shift(free, int(dr), 0) & _shift(free, 0, int(dc)))
         else:
             allow.append(free)
@@ -148,7 +150,8 @@ def reachable(
     starts = np.asarray(starts, np.int64)
     b = np.arange(grids.shape[0])
     structure = np.zeros((3, 3, 3), bool)  # no link between the maps of the batch
-    structure[1] = True if corner_cutting else [[0, 1, 0], [1, 1, 1], [0, 1, 0]]
+    cut = corner_cutting != NO_DIAGONALS and corner_cutting
+    structure[1] = True if cut else [[0, 1, 0], [1, 1, 1], [0, 1, 0]]
     labels, _ = scipy.ndimage.label(grids == 0, structure)
     at_start = labels[b, starts[:, 0], starts[:, 1]]
     same = (starts == goals).all(1)

@@ -9,7 +9,9 @@
 Corner cutting: by default a diagonal move into a free cell is allowed even between two occupied
 orthogonal neighbours (as in the authors' code). With ``corner_cutting=False`` a diagonal move is
 allowed only when *both* orthogonal cells it passes are free (the MovingAI convention); such a move
-counts as moving into an obstacle. The expert, every agent and the rollout checker use this one rule.
+counts as moving into an obstacle. With ``corner_cutting=NO_DIAGONALS`` (``--moves 4``) there is
+no diagonal move at all: four moves and wait, POGEMA's actions. The expert, every agent and the
+rollout checker use this one rule.
 
 A robot sees the ``F × F`` window around itself (``F = 2Z + 1`` odd, :func:`window_masks`); the
 exact belief of a team is the OR of what each robot saw and heard (:func:`share_beliefs`).
@@ -26,6 +28,14 @@ ACTIONS = np.array(
 )  # (8, 2) (drow, dcol)
 ACTION_NAMES = ("N", "S", "E", "W", "NE", "NW", "SE", "SW")
 NUM_ACTIONS = 8
+DIAGONAL = (ACTIONS[:, 0] != 0) & (ACTIONS[:, 1] != 0)  # (8,) bool: actions 4-7
+NO_DIAGONALS = "no-diagonals"
+"""The corner rule of four moves and wait (``--moves 4``): every diagonal move is illegal."""
+
+
+def corner_rule(value) -> bool | str:
+    """A corner rule as read from a file or a config: ``NO_DIAGONALS``, else a bool."""
+    return NO_DIAGONALS if value == NO_DIAGONALS else bool(value)
 
 
 def is_free(grid: np.ndarray, r: int, c: int) -> bool:
@@ -37,7 +47,7 @@ def is_free(grid: np.ndarray, r: int, c: int) -> bool:
 def move_allowed(grid: np.ndarray, r: int, c: int, a: int, corner_cutting: bool = True) -> bool:
     """True when the robot at ``(r, c)`` may take action ``a`` (plain one-cell reference)."""
     dr, dc = (int(x) for x in ACTIONS[a])
-    if not is_free(grid, r + dr, c + dc):
+    if not is_free(grid, r + dr, c + dc) or (corner_cutting == NO_DIAGONALS and dr and dc):
         return False
     if not corner_cutting and dr != 0 and dc != 0:
         return is_free(grid, r + dr, c) and is_free(grid, r, c + dc)
@@ -63,7 +73,9 @@ def allowed_moves(grids: np.ndarray, corner_cutting: bool = True) -> np.ndarray:
     out = np.empty(grids.shape + (NUM_ACTIONS,), dtype=bool)
     for a, (dr, dc) in enumerate(ACTIONS):
         ok = shifted(dr, dc)
-        if not corner_cutting and dr != 0 and dc != 0:
+        if corner_cutting == NO_DIAGONALS and dr != 0 and dc != 0:
+            ok = np.zeros_like(ok)
+        elif not corner_cutting and dr != 0 and dc != 0:
             ok = ok & shifted(dr, 0) & shifted(0, dc)
         out[..., a] = ok
     return out

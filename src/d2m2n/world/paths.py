@@ -31,7 +31,7 @@ from d2m2n.configs.evaluate import CheckPathsConfig
 from d2m2n.errors import D2M2NError, Failed
 from d2m2n.io import atomic_save, atomic_write_json
 from d2m2n.world.coordination import conflicts
-from d2m2n.world.grid import move_allowed
+from d2m2n.world.grid import NO_DIAGONALS, move_allowed
 from d2m2n.world.scenarios import Scenarios, leg_lengths, load_scenarios
 
 
@@ -129,6 +129,8 @@ def check_paths(
                     rep.violations.append((e, t + 1, "on an obstacle or off the map", i))
                 elif max(abs(dr), abs(dc)) > 1:
                     rep.violations.append((e, t + 1, "jumps", i))
+                elif corner_cutting == NO_DIAGONALS and dr and dc:
+                    rep.violations.append((e, t + 1, "moves diagonally (four moves)", i))
                 elif (dr, dc) != (0, 0) and not move_allowed(
                     grid, int(r0), int(c0), _action(dr, dc), corner_cutting
                 ):
@@ -228,7 +230,8 @@ def command(scenarios: Path, cfg: CheckPathsConfig, json_out: Path | None) -> st
     broken."""
     pos, present, meta = load_paths(Path(cfg.paths))
     world = meta.get("world", {})
-    cc = cfg.corner_cutting and world.get("corner_cutting", True)
+    rule = NO_DIAGONALS if world.get("moves", 8) == 4 else world.get("corner_cutting", True)
+    cc = rule if rule == NO_DIAGONALS else cfg.corner_cutting and rule
     rep = check_paths(
         pos, present, load_scenarios(scenarios), cfg.bodies, cc, world.get("horizon", 0)
     )

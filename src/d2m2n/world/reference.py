@@ -84,10 +84,10 @@ def simulate_reference(
     for the SPL rule and the PIBT and freeze coordinations (the search over joint moves and
     the MAPF horizon are tested on their own)."""
     cfg.check()
-    if cfg.horizon or cfg.searching:
+    if cfg.horizon or cfg.searching or cfg.moves != 8:
         raise D2M2NError(
-            "the reference simulator runs the 3 x L budgets with --coordination pibt, "
-            "pibt-central or none"
+            "the reference simulator runs the 3 x L budgets, eight moves, with --coordination "
+            "pibt, pibt-central or none"
         )
     if cfg.collisions == "block":
         check_bodies(sc)

@@ -24,6 +24,7 @@ import numpy as np
 from d2m2n.errors import D2M2NError
 from d2m2n.io import atomic_save
 from d2m2n.world.expert import expert_labels
+from d2m2n.world.grid import corner_rule
 
 MAX_SIDE = 4096  # larger maps are refused (a scenario is a grid a robot plans on, not a raster)
 MAX_BYTES = 4 << 30  # refuse files that would unpack to more than this
@@ -113,7 +114,7 @@ def load_scenarios(path: str | os.PathLike, corner_cutting: bool | None = None) 
             raise D2M2NError(f"{name}: '{key}' must hold integers, got dtype {arr.dtype}")
     sc = Scenarios(grids, starts, goals, meta)
     if corner_cutting is None:
-        corner_cutting = bool(meta.get("corner_cutting", True))
+        corner_cutting = corner_rule(meta.get("corner_cutting", True))
     validate(sc, name, corner_cutting)
     return Scenarios(grids.astype(np.uint8), starts.astype(np.int64), goals.astype(np.int64), meta)
 

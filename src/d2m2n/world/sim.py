@@ -154,11 +154,11 @@ class World:
         h, w = sc.grids.shape[1:]
         self.n, self.r, self.g, self.h, self.w = n, r, g, h, w
         self.rngs = episode_generators(seed, n)
-        self.length = leg_lengths(sc, cfg.corner_cutting)  # (N, R, G)
+        self.length = leg_lengths(sc, cfg.move_rule)  # (N, R, G)
         self.optimal = expert_labels(
-            np.repeat(sc.grids, r * g, axis=0), sc.goals.reshape(-1, 2), cfg.corner_cutting
+            np.repeat(sc.grids, r * g, axis=0), sc.goals.reshape(-1, 2), cfg.move_rule
         ).optimal.reshape(n, r, g, h, w)
-        self.moves = allowed_moves(sc.grids, cfg.corner_cutting)  # (N, H, W, 8)
+        self.moves = allowed_moves(sc.grids, cfg.move_rule)  # (N, H, W, 8)
         self.pos = sc.starts.copy()  # (N, R, 2)
         self.home = sc.goals[:, :, -1].copy()  # (N, R, 2) final goals
         self.leg = np.zeros((n, r), np.int64)
@@ -187,9 +187,7 @@ class World:
         self.coordination_seconds = 0.0  # wall time of the coordination (d2m2n bench coordination)
         self.coordination_log: list | None = None  # a list: every PIBT call's inputs go there
         self.search = (
-            ComponentSearch(n, r, (h, w), cfg.corner_cutting, NODE_BUDGET)
-            if cfg.searching
-            else None
+            ComponentSearch(n, r, (h, w), cfg.move_rule, NODE_BUDGET) if cfg.searching else None
         )
         self._last: StepInput | None = None
 
@@ -335,7 +333,7 @@ class World:
             prefs[..., WAIT] = 0.0
         else:
             prefs[:] = scores
-        prefs[~acting] = resting_scores(inp.obs, inp.window, p, self.cfg.corner_cutting)[~acting]
+        prefs[~acting] = resting_scores(inp.obs, inp.window, p, self.cfg.move_rule)[~acting]
         priority = self.away[e] + self.tie[e]
         if self.cfg.central:
             group = np.where(alive, np.arange(b)[:, None], -1)
