@@ -155,3 +155,39 @@ def test_four_moves_through_the_world_the_expert_and_check_paths(tmp_path):
             break
     rep = check_paths(cut, present, sc, corner_cutting="no-diagonals", horizon=128)
     assert (0, t + 1, "moves diagonally (four moves)", 0) in rep.violations
+
+
+def _subset(sc, n: int):
+    from dataclasses import replace
+
+    meta = {k: (v[:n] if k in ("scenarios", "maps", "shapes") else v) for k, v in sc.meta.items()}
+    return replace(sc, grids=sc.grids[:n], starts=sc.starts[:n], goals=sc.goals[:n], meta=meta)
+
+
+@pytest.mark.slow
+def test_pogema_itself_replays_our_runs_and_agrees_and_catches_a_wrong_one(tmp_path):
+    """scripts/pogema-referee.sh: POGEMA 1.4.0, in its own environment, replays every episode
+    step by step (positions) and recomputes CSR, ISR, SoC and makespan; a tampered file fails."""
+    import subprocess
+    from pathlib import Path
+
+    from d2m2n.evaluation import evaluate
+    from d2m2n.world.paths import load_paths, save_paths
+    from d2m2n.world.scenarios import save_scenarios
+
+    root = Path(__file__).resolve().parents[1]
+    sc = _subset(pogema_scenarios(*suite_files("mazes"), 24), 6)
+    scen, paths = tmp_path / "s.npz", tmp_path / "p.npz"
+    save_scenarios(scen, sc)
+    evaluate(sc, collisions="block", horizon=48, moves=4, paths=str(paths))
+    referee = ["bash", str(root / "scripts" / "pogema-referee.sh")]
+    run = subprocess.run([*referee, str(paths), str(scen), "48"], capture_output=True, text=True)
+    assert run.returncode == 0 and "mismatches 0" in run.stdout, run.stdout + run.stderr
+    pos, present, meta = load_paths(paths)
+    moved = np.flatnonzero((pos[0, 0, 1:] != pos[0, 0, :-1]).any(-1))[0] + 1  # robot 0's 1st move
+    pos[0, 0, moved:] = pos[0, 0, moved - 1]  # it waits instead: POGEMA moves it, we did not
+    save_paths(tmp_path / "bad.npz", pos, present, meta)
+    bad = subprocess.run(
+        [*referee, str(tmp_path / "bad.npz"), str(scen), "48"], capture_output=True, text=True
+    )
+    assert bad.returncode == 1 and "episode 0: step" in bad.stdout, bad.stdout

@@ -98,6 +98,8 @@ def evaluate(
             "seed": cfg.seed,
             "version": __version__,
         }
+        if "per_episode" in extra:  # under a horizon: each episode's CSR, ISR, SoC, makespan
+            meta["per_episode"] = extra["per_episode"]
         save_paths(cfg.paths, res.paths, res.present, meta)
     out = summarize(sc, res)
     out.update(extra)

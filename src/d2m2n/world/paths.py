@@ -183,9 +183,11 @@ def path_metrics(
             if leg < g and not failed:
                 taken[e, i, leg] = t1 - 1 - start
             home = tuple(sc.goals[e, i, -1])
-            if success[e, i].all() and present[e, i, -1] and tuple(positions[e, i, -1]) == home:
-                on_goal[e, i] = True
-                t = t1 - 1
+            if not success[e, i].all() or not present[e, i, -1]:
+                continue
+            on_goal[e, i] = tuple(positions[e, i, -1]) == home
+            t = t1 - 1 if on_goal[e, i] else t1 - 2  # pushed off at the last step: POGEMA's cost
+            if on_goal[e, i] or (t >= start and tuple(positions[e, i, t]) == home):
                 while t > start and tuple(positions[e, i, t - 1]) == home:
                     t -= 1
                 cost[e, i] = t
@@ -202,12 +204,13 @@ def team_metrics(on_goal: np.ndarray, goal_time: np.ndarray, horizon: int = 0) -
     CSR: the share of episodes with every robot on its goal at the end; ISR: the share of robots
     on their goals at the end. Under the budgets (``horizon`` 0) the sum of costs and makespan
     are means over the solved episodes. Under a horizon they are POGEMA's: a robot's cost is its
-    last arrival step, the horizon for a robot not on its goal at the end, and the means run over
-    every episode; the per-episode values are under ``per_episode``."""
+    last arrival step (``goal_time``, kept too for a robot pushed off at the very last step, as
+    POGEMA's wrapper keeps it), else the horizon, and the means run over every episode; the
+    per-episode values are under ``per_episode``."""
     solved = on_goal.all(1)
     out = {"csr": float(solved.mean()), "isr": float(on_goal.mean())}
     if horizon:
-        cost = np.where(on_goal, goal_time, horizon)
+        cost = np.where(goal_time >= 0, goal_time, horizon)
         soc, span = cost.sum(1), cost.max(1)
         each = {"csr": solved.astype(float), "isr": on_goal.mean(1), "sum_of_costs": soc}
         return out | {

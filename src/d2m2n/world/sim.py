@@ -107,7 +107,8 @@ class SimResult:
     paths: np.ndarray | None = None  # (N, R, T+1, 2) positions per step, if recorded
     blocked: int = 0  # moves that waited or gave way to another robot (collisions="block")
     on_goal: np.ndarray | None = None  # (N, R) bool: finished and on its final goal at the end
-    goal_time: np.ndarray | None = None  # (N, R): step of its last arrival there (-1: not there)
+    goal_time: np.ndarray | None = None  # (N, R): step of its last arrival there, also if pushed
+    # off at the last step (POGEMA's cost); -1: not there at the end nor just before
     present: np.ndarray | None = None  # (N, R, T+1) bool: on the map (not failed), if recorded
     coordination_bytes: float = 0.0  # coordination records a robot sends per robot-step
     fallbacks: int = 0  # moves the physics undid after the coordination (robots out of range)
@@ -180,6 +181,7 @@ class World:
             np.full(n, cfg.horizon, np.int64) if cfg.horizon else (3 * self.length).sum(-1).max(-1)
         )  # (N,)
         self.home_at = np.full((n, r), -1, np.int64)
+        self.was_home = np.zeros((n, r), bool)  # on its final goal before the last step
         self.away = np.zeros((n, r), np.int64)
         self.tie = np.random.default_rng([seed, TIE_STREAM]).random((n, r))
         self.coordination_bytes = 0
@@ -251,6 +253,7 @@ class World:
             raise RuntimeError("World.step() before World.observe()")
         self._last = None
         e, p, goal, alive = inp.episodes, inp.pos, inp.goal, inp.alive
+        self.was_home[e] = (self.status[e] == FINISHED) & (p == self.home[e]).all(-1)
         a = np.asarray(actions)
         scores = a.astype(np.float64) if a.ndim == 3 else None
         top = scores[..., :8].argmax(-1) if scores is not None else np.clip(a, 0, 7)
@@ -394,7 +397,7 @@ class World:
             np.stack(self.trace, 2) if self.trace is not None else None,
             self.blocked,
             on_home,
-            np.where(on_home, self.home_at, -1),
+            np.where(on_home | self.was_home, self.home_at, -1),
             np.stack(self.present_trace, 2) if self.present_trace is not None else None,
             self.coordination_bytes / max(self.robot_steps, 1),
             self.fallbacks,
