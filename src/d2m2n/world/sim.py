@@ -248,10 +248,9 @@ class World:
         Returns ``(arrived, crashed, timed_out)``, each ``(B, R)`` bool: on this step a robot
         reached its current goal / moved into an obstacle / ran out of steps on its leg.
         """
-        inp = self._last
+        inp, self._last = self._last, None
         if inp is None:
             raise RuntimeError("World.step() before World.observe()")
-        self._last = None
         e, p, goal, alive = inp.episodes, inp.pos, inp.goal, inp.alive
         self.was_home[e] = (self.status[e] == FINISHED) & (p == self.home[e]).all(-1)
         a = np.asarray(actions)
