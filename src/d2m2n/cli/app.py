@@ -185,6 +185,7 @@ for _name, _cfg, *_opts in (
     ("e7", x.E7Config),
     ("e8", x.E8Config, QUICK, *SWEEP),
     ("mapf", x.MapfConfig, QUICK, *SWEEP),
+    ("pogema", x.PogemaConfig, QUICK, *SWEEP),
     ("messages", x.MessagesConfig, *SWEEP),
 ):
     multi = {"pre": (_name,), "doc": MULTI[_name]} if _name in MULTI else {}

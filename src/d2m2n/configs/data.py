@@ -84,6 +84,11 @@ class GenerateConfig:
     )
     maps: str | None = option(None, "pogema: the suite's maps.yaml.")
     scenarios: str | None = option(None, "pogema: the MAPF config whose scenarios to read.")
+    pad: int = option(
+        0,
+        "pogema: pad every map with walls to a square of this side (0: to the largest map's "
+        "shape); 24 fits the shipped 24x24 memory and VIN.",
+    )
 
     def check(self) -> None:
         check_choice(self.dataset, DATASETS, "dataset")
@@ -102,6 +107,8 @@ class GenerateConfig:
             raise D2M2NError("pogema needs --suite NAME, or --maps FILE and --scenarios FILE")
         if self.dataset != "pogema" and (self.suite or self.maps or self.scenarios):
             raise D2M2NError("--suite, --maps and --scenarios are for pogema")
+        if self.pad < 0 or (self.pad and self.dataset != "pogema"):
+            raise D2M2NError("--pad is for pogema, a side >= 0")
 
 
 @dataclass(frozen=True)

@@ -270,6 +270,72 @@ class MessagesConfig:
         check_choice(self.style, STYLES, "style")
 
 
+POGEMA_AGENTS = ("expert", "d2m2n", "d2m2n-bfs", "oracle")
+"""The agents of the POGEMA experiment: the expert reads the map (the published methods'
+information), the others build it from their views (ours)."""
+
+
+@dataclass(frozen=True)
+class PogemaConfig:
+    """POGEMA's benchmark: its Random and Mazes instances, four moves, 128 steps, CSR / ISR /
+    SoC beside the published LaCAM, SCRIMP, DCC and MAMBA, each episode replayed in POGEMA."""
+
+    suites: tuple[str, ...] = option(("mazes", "random"), "POGEMA suites (mazes, random).")
+    teams: tuple[int, ...] = option(
+        (8, 16, 24, 32, 48, 64), "Agents an instance (its first k starts and targets)."
+    )
+    instances: int = option(128, "Instances a suite (its first N of 128).")
+    agents: tuple[str, ...] = option(
+        POGEMA_AGENTS,
+        "expert (map known, the default coordination), d2m2n, d2m2n-bfs, oracle (map unknown); "
+        "each map-unknown agent runs at every --fovs and --ranges.",
+    )
+    fovs: tuple[int, ...] = option(
+        (11, 7), "Views of the map-unknown agents (11: POGEMA's radius 5)."
+    )
+    ranges: tuple[int, ...] = option((8, 0), "Communication ranges of the map-unknown agents.")
+    horizon: int = option(128, "Steps an episode (POGEMA's max_episode_steps).")
+    referee: bool = option(
+        True, "Replay every episode in POGEMA 1.4.0 (its own environment, built once)."
+    )
+    astar: bool = option(
+        True,
+        "Run POGEMA's BatchAStarAgent on the same instances at each view (in that environment).",
+    )
+
+    QUICK: ClassVar[dict] = {
+        "suites": ("mazes",),
+        "teams": (8, 16, 24),
+        "instances": 32,
+        "agents": ("expert", "d2m2n-bfs"),
+        "fovs": (11,),
+        "ranges": (8,),
+    }
+
+    def check(self) -> None:
+        for s in self.suites:
+            check_choice(s, ("mazes", "random"), "POGEMA suite")
+        for a in self.agents:
+            check_choice(a, POGEMA_AGENTS, "POGEMA agent")
+        if not self.teams or min(self.teams) < 1 or max(self.teams) > 64:
+            raise D2M2NError("POGEMA: every --teams count in 1..64 (a scenario has 64 agents)")
+        if not 1 <= self.instances <= 128 or self.horizon < 1:
+            raise D2M2NError("POGEMA: --instances in 1..128, --horizon >= 1")
+        if any(f < 3 or f % 2 == 0 for f in self.fovs) or any(r < 0 for r in self.ranges):
+            raise D2M2NError("POGEMA: every --fovs odd and >= 3, every --ranges >= 0")
+
+    def command(self, out: Path) -> str:
+        """The command that runs (or resumes) this experiment into ``out``."""
+        join = lambda xs: ",".join(map(str, xs))  # noqa: E731
+        return (
+            f"d2m2n experiment pogema --out {out} --suites {join(self.suites)} --teams "
+            f"{join(self.teams)} --instances {self.instances} --agents {join(self.agents)} "
+            f"--fovs {join(self.fovs)} --ranges {join(self.ranges)} --horizon {self.horizon}"
+            + ("" if self.referee else " --no-referee")
+            + ("" if self.astar else " --no-astar")
+        )
+
+
 @dataclass(frozen=True)
 class ReproduceConfig:
     """Run E1-E8 and write report.md with every number beside the paper's (reruns skip done ones).

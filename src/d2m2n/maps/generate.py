@@ -71,7 +71,7 @@ def make(cfg: GenerateConfig) -> Scenarios:
         from d2m2n.maps.pogema import pogema_scenarios, suite_files
 
         files = suite_files(cfg.suite) if cfg.suite else (cfg.maps, cfg.scenarios)
-        return pogema_scenarios(*files, cfg.robots, source=cfg.suite or "")
+        return pogema_scenarios(*files, cfg.robots, source=cfg.suite or "", side=cfg.pad)
     if cfg.dataset not in ("movingai", "mapf"):
         args = (cfg.episodes, cfg.robots, cfg.goals, cfg.seed, cfg.corner_cutting)
         size = cfg.size if cfg.width is None else (cfg.size, cfg.width)

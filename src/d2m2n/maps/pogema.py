@@ -75,15 +75,21 @@ def read_instances(path: str | os.PathLike) -> dict[str, dict]:
 
 
 def pogema_scenarios(
-    maps: str | os.PathLike, config: str | os.PathLike, agents: int, source: str = ""
+    maps: str | os.PathLike,
+    config: str | os.PathLike,
+    agents: int,
+    source: str = "",
+    side: int = 0,
+    first: int = 0,
 ) -> Scenarios:
     """One ``agents``-robot episode per scenario of ``config`` on its map of ``maps``: the first
-    ``agents`` starts and targets, maps padded with walls to the largest shape."""
+    ``agents`` starts and targets, maps padded with walls to the largest shape, or to a
+    ``side`` × ``side`` square; ``first``: the first that many scenarios only (0: all)."""
     if agents < 1:
         raise D2M2NError(f"{flag('robots')} (--agents) must be >= 1, got {agents}")
     grids, instances = read_maps(maps), read_instances(config)
     chosen, starts, goals = [], [], []
-    for name, s in instances.items():
+    for name, s in list(instances.items())[: first or None]:
         if s["map_name"] not in grids:
             raise D2M2NError(
                 f"{config}: scenario {name!r} names map {s['map_name']!r}, not in {maps}"
@@ -112,6 +118,10 @@ def pogema_scenarios(
         goals.append(pair[1][:, None])
     h = max(g.shape[0] for _, g in chosen)
     w = max(g.shape[1] for _, g in chosen)
+    if side:
+        if side < max(h, w):
+            raise D2M2NError(f"--pad {side} is smaller than the largest map, {h}x{w}")
+        h = w = side
     padded = np.ones((len(chosen), h, w), np.uint8)
     for i, (_, g) in enumerate(chosen):
         padded[i, : g.shape[0], : g.shape[1]] = g

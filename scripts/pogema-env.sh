@@ -1,0 +1,13 @@
+#!/usr/bin/env bash
+# The environment POGEMA 1.4.0 runs in (built once, in .pogema-env or $D2M2N_POGEMA_ENV): POGEMA
+# pins old gymnasium / numpy / pydantic, so it never shares the project's. Prints its python.
+#
+#     bash scripts/pogema-env.sh
+set -euo pipefail
+here="$(cd "$(dirname "$0")" && pwd)"
+env="${D2M2N_POGEMA_ENV:-$here/../.pogema-env}"
+if [ ! -x "$env/bin/python" ] || ! "$env/bin/python" -c "import pogema" 2>/dev/null; then
+    python3 -m venv "$env" >&2
+    "$env/bin/pip" install --quiet "pogema==1.4.0" >&2
+fi
+echo "$env/bin/python"
