@@ -29,6 +29,7 @@ COMMANDS = {
     "experiment e8": ["experiments:E8Config", "d2m2n.sweep:SweepConfig"],
     "experiment mapf": ["experiments:MapfConfig", "d2m2n.sweep:SweepConfig"],
     "experiment messages": ["experiments:MessagesConfig", "d2m2n.sweep:SweepConfig"],
+    "experiment pogema": ["experiments:PogemaConfig", "d2m2n.sweep:SweepConfig"],
     "reproduce": ["experiments:ReproduceConfig", "d2m2n.sweep:SweepConfig"],
     "demo": ["experiments:DemoConfig"],
     "bench sim": ["bench:BenchSimConfig"],
@@ -78,6 +79,25 @@ def test_every_shown_default_is_the_default_that_runs(path):
         assert p.default is None or p.default == known[p.name], (path, p.name, p.default)
         if isinstance(p.show_default, str):
             assert p.show_default == _shown(known[p.name]), (path, p.name, p.show_default)
+
+
+@pytest.mark.parametrize("path", COMMANDS)
+def test_every_list_is_parsed_from_the_text_the_command_line_gives(path):
+    """A tuple field (``--teams 8,16``) reaches its config as text, whatever its items' type:
+    the command line must not read ``tuple[int, ...]`` as one integer."""
+    from d2m2n.configs import build
+
+    cmd = _command(path)
+    for cls in _classes(COMMANDS[path]):
+        for f in fields(cls):
+            default = _default(f)
+            if not isinstance(default, tuple) or not default or f.metadata.get("repeated"):
+                continue
+            text = ",".join(map(str, default))
+            flag = "--" + f.name.replace("_", "-")
+            given = cmd.make_context(path, [flag, text]).params[f.name]
+            assert given == text, (path, f.name, given)
+            assert getattr(build(cls, False, **{f.name: given}), f.name) == default
 
 
 def test_build_parses_lists_takes_the_preset_and_checks():

@@ -314,6 +314,11 @@ STALL = 6
 """Steps in a row on which a robot gave way (took an option below its own first) before it asks
 its component to search: PIBT alone until then."""
 
+PUSHED_OFF = 3
+"""Times a robot may leave its goal (pushed off by the robots it makes way for) before it asks
+its component to search: two robots that trade places in a corridor holding both their goals
+never give way six steps in a row, but push each other off again and again."""
+
 
 class ComponentSearch:
     """The search as a coordination rule: each component of the communication graph with a
@@ -334,6 +339,7 @@ class ComponentSearch:
         self.vote = False  # the walls are estimates: a majority of the members decides
         self.gave_way = np.zeros((n, robots), np.int64)  # steps in a row it gave way
         self.stuck = np.zeros((n, robots), bool)
+        self.pushed = np.zeros((n, robots), np.int64)  # times it left its goal
         self.effort = np.ones(n, np.int64)  # budget multiple: doubles after a search that fails
         self.plans: dict[tuple, tuple] = {}
         self.searches = 0  # plans made
@@ -342,12 +348,14 @@ class ComponentSearch:
     def stalled(self, e: np.ndarray) -> np.ndarray:
         return self.stuck[e]
 
-    def record(self, e: np.ndarray, alive: np.ndarray, taken: np.ndarray, first: np.ndarray):
+    def record(self, e, alive, taken, first, pos, goal) -> None:
         """Count the steps in a row on which each robot took an option other than its own
-        first; at :data:`STALL` it is stalled for the rest of the episode."""
+        first, and the times it left its goal (at ``pos``, ``goal`` ``(B, R, 2)``); at
+        :data:`STALL` or :data:`PUSHED_OFF` it is stalled for the rest of the episode."""
         gave = alive & (taken != first)
         self.gave_way[e] = np.where(gave, self.gave_way[e] + 1, 0)
-        self.stuck[e] |= self.gave_way[e] >= STALL
+        self.pushed[e] += alive & (pos == goal).all(-1) & (taken != WAIT)
+        self.stuck[e] |= (self.gave_way[e] >= STALL) | (self.pushed[e] >= PUSHED_OFF)
 
     def moves(
         self, e, pos, goal, alive, group, priority, walls, seen, taken

@@ -354,7 +354,7 @@ class World:
             if not self.cfg.central:  # a searching member also floods its goal and its walls
                 extra = GOAL_BYTES + (self.h * self.w + 7) // 8 * walls_sent
                 self.coordination_bytes += sum(k * k for k in sizes) * extra
-            self.search.record(e, alive, taken, prefs.argmax(-1))
+            self.search.record(e, alive, taken, prefs.argmax(-1), p, inp.goal)
         opt = np.where(alive, taken, WAIT)
         new = p + OPTIONS[opt]
         new, undone = resolve_conflicts(p, new, alive, priority)
