@@ -387,4 +387,6 @@ def report(results: dict, quick: bool, missing: dict) -> list[str]:
     return []
 
 
-EXPERIMENT = Experiment(("pogema",), plan_run, report, beyond=True)
+EXPERIMENT = Experiment(("pogema",), plan_run, report, quick_leaves_out=("pogema",), beyond=True)
+"""In the full reproduction; the quick one leaves it out (its own ``--quick`` takes about four
+minutes on two cores, and the quick reproduction keeps to ten)."""

@@ -3,7 +3,7 @@ module (with its ``EXPERIMENT``), a line here and its docs."""
 
 from __future__ import annotations
 
-from d2m2n.experiments import Experiment, e1, e2, e3_e5, e6, e7, e8, mapf
+from d2m2n.experiments import Experiment, e1, e2, e3_e5, e6, e7, e8, mapf, pogema
 
 EXPERIMENTS: tuple[Experiment, ...] = (
     e1.EXPERIMENT,
@@ -13,6 +13,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
     e7.EXPERIMENT,
     e8.EXPERIMENT,
     mapf.EXPERIMENT,
+    pogema.EXPERIMENT,
 )
 HEADLINE: tuple[Experiment, ...] = (
     e2.EXPERIMENT,
