@@ -193,9 +193,7 @@ for _name, _cfg, *_opts in (
     multi = {"pre": (_name,), "doc": MULTI[_name]} if _name in MULTI else {}
     runner = f"experiments.{'e3_e5' if multi else _name}"
     command("experiment", _name, runner, _cfg, out_dir(f"runs/{_name}"), *_opts, **multi)
-command(
-    "", "reproduce", "experiments.reproduce", x.ReproduceConfig, out_dir("runs/reproduce"), *SWEEP
-)
+command("", "reproduce", "experiments.parts", x.ReproduceConfig, out_dir("runs/reproduce"), *SWEEP)
 command("", "demo", "experiments.demo", x.DemoConfig, out_dir("d2m2n-demo"))
 
 _PARSER_ERRORS = (typer.exceptions.TyperException, click.ClickException)  # typer's and click's

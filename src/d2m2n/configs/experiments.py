@@ -371,6 +371,20 @@ class ReproduceConfig:
         False,
         "Leave out E8 (scale) and the MAPF-benchmark sweep, the longest part of the quick run.",
     )
+    list_parts: bool = option(
+        False, "Print the full run's parts with their estimated hours on two cores.", "--list"
+    )
+    part: str | None = option(
+        None,
+        "Run one part of the full run (see --list) into --out/NAME and write its record under "
+        "--records/NAME.",
+    )
+    assemble: bool = option(
+        False, "Build docs/full-reproduction.md from the records under --records."
+    )
+    records: str = option(
+        "docs/full-reproduction", "Where --part writes its record and --assemble reads them."
+    )
 
     def check(self) -> None:
         if (
@@ -379,6 +393,8 @@ class ReproduceConfig:
             or (self.e1_steps is not None and self.e1_steps < 1)
         ):
             raise D2M2NError("episodes, the E1 budget and the E1 steps must be positive")
+        if self.quick and (self.part or self.assemble or self.list_parts):
+            raise D2M2NError("--part, --assemble and --list are the full run's, not --quick's")
 
 
 @dataclass(frozen=True)

@@ -97,7 +97,7 @@ def model_jobs(memory: str | MemoryChoice = "default") -> list[tuple[str, str, s
 def by_steps(card: dict) -> dict | None:
     """A card's training settings to retrain it from, with a time budget replaced by the
     optimizer steps the run made within it: on a loaded machine (or one paused) a budget buys
-    fewer steps, and the retrained model falls short of its twin (docs/full-reproduction.md)."""
+    fewer steps, and the retrained model falls short of its twin (docs/full-reproduction/history.md)."""
     settings = card.get("training")
     steps = card.get("metrics", {}).get("steps")
     if settings is None or not settings.get("time_budget") or not steps:
