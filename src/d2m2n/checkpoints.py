@@ -172,15 +172,22 @@ KINDS = ("vin", "mm", "magat-ego", "magat-full")
 
 
 def shipped_name(
-    kind: str, dataset: str = "complex", size: int = 16, fov: int = 7, memory: str = "default"
+    kind: str,
+    dataset: str = "complex",
+    size: int = 16,
+    fov: int = 7,
+    memory: str = "default",
+    moves: int = 8,
 ) -> str:
-    """The file stem of the checkpoint shipped for ``kind``: ``vin-{dataset}-{size}``,
+    """The file stem of the checkpoint shipped for ``kind``: ``vin-{dataset}-{size}`` (``vin4-…``:
+    trained on four moves, for ``moves`` 4),
     ``mm-complex-{size}`` (``memory``: ``mm-max-…`` / ``mm-max128-…`` for the named ones; the
     grid memory :data:`GRID_MEMORY` for ``grid`` and the default at 32 and 64),
     ``magat-full-{dataset}-{size}``, or ``magat-ego-f{fov}-complex-16`` (ego windows fit any map
     size; those models learnt on COMPLEX 16×16)."""
     if kind == "vin":
-        return f"vin-{dataset}-{vin_size(dataset, size)}"
+        stem = "vin4" if moves == 4 else "vin"
+        return f"{stem}-{dataset}-{vin_size(dataset, size, stem)}"
     if kind == "mm":
         if memory == "grid" or (memory == "default" and size >= GRID_DEFAULT_FROM):
             return GRID_MEMORY
@@ -194,12 +201,12 @@ def shipped_name(
     raise ValueError(f"unknown checkpoint kind {kind!r}; one of {', '.join(KINDS)}")
 
 
-def vin_size(dataset: str, size: int) -> int:
+def vin_size(dataset: str, size: int, stem: str = "vin") -> int:
     """The map side of the VIN shipped for ``size``: ``size`` itself where one is shipped, else
     the largest shipped side below it (the smallest if none is below). The VIN is fully
     convolutional and plans with per-map K on maps of another size (docs/planner.md)."""
     have = sorted(
-        int(p.stem.rsplit("-", 1)[1]) for p in SHIPPED.glob(f"vin-{dataset}-*.safetensors")
+        int(p.stem.rsplit("-", 1)[1]) for p in SHIPPED.glob(f"{stem}-{dataset}-*.safetensors")
     )
     if not have or size in have:
         return size
@@ -214,13 +221,14 @@ def shipped_checkpoint(
     fov: int = 7,
     memory: str = "default",
     option: str = "--planner",
+    moves: int = 8,
 ) -> Path:
     """Path of the checkpoint shipped for ``kind`` (see :func:`shipped_name`); the error for one
     that is not shipped names ``option`` as the way to pass a file instead."""
-    name = shipped_name(kind, dataset, size, fov, memory)
+    name = shipped_name(kind, dataset, size, fov, memory, moves)
     p = SHIPPED / f"{name}.safetensors"
     if not p.is_file():
-        label = NAMED_MEMORIES.get(memory, kind) if kind == "mm" else kind
+        label = NAMED_MEMORIES.get(memory, kind) if kind == "mm" else name.split("-")[0]
         have = sorted(x.stem for x in SHIPPED.glob(f"{label}-*.safetensors"))
         what = f"{dataset} {size}x{size} maps" if kind != "magat-ego" else f"field of view {fov}"
         raise D2M2NError(
@@ -237,10 +245,11 @@ def resolve(
     size: int = 16,
     fov: int = 7,
     option: str = "--planner",
+    moves: int = 8,
 ) -> Path:
     """The file a ``--planner`` / ``--memory`` value means: ``default`` (or, for a memory, a
-    name of :data:`NAMED_MEMORIES`) is the shipped one for (``dataset``, ``size``); anything
-    else is a path. ``option`` names the option in error messages."""
+    name of :data:`NAMED_MEMORIES`) is the shipped one for (``dataset``, ``size``, ``moves``);
+    anything else is a path. ``option`` names the option in error messages."""
     value = str(value)
     if kind == "mm" and value in NAMED_MEMORIES:
         return shipped_checkpoint("mm", "complex", size, memory=value, option=option)
@@ -250,7 +259,7 @@ def resolve(
         raise D2M2NError(
             f"{option} default needs to know the map generator; pass --dataset simple|complex"
         )
-    return shipped_checkpoint(kind, dataset, size, fov, option=option)
+    return shipped_checkpoint(kind, dataset, size, fov, option=option, moves=moves)
 
 
 def load_typed(path: Path, model: str, device: str = "cpu") -> tuple[nn.Module, dict]:

@@ -113,10 +113,19 @@ class D2M2NAgent:
         self.local = None  # the VIN in a window around each robot (d2m2n.agents.planning), or None
         self.vin = None
         if not self.bfs and uses_window(vin_scope, shape):
-            self.vin = VINAgent(checkpoint, dataset or "complex", 2 * RADIUS + 1, device, k)
+            self.vin = VINAgent(
+                checkpoint,
+                dataset or "complex",
+                2 * RADIUS + 1,
+                device,
+                k,
+                corner_cutting=corner_cutting,
+            )
             self.local = LocalPlanner(self.vin.model, RADIUS, corner_cutting)
         elif not self.bfs:
-            self.vin = VINAgent(checkpoint, dataset or "complex", side, device, k)
+            self.vin = VINAgent(
+                checkpoint, dataset or "complex", side, device, k, corner_cutting=corner_cutting
+            )
         self.vin_scope = "local" if self.local is not None else "full"
         self.mm, self.mm_card, self.memory_path = load_memory(memory, shape, device)
         self.path = "bfs" if self.bfs else self.vin.path

@@ -13,6 +13,7 @@ from d2m2n.checkpoints import load_typed, resolve
 from d2m2n.errors import D2M2NError
 from d2m2n.models.vin import K_FACTOR, K_MARGIN
 from d2m2n.world.expert import expert_labels
+from d2m2n.world.grid import NO_DIAGONALS
 
 CHUNK_CELLS = 32_768
 """Padded cells per forward pass when K is sized per map (other map sizes than the checkpoint's):
@@ -43,11 +44,13 @@ class VINAgent:
         device: str = "cpu",
         k: int | str | None = None,
         batch: int = 256,
+        corner_cutting: bool | str = True,
         **_: object,
     ) -> None:
         if size is None:
             raise D2M2NError("the VIN agent needs the map size")
-        path = resolve(checkpoint, "vin", dataset, size)
+        moves = 4 if corner_cutting == NO_DIAGONALS else 8  # four moves: the VIN trained on them
+        path = resolve(checkpoint, "vin", dataset, size, moves=moves)
         self.model, self.card = load_typed(path, "vin", device)
         trained = self.card.get("size")
         if k is None and trained is not None and int(trained) != size:

@@ -100,6 +100,11 @@ class TrainVINConfig:
         "Also validate every this many training seconds (for learning curves).",
     )
     device: str = option("cpu", "cpu or cuda.")
+    moves: int = option(
+        8,
+        "8: labels of the eight-move expert; 4: of the four-move one (no diagonal: POGEMA's "
+        "actions; shipped as vin4-*, which --moves 4 plans with).",
+    )
 
     QUICK: ClassVar[dict] = {"states": 60_000, "epochs": 2}
     """``--quick``: a tiny run that checks the pipeline."""
@@ -107,6 +112,8 @@ class TrainVINConfig:
     def check(self) -> None:
         check_dataset(self.dataset)
         check_choice(self.preset, PRESETS, "preset")
+        if self.moves not in (4, 8):
+            raise D2M2NError(f"{flag('moves')} is 8 or 4, got {self.moves}")
         if self.states < 1 or (self.epochs is not None and self.epochs < 1):
             raise D2M2NError(f"{flag('states')} and {flag('epochs')} must be at least 1")
 

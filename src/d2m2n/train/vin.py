@@ -52,20 +52,27 @@ from d2m2n.train.distributed import (
     training_state_path,
 )
 from d2m2n.world.expert import FIRST_OPTIMAL
+from d2m2n.world.grid import NO_DIAGONALS
 from d2m2n.world.symmetry import d4, d4_bitmask
 
 
 def training_data(cfg: TrainVINConfig, progress: bool = False) -> tuple[LabelSet, LabelSet]:
     """The (train, test) labels of ``cfg``: ``dataset``'s, the training part with the SIMPLE and
     authors'-style mixes added (regenerated from a card to check that evaluation maps are held
-    out)."""
-    train, test = make_labels(cfg.dataset, cfg.size, cfg.states, cfg.seed, progress=progress)
+    out); with ``moves`` 4 the four-move expert's."""
+    cc = NO_DIAGONALS if getattr(cfg, "moves", 8) == 4 else True
+    train, test = make_labels(
+        cfg.dataset, cfg.size, cfg.states, cfg.seed, corner_cutting=cc, progress=progress
+    )
     if cfg.mix_simple > 0:
-        extra, _ = make_labels("simple", cfg.size, int(cfg.mix_simple * cfg.states), cfg.seed + 1)
+        n = int(cfg.mix_simple * cfg.states)
+        extra, _ = make_labels("simple", cfg.size, n, cfg.seed + 1, corner_cutting=cc)
         train = concat_labels(train, extra)
     if cfg.mix_authors > 0:
         n = int(cfg.mix_authors * cfg.states)
-        extra, _ = make_labels("complex", cfg.size, n, cfg.seed + 2, style="authors")
+        extra, _ = make_labels(
+            "complex", cfg.size, n, cfg.seed + 2, corner_cutting=cc, style="authors"
+        )
         train = concat_labels(train, extra)
     return train, test
 
