@@ -68,3 +68,16 @@ def test_experiment_pogema_runs_refereed_beside_astar_and_the_published(tmp_path
     assert set(lacam) == {"8", "16", "24", "32", "48", "64"} and len(lacam["8"]["csr"]) == 3
     assert "| mazes | 4 |" in (out / "pogema.md").read_text()
     assert (out / "pogema.png").stat().st_size > 10_000
+
+
+def test_four_move_labels_have_no_diagonal_and_name_the_vin4_checkpoints(tmp_path):
+    from d2m2n.checkpoints import shipped_name
+    from d2m2n.maps.labels import make_labels
+    from d2m2n.world.grid import DIAGONAL, NO_DIAGONALS
+
+    train, _ = make_labels("complex", 12, 2000, 0, corner_cutting=NO_DIAGONALS)
+    bits = (train.optimal[..., None] >> np.arange(8)) & 1  # (N, 8): each action optimal or not
+    assert bits[..., DIAGONAL].sum() == 0 and bits[..., ~DIAGONAL].sum() > 0
+    assert shipped_name("vin", "complex", 24, moves=4).startswith("vin4-complex-")
+    assert shipped_name("vin", "complex", 24) == "vin-complex-24"
+    assert main(["train", "vin", "--moves", "6", "--out", str(tmp_path / "v")]) == 2
