@@ -675,7 +675,7 @@ def test_the_full_run_fills_its_trainings_sweep_with_the_experiments_that_need_n
     tmp_path, monkeypatch
 ):
     """The full run's first sweep holds every training, the dearest first, and after them the
-    tasks of E8, the MAPF sweep and E1, which use no retrained model: they fill the workers
+    tasks of E8, the MAPF sweep, POGEMA and E1, which use no retrained model: they fill the workers
     the last trainings leave idle, and the experiments' sweep finds them kept."""
     from d2m2n.experiments import reproduce
     from d2m2n.sweep import Sweep
@@ -691,7 +691,7 @@ def test_the_full_run_fills_its_trainings_sweep_with_the_experiments_that_need_n
     first, second = ([t.key.split("/")[0] for t in s] for s in sweeps)
     trains = first.count("train") + first.count("magat")
     assert trains == 3 + 14 and set(first[:trains]) == {"train", "magat"}
-    assert set(first[trains:]) == {"e8", "mapf", "e1", "e1-windows"}
+    assert set(first[trains:]) == {"e8", "mapf", "pogema", "e1", "e1-windows"}
     assert max(t.cost for t in sweeps[0][trains:]) < min(t.cost for t in sweeps[0][:trains])
     assert {"e2", "e3", "e6"} <= set(second) and set(first[trains:]) <= set(second)
     kept = {t.key: t.result for t in sweeps[1]}
