@@ -308,7 +308,8 @@ GOAL_BYTES = 4
 """What a robot adds to its record while its component searches: its goal (two int16)."""
 
 MAX_EFFORT = 16
-"""A search that fails doubles the next one's budget in its episode, up to this multiple."""
+"""A search that fails doubles the next budget of its component (the same members, in its
+episode), up to this multiple; one that succeeds resets it."""
 
 STALL = 6
 """Steps in a row on which a robot gave way (took an option below its own first) before it asks
@@ -318,6 +319,11 @@ PUSHED_OFF = 3
 """Times a robot may leave its goal (pushed off by the robots it makes way for) before it asks
 its component to search: two robots that trade places in a corridor holding both their goals
 never give way six steps in a row, but push each other off again and again."""
+
+LOOP_STEPS, LOOP_CELLS = 12, 3
+"""A robot off its goal that has stood on at most :data:`LOOP_CELLS` cells over the last
+:data:`LOOP_STEPS` steps asks its component to search: two robots can swing back and forth
+in a corridor for the whole episode, each taking its first option every other step."""
 
 
 class ComponentSearch:
@@ -340,7 +346,8 @@ class ComponentSearch:
         self.gave_way = np.zeros((n, robots), np.int64)  # steps in a row it gave way
         self.stuck = np.zeros((n, robots), bool)
         self.pushed = np.zeros((n, robots), np.int64)  # times it left its goal
-        self.effort = np.ones(n, np.int64)  # budget multiple: doubles after a search that fails
+        self.recent = np.full((n, robots, LOOP_STEPS), -1, np.int64)  # its last cells (flat)
+        self.effort: dict[tuple, int] = {}  # a component's budget multiple: doubles on a failure
         self.plans: dict[tuple, tuple] = {}
         self.searches = 0  # plans made
         self.seconds = 0.0
@@ -350,12 +357,20 @@ class ComponentSearch:
 
     def record(self, e, alive, taken, first, pos, goal) -> None:
         """Count the steps in a row on which each robot took an option other than its own
-        first, and the times it left its goal (at ``pos``, ``goal`` ``(B, R, 2)``); at
-        :data:`STALL` or :data:`PUSHED_OFF` it is stalled for the rest of the episode."""
+        first, the times it left its goal and the cells it stood on lately (at ``pos``, goal
+        ``goal`` ``(B, R, 2)``); at :data:`STALL`, :data:`PUSHED_OFF` or a loop
+        (:data:`LOOP_STEPS`) it is stalled for the rest of the episode."""
         gave = alive & (taken != first)
+        home = (pos == goal).all(-1)
         self.gave_way[e] = np.where(gave, self.gave_way[e] + 1, 0)
-        self.pushed[e] += alive & (pos == goal).all(-1) & (taken != WAIT)
-        self.stuck[e] |= (self.gave_way[e] >= STALL) | (self.pushed[e] >= PUSHED_OFF)
+        self.pushed[e] += alive & home & (taken != WAIT)
+        self.recent[e] = np.concatenate(
+            [self.recent[e][..., 1:], (pos[..., 0] * self.w + pos[..., 1])[..., None]], -1
+        )
+        window = np.sort(self.recent[e], -1)
+        cells = 1 + (np.diff(window, axis=-1) != 0).sum(-1)
+        looping = alive & ~home & (window[..., 0] >= 0) & (cells <= LOOP_CELLS)
+        self.stuck[e] |= (self.gave_way[e] >= STALL) | (self.pushed[e] >= PUSHED_OFF) | looping
 
     def moves(
         self, e, pos, goal, alive, group, priority, walls, seen, taken
@@ -415,9 +430,9 @@ class ComponentSearch:
         pb = Problem(grid.astype(np.uint8), pos, goal, priority, self.cc)
         if not pb.solvable():
             return None
-        ep = key[0]
-        plan, ok = search(pb, self.budget * int(self.effort[ep]))
-        self.effort[ep] = 1 if ok else min(2 * self.effort[ep], MAX_EFFORT)
+        effort = self.effort.get(key, 1)
+        plan, ok = search(pb, self.budget * effort)
+        self.effort[key] = 1 if ok else min(2 * effort, MAX_EFFORT)
         self.searches += 1
         if len(plan) < 2:
             return None
