@@ -81,3 +81,16 @@ def test_four_move_labels_have_no_diagonal_and_name_the_vin4_checkpoints(tmp_pat
     assert shipped_name("vin", "complex", 24, moves=4).startswith("vin4-complex-")
     assert shipped_name("vin", "complex", 24) == "vin-complex-24"
     assert main(["train", "vin", "--moves", "6", "--out", str(tmp_path / "v")]) == 2
+
+
+def test_four_moves_plan_with_the_shipped_four_move_vin():
+    from d2m2n.agents.vin import VINAgent
+    from d2m2n.world.grid import NO_DIAGONALS
+
+    agent = VINAgent("default", "complex", 24, corner_cutting=NO_DIAGONALS)
+    assert agent.path.stem == "vin4-complex-24" and agent.card["training"]["moves"] == 4
+    assert agent.card["metrics"]["test_asa"] >= 0.99
+    assert VINAgent("default", "complex", 24).path.stem == "vin-complex-24"
+    assert VINAgent("default", "complex", 20, corner_cutting=NO_DIAGONALS).path.stem.startswith(
+        "vin4"
+    )
