@@ -119,7 +119,7 @@ def test_the_horizon_metrics_are_pogemas_in_the_simulator_and_in_check_paths(tmp
 
     sc = pogema_scenarios(*suite_files("mazes"), 24)
     sc = replace(sc, grids=sc.grids[:6], starts=sc.starts[:6], goals=sc.goals[:6])
-    horizon, paths = 40, tmp_path / "p.npz"  # short enough that some robots are not home
+    horizon, paths = 24, tmp_path / "p.npz"  # short enough that some robots are not home
     res = evaluate(sc, agent="expert", collisions="block", horizon=horizon, paths=str(paths))
     pos, present, _ = load_paths(paths)
     want = [_pogema_metrics(pos[e], sc.goals[e, :, 0], horizon) for e in range(sc.episodes)]

@@ -27,7 +27,8 @@ def test_pad_squares_every_map_keeping_its_shape_and_refuses_a_side_too_small(tm
 def test_two_robots_trading_a_corridor_that_holds_both_goals_search_and_are_solved(monkeypatch):
     """Mazes, instance 8, eight agents: robots 0 and 7 have their goals in one corridor and enter
     it in the wrong order; PIBT pushes them off their goals by turns until the horizon, and
-    neither gives way six steps in a row. Being pushed off three times starts the search."""
+    neither gives way six steps in a row. Being pushed off three times starts the search, and
+    so does swinging among three cells for twelve steps: either alone solves it."""
     from d2m2n.evaluation import evaluate
     from d2m2n.world import search
 
@@ -36,7 +37,11 @@ def test_two_robots_trading_a_corridor_that_holds_both_goals_search_and_are_solv
     rule = {"collisions": "block", "moves": 4, "horizon": 128}
     assert evaluate(one, **rule)["csr"] == 1.0
     monkeypatch.setattr(search, "PUSHED_OFF", 10**9)
+    assert evaluate(one, **rule)["csr"] == 1.0
+    monkeypatch.setattr(search, "LOOP_CELLS", 0)
     assert evaluate(one, **rule)["csr"] == 0.0
+    monkeypatch.setattr(search, "PUSHED_OFF", 3)
+    assert evaluate(one, **rule)["csr"] == 1.0
 
 
 def test_the_interval_is_the_normal_one():

@@ -452,6 +452,7 @@ def command(cfg: ReproduceConfig, out: Path, **sweep) -> str:
 
     resolve_device(cfg.device)
     choose_memory(cfg.memory)  # a wrong memory fails now, not after E1 and E2
-    run_reproduce(out, **asdict(cfg), **sweep)
+    parts = ("list_parts", "part", "assemble", "records")  # experiments.parts reads those
+    run_reproduce(out, **{k: v for k, v in asdict(cfg).items() if k not in parts}, **sweep)
     wrote = f"wrote {out / 'report.md'} (E1-E8, figures beside it) and {out / 'headline.md'}"
     return f"{(out / 'headline.md').read_text()}\n{wrote}"
