@@ -132,7 +132,7 @@ def _experiment_parts() -> list[Part]:
         ),  # fmt: skip
         Part("e2", "E2: the single-robot table", 1.5, ("d2m2n experiment e2 --out {out}",), (f"{E}e2.py", f"{E}e2_report.py")),
         Part("e3-e5", "E3–E5 on both floorplan styles, 500 episodes a point", 0.6, e3_e5, (f"{E}e3_e5.py", f"{E}e3_e5_report.py")),
-        Part("e6-e7", "E6 and E7", 0.3, ("d2m2n experiment e6 --out {out}/e6", "d2m2n experiment e7 --out {out}/e7"), (f"{E}e6.py", f"{E}e7.py")),
+        Part("e6-e7", "E6 and E7", 0.01, ("d2m2n experiment e6 --out {out}/e6", "d2m2n experiment e7 --out {out}/e7"), (f"{E}e6.py", f"{E}e7.py")),
         Part("e8-small", "E8 at 16×16 and 32×32", 0.8, (f"{e8} --sizes 16,32",), _E8),
         Part("e8-64-complex-a", "E8 at 64×64, COMPLEX, 4–16 robots", 1.4, (f"{e8} --sizes 64 --families complex --teams 4,8,16",), _E8),
         Part("e8-64-complex-b", "E8 at 64×64, COMPLEX, 32 robots", 1.6, (f"{e8} --sizes 64 --families complex --teams 32",), _E8),
@@ -321,13 +321,14 @@ def assemble(
     for p in every:
         state, rec, changed = status(p, records, repo)
         if rec is None:
-            rows.append(f"| {p.name} | {p.what} | {p.hours:.1f} | not run | | | |")
+            rows.append(f"| {p.name} | {p.what} | {p.hours:g} | not run | | | |")
             continue
         note = f"stale: {', '.join(changed)}" if changed else "done"
         m = rec["machine"]
-        wall = f"{rec['wall_seconds'] / 3600:.2f} h"
+        sec = rec["wall_seconds"]
+        wall = f"{sec / 3600:.2f} h" if sec >= 360 else f"{sec:.0f} s"
         rows.append(
-            f"| {p.name} | {p.what} | {p.hours:.1f} | {note} | `{(rec['commit'] or '?')[:10]}` | {wall} | {m.get('cores')} cores, {m.get('threads')} threads |"
+            f"| {p.name} | {p.what} | {p.hours:g} | {note} | `{(rec['commit'] or '?')[:10]}` | {wall} | {m.get('cores')} cores, {m.get('threads')} threads |"
         )
         bodies += [f"## {p.name}: {p.what}", "", "```bash", *rec["commands"], "```", ""]
         for t in rec.get("twins", []):
