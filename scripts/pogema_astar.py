@@ -14,21 +14,13 @@ import os
 import sys
 
 import numpy as np
-from pogema import GridConfig, pogema_v0
 from pogema.a_star_policy import BatchAStarAgent
-
-KEYS = {"CSR": "csr", "ISR": "isr", "SoC": "sum_of_costs", "makespan": "makespan"}
+from pogema_referee import KEYS, environment  # beside this file: the same episodes
 
 
 def episode(grid, starts, goals, horizon, radius):
     """One episode of BatchAStarAgent; POGEMA's metrics at its end."""
-    rows = ["".join("#" if c else "." for c in row) for row in grid]
-    config = GridConfig(
-        map="\n".join(rows), agents_xy=starts.tolist(), targets_xy=goals.tolist(), num_agents=len(starts),
-        max_episode_steps=horizon, collision_system="soft", on_target="nothing",
-        observation_type="POMAPF", obs_radius=radius, seed=0,
-    )  # fmt: skip
-    env = pogema_v0(grid_config=config)
+    env = environment(grid, starts, goals, horizon, "POMAPF", radius)
     obs, _ = env.reset()
     agent = BatchAStarAgent()
     while True:

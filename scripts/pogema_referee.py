@@ -21,15 +21,21 @@ ACTION = {(0, 0): 0, (-1, 0): 1, (1, 0): 2, (0, -1): 3, (0, 1): 4}  # POGEMA's M
 KEYS = {"CSR": "csr", "ISR": "isr", "SoC": "sum_of_costs", "makespan": "makespan"}
 
 
-def episode(grid, starts, goals, pos, horizon):
-    """Replay one episode; returns (POGEMA's metrics, the first mismatch or None)."""
+def environment(grid, starts, goals, horizon, observation="MAPF", radius=5):
+    """POGEMA's environment of one episode: its map (1: a wall), starts and targets, soft
+    collisions, agents that stay on their targets, the horizon as its episode length."""
     rows = ["".join("#" if c else "." for c in row) for row in grid]
     config = GridConfig(
         map="\n".join(rows), agents_xy=starts.tolist(), targets_xy=goals.tolist(), num_agents=len(starts),
         max_episode_steps=horizon, collision_system="soft", on_target="nothing",
-        observation_type="MAPF", obs_radius=5, seed=0,
+        observation_type=observation, obs_radius=radius, seed=0,
     )  # fmt: skip
-    env = pogema_v0(grid_config=config)
+    return pogema_v0(grid_config=config)
+
+
+def episode(grid, starts, goals, pos, horizon):
+    """Replay one episode; returns (POGEMA's metrics, the first mismatch or None)."""
+    env = environment(grid, starts, goals, horizon)
     env.reset()
     for t in range(pos.shape[1] - 1):
         step = pos[:, t + 1] - pos[:, t]

@@ -14,7 +14,6 @@ from __future__ import annotations
 import importlib
 import inspect
 import sys
-import types
 import typing
 from dataclasses import MISSING, fields
 from pathlib import Path
@@ -97,8 +96,8 @@ def _parameter(cls, f) -> inspect.Parameter:
     repeated option), a bool a flag (``--x/--no-x`` unless off by default)."""
     meta, default = f.metadata, f.default if f.default is not MISSING else None
     kind = typing.get_type_hints(cls)[f.name]
-    if typing.get_origin(kind) in (typing.Union, types.UnionType):  # X | None: X
-        kind = next(k for k in typing.get_args(kind) if k is not type(None))
+    if typing.get_origin(kind) is not tuple:  # X | None: X (a tuple keeps its items' type)
+        kind = next((k for k in typing.get_args(kind) if k is not type(None)), kind)
     if meta["argument"]:
         return _own(f.name, Annotated[str, typer.Argument(help=meta["help"])], inspect._empty)
     decls, value = list(meta["flags"]), None

@@ -30,6 +30,8 @@ from d2m2n.io import atomic_write_bytes, atomic_write_json
 
 RECORD_BYTES = 1 << 20
 """A part's record keeps its files up to this many bytes in all (largest left out first)."""
+CARDS = ("vin.json", "mm.json", "magat.json")
+"""The cards a training writes beside its checkpoint."""
 ROOT = Path(__file__).resolve().parents[3]
 """The checkout this package runs from (where ``git`` answers for the stale check)."""
 
@@ -253,9 +255,8 @@ def write_record(
     )  # fmt: skip
     kept, used = [], 0
     for f in files:
-        if f.suffix == ".json" and part.training and f.name != f"{f.parent.name}.json":
-            if f.name not in ("vin.json", "mm.json", "magat.json"):
-                continue
+        if part.training and f.suffix == ".json" and f.name not in CARDS:
+            continue  # a training part keeps its models' cards, not their histories
         if used + f.stat().st_size > RECORD_BYTES:
             continue
         name = "__".join(f.relative_to(out).parts)

@@ -132,7 +132,7 @@ def run_point(
     paths = out / "paths" / f"{suite}-{team}-{run['key']}.npz"
     paths.parent.mkdir(parents=True, exist_ok=True)
     opts = {"fov": run["fov"], "comm_range": run["comm_range"], "paths": str(paths)}
-    if run["agent"] != "expert" and run["agent"] != "oracle":
+    if run["agent"] not in ("expert", "oracle"):  # the memory agents
         opts |= {"memory": MEMORY, "dataset": "complex"}
     r = evaluate(
         load_scenarios(scen), run["agent"], seed=SEED + team, collisions="block", moves=4,
@@ -145,7 +145,8 @@ def run_point(
 
 
 def published(suite: str, maps: list[str]) -> dict:
-    """The published per-instance CSR and SoC of each method on ``maps`` (by agent count)."""
+    """The published per-instance CSR and SoC of each method on ``maps`` (by agent count, as
+    text: what the JSON result holds)."""
     from d2m2n.maps.pogema import DATA
 
     data = json.loads((DATA / suite / "published.json").read_text())["methods"]
@@ -154,7 +155,7 @@ def published(suite: str, maps: list[str]) -> dict:
         for count, by_map in data.get(method, {}).items():
             rows = [by_map[m] for m in maps if m in by_map]
             if rows:
-                out.setdefault(method, {})[int(count)] = {
+                out.setdefault(method, {})[count] = {
                     "csr": [r["CSR"] for r in rows],
                     "isr": [r["ISR"] for r in rows],
                     "sum_of_costs": [r["SoC"] for r in rows],
@@ -251,9 +252,7 @@ def table(result: dict) -> str:
                 "—" if p is None else f"{p['csr']:.3f} / {_cell(p.get('sum_of_costs'), '.0f')}"
             )
         for m in PUBLISHED:
-            got = result["published"][suite].get(m, {}).get(str(team)) or result["published"][
-                suite
-            ].get(m, {}).get(team)
+            got = result["published"][suite].get(m, {}).get(str(team))
             cells.append(
                 "—"
                 if not got
