@@ -28,7 +28,7 @@ import numpy as np
 
 from d2m2n.world.coordination import OPTIONS, WAIT, deep_recursion
 from d2m2n.world.expert import expert_labels
-from d2m2n.world.grid import allowed_moves
+from d2m2n.world.grid import DIAGONAL, allowed_moves
 
 NODE_BUDGET = 4000
 """PIBT calls (successors tried) a search may spend before it settles for its best node."""
@@ -58,9 +58,17 @@ class Problem:
         self.start = tuple(int(r) * w + int(c) for r, c in starts)
         self.goal = tuple(int(r) * w + int(c) for r, c in goals)
         self.priority = [float(p) for p in priority]
-        self._ranks: dict[tuple[int, int], list[tuple[int, int]]] = {}
+        self._ranks: list[dict[int, list[tuple[int, int]]]] = [{} for _ in range(self.m)]
         self._options: dict[int, list[tuple[int, int]]] = {}
         self._flat = self.dist.reshape(self.m, -1)
+        # a diagonal step's flat offset -> the offsets of the two cells it passes between
+        # (empty where the map has no diagonal moves; None where the offsets are ambiguous,
+        # two columns: ``sides`` then computes them)
+        self._diagonal: dict[int, tuple[int, int]] | None = {}
+        if self.moves[..., DIAGONAL].any():
+            self._diagonal = {w + 1: (1, w), w - 1: (-1, w), 1 - w: (1, -w), -w - 1: (-1, -w)}
+            if w <= 2:
+                self._diagonal = None
 
     def solvable(self) -> bool:
         """Every robot can reach its goal on the map."""
@@ -81,14 +89,14 @@ class Problem:
 
     def ranked(self, i: int, c: int) -> list[tuple[int, int]]:
         """Robot ``i``'s options at cell ``c``, nearest to its goal first (cached)."""
-        key = (i, c)
-        got = self._ranks.get(key)
+        cache = self._ranks[i]
+        got = cache.get(c)
         if got is None:
             d = self._flat[i]
             got = sorted(
                 ((k, v) for k, v in self.options(c) if d[v] >= 0), key=lambda kv: (d[kv[1]], kv[0])
             )
-            self._ranks[key] = got
+            cache[c] = got
         return got
 
     def out_of_way(self, ranked: list, i: int, pusher: int) -> list[tuple[int, int]]:
@@ -114,12 +122,13 @@ class _Node:
     """A high-level node: a configuration, its parent, its robots' priorities and order, and
     its queue of low-level constraints (pairs of tuples: robots, their cells)."""
 
-    __slots__ = ("q", "parent", "priority", "order", "todo", "h")
+    __slots__ = ("q", "parent", "priority", "order", "todo", "h", "at")
 
     def __init__(self, q, parent, priority, h):
         self.q, self.parent, self.priority, self.h = q, parent, priority, h
         self.order = sorted(range(len(q)), key=lambda i: (-priority[i], i))
         self.todo: deque = deque([((), ())])
+        self.at = {c: i for i, c in enumerate(q)}  # who stands on each occupied cell
 
 
 def _priorities(pb: Problem, q: tuple[int, ...], parent: list[float] | None) -> list[float]:
@@ -132,12 +141,12 @@ def _priorities(pb: Problem, q: tuple[int, ...], parent: list[float] | None) -> 
 
 def _successor(pb: Problem, node: _Node, who: tuple, where: tuple) -> tuple[int, ...] | None:
     """PIBT from ``node`` with the robots ``who`` fixed to the cells ``where``: the next
-    configuration, or ``None`` when the constraints themselves conflict."""
-    q = node.q
+    configuration, or ``None`` when the constraints themselves conflict (the caller leaves room
+    for a push chain through every robot: :func:`d2m2n.world.coordination.deep_recursion`)."""
+    q, at = node.q, node.at
     m = len(q)
     nxt = [-1] * m
     taken: dict[int, int] = {}
-    at = {c: i for i, c in enumerate(q)}
     for i, v in zip(who, where, strict=True):
         if v in taken:
             return None
@@ -154,7 +163,11 @@ def _successor(pb: Problem, node: _Node, who: tuple, where: tuple) -> tuple[int,
         ranked = pb.ranked(i, u)
         if parent >= 0:  # pushed: among equally near cells, the one farthest off the pusher's way
             ranked = pb.out_of_way(ranked, i, parent)
-        follower = _swap_partner(pb, q, at, nxt, i, ranked)
+        follower = -1
+        if ranked:  # the cheap half of _swap_partner's test first: someone on the best cell
+            j = at.get(ranked[0][1], -1)
+            if j >= 0 and j != i and nxt[j] < 0:
+                follower = _swap_partner(pb, q, at, nxt, i, ranked)
         if follower >= 0:  # back off first, the robot in the way follows (a swap further on)
             ranked = ranked[::-1]
         for _, v in ranked:
@@ -175,10 +188,9 @@ def _successor(pb: Problem, node: _Node, who: tuple, where: tuple) -> tuple[int,
         nxt[i], taken[u] = u, i
         return False
 
-    with deep_recursion(m):
-        for i in node.order:
-            if nxt[i] < 0:
-                decide(i, -1)
+    for i in node.order:
+        if nxt[i] < 0:
+            decide(i, -1)
     if len(set(nxt)) < m:
         return None
     return tuple(nxt)
@@ -251,10 +263,17 @@ def _swap_possible(pb: Problem, q, at: dict, a: int, b: int) -> bool:
 
 def _crosses(pb: Problem, q, at: dict, nxt: list, u: int, v: int) -> bool:
     """A diagonal move ``u -> v`` crosses a move already decided."""
-    s = pb.sides(u, v)
-    if s is None:
-        return False
-    a, b = s
+    table = pb._diagonal
+    if table is None:
+        s = pb.sides(u, v)
+        if s is None:
+            return False
+        a, b = s
+    else:
+        s = table.get(v - u)
+        if s is None:
+            return False
+        a, b = u + s[0], u + s[1]
     ja, jb = at.get(a, -1), at.get(b, -1)
     return (ja >= 0 and nxt[ja] == b) or (jb >= 0 and nxt[jb] == a)
 
@@ -270,11 +289,16 @@ def _path(node: _Node) -> list[tuple[int, ...]]:
 def search(pb: Problem, budget: int = NODE_BUDGET) -> tuple[list[tuple[int, ...]], bool]:
     """LaCAM from ``pb.start`` to ``pb.goal``: the configurations of the plan (flat cell ids,
     the start first) and whether it reaches the goals (else: the path to the best node)."""
+    with deep_recursion(pb.m):
+        return _search(pb, budget)
+
+
+def _search(pb: Problem, budget: int) -> tuple[list[tuple[int, ...]], bool]:
+    """:func:`search`'s depth-first loop (under room for a push chain through every robot)."""
     root = _Node(pb.start, None, _priorities(pb, pb.start, None), pb.h_value(pb.start))
     seen = {root.q: root}
     stack = [root]
-    best = root
-    calls = 0
+    best, calls = root, 0
     while stack and calls < budget:
         node = stack[-1]
         if node.q == pb.goal:
