@@ -73,9 +73,10 @@ def test_local_planner_with_an_exact_vin_moves_optimally(shape):
 
 
 def test_auto_plans_large_maps_locally():
-    small = np.zeros((1, 64, 64), np.uint8)
+    small = np.zeros((1, 32, 32), np.uint8)
     large = np.zeros((1, 32, 96), np.uint8)
-    assert not uses_window("auto", (64, 64)) and uses_window("auto", (32, 96))
+    assert not uses_window("auto", (32, 32)) and uses_window("auto", (32, 96))
+    assert uses_window("auto", (64, 64))
     assert uses_window("local", (16, 16)) and not uses_window("full", (256, 256))
     assert isinstance(make_agent("vin", True, grids=small, dataset="complex"), VINAgent)
     assert isinstance(make_agent("vin", True, grids=large, dataset="complex"), LocalVINAgent)

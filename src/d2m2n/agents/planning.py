@@ -39,9 +39,10 @@ from d2m2n.world.grid import ACTIONS
 RADIUS = 8
 """Half side of the local planner's window: ``(2r+1)²`` = 17×17 cells around the robot."""
 
-FULL_MAX_SIDE = 64
-"""The largest map side ``auto`` plans whole: up to it the full-map VIN plans as the expert does
-(docs/planner.md)."""
+FULL_MAX_SIDE = 32
+"""The largest map side ``auto`` plans whole. Above it the local planner: at 64×64 under partial
+observability it scored D2M2N's SPL within 0.003 of the full-map VIN's in a quarter of the time
+(docs/planner.md); at 32×32 the two are level too, and the full-map VIN stays."""
 
 _LOWEST = np.array([(i & -i).bit_length() - 1 for i in range(256)], np.int64)
 """Index of the lowest set bit of a byte (-1 for 0): an optimal-action mask's first action."""

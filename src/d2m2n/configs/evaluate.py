@@ -15,7 +15,7 @@ BELIEFS = ("prob", "threshold", "exact")
 the Oracle's exact belief."""
 VIN_SCOPES = ("auto", "full", "local")
 """How a VIN agent plans: the whole map, a window around the robot, or ``auto`` (the window on
-maps above 64 a side)."""
+maps above 32 a side)."""
 MESSAGES = ("full", "delta")
 """``full``: the whole message every step; ``delta``: the blocks changed since the last one."""
 DRIFT = 100
@@ -48,7 +48,7 @@ class EvaluateConfig:
         "auto",
         "vin, d2m2n, d2m2n-own: full (the VIN over the whole map), local (the VIN in a 17x17 "
         "window around the robot toward a sub-goal on a BFS shortest path of the planning map) or "
-        "auto (local on maps with a side above 64, full otherwise); see docs/planner.md.",
+        "auto (local on maps with a side above 32, full otherwise); see docs/planner.md.",
     )
     memory: str = option(
         "default",

@@ -55,7 +55,7 @@ class Part:
 
 
 E = "src/d2m2n/experiments/"
-_E8 = (f"{E}e8.py", f"{E}e8_report.py")
+_E8 = (f"{E}e8.py", f"{E}e8_report.py", "src/d2m2n/agents/planning.py")
 
 
 def _training_parts() -> list[Part]:
@@ -136,10 +136,10 @@ def _experiment_parts() -> list[Part]:
         Part("e3-e5", "E3–E5 on both floorplan styles, 500 episodes a point", 0.6, e3_e5, (f"{E}e3_e5.py", f"{E}e3_e5_report.py")),
         Part("e6-e7", "E6 and E7", 0.01, ("d2m2n experiment e6 --out {out}/e6", "d2m2n experiment e7 --out {out}/e7"), (f"{E}e6.py", f"{E}e7.py")),
         Part("e8-small", "E8 at 16×16 and 32×32", 0.8, (f"{e8} --sizes 16,32",), _E8),
-        Part("e8-64-complex-a", "E8 at 64×64, COMPLEX, 4–16 robots", 1.4, (f"{e8} --sizes 64 --families complex --teams 4,8,16",), _E8),
-        Part("e8-64-complex-b", "E8 at 64×64, COMPLEX, 32 robots", 1.6, (f"{e8} --sizes 64 --families complex --teams 32",), _E8),
-        Part("e8-64-mapf-a", "E8 at 64×64, MAPF maps, 4–16 robots", 1.0, (f"{e8} --sizes 64 --families mapf --teams 4,8,16",), _E8),
-        Part("e8-64-mapf-b", "E8 at 64×64, MAPF maps, 32 robots", 1.1, (f"{e8} --sizes 64 --families mapf --teams 32",), _E8),
+        Part("e8-64-complex-a", "E8 at 64×64, COMPLEX, 4–16 robots", 0.6, (f"{e8} --sizes 64 --families complex --teams 4,8,16",), _E8),
+        Part("e8-64-complex-b", "E8 at 64×64, COMPLEX, 32 robots", 0.7, (f"{e8} --sizes 64 --families complex --teams 32",), _E8),
+        Part("e8-64-mapf-a", "E8 at 64×64, MAPF maps, 4–16 robots", 0.4, (f"{e8} --sizes 64 --families mapf --teams 4,8,16",), _E8),
+        Part("e8-64-mapf-b", "E8 at 64×64, MAPF maps, 32 robots", 0.5, (f"{e8} --sizes 64 --families mapf --teams 32",), _E8),
         Part("mapf", "the MAPF-benchmark sweep", 0.6, ("d2m2n experiment mapf --out {out}",), (f"{E}mapf.py", "src/d2m2n/world/search.py")),
         Part("pogema-mazes", "POGEMA Mazes, map known and unknown, refereed", 2.5, ("d2m2n experiment pogema --suites mazes --out {out}",), (f"{E}pogema.py", "src/d2m2n/world/search.py")),
         Part("pogema-random", "POGEMA Random, map known and unknown, refereed", 2.5, ("d2m2n experiment pogema --suites random --out {out}",), (f"{E}pogema.py", "src/d2m2n/world/search.py")),
