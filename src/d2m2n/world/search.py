@@ -335,6 +335,11 @@ MAX_EFFORT = 16
 """A search that fails doubles the next budget of its component (the same members, in its
 episode), up to this multiple; one that succeeds resets it."""
 
+REST = 8
+"""Steps a component leaves to PIBT after a search that failed at :data:`MAX_EFFORT`: what 64 000
+successors did not solve one step mostly stays unsolved the next, and searching it again every
+step cost seconds a step on 64-agent mazes."""
+
 STALL = 6
 """Steps in a row on which a robot gave way (took an option below its own first) before it asks
 its component to search: PIBT alone until then."""
@@ -372,6 +377,7 @@ class ComponentSearch:
         self.pushed = np.zeros((n, robots), np.int64)  # times it left its goal
         self.recent = np.full((n, robots, LOOP_STEPS), -1, np.int64)  # its last cells (flat)
         self.effort: dict[tuple, int] = {}  # a component's budget multiple: doubles on a failure
+        self.rest: dict[tuple, int] = {}  # a component's steps left to PIBT (REST)
         self.plans: dict[tuple, tuple] = {}
         self.searches = 0  # plans made
         self.seconds = 0.0
@@ -451,12 +457,18 @@ class ComponentSearch:
                     return _cells(plan[k + 1], w)
         if cur == goals:
             return None
+        rest = self.rest.get(key, 0)
+        if rest:
+            self.rest[key] = rest - 1
+            return None
         pb = Problem(grid.astype(np.uint8), pos, goal, priority, self.cc)
         if not pb.solvable():
             return None
         effort = self.effort.get(key, 1)
         plan, ok = search(pb, self.budget * effort)
         self.effort[key] = 1 if ok else min(2 * effort, MAX_EFFORT)
+        if not ok and effort == MAX_EFFORT:
+            self.rest[key] = REST
         self.searches += 1
         if len(plan) < 2:
             return None
