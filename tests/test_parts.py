@@ -52,8 +52,10 @@ def test_two_tiny_parts_are_recorded_and_assembled_done_stale_and_not_run(tmp_pa
     changed = subprocess.run(
         ["git", "log", "-1", "--format=%h"], cwd=repo, capture_output=True, text=True
     ).stdout.strip()
+    (records / "tiny-b" / parts.VERDICT).write_text("Level with the quick run.\n")
     page = tmp_path / "page.md"
     text = parts.assemble(records, page, repo=repo, every=(a, b, c))
+    assert "```\n\nLevel with the quick run." in text
     rows = {
         line.split(" | ")[0][2:]: line for line in text.splitlines() if line.startswith("| tiny")
     }

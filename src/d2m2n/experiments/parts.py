@@ -32,6 +32,9 @@ RECORD_BYTES = 1 << 20
 """A part's record keeps its files up to this many bytes in all (largest left out first)."""
 CARDS = ("vin.json", "mm.json", "magat.json")
 """The cards a training writes beside its checkpoint."""
+VERDICT = "verdict.md"
+"""A record's hand-written verdict (its figures against the quick run's and the paper's),
+shown under the part's commands on the assembled page."""
 ROOT = Path(__file__).resolve().parents[3]
 """The checkout this package runs from (where ``git`` answers for the stale check)."""
 
@@ -133,7 +136,7 @@ def _experiment_parts() -> list[Part]:
             (f"{E}e1.py", "src/d2m2n/train/memory.py", "src/d2m2n/models/memory.py"),
         ),  # fmt: skip
         Part("e2", "E2: the single-robot table", 1.5, ("d2m2n experiment e2 --out {out}",), (f"{E}e2.py", f"{E}e2_report.py")),
-        Part("e3-e5", "E3–E5 on both floorplan styles, 500 episodes a point", 0.6, e3_e5, (f"{E}e3_e5.py", f"{E}e3_e5_report.py")),
+        Part("e3-e5", "E3–E5 on both floorplan styles, 500 episodes a point", 1.8, e3_e5, (f"{E}e3_e5.py", f"{E}e3_e5_report.py")),
         Part("e6-e7", "E6 and E7", 0.01, ("d2m2n experiment e6 --out {out}/e6", "d2m2n experiment e7 --out {out}/e7"), (f"{E}e6.py", f"{E}e7.py")),
         Part("e8-small", "E8 at 16×16 and 32×32", 0.8, (f"{e8} --sizes 16,32",), _E8),
         Part("e8-64-complex-a", "E8 at 64×64, COMPLEX, 4–16 robots", 0.6, (f"{e8} --sizes 64 --families complex --teams 4,8,16",), _E8),
@@ -332,6 +335,9 @@ def assemble(
             f"| {p.name} | {p.what} | {p.hours:g} | {note} | `{(rec['commit'] or '?')[:10]}` | {wall} | {m.get('cores')} cores, {m.get('threads')} threads |"
         )
         bodies += [f"## {p.name}: {p.what}", "", "```bash", *rec["commands"], "```", ""]
+        verdict = records / p.name / VERDICT
+        if verdict.is_file():  # written by whoever ran it: the part against the quick run
+            bodies += [verdict.read_text().strip(), ""]
         for t in rec.get("twins", []):
             pairs = ", ".join(
                 f"{k} {t['retrained'][k]:.4f} (twin {t['twin'][k]:.4f})" for k in t["twin"]
