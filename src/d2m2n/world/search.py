@@ -163,11 +163,15 @@ def _successor(pb: Problem, node: _Node, who: tuple, where: tuple) -> tuple[int,
         ranked = pb.ranked(i, u)
         if parent >= 0:  # pushed: among equally near cells, the one farthest off the pusher's way
             ranked = pb.out_of_way(ranked, i, parent)
+        # PIBT's swap operation (Okumura, AAMAS 2024): the robot ``j`` on i's best cell, still
+        # undecided, must swap with i when it heads for i's cell, there is no room to pass on
+        # i's way ahead, and there is room behind i
         follower = -1
-        if ranked:  # the cheap half of _swap_partner's test first: someone on the best cell
-            j = at.get(ranked[0][1], -1)
-            if j >= 0 and j != i and nxt[j] < 0:
-                follower = _swap_partner(pb, q, at, nxt, i, ranked)
+        if ranked:
+            v = ranked[0][1]
+            j = at.get(v, -1)
+            if j >= 0 and j != i and nxt[j] < 0 and _swap_required(pb, q, at, i, j, u, v):
+                follower = j if _swap_possible(pb, q, at, v, u) else -1
         if follower >= 0:  # back off first, the robot in the way follows (a swap further on)
             ranked = ranked[::-1]
         for _, v in ranked:
@@ -194,21 +198,6 @@ def _successor(pb: Problem, node: _Node, who: tuple, where: tuple) -> tuple[int,
     if len(set(nxt)) < m:
         return None
     return tuple(nxt)
-
-
-def _swap_partner(pb: Problem, q, at: dict, nxt: list, i: int, ranked: list) -> int:
-    """The robot ``j`` that robot ``i`` must swap with (``-1``: none): ``j`` stands on ``i``'s
-    best cell and heads for ``i``'s, there is no room to pass on ``i``'s way ahead, and there is
-    room behind ``i`` (PIBT's swap operation, Okumura, AAMAS 2024)."""
-    if not ranked:
-        return -1
-    u, v = q[i], ranked[0][1]
-    j = at.get(v, -1)
-    if j < 0 or j == i or nxt[j] >= 0:
-        return -1
-    if _swap_required(pb, q, at, i, j, u, v) and _swap_possible(pb, q, at, v, u):
-        return j
-    return -1
 
 
 def _passage(pb: Problem, q, at: dict, behind: int, here: int) -> list[int]:
