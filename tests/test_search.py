@@ -171,3 +171,21 @@ def test_under_the_horizon_a_move_into_a_wall_stays_and_who_follows_it_waits(rul
     assert check_paths(res.paths, res.present, sc).ok
     budget = simulate(sc, _Stubborn(), WorldConfig(collisions="block", coordination=rule), seed=0)
     assert budget.wall_moves == 0 and not budget.success[0, 0, 0]
+
+
+def test_a_64_agent_maze_is_solved_by_the_first_descent_with_the_clearing_swap():
+    """POGEMA's first Mazes instance at 64 agents (four moves): PIBT's swap with its clearing
+    case makes the search's first successors a plan within the 128-step horizon; without
+    it 64 000 successors found none. Every step legal and free of conflicts."""
+    from d2m2n.maps.pogema import pogema_scenarios, suite_files
+    from d2m2n.world.grid import NO_DIAGONALS
+
+    sc = pogema_scenarios(*suite_files("mazes"), 64, source="mazes", side=24, first=1)
+    pb = Problem(sc.grids[0], sc.starts[0], sc.goals[0, :, 0], np.zeros(64), NO_DIAGONALS)
+    plan, ok = search(pb, budget=500)
+    assert ok and len(plan) - 1 <= 128
+    cells = np.array([_cells(q, pb.w) for q in plan])  # (T, M, 2)
+    assert not sc.grids[0][cells[..., 0], cells[..., 1]].any()
+    assert (np.abs(np.diff(cells, axis=0)).sum(-1) <= 1).all()  # four moves and wait
+    present = np.ones(64, bool)
+    assert not any(conflicts(a, b, present) for a, b in zip(cells[:-1], cells[1:], strict=True))

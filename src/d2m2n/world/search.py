@@ -163,15 +163,7 @@ def _successor(pb: Problem, node: _Node, who: tuple, where: tuple) -> tuple[int,
         ranked = pb.ranked(i, u)
         if parent >= 0:  # pushed: among equally near cells, the one farthest off the pusher's way
             ranked = pb.out_of_way(ranked, i, parent)
-        # PIBT's swap operation (Okumura, AAMAS 2024): the robot ``j`` on i's best cell, still
-        # undecided, must swap with i when it heads for i's cell, there is no room to pass on
-        # i's way ahead, and there is room behind i
-        follower = -1
-        if ranked:
-            v = ranked[0][1]
-            j = at.get(v, -1)
-            if j >= 0 and j != i and nxt[j] < 0 and _swap_required(pb, q, at, i, j, u, v):
-                follower = j if _swap_possible(pb, q, at, v, u) else -1
+        follower = _swap_partner(pb, q, at, nxt, i, ranked)
         if follower >= 0:  # back off first, the robot in the way follows (a swap further on)
             ranked = ranked[::-1]
         for _, v in ranked:
@@ -198,6 +190,30 @@ def _successor(pb: Problem, node: _Node, who: tuple, where: tuple) -> tuple[int,
     if len(set(nxt)) < m:
         return None
     return tuple(nxt)
+
+
+def _swap_partner(pb: Problem, q, at: dict, nxt: list, i: int, ranked: list) -> int:
+    """PIBT's swap operation (Okumura, AAMAS 2024): the robot that must trade places with
+    ``i`` (``-1``: none). Either the robot ``j`` on i's best cell, still undecided, when it
+    heads for i's cell, there is no room to pass on i's way ahead and there is room behind
+    ``i``; or, to clear i's way, a neighbour ``k`` of ``i`` that would have to swap with it
+    one step ahead (k where i stands, i on its best cell) and could there. ``i`` then backs
+    off (its options reversed) and the partner follows into its cell."""
+    if not ranked:
+        return -1
+    u, v = q[i], ranked[0][1]
+    j = at.get(v, -1)
+    if j >= 0 and j != i and nxt[j] < 0 and _swap_required(pb, q, at, i, j, u, v):
+        if _swap_possible(pb, q, at, v, u):
+            return j
+    if v == u:
+        return -1
+    for _, c in pb.options(u)[:-1]:
+        k = at.get(c, -1)
+        if k >= 0 and c != v and _swap_required(pb, q, at, k, i, u, v):
+            if _swap_possible(pb, q, at, v, u):
+                return k
+    return -1
 
 
 def _passage(pb: Problem, q, at: dict, behind: int, here: int) -> list[int]:
