@@ -182,10 +182,38 @@ def test_a_64_agent_maze_is_solved_by_the_first_descent_with_the_clearing_swap()
 
     sc = pogema_scenarios(*suite_files("mazes"), 64, source="mazes", side=24, first=1)
     pb = Problem(sc.grids[0], sc.starts[0], sc.goals[0, :, 0], np.zeros(64), NO_DIAGONALS)
-    plan, ok = search(pb, budget=500)
+    plan, ok = search(pb, budget=500, refine=0)
     assert ok and len(plan) - 1 <= 128
     cells = np.array([_cells(q, pb.w) for q in plan])  # (T, M, 2)
     assert not sc.grids[0][cells[..., 0], cells[..., 1]].any()
     assert (np.abs(np.diff(cells, axis=0)).sum(-1) <= 1).all()  # four moves and wait
     present = np.ones(64, bool)
+    assert not any(conflicts(a, b, present) for a, b in zip(cells[:-1], cells[1:], strict=True))
+
+
+def test_refining_the_first_plan_makes_it_cheaper_and_keeps_it_legal():
+    """LaCAM*: the successors spent after the first plan give a plan of lower summed loss
+    (robots off their goals a step) on POGEMA's first Mazes instance at 32 agents, the same
+    on every run, every step legal and free of conflicts."""
+    from d2m2n.maps.pogema import pogema_scenarios, suite_files
+    from d2m2n.world.grid import NO_DIAGONALS
+
+    sc = pogema_scenarios(*suite_files("mazes"), 32, source="mazes", side=24, first=1)
+    pb = Problem(sc.grids[0], sc.starts[0], sc.goals[0, :, 0], np.zeros(32), NO_DIAGONALS)
+
+    def cost(plan):
+        return sum(
+            sum(not (a == g == b) for a, b, g in zip(q, r, pb.goal, strict=True))
+            for q, r in zip(plan[:-1], plan[1:], strict=True)
+        )
+
+    first, ok_first = search(pb, budget=4000, refine=0)
+    refined, ok = search(pb, budget=4000, refine=2000)
+    assert ok_first and ok and refined[0] == first[0] and refined[-1] == first[-1]
+    assert cost(refined) < cost(first)
+    assert search(pb, budget=4000, refine=2000) == (refined, True)
+    cells = np.array([_cells(q, pb.w) for q in refined])
+    assert not sc.grids[0][cells[..., 0], cells[..., 1]].any()
+    assert (np.abs(np.diff(cells, axis=0)).sum(-1) <= 1).all()  # four moves and wait
+    present = np.ones(32, bool)
     assert not any(conflicts(a, b, present) for a, b in zip(cells[:-1], cells[1:], strict=True))

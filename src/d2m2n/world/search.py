@@ -8,7 +8,13 @@ robots crossing one 2×2 square diagonally; nine options a robot). The search is
 newest configuration is expanded first, so the first successor of every node is plain PIBT's
 move and the search costs what PIBT costs until PIBT loops; a configuration seen before is pushed
 back onto the stack and tried with its next constraint, which is what reorders robots in a dead
-end. It returns the first path of configurations to the goal configuration.
+end. Once a path to the goal configuration is found the search goes on for :data:`REFINE` more
+successors to make it cheaper, as LaCAM* does (Okumura, IJCAI 2023): every node keeps the
+cheapest cost from the start found so far (the summed loss: robots off their goals a step), a
+configuration reached again rewires its descendants to the cheaper parent, a node that cannot
+beat the plan (its cost plus its summed distance, a lower bound) is dropped, and every
+:data:`RESTART` successors the start goes back on top of the stack, so that the early steps of
+the plan are revisited and not only its tail. It returns the cheapest path found.
 
 Everything is a deterministic function of its inputs — the map, the robots' cells, goals and
 priorities, in the robots' order — so every robot that runs it on the same records gets the same
@@ -21,6 +27,7 @@ once and cached. Tests replay every plan through the world's pairwise conflict c
 
 from __future__ import annotations
 
+import heapq
 import time
 from collections import deque
 
@@ -122,10 +129,12 @@ class _Node:
     """A high-level node: a configuration, its parent, its robots' priorities and order, and
     its queue of low-level constraints (pairs of tuples: robots, their cells)."""
 
-    __slots__ = ("q", "parent", "priority", "order", "todo", "h", "at")
+    __slots__ = ("q", "parent", "priority", "order", "todo", "h", "at", "g", "next")
 
     def __init__(self, q, parent, priority, h):
         self.q, self.parent, self.priority, self.h = q, parent, priority, h
+        self.g = 0  # the cheapest summed loss from the start found so far (LaCAM*)
+        self.next: list[_Node] = []  # the configurations found one step from this one
         self.order = sorted(range(len(q)), key=lambda i: (-priority[i], i))
         self.todo: deque = deque([((), ())])
         self.at = {c: i for i, c in enumerate(q)}  # who stands on each occupied cell
@@ -291,23 +300,64 @@ def _path(node: _Node) -> list[tuple[int, ...]]:
     return out[::-1]
 
 
-def search(pb: Problem, budget: int = NODE_BUDGET) -> tuple[list[tuple[int, ...]], bool]:
-    """LaCAM from ``pb.start`` to ``pb.goal``: the configurations of the plan (flat cell ids,
-    the start first) and whether it reaches the goals (else: the path to the best node)."""
+REFINE = 2000
+"""Successors a search spends after its first plan, making it cheaper (LaCAM*; 0: the first)."""
+
+RESTART = 100
+"""While refining, the start goes back on the stack every this many successors."""
+
+
+def search(
+    pb: Problem, budget: int = NODE_BUDGET, refine: int = REFINE
+) -> tuple[list[tuple[int, ...]], bool]:
+    """LaCAM* from ``pb.start`` to ``pb.goal``: the configurations of the plan (flat cell ids,
+    the start first) and whether it reaches the goals (else: the path to the best node);
+    ``refine`` successors are spent after the first plan (within ``budget``) on a cheaper one."""
     with deep_recursion(pb.m):
-        return _search(pb, budget)
+        return _search(pb, budget, refine)
 
 
-def _search(pb: Problem, budget: int) -> tuple[list[tuple[int, ...]], bool]:
+def _loss(pb: Problem, q: tuple[int, ...], r: tuple[int, ...]) -> int:
+    """The cost of the step ``q -> r``: the robots not on their goals in both."""
+    return sum(not (a == g == b) for a, b, g in zip(q, r, pb.goal, strict=True))
+
+
+def _rewire(pb: Problem, start: _Node) -> None:
+    """Dijkstra from ``start`` over the steps found so far: a node reached more cheaply takes
+    the cheaper parent (ties in the order pushed, the same on every robot)."""
+    heap, pushed = [(start.g, 0, start)], 0
+    while heap:
+        g, _, node = heapq.heappop(heap)
+        if g > node.g:
+            continue
+        for nxt in node.next:
+            c = g + _loss(pb, node.q, nxt.q)
+            if c < nxt.g:
+                nxt.g, nxt.parent = c, node
+                pushed += 1
+                heapq.heappush(heap, (c, pushed, nxt))
+
+
+def _search(pb: Problem, budget: int, refine: int) -> tuple[list[tuple[int, ...]], bool]:
     """:func:`search`'s depth-first loop (under room for a push chain through every robot)."""
     root = _Node(pb.start, None, _priorities(pb, pb.start, None), pb.h_value(pb.start))
     seen = {root.q: root}
     stack = [root]
-    best, calls = root, 0
+    best, goal, calls, last = root, None, 0, 0
     while stack and calls < budget:
         node = stack[-1]
-        if node.q == pb.goal:
-            return _path(node), True
+        if goal is None and node.q == pb.goal:
+            if not refine:
+                return _path(node), True
+            goal, budget, last = node, min(budget, calls + refine), calls
+        if goal is not None:
+            if calls - last >= RESTART:  # revisit the plan's early steps, not only its tail
+                last = calls
+                stack.append(root)
+                node = root
+            if node.g + node.h >= goal.g:  # cannot beat the plan
+                stack.pop()
+                continue
         if not node.todo:
             stack.pop()
             continue
@@ -323,13 +373,23 @@ def _search(pb: Problem, budget: int) -> tuple[list[tuple[int, ...]], bool]:
             continue
         known = seen.get(q)
         if known is not None:
-            stack.append(known)
+            node.next.append(known)
+            if goal is not None:
+                _rewire(pb, node)
+                if known.g + known.h < goal.g:
+                    stack.append(known)
+            else:
+                stack.append(known)
             continue
         new = _Node(q, node, _priorities(pb, q, node.priority), pb.h_value(q))
+        new.g = node.g + _loss(pb, node.q, q)
+        node.next.append(new)
         seen[q] = new
         stack.append(new)
         if new.h < best.h:
             best = new
+    if goal is not None:
+        return _path(goal), True
     return _path(best), best.q == pb.goal
 
 
