@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 
 from d2m2n.agents.expert import TeamExpertAgent
 from d2m2n.maps.generate import generate_scenarios
-from d2m2n.world.coordination import conflicts
+from d2m2n.world.coordination import OPTIONS, conflicts
 from d2m2n.world.grid import allowed_moves
 from d2m2n.world.paths import check_paths
 from d2m2n.world.scenarios import Scenarios
@@ -207,13 +207,68 @@ def test_refining_the_first_plan_makes_it_cheaper_and_keeps_it_legal():
             for q, r in zip(plan[:-1], plan[1:], strict=True)
         )
 
-    first, ok_first = search(pb, budget=4000, refine=0)
-    refined, ok = search(pb, budget=4000, refine=2000)
+    first, ok_first = search(pb, budget=4000, refine=0, lns=0)
+    refined, ok = search(pb, budget=4000, refine=2000, lns=0)
     assert ok_first and ok and refined[0] == first[0] and refined[-1] == first[-1]
     assert cost(refined) < cost(first)
-    assert search(pb, budget=4000, refine=2000) == (refined, True)
+    assert search(pb, budget=4000, refine=2000, lns=0) == (refined, True)
     cells = np.array([_cells(q, pb.w) for q in refined])
     assert not sc.grids[0][cells[..., 0], cells[..., 1]].any()
     assert (np.abs(np.diff(cells, axis=0)).sum(-1) <= 1).all()  # four moves and wait
     present = np.ones(32, bool)
     assert not any(conflicts(a, b, present) for a, b in zip(cells[:-1], cells[1:], strict=True))
+
+
+@pytest.mark.parametrize(("suite", "team", "moves"), [("mazes", 32, 4), ("random", 48, 8)])
+def test_large_neighbourhoods_shorten_the_plan_and_keep_it_legal(suite, team, moves):
+    """MAPF-LNS on the search's plan: the summed arrival steps drop, never below the summed
+    distances, the same on every run; every step legal on the map and free of conflicts."""
+    from d2m2n.maps.pogema import pogema_scenarios, suite_files
+    from d2m2n.world.grid import NO_DIAGONALS
+    from d2m2n.world.lns import arrival, improve
+
+    sc = pogema_scenarios(*suite_files(suite), team, source=suite, side=24, first=1)
+    cc = NO_DIAGONALS if moves == 4 else True
+    pb = Problem(sc.grids[0], sc.starts[0], sc.goals[0, :, 0], np.zeros(team), cc)
+
+    def soc(plan):
+        return sum(arrival([q[i] for q in plan], pb.goal[i]) for i in range(team))
+
+    plan, ok = search(pb, budget=4000, refine=0, lns=0)
+    better = improve(pb, plan, 32)
+    assert ok and better[0] == plan[0] and better[-1] == pb.goal
+    assert pb.h_value(pb.start) <= soc(better) < soc(plan)
+    assert improve(pb, plan, 32) == better
+    cells = np.array([_cells(q, pb.w) for q in better])
+    assert not sc.grids[0][cells[..., 0], cells[..., 1]].any()
+    steps = np.abs(np.diff(cells, axis=0))
+    assert (steps.max(-1) <= 1).all() and (moves == 8 or (steps.sum(-1) <= 1).all())
+    legal = allowed_moves(sc.grids[0][None], cc)[0]
+    present = np.ones(team, bool)
+    for a, b in zip(cells[:-1], cells[1:], strict=True):
+        assert not conflicts(a, b, present)
+        for u, v in zip(a, b, strict=True):
+            if (u != v).any():
+                k = [tuple(o) for o in OPTIONS[:8].tolist()].index(tuple((v - u).tolist()))
+                assert legal[u[0], u[1], k]
+
+
+def test_searching_from_the_first_step_lowers_the_sum_of_costs():
+    """``search="start"``: every component follows a joint plan from the first step, where the
+    default waits for a member to stall; on POGEMA's first two Mazes instances at 24 agents
+    (four moves, 128 steps) both solve them, the plan from the start with a lower sum of
+    costs, the same paths on every run and no conflict."""
+    from d2m2n.evaluation import evaluate
+    from d2m2n.maps.pogema import pogema_scenarios, suite_files
+
+    sc = pogema_scenarios(*suite_files("mazes"), 24, source="mazes", side=24, first=2)
+    opts = {"collisions": "block", "moves": 4, "horizon": 128, "fov": 11, "seed": 5}
+    stall = evaluate(sc, "expert", **opts)
+    start = evaluate(sc, "expert", search="start", **opts)
+    assert stall["csr"] == start["csr"] == 1.0
+    assert start["sum_of_costs"] < stall["sum_of_costs"]
+    cfg = WorldConfig(collisions="block", moves=4, horizon=128, fov=11, search="start")
+    a = simulate(sc, TeamExpertAgent(sc.grids), cfg, seed=5, record_paths=True)
+    b = simulate(sc, TeamExpertAgent(sc.grids), cfg, seed=5, record_paths=True)
+    np.testing.assert_array_equal(a.paths, b.paths)
+    assert check_paths(a.paths, a.present, sc, corner_cutting="no-diagonals").ok

@@ -10,6 +10,7 @@ from typing import ClassVar
 
 from d2m2n.configs import check_choice, check_message_bits, flag, option
 from d2m2n.configs.data import STYLES, check_protocol
+from d2m2n.configs.world import SEARCH
 from d2m2n.errors import D2M2NError
 
 E1_SIZES, E1_HS = (12, 16, 20, 24), (16, 32, 64, 128)
@@ -295,6 +296,11 @@ class PogemaConfig:
     )
     ranges: tuple[int, ...] = option((8, 0), "Communication ranges of the map-unknown agents.")
     horizon: int = option(128, "Steps an episode (POGEMA's max_episode_steps).")
+    search: str = option(
+        "start",
+        "When the map-known expert's components search their joint moves: start (from the "
+        "first step, as a centralized planner plans) or stall (the world's default).",
+    )
     referee: bool = option(
         True, "Replay every episode in POGEMA 1.4.0 (its own environment, built once)."
     )
@@ -323,6 +329,7 @@ class PogemaConfig:
             raise D2M2NError("POGEMA: --instances in 1..128, --horizon >= 1")
         if any(f < 3 or f % 2 == 0 for f in self.fovs) or any(r < 0 for r in self.ranges):
             raise D2M2NError("POGEMA: every --fovs odd and >= 3, every --ranges >= 0")
+        check_choice(self.search, SEARCH, "POGEMA --search")
 
     def command(self, out: Path) -> str:
         """The command that runs (or resumes) this experiment into ``out``."""
@@ -331,6 +338,7 @@ class PogemaConfig:
             f"d2m2n experiment pogema --out {out} --suites {join(self.suites)} --teams "
             f"{join(self.teams)} --instances {self.instances} --agents {join(self.agents)} "
             f"--fovs {join(self.fovs)} --ranges {join(self.ranges)} --horizon {self.horizon}"
+            + ("" if self.search == "start" else f" --search {self.search}")
             + ("" if self.referee else " --no-referee")
             + ("" if self.astar else " --no-astar")
         )

@@ -19,6 +19,9 @@ def check_fov(fov: int) -> None:
 COORDINATION = ("auto", "lacam", "lacam-central", "pibt", "pibt-central", "none")
 """The coordination rules under blocking (see :attr:`WorldConfig.coordination`)."""
 
+SEARCH = ("stall", "start")
+"""When a component searches under the lacam rules (see :attr:`WorldConfig.search`)."""
+
 
 @dataclass(frozen=True)
 class WorldConfig:
@@ -42,6 +45,12 @@ class WorldConfig:
         "stalls), pibt-central / lacam-central (the same rules over the whole team, references "
         "that ignore range), none (the freeze rule: a move into a held cell waits) or auto (lacam "
         "under a --horizon, pibt under the 3 x L budgets: where each brings more teams home).",
+    )
+    search: str = option(
+        "stall",
+        "Under the lacam rules, when a component searches its joint moves: stall (once a member "
+        "stalls; PIBT alone until then) or start (from the first step: every component follows "
+        "a joint plan; a lower sum of costs, more CPU a step).",
     )
 
     moves: int = option(
@@ -73,6 +82,8 @@ class WorldConfig:
             raise D2M2NError(
                 f"coordination must be one of {', '.join(COORDINATION)}, got {self.coordination!r}"
             )
+        if self.search not in SEARCH:
+            raise D2M2NError(f"search must be one of {', '.join(SEARCH)}, got {self.search!r}")
 
     @property
     def move_rule(self) -> bool | str:

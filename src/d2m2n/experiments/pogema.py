@@ -53,7 +53,9 @@ def runs(cfg: PogemaConfig) -> list[dict]:
     out = []
     for agent in cfg.agents:
         if agent == "expert":
-            out.append({"key": "expert", "agent": agent, "fov": 11, "comm_range": 8})
+            out.append(
+                {"key": "expert", "agent": agent, "fov": 11, "comm_range": 8, "search": cfg.search}
+            )
             continue
         for f in cfg.fovs:
             for r in cfg.ranges:
@@ -132,6 +134,8 @@ def run_point(
     paths = out / "paths" / f"{suite}-{team}-{run['key']}.npz"
     paths.parent.mkdir(parents=True, exist_ok=True)
     opts = {"fov": run["fov"], "comm_range": run["comm_range"], "paths": str(paths)}
+    if "search" in run:
+        opts["search"] = run["search"]
     if run["agent"] not in ("expert", "oracle"):  # the memory agents
         opts |= {"memory": MEMORY, "dataset": "complex"}
     r = evaluate(

@@ -36,6 +36,7 @@ import numpy as np
 from d2m2n.world.coordination import OPTIONS, WAIT, deep_recursion
 from d2m2n.world.expert import expert_labels
 from d2m2n.world.grid import DIAGONAL, allowed_moves
+from d2m2n.world.lns import ITERATIONS, improve
 
 NODE_BUDGET = 4000
 """PIBT calls (successors tried) a search may spend before it settles for its best node."""
@@ -308,13 +309,15 @@ RESTART = 100
 
 
 def search(
-    pb: Problem, budget: int = NODE_BUDGET, refine: int = REFINE
+    pb: Problem, budget: int = NODE_BUDGET, refine: int = REFINE, lns: int = ITERATIONS
 ) -> tuple[list[tuple[int, ...]], bool]:
     """LaCAM* from ``pb.start`` to ``pb.goal``: the configurations of the plan (flat cell ids,
     the start first) and whether it reaches the goals (else: the path to the best node);
-    ``refine`` successors are spent after the first plan (within ``budget``) on a cheaper one."""
+    ``refine`` successors are spent after the first plan (within ``budget``) on a cheaper one,
+    then ``lns`` neighbourhoods of :func:`d2m2n.world.lns.improve` on a plan that arrives."""
     with deep_recursion(pb.m):
-        return _search(pb, budget, refine)
+        plan, ok = _search(pb, budget, refine)
+    return (improve(pb, plan, lns) if ok else plan), ok
 
 
 def _loss(pb: Problem, q: tuple[int, ...], r: tuple[int, ...]) -> int:
@@ -422,8 +425,14 @@ in a corridor for the whole episode, each taking its first option every other st
 
 class ComponentSearch:
     """The search as a coordination rule: each component of the communication graph with a
-    stalled member plans its joint moves with :func:`search` on the map its members agree on
-    and follows the plan while it holds; the other components keep PIBT's moves.
+    stalled member (with ``start``: every component) plans its joint moves with :func:`search`
+    on the map its members agree on and follows the plan while it holds; the other components
+    keep PIBT's moves. With ``start`` the plans are shortened by large neighbourhoods
+    (:func:`d2m2n.world.lns.improve`), a component that splits goes on with its part of the
+    plan it followed, and a component with a member that loops (below) while its components
+    planned anew on half the steps leaves the next :data:`REST` steps to PIBT: plans made by
+    components of changing membership can send a robot back and forth, where PIBT's pushes get
+    it through (a robot that waits on one plan is left to it).
 
     A robot is stalled once it has given way :data:`STALL` steps in a row (it stays so for the
     episode). A component's plan is kept while its members, their goals and their cells are
@@ -433,9 +442,15 @@ class ComponentSearch:
     cell most members believe a wall and every wall in a member's view now (the members' own
     cells and goals free): a robot only ever moves into a cell its own view shows free."""
 
-    def __init__(self, n: int, robots: int, shape: tuple[int, int], cc: bool, budget: int):
+    def __init__(
+        self, n: int, robots: int, shape: tuple[int, int], cc: bool, budget: int, start=False
+    ):
         self.h, self.w = shape
         self.cc, self.budget = cc, budget
+        self.start = start  # every robot searches from the first step, stalled or not
+        self.calm = np.zeros((n, robots), np.int64)  # with start: steps left to PIBT (a loop)
+        self.replans = np.zeros((n, robots, LOOP_STEPS), bool)  # its component planned anew
+        self.fresh = np.zeros((0, robots), bool)  # this step's, (B, R)
         self.vote = False  # the walls are estimates: a majority of the members decides
         self.gave_way = np.zeros((n, robots), np.int64)  # steps in a row it gave way
         self.stuck = np.zeros((n, robots), bool)
@@ -448,7 +463,7 @@ class ComponentSearch:
         self.seconds = 0.0
 
     def stalled(self, e: np.ndarray) -> np.ndarray:
-        return self.stuck[e]
+        return np.ones_like(self.stuck[e]) if self.start else self.stuck[e]
 
     def record(self, e, alive, taken, first, pos, goal) -> None:
         """Count the steps in a row on which each robot took an option other than its own
@@ -466,6 +481,9 @@ class ComponentSearch:
         cells = 1 + (np.diff(window, axis=-1) != 0).sum(-1)
         looping = alive & ~home & (window[..., 0] >= 0) & (cells <= LOOP_CELLS)
         self.stuck[e] |= (self.gave_way[e] >= STALL) | (self.pushed[e] >= PUSHED_OFF) | looping
+        self.replans[e] = np.concatenate([self.replans[e][..., 1:], self.fresh[..., None]], -1)
+        swinging = looping & (self.replans[e].sum(-1) >= LOOP_STEPS // 2)
+        self.calm[e] = np.where(swinging, REST, np.maximum(self.calm[e] - 1, 0))
 
     def moves(
         self, e, pos, goal, alive, group, priority, walls, seen, taken
@@ -474,12 +492,16 @@ class ComponentSearch:
         plan's next step; and the sizes of the searching components."""
         t0 = time.perf_counter()
         taken = taken.copy()
+        self.fresh = np.zeros(alive.shape, bool)
         stalled = self.stalled(e) & alive
         sizes, keep = [], {}
         for g in np.unique(group[stalled]):
             b = int(np.flatnonzero((group == g).any(1))[0])
             members = np.flatnonzero(group[b] == g)  # ascending id: every member's order
             key = (int(e[b]),) + tuple(members.tolist())
+            if self.start and self.calm[e[b], members].any():
+                continue  # a member swings between plans: PIBT pushes through for a while
+            made = self.searches
             nxt = self._next(
                 key,
                 self._agreed(walls[b, members], seen[b, members]),
@@ -488,6 +510,7 @@ class ComponentSearch:
                 priority[b, members],
                 keep,
             )
+            self.fresh[b, members] = self.searches > made
             if nxt is not None:
                 step = nxt - pos[b, members]
                 taken[b, members] = _option_of(step)
@@ -504,6 +527,23 @@ class ComponentSearch:
             return walls.any(0)
         return (2 * walls.sum(0) > len(walls)) | seen.any(0)
 
+    def _part_of(self, key: tuple) -> tuple | None:
+        """The plan the members of ``key`` followed last step as part of a larger component,
+        restricted to them (``None``: they were not all in one). A joint plan stays free of
+        conflicts among any subset of its robots, so a component that splits goes on with it:
+        without this, a robot at the edge of the range swings between the larger component's
+        plan and its own, stepping in and out of range every step."""
+        members = set(key[1:])
+        for k, (goals, plan, step) in self.plans.items():
+            if k[0] == key[0] and len(k) > len(key) and members <= set(k[1:]):
+                at = [k.index(m) - 1 for m in key[1:]]
+                return (
+                    tuple(goals[j] for j in at),
+                    [tuple(q[j] for j in at) for q in plan],
+                    step,
+                )
+        return None
+
     def _next(self, key, grid, pos, goal, priority, keep) -> np.ndarray | None:
         """The members' next cells ``(M, 2)`` by their plan on the agreed walls ``grid``
         ``(H, W)`` (``None``: no plan, keep PIBT)."""
@@ -512,7 +552,7 @@ class ComponentSearch:
         grid[goal[:, 0], goal[:, 1]] = False
         cur = tuple((pos[:, 0] * w + pos[:, 1]).tolist())
         goals = tuple((goal[:, 0] * w + goal[:, 1]).tolist())
-        held = self.plans.get(key)
+        held = self.plans.get(key) or (self._part_of(key) if self.start else None)
         if held is not None:
             g0, plan, k = held
             if g0 == goals and k + 1 < len(plan) and plan[k] == cur:
@@ -530,7 +570,7 @@ class ComponentSearch:
         if not pb.solvable():
             return None
         effort = self.effort.get(key, 1)
-        plan, ok = search(pb, self.budget * effort)
+        plan, ok = search(pb, self.budget * effort, lns=ITERATIONS if self.start else 0)
         self.effort[key] = 1 if ok else min(2 * effort, MAX_EFFORT)
         if not ok and effort == MAX_EFFORT:
             self.rest[key] = REST

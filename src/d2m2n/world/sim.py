@@ -189,7 +189,9 @@ class World:
         self.coordination_seconds = 0.0  # wall time of the coordination (d2m2n bench coordination)
         self.coordination_log: list | None = None  # a list: every PIBT call's inputs go there
         self.search = (
-            ComponentSearch(n, r, (h, w), cfg.move_rule, NODE_BUDGET) if cfg.searching else None
+            ComponentSearch(n, r, (h, w), cfg.move_rule, NODE_BUDGET, cfg.search == "start")
+            if cfg.searching
+            else None
         )
         self._last: StepInput | None = None
 

@@ -1,0 +1,173 @@
+"""Large-neighbourhood refinement of a joint plan (MAPF-LNS, Li et al., IJCAI 2021).
+
+LaCAM's plans are legal but long: PIBT's greedy successors make robots wait and detour. Each
+iteration here takes a few robots out of the plan, replans them one at a time with space-time
+A* around the others' paths (the world's conflict rules: no two robots in one cell, no swap, no
+two robots crossing one 2×2 square diagonally; a robot may follow one that leaves its cell), and
+keeps the new paths when their summed arrival steps are lower. A robot's cost is its arrival:
+the step from which it stands on its goal to the end (the sum-of-costs of the MAPF rule).
+
+The robots taken out alternate between the one with the largest delay over its distance (with
+the robots that come within two cells of it at some step, most encounters first) and a random
+group. Everything is a deterministic function of the plan and the problem, so every robot that
+refines the same plan gets the same result.
+"""
+
+from __future__ import annotations
+
+import heapq
+import random
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from d2m2n.world.search import Problem
+
+ITERATIONS = 128
+"""Neighbourhoods tried on a plan (0: keep the search's plan)."""
+
+GROUP = 8
+"""Robots replanned together in one neighbourhood."""
+
+EXPANSIONS = 4000
+"""Space-time A* states one robot's replanning may expand before the neighbourhood is given up."""
+
+
+def arrival(path: list[int], goal: int) -> int:
+    """The step from which ``path`` stays on ``goal`` (its length - 1 if it never arrives)."""
+    t = len(path) - 1
+    while t > 0 and path[t - 1] == goal and path[t] == goal:
+        t -= 1
+    return t if path[t] == goal else len(path) - 1
+
+
+class _Table:
+    """The others' paths as reservations: who stands where at each step, the moves made, and
+    the step from which each resting robot holds its last cell for good."""
+
+    def __init__(self) -> None:
+        self.cells: dict[tuple[int, int], int] = {}  # (cell, step) -> robot
+        self.moves: set[tuple[int, int, int]] = set()  # (from, to, step)
+        self.rest: dict[int, int] = {}  # cell -> step from which a robot rests there
+        self.last: dict[int, int] = {}  # cell -> last step a robot stands there
+        self.horizon = 0  # after this step nothing moves
+
+    def add(self, path: list[int]) -> None:
+        end = len(path) - 1
+        for t, c in enumerate(path):
+            self.cells[(c, t)] = 1
+            self.last[c] = max(self.last.get(c, -1), t)
+            if t < end and path[t + 1] != c:
+                self.moves.add((c, path[t + 1], t))
+        self.rest[path[-1]] = end
+        self.horizon = max(self.horizon, end)
+
+    def held(self, c: int, t: int) -> bool:
+        r = self.rest.get(c)
+        return (c, t) in self.cells or (r is not None and t >= r)
+
+
+def _astar(pb: Problem, i: int, table: _Table) -> list[int] | None:
+    """Robot ``i``'s earliest-arriving path around ``table`` (``None``: none within
+    :data:`EXPANSIONS`)."""
+    dist, goal, start = pb._flat[i], pb.goal[i], pb.start[i]
+    if goal in table.rest:
+        return None
+    settle = table.last.get(goal, -1)  # it may rest on its goal only after this step
+    cap = table.horizon + 1  # states later than this are all alike (nothing moves)
+    heap = [(int(dist[start]), 0, start)]
+    parent: dict[tuple[int, int], tuple[int, int] | None] = {(start, 0): None}
+    expanded = 0
+    while heap and expanded < EXPANSIONS:
+        _, negt, u = heapq.heappop(heap)
+        t = -negt
+        expanded += 1
+        if u == goal and t > settle:
+            out, key = [], (u, min(t, cap))
+            while key is not None:  # past the cap a path never waits: one key a step
+                out.append(key[0])
+                key = parent[key]
+            return out[::-1]
+        for _, v in pb.options(u):
+            d = dist[v]
+            if d < 0 or table.held(v, t + 1):
+                continue
+            if v != u and (v, u, t) in table.moves:  # a swap
+                continue
+            s = pb.sides(u, v)
+            if s is not None and ((s[0], s[1], t) in table.moves or (s[1], s[0], t) in table.moves):
+                continue
+            key = (v, min(t + 1, cap))
+            if key in parent:
+                continue
+            parent[key] = (u, min(t, cap))
+            heapq.heappush(heap, (t + 1 + int(d), -(t + 1), v))
+    return None
+
+
+def _encounters(paths: list[list[int]], a: int, w: int) -> list[int]:
+    """The robots that come within two cells (Manhattan) of robot ``a`` at some step, most
+    encounters first (ties to the lower id)."""
+    count: dict[int, int] = {}
+    pa = paths[a]
+    for j, pj in enumerate(paths):
+        if j == a:
+            continue
+        n = 0
+        for t in range(max(len(pa), len(pj))):
+            u, v = pa[min(t, len(pa) - 1)], pj[min(t, len(pj) - 1)]
+            if abs(u // w - v // w) + abs(u % w - v % w) <= 2:
+                n += 1
+        if n:
+            count[j] = n
+    return sorted(count, key=lambda j: (-count[j], j))
+
+
+def improve(
+    pb: Problem, plan: list[tuple[int, ...]], iterations: int = ITERATIONS, group: int = GROUP
+) -> list[tuple[int, ...]]:
+    """``plan`` (configurations from ``pb.start`` to ``pb.goal``) with a sum of arrival steps
+    no higher, after ``iterations`` neighbourhoods of ``group`` robots."""
+    m = pb.m
+    if m < 2 or iterations <= 0 or len(plan) < 2 or plan[-1] != pb.goal:
+        return plan
+    paths = []
+    for i in range(m):
+        p = [q[i] for q in plan]
+        paths.append(p[: arrival(p, pb.goal[i]) + 1])
+    cost = [len(p) - 1 for p in paths]
+    bound = [int(pb._flat[i, pb.start[i]]) for i in range(m)]
+    rng = random.Random(1_000_003 * m + len(plan))
+    tabu: set[int] = set()
+    k = min(group, m)
+    for it in range(iterations):
+        delayed = [i for i in range(m) if cost[i] > bound[i] and i not in tabu]
+        if sum(cost) == sum(bound):
+            break
+        if it % 2 == 0 and delayed:
+            a = max(delayed, key=lambda i: (cost[i] - bound[i], -i))
+            tabu.add(a)
+            chosen = [a] + _encounters(paths, a, pb.w)[: k - 1]
+        else:
+            if not delayed:
+                tabu.clear()
+            chosen = rng.sample(range(m), k)
+        table = _Table()
+        for j in range(m):
+            if j not in chosen:
+                table.add(paths[j])
+        order = chosen[:]
+        rng.shuffle(order)
+        new: dict[int, list[int]] = {}
+        for i in order:
+            p = _astar(pb, i, table)
+            if p is None:
+                break
+            new[i] = p
+            table.add(p)
+        if len(new) == len(chosen) and sum(len(p) - 1 for p in new.values()) < sum(
+            cost[i] for i in chosen
+        ):
+            for i, p in new.items():
+                paths[i], cost[i] = p, len(p) - 1
+    end = max(len(p) for p in paths)
+    return [tuple(p[min(t, len(p) - 1)] for p in paths) for t in range(end)]
