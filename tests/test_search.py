@@ -272,3 +272,16 @@ def test_searching_from_the_first_step_lowers_the_sum_of_costs():
     b = simulate(sc, TeamExpertAgent(sc.grids), cfg, seed=5, record_paths=True)
     np.testing.assert_array_equal(a.paths, b.paths)
     assert check_paths(a.paths, a.present, sc, corner_cutting="no-diagonals").ok
+
+
+def test_a_robot_swinging_between_plans_at_the_edge_of_the_range_gets_home():
+    """POGEMA's Mazes instances 20 and 28 at 8 agents, ``search="start"``, range 8: one robot
+    swung between the plans of the components it stepped in and out of until the horizon;
+    PIBT's steps between brings it home."""
+    from d2m2n.evaluation import evaluate
+    from d2m2n.maps.pogema import pogema_scenarios, suite_files
+
+    sc = pogema_scenarios(*suite_files("mazes"), 8, source="mazes", side=24, first=29)
+    sc = Scenarios(sc.grids[[20, 28]], sc.starts[[20, 28]], sc.goals[[20, 28]], sc.meta)
+    opts = {"collisions": "block", "moves": 4, "horizon": 128, "fov": 11, "comm_range": 8}
+    assert evaluate(sc, "expert", search="start", seed=8_600_009, **opts)["csr"] == 1.0
