@@ -316,6 +316,7 @@ class PogemaConfig:
         "agents": ("expert", "d2m2n-bfs"),
         "fovs": (11,),
         "ranges": (8,),
+        "search": "stall",  # the quick run's output and cost as before --search start
     }
 
     def check(self) -> None:
