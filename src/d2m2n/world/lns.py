@@ -10,17 +10,14 @@ the step from which it stands on its goal to the end (the sum-of-costs of the MA
 The robots taken out alternate between the one with the largest delay over its distance (with
 the robots that come within two cells of it at some step, most encounters first) and a random
 group. Everything is a deterministic function of the plan and the problem, so every robot that
-refines the same plan gets the same result.
+refines the same plan gets the same result. ``pb`` is the search's
+:class:`d2m2n.world.search.Problem` (its distances, options and cells), which imports this.
 """
 
 from __future__ import annotations
 
 import heapq
 import random
-from typing import TYPE_CHECKING
-
-if TYPE_CHECKING:
-    from d2m2n.world.search import Problem
 
 ITERATIONS = 128
 """Neighbourhoods tried on a plan (0: keep the search's plan)."""
@@ -66,7 +63,7 @@ class _Table:
         return (c, t) in self.cells or (r is not None and t >= r)
 
 
-def _astar(pb: Problem, i: int, table: _Table) -> list[int] | None:
+def _astar(pb, i: int, table: _Table) -> list[int] | None:
     """Robot ``i``'s earliest-arriving path around ``table`` (``None``: none within
     :data:`EXPANSIONS`)."""
     dist, goal, start = pb._flat[i], pb.goal[i], pb.start[i]
@@ -123,7 +120,7 @@ def _encounters(paths: list[list[int]], a: int, w: int) -> list[int]:
 
 
 def improve(
-    pb: Problem, plan: list[tuple[int, ...]], iterations: int = ITERATIONS, group: int = GROUP
+    pb, plan: list[tuple[int, ...]], iterations: int = ITERATIONS, group: int = GROUP
 ) -> list[tuple[int, ...]]:
     """``plan`` (configurations from ``pb.start`` to ``pb.goal``) with a sum of arrival steps
     no higher, after ``iterations`` neighbourhoods of ``group`` robots."""
