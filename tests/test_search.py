@@ -219,7 +219,9 @@ def test_refining_the_first_plan_makes_it_cheaper_and_keeps_it_legal():
     assert not any(conflicts(a, b, present) for a, b in zip(cells[:-1], cells[1:], strict=True))
 
 
-@pytest.mark.parametrize(("suite", "team", "moves"), [("mazes", 32, 4), ("random", 48, 8)])
+@pytest.mark.parametrize(
+    ("suite", "team", "moves"), [("mazes", 32, 4), ("mazes", 64, 4), ("random", 48, 8)]
+)
 def test_large_neighbourhoods_shorten_the_plan_and_keep_it_legal(suite, team, moves):
     """MAPF-LNS on the search's plan: the summed arrival steps drop, never below the summed
     distances, the same on every run; every step legal on the map and free of conflicts."""
@@ -251,6 +253,19 @@ def test_large_neighbourhoods_shorten_the_plan_and_keep_it_legal(suite, team, mo
             if (u != v).any():
                 k = [tuple(o) for o in OPTIONS[:8].tolist()].index(tuple((v - u).tolist()))
                 assert legal[u[0], u[1], k]
+
+
+def test_the_robots_that_pushed_one_off_its_goal_are_replanned_with_it_first():
+    """A neighbourhood around a delayed robot takes first those that stood on its goal after
+    it got there, then the ones that came near it."""
+    from d2m2n.world.lns import _encounters
+
+    w = 10
+    a = [0, 1, 2, 2, 12, 2]  # on its goal (2) at step 2, pushed off to 12 and back
+    near = [20, 21, 22, 22, 22, 22]  # two rows below, all along: many encounters
+    pusher = [5, 4, 3, 2, 3, 4]  # on the goal at step 3
+    far = [99] * 6
+    assert _encounters([a, near, pusher, far], 0, w, 2) == [2, 1]
 
 
 def test_searching_from_the_first_step_lowers_the_sum_of_costs():

@@ -19,7 +19,7 @@ from __future__ import annotations
 import heapq
 import random
 
-ITERATIONS = 128
+ITERATIONS = 256
 """Neighbourhoods tried on a plan (0: keep the search's plan)."""
 
 GROUP = 8
@@ -42,7 +42,7 @@ class _Table:
     the step from which each resting robot holds its last cell for good."""
 
     def __init__(self) -> None:
-        self.cells: dict[tuple[int, int], int] = {}  # (cell, step) -> robot
+        self.cells: set[tuple[int, int]] = set()  # (cell, step) taken
         self.moves: set[tuple[int, int, int]] = set()  # (from, to, step)
         self.rest: dict[int, int] = {}  # cell -> step from which a robot rests there
         self.last: dict[int, int] = {}  # cell -> last step a robot stands there
@@ -51,27 +51,31 @@ class _Table:
     def add(self, path: list[int]) -> None:
         end = len(path) - 1
         for t, c in enumerate(path):
-            self.cells[(c, t)] = 1
+            self.cells.add((c, t))
             self.last[c] = max(self.last.get(c, -1), t)
             if t < end and path[t + 1] != c:
                 self.moves.add((c, path[t + 1], t))
         self.rest[path[-1]] = end
         self.horizon = max(self.horizon, end)
 
-    def held(self, c: int, t: int) -> bool:
-        r = self.rest.get(c)
-        return (c, t) in self.cells or (r is not None and t >= r)
+    def copy(self) -> _Table:
+        out = _Table()
+        out.cells, out.moves = set(self.cells), set(self.moves)
+        out.rest, out.last, out.horizon = dict(self.rest), dict(self.last), self.horizon
+        return out
 
 
 def _astar(pb, i: int, table: _Table) -> list[int] | None:
     """Robot ``i``'s earliest-arriving path around ``table`` (``None``: none within
     :data:`EXPANSIONS`)."""
-    dist, goal, start = pb._flat[i], pb.goal[i], pb.start[i]
+    dist, goal, start = pb._flat[i].tolist(), pb.goal[i], pb.start[i]
     if goal in table.rest:
         return None
     settle = table.last.get(goal, -1)  # it may rest on its goal only after this step
     cap = table.horizon + 1  # states later than this are all alike (nothing moves)
-    heap = [(int(dist[start]), 0, start)]
+    cells, moves, rest = table.cells, table.moves, table.rest
+    diagonal = pb._diagonal != {}  # else no move passes between two cells
+    heap = [(max(dist[start], settle + 1), 0, start)]
     parent: dict[tuple[int, int], tuple[int, int] | None] = {(start, 0): None}
     expanded = 0
     while heap and expanded < EXPANSIONS:
@@ -84,35 +88,59 @@ def _astar(pb, i: int, table: _Table) -> list[int] | None:
                 out.append(key[0])
                 key = parent[key]
             return out[::-1]
+        t1 = t + 1
+        here, k1 = (u, t if t < cap else cap), (t1 if t1 < cap else cap)
         for _, v in pb.options(u):
             d = dist[v]
-            if d < 0 or table.held(v, t + 1):
+            if d < 0 or (v, t1) in cells:
                 continue
-            if v != u and (v, u, t) in table.moves:  # a swap
+            r = rest.get(v)
+            if r is not None and t1 >= r:
                 continue
-            s = pb.sides(u, v)
-            if s is not None and ((s[0], s[1], t) in table.moves or (s[1], s[0], t) in table.moves):
+            if v != u and (v, u, t) in moves:  # a swap
                 continue
-            key = (v, min(t + 1, cap))
+            if diagonal:
+                sd = pb.sides(u, v)
+                if sd is not None and ((sd[0], sd[1], t) in moves or (sd[1], sd[0], t) in moves):
+                    continue
+            key = (v, k1)
             if key in parent:
                 continue
-            parent[key] = (u, min(t, cap))
-            heapq.heappush(heap, (t + 1 + int(d), -(t + 1), v))
+            parent[key] = here
+            heapq.heappush(heap, (t1 + d if t1 + d > settle else settle + 1, -t1, v))
     return None
 
 
-def _encounters(paths: list[list[int]], a: int, w: int) -> list[int]:
-    """The robots that come within two cells (Manhattan) of robot ``a`` at some step, most
-    encounters first (ties to the lower id)."""
+def _replan(pb, base: _Table, order: list[int]) -> dict[int, list[int]] | int:
+    """New paths for ``order``'s robots, one at a time around ``base`` and each other; the
+    robot that finds none instead."""
+    table = base.copy()
+    new: dict[int, list[int]] = {}
+    for i in order:
+        p = _astar(pb, i, table)
+        if p is None:
+            return i
+        new[i] = p
+        table.add(p)
+    return new
+
+
+def _encounters(paths: list[list[int]], a: int, w: int, goal: int) -> list[int]:
+    """The robots that stand on robot ``a``'s goal after it first got there (those that
+    pushed it off, first), then those that come within two cells (Manhattan) of it at some
+    step, most encounters first (ties to the lower id)."""
     count: dict[int, int] = {}
     pa = paths[a]
+    first = pa.index(goal) if goal in pa else len(pa)
     for j, pj in enumerate(paths):
         if j == a:
             continue
         n = 0
         for t in range(max(len(pa), len(pj))):
             u, v = pa[min(t, len(pa) - 1)], pj[min(t, len(pj) - 1)]
-            if abs(u // w - v // w) + abs(u % w - v % w) <= 2:
+            if v == goal and t > first:
+                n += 1000
+            elif abs(u // w - v // w) + abs(u % w - v % w) <= 2:
                 n += 1
         if n:
             count[j] = n
@@ -143,25 +171,21 @@ def improve(
         if it % 2 == 0 and delayed:
             a = max(delayed, key=lambda i: (cost[i] - bound[i], -i))
             tabu.add(a)
-            chosen = [a] + _encounters(paths, a, pb.w)[: k - 1]
+            chosen = [a] + _encounters(paths, a, pb.w, pb.goal[a])[: k - 1]
         else:
             if not delayed:
                 tabu.clear()
             chosen = rng.sample(range(m), k)
-        table = _Table()
+        base = _Table()
         for j in range(m):
             if j not in chosen:
-                table.add(paths[j])
+                base.add(paths[j])
         order = chosen[:]
         rng.shuffle(order)
-        new: dict[int, list[int]] = {}
-        for i in order:
-            p = _astar(pb, i, table)
-            if p is None:
-                break
-            new[i] = p
-            table.add(p)
-        if len(new) == len(chosen) and sum(len(p) - 1 for p in new.values()) < sum(
+        new = _replan(pb, base, order)
+        if isinstance(new, int):  # the robot that found no way goes first, once
+            new = _replan(pb, base, [new] + [i for i in order if i != new])
+        if isinstance(new, dict) and sum(len(p) - 1 for p in new.values()) < sum(
             cost[i] for i in chosen
         ):
             for i, p in new.items():
