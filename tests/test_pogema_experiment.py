@@ -30,17 +30,17 @@ def test_two_robots_trading_a_corridor_that_holds_both_goals_search_and_are_solv
     neither gives way six steps in a row. Being pushed off three times starts the search, and
     so does swinging among three cells for twelve steps: either alone solves it."""
     from d2m2n.evaluation import evaluate
-    from d2m2n.world import search
+    from d2m2n.world import component_search
 
     sc = pogema_scenarios(*suite_files("mazes"), 8, first=9)
     one = type(sc)(sc.grids[8:], sc.starts[8:], sc.goals[8:], sc.meta)
     rule = {"collisions": "block", "moves": 4, "horizon": 128}
     assert evaluate(one, **rule)["csr"] == 1.0
-    monkeypatch.setattr(search, "PUSHED_OFF", 10**9)
+    monkeypatch.setattr(component_search, "PUSHED_OFF", 10**9)
     assert evaluate(one, **rule)["csr"] == 1.0
-    monkeypatch.setattr(search, "LOOP_CELLS", 0)
+    monkeypatch.setattr(component_search, "LOOP_CELLS", 0)
     assert evaluate(one, **rule)["csr"] == 0.0
-    monkeypatch.setattr(search, "PUSHED_OFF", 3)
+    monkeypatch.setattr(component_search, "PUSHED_OFF", 3)
     assert evaluate(one, **rule)["csr"] == 1.0
 
 

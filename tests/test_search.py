@@ -7,11 +7,12 @@ from hypothesis import strategies as st
 
 from d2m2n.agents.expert import TeamExpertAgent
 from d2m2n.maps.generate import generate_scenarios
+from d2m2n.world.component_search import _cells, _option_of
 from d2m2n.world.coordination import OPTIONS, conflicts
 from d2m2n.world.grid import allowed_moves
 from d2m2n.world.paths import check_paths
 from d2m2n.world.scenarios import Scenarios
-from d2m2n.world.search import Problem, _cells, _option_of, search
+from d2m2n.world.search import Problem, search
 from d2m2n.world.sim import WorldConfig, simulate
 
 

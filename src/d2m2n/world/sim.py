@@ -38,6 +38,7 @@ import numpy as np
 
 from d2m2n.configs.world import WorldConfig
 from d2m2n.errors import D2M2NError
+from d2m2n.world.component_search import GOAL_BYTES, ComponentSearch
 from d2m2n.world.coordination import (
     OPTIONS,
     RECORD_BYTES,
@@ -51,7 +52,7 @@ from d2m2n.world.coordination import (
 from d2m2n.world.expert import expert_labels
 from d2m2n.world.grid import ACTIONS, allowed_moves, window_masks
 from d2m2n.world.scenarios import Scenarios, leg_lengths
-from d2m2n.world.search import GOAL_BYTES, NODE_BUDGET, ComponentSearch
+from d2m2n.world.search import NODE_BUDGET
 
 ACTIVE, FINISHED, FAILED = 0, 1, 2
 TIE_STREAM = 0x5EED  # the seed stream of the coordination's tie-breaks, apart from the noise's
