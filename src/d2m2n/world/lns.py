@@ -8,8 +8,10 @@ keeps the new paths when their summed arrival steps are lower. A robot's cost is
 the step from which it stands on its goal to the end (the sum-of-costs of the MAPF rule).
 
 The robots taken out alternate between the one with the largest delay over its distance (with
-the robots that come within two cells of it at some step, most encounters first) and a random
-group. Everything is a deterministic function of the plan and the problem, so every robot that
+the robots that stood on its goal after it got there — in a dense maze most of a plan's excess
+is robots pushed off their goals and back late — then those that came within two cells of it)
+and a random group; a round whose robot finds no way is tried once more with that robot first.
+Everything is a deterministic function of the plan and the problem, so every robot that
 refines the same plan gets the same result. ``pb`` is the search's
 :class:`d2m2n.world.search.Problem` (its distances, options and cells), which imports this.
 """
