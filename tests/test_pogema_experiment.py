@@ -99,3 +99,20 @@ def test_four_moves_plan_with_the_shipped_four_move_vin():
     assert VINAgent("default", "complex", 20, corner_cutting=NO_DIAGONALS).path.stem.startswith(
         "vin4"
     )
+
+
+def test_a_searching_d2m2n_component_trusts_its_readings_over_the_decoded_walls():
+    """Mazes, instance 7, eight agents, map unknown: robots 1 and 2 end in one corridor, each
+    beyond the other's goal. The memory decodes most of that corridor as walls although both
+    see it free, and a search on those walls found no plan to the horizon (CSR 0); with each
+    robot's own readings where it has them, the component's search brings both home."""
+    from d2m2n.evaluation import evaluate
+    from d2m2n.experiments.pogema import MEMORY, SEED
+
+    sc = pogema_scenarios(*suite_files("mazes"), 8, side=24, first=8)
+    one = type(sc)(sc.grids[7:], sc.starts[7:], sc.goals[7:], sc.meta)
+    r = evaluate(
+        one, "d2m2n-bfs", seed=SEED + 8, collisions="block", moves=4, horizon=128, fov=11,
+        comm_range=8, memory=MEMORY, dataset="complex",
+    )  # fmt: skip
+    assert r["csr"] == 1.0

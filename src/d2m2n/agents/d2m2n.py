@@ -310,12 +310,16 @@ class D2M2NAgent:
 
     def walls(self, step: StepInput) -> np.ndarray:
         """The cells each robot believes walls ``(B, R, H, W)`` after ``step`` (a stalled
-        component searches on them): its decoded belief above the threshold, and the walls in
-        its view now."""
+        component searches on them): where it has readings of its own, their majority (a tie
+        reads as a wall), elsewhere its decoded belief above the threshold; and the walls in
+        its view now. A decoded wall on a cell the robot sees free is the memory's error: a
+        search on it found no plan for two robots in the corridor they stood in."""
         e = step.episodes
         if self.belief_kind == "exact":
             return self.exact[e]
-        return (self.last_belief[e] > (self.threshold or 0.5)) | (step.obs > 0)
+        n_seen, n_occ = self.seen[e], self.occupied[e]
+        decoded = self.last_belief[e] > (self.threshold or 0.5)
+        return np.where(n_seen > 0, 2 * n_occ >= n_seen, decoded) | (step.obs > 0)
 
     def _bfs_maps(self, step: StepInput):
         """``--planner bfs``: the acting robots, the walls of the maps they plan on (the VIN's
