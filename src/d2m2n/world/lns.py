@@ -131,22 +131,22 @@ def _encounters(paths: list[list[int]], a: int, w: int, goal: int) -> list[int]:
     """The robots that stand on robot ``a``'s goal after it first got there (those that
     pushed it off, first), then those that come within two cells (Manhattan) of it at some
     step, most encounters first (ties to the lower id)."""
-    count: dict[int, int] = {}
+    count: dict[int, tuple[int, int]] = {}  # robot -> (steps on the goal, steps near)
     pa = paths[a]
     first = pa.index(goal) if goal in pa else len(pa)
     for j, pj in enumerate(paths):
         if j == a:
             continue
-        n = 0
+        pushed = near = 0
         for t in range(max(len(pa), len(pj))):
             u, v = pa[min(t, len(pa) - 1)], pj[min(t, len(pj) - 1)]
             if v == goal and t > first:
-                n += 1000
+                pushed += 1
             elif abs(u // w - v // w) + abs(u % w - v % w) <= 2:
-                n += 1
-        if n:
-            count[j] = n
-    return sorted(count, key=lambda j: (-count[j], j))
+                near += 1
+        if pushed or near:
+            count[j] = (pushed, near)
+    return sorted(count, key=lambda j: (-count[j][0], -count[j][1], j))
 
 
 def improve(
