@@ -116,3 +116,21 @@ def test_a_searching_d2m2n_component_trusts_its_readings_over_the_decoded_walls(
         comm_range=8, memory=MEMORY, dataset="complex",
     )  # fmt: skip
     assert r["csr"] == 1.0
+
+
+@pytest.mark.slow
+def test_a_component_plans_on_what_its_members_saw_not_on_a_partner_s_guess():
+    """Mazes, instance 10, eight agents, map unknown, ``d2m2n-own``: robot 0 has seen the
+    wall between it and its goal; alone with one partner whose memory decodes that wall free,
+    a majority of their walls let the pair's search plan through it, and with the larger
+    component it returned, swinging between the two plans to the horizon. Members that read a
+    cell decide it: the episode is solved."""
+    from d2m2n.evaluation import evaluate
+    from d2m2n.experiments.pogema import MEMORY, SEED
+
+    sc = pogema_scenarios(*suite_files("mazes"), 8, side=24, first=11)  # the ties of instance 10
+    r = evaluate(
+        sc, "d2m2n-own", seed=SEED + 8, collisions="block", moves=4, horizon=128, fov=11,
+        comm_range=8, memory=MEMORY, dataset="complex",
+    )  # fmt: skip
+    assert r["per_episode"]["csr"][10] == 1.0

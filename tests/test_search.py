@@ -301,3 +301,20 @@ def test_a_robot_swinging_between_plans_at_the_edge_of_the_range_gets_home():
     sc = Scenarios(sc.grids[[20, 28]], sc.starts[[20, 28]], sc.goals[[20, 28]], sc.meta)
     opts = {"collisions": "block", "moves": 4, "horizon": 128, "fov": 11, "comm_range": 8}
     assert evaluate(sc, "expert", search="start", seed=8_600_009, **opts)["csr"] == 1.0
+
+
+def test_a_component_trusts_the_members_that_looked_over_the_decoded_guesses():
+    """Estimated walls: where some members read a cell themselves, they alone vote on it."""
+    from d2m2n.world.component_search import ComponentSearch
+
+    cs = ComponentSearch(1, 5, (1, 3), True, 100)
+    cs.vote = True
+    # cell 0: one member read it a wall, one guessed it free (two members: a tie among guesses)
+    # cell 1: one member read it free, four guessed it a wall; cell 2: nobody read, 3 of 5 wall
+    walls = np.array([[1, 1, 1], [0, 1, 1], [0, 1, 1], [0, 1, 0], [0, 0, 0]], bool)[:, None]
+    read = np.array([[1, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0], [0, 1, 0]], bool)[:, None]
+    seen = np.zeros_like(walls)
+    assert cs._agreed(walls, seen, read)[0].tolist() == [True, False, True]
+    assert cs._agreed(walls[:2], seen[:2], read[:2])[0].tolist() == [True, True, True]
+    assert cs._agreed(walls[:2], seen[:2])[0].tolist() == [False, True, True]
+    assert cs._agreed(walls, seen)[0].tolist() == [False, True, True]  # guesses alone

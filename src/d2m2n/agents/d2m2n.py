@@ -321,6 +321,12 @@ class D2M2NAgent:
         decoded = self.last_belief[e] > (self.threshold or 0.5)
         return np.where(n_seen > 0, 2 * n_occ >= n_seen, decoded) | (step.obs > 0)
 
+    def read(self, step: StepInput) -> np.ndarray:
+        """The cells ``(B, R, H, W)`` whose :meth:`walls` come from each robot's own readings."""
+        if self.belief_kind == "exact":
+            return np.ones_like(self.exact[step.episodes])
+        return self.seen[step.episodes] > 0
+
     def _bfs_maps(self, step: StepInput):
         """``--planner bfs``: the acting robots, the walls of the maps they plan on (the VIN's
         input, above 0.5) and their positions and goals."""

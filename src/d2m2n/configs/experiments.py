@@ -271,7 +271,7 @@ class MessagesConfig:
         check_choice(self.style, STYLES, "style")
 
 
-POGEMA_AGENTS = ("expert", "d2m2n", "d2m2n-bfs", "oracle")
+POGEMA_AGENTS = ("expert", "d2m2n", "d2m2n-own", "d2m2n-bfs", "oracle")
 """The agents of the POGEMA experiment: the expert reads the map (the published methods'
 information), the others build it from their views (ours)."""
 
@@ -287,8 +287,9 @@ class PogemaConfig:
     )
     instances: int = option(128, "Instances a suite (its first N of 128).")
     agents: tuple[str, ...] = option(
-        POGEMA_AGENTS,
-        "expert (map known, the default coordination), d2m2n, d2m2n-bfs, oracle (map unknown); "
+        ("expert", "d2m2n", "d2m2n-bfs", "oracle"),
+        "expert (map known, the default coordination), d2m2n, d2m2n-own, d2m2n-bfs, oracle (map "
+        "unknown); "
         "each map-unknown agent runs at every --fovs and --ranges.",
     )
     fovs: tuple[int, ...] = option(

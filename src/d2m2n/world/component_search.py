@@ -103,7 +103,7 @@ class ComponentSearch:
         self.calm[e] = np.where(swinging, REST, np.maximum(self.calm[e] - 1, 0))
 
     def moves(
-        self, e, pos, goal, alive, group, priority, walls, seen, taken
+        self, e, pos, goal, alive, group, priority, walls, seen, taken, read=None
     ) -> tuple[np.ndarray, list]:
         """``taken`` ``(B, R)`` with the options of every searching component replaced by its
         plan's next step; and the sizes of the searching components."""
@@ -121,7 +121,9 @@ class ComponentSearch:
             made = self.searches
             nxt = self._next(
                 key,
-                self._agreed(walls[b, members], seen[b, members]),
+                self._agreed(
+                    walls[b, members], seen[b, members], None if read is None else read[b, members]
+                ),
                 pos[b, members],
                 goal[b, members],
                 priority[b, members],
@@ -136,13 +138,22 @@ class ComponentSearch:
         self.seconds += time.perf_counter() - t0
         return taken, sizes
 
-    def _agreed(self, walls: np.ndarray, seen: np.ndarray) -> np.ndarray:
+    def _agreed(self, walls: np.ndarray, seen: np.ndarray, read=None) -> np.ndarray:
         """The walls ``(H, W)`` the members agree on from their walls ``(M, H, W)``: any
         member's, or where they are estimates (``vote``: a decoded belief) those most members
-        believe in and those in a member's view now (``seen``)."""
+        believe in and those in a member's view now (``seen``). Where some members' walls come
+        from their own readings (``read`` ``(M, H, W)``), those members alone vote (a tie a
+        wall): a decoded guess never outvotes a robot that looked. Without this, a robot that
+        had seen a wall swung between two components' plans, the smaller of which led through
+        the wall its one partner's memory decoded free."""
         if not self.vote:
             return walls.any(0)
-        return (2 * walls.sum(0) > len(walls)) | seen.any(0)
+        guessed = 2 * walls.sum(0) > len(walls)
+        if read is not None:
+            readers = read.sum(0)
+            looked = 2 * (walls & read).sum(0) >= readers
+            guessed = np.where(readers > 0, looked, guessed)
+        return guessed | seen.any(0)
 
     def _part_of(self, key: tuple) -> tuple | None:
         """The plan the members of ``key`` followed last step as part of a larger component,

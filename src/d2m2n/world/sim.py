@@ -239,14 +239,20 @@ class World:
         return self._last
 
     def step(
-        self, actions: np.ndarray, walls: np.ndarray | None = None, walls_sent: bool = True
+        self,
+        actions: np.ndarray,
+        walls: np.ndarray | None = None,
+        walls_sent: bool = True,
+        read: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Apply the agents' choice for the episodes of the last :meth:`observe`: actions
         ``(B, R)`` in 0..7, or option scores ``(B, R, 9)`` (the eight moves and wait, higher
         first; see :mod:`d2m2n.world.coordination`), whose best move is the action when robots do
         not coordinate. ``walls`` ``(B, R, H, W)`` bool: the cells each robot believes walls,
         which a stalled component searches on (without them it keeps PIBT); ``walls_sent``:
-        whether the robots must send them (not when every robot knows the map).
+        whether the robots must send them (not when every robot knows the map); ``read``
+        ``(B, R, H, W)`` bool: the cells whose wall or not comes from the robot's own readings
+        (estimated walls: a component trusts readings over decoded guesses).
 
         Returns ``(arrived, crashed, timed_out)``, each ``(B, R)`` bool: on this step a robot
         reached its current goal / moved into an obstacle / ran out of steps on its leg.
@@ -272,7 +278,7 @@ class World:
             self._optimal_taken(ei[leg], ri[leg], lk[leg], pr[leg], pc[leg], ai[leg])
         )
         if self.cfg.coordinating:
-            moved_to, legal_all, taken = self._coordinate(inp, top, scores, walls, walls_sent)
+            moved_to, legal_all, taken = self._coordinate(inp, top, scores, walls, walls_sent, read)
             opt = taken[bi, ri]
             legal = legal_all[bi, ri]
             legal_move = legal & (opt != WAIT)
@@ -324,7 +330,7 @@ class World:
         return ((self.optimal[ei, ri, lk, pr, pc] >> ai.astype(np.uint8)) & 1).astype(bool)
 
     def _coordinate(
-        self, inp: StepInput, top: np.ndarray, scores: np.ndarray | None, walls, walls_sent
+        self, inp: StepInput, top: np.ndarray, scores: np.ndarray | None, walls, walls_sent, read
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """One joint move by PIBT (and the search, in stalled components): the robots' new
         cells ``(B, R, 2)``, whether each move is legal on the true map ``(B, R)`` (waits are),
@@ -352,10 +358,11 @@ class World:
         if self.search is not None and walls is not None:
             seen = inp.obs.astype(bool)
             taken, sizes = self.search.moves(
-                e, p, inp.goal, alive, group, priority, walls, seen, taken
+                e, p, inp.goal, alive, group, priority, walls, seen, taken, read
             )
             if not self.cfg.central:  # a searching member also floods its goal and its walls
-                extra = GOAL_BYTES + (self.h * self.w + 7) // 8 * walls_sent
+                bits = walls_sent * (1 + (read is not None))  # a cell: wall, and read or guessed
+                extra = GOAL_BYTES + (self.h * self.w * bits + 7) // 8
                 self.coordination_bytes += sum(k * k for k in sizes) * extra
             self.search.record(e, alive, taken, prefs.argmax(-1), p, inp.goal)
         opt = np.where(alive, taken, WAIT)
@@ -444,13 +451,19 @@ def run_world(world: World, agent: Agent) -> None:
     agent.reset(world.n, world.r, (world.h, world.w), cfg)
     choose = agent_choice(agent, cfg)
     walls = getattr(agent, "walls", None) if cfg.searching else None
+    read = getattr(agent, "read", None) if cfg.searching else None
     sent = not getattr(agent, "knows_map", False)
     if world.search is not None:
         world.search.vote = bool(getattr(agent, "walls_vote", False))
     while world.running:
         step = world.observe()
         choice = choose(step)
-        world.step(choice, walls(step) if walls is not None else None, sent)
+        world.step(
+            choice,
+            walls(step) if walls is not None else None,
+            sent,
+            read(step) if read is not None else None,
+        )
 
 
 def agent_choice(agent: Agent, cfg: WorldConfig):
