@@ -140,7 +140,7 @@ def _experiment_parts() -> list[Part]:
         Part("e6-e7", "E6 and E7", 0.01, ("d2m2n experiment e6 --out {out}/e6", "d2m2n experiment e7 --out {out}/e7"), (f"{E}e6.py", f"{E}e7.py")),
         Part("e8-small", "E8 at 16×16 and 32×32", 0.8, (f"{e8} --sizes 16,32",), _E8),
         Part("e8-64-complex-a", "E8 at 64×64, COMPLEX, 4–16 robots", 0.6, (f"{e8} --sizes 64 --families complex --teams 4,8,16",), _E8),
-        Part("e8-64-complex-b", "E8 at 64×64, COMPLEX, 32 robots", 0.7, (f"{e8} --sizes 64 --families complex --teams 32",), _E8),
+        Part("e8-64-complex-b", "E8 at 64×64, COMPLEX, 32 robots", 2.0, (f"{e8} --sizes 64 --families complex --teams 32",), _E8),
         Part("e8-64-mapf-a", "E8 at 64×64, MAPF maps, 4–16 robots", 0.4, (f"{e8} --sizes 64 --families mapf --teams 4,8,16",), _E8),
         Part("e8-64-mapf-b", "E8 at 64×64, MAPF maps, 32 robots", 0.5, (f"{e8} --sizes 64 --families mapf --teams 32",), _E8),
         Part("mapf", "the MAPF-benchmark sweep", 0.6, ("d2m2n experiment mapf --out {out}",), (f"{E}mapf.py", "src/d2m2n/world/search.py", "src/d2m2n/world/component_search.py", "src/d2m2n/world/lns.py", "src/d2m2n/agents/d2m2n.py")),
