@@ -127,6 +127,9 @@ def _experiment_parts() -> list[Part]:
         for e in ("e3", "e4", "e5")
     )
     e8 = "d2m2n experiment e8 --out {out}"
+    # the rows docs/pogema.md reports at every count (the two views and ranges of the default
+    # grid are its own measurements, hours more)
+    pogema = "d2m2n experiment pogema --agents expert,d2m2n,d2m2n-own,oracle --fovs 11 --ranges 8 --out {out}"
     return [
         Part(
             "e1",
@@ -144,8 +147,8 @@ def _experiment_parts() -> list[Part]:
         Part("e8-64-mapf-a", "E8 at 64×64, MAPF maps, 4–16 robots", 0.4, (f"{e8} --sizes 64 --families mapf --teams 4,8,16",), _E8),
         Part("e8-64-mapf-b", "E8 at 64×64, MAPF maps, 32 robots", 0.5, (f"{e8} --sizes 64 --families mapf --teams 32",), _E8),
         Part("mapf", "the MAPF-benchmark sweep", 0.6, ("d2m2n experiment mapf --out {out}",), (f"{E}mapf.py", "src/d2m2n/world/search.py", "src/d2m2n/world/component_search.py", "src/d2m2n/world/lns.py", "src/d2m2n/agents/d2m2n.py")),
-        Part("pogema-mazes", "POGEMA Mazes, map known and unknown, refereed", 2.5, ("d2m2n experiment pogema --suites mazes --out {out}",), (f"{E}pogema.py", "src/d2m2n/world/search.py", "src/d2m2n/world/component_search.py", "src/d2m2n/world/lns.py", "src/d2m2n/agents/d2m2n.py")),
-        Part("pogema-random", "POGEMA Random, map known and unknown, refereed", 2.5, ("d2m2n experiment pogema --suites random --out {out}",), (f"{E}pogema.py", "src/d2m2n/world/search.py", "src/d2m2n/world/component_search.py", "src/d2m2n/world/lns.py", "src/d2m2n/agents/d2m2n.py")),
+        Part("pogema-mazes", "POGEMA Mazes, map known and unknown, refereed", 2.5, (f"{pogema} --suites mazes",), (f"{E}pogema.py", "src/d2m2n/world/search.py", "src/d2m2n/world/component_search.py", "src/d2m2n/world/lns.py", "src/d2m2n/agents/d2m2n.py")),
+        Part("pogema-random", "POGEMA Random, map known and unknown, refereed", 2.5, (f"{pogema} --suites random",), (f"{E}pogema.py", "src/d2m2n/world/search.py", "src/d2m2n/world/component_search.py", "src/d2m2n/world/lns.py", "src/d2m2n/agents/d2m2n.py")),
     ]  # fmt: skip
 
 
